@@ -1,0 +1,278 @@
+"""The :class:`Hand`: one robot hand = Pinocchio model + Coal collision geometry + joint coupling.
+
+Conventions
+- Joint vectors ``q`` are *full*: one entry per movable joint, in :attr:`Hand.joint_names` order (Pinocchio's
+  tree order), radians / metres. ``q_independent`` has one entry per independent joint
+  (:attr:`Hand.independent_names`); ``hand.coupling.expand`` maps it to ``q``.
+- The hand's root link is the "wrist" of the robot. ``T_world_wrist`` (4,4) is its pose in the world; omitted,
+  the root link is the world (a fixed wrist at the origin).
+- Jacobians are (k, 6, n): rows [linear; angular] of frame origin velocity in world-aligned axes
+  (Pinocchio's LOCAL_WORLD_ALIGNED, rotated by T_world_wrist).
+"""
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from ..errors import InputError, ModelError, UnknownNameError
+from .coupling import Coupling
+
+
+def _ro(a: np.ndarray) -> np.ndarray:
+    a.setflags(write=False)
+    return a
+
+
+def check_pose(T: np.ndarray | None, name: str = "T_world_wrist") -> np.ndarray | None:
+    if T is None:
+        return None
+    T = np.asarray(T, dtype=float)
+    if T.shape != (4, 4):
+        raise InputError(f"{name} must be a (4,4) homogeneous transform, got shape {T.shape}")
+    if not np.all(np.isfinite(T)):
+        raise InputError(f"{name} contains NaN or inf")
+    R = T[:3, :3]
+    if np.abs(R.T @ R - np.eye(3)).max() > 1e-6 or np.linalg.det(R) < 0:
+        raise InputError(f"{name} rotation block is not a proper rotation (R^T R = I, det R = +1)")
+    return T
+
+
+class Hand:
+    """A robot hand. Build one with :func:`load_urdf`, :func:`load_mjcf` or :func:`hands.robot.builtin.load`."""
+
+    def __init__(
+        self,
+        model: pin.Model,
+        collision_model: pin.GeometryModel,
+        coupling: Coupling | None = None,
+        *,
+        name: str,
+        side: str = "right",
+        root_link: str | None = None,
+        visual_model: pin.GeometryModel | None = None,
+        source: str = "",
+        description=None,
+    ):
+        if side not in ("right", "left"):
+            raise InputError(f"side must be 'right' or 'left', got {side!r}")
+        bad = [model.names[i] for i in range(1, model.njoints) if model.joints[i].nq != 1 or model.joints[i].nv != 1]
+        if bad:
+            raise ModelError(
+                f"{name}: only 1-DoF revolute/prismatic joints are supported, unsupported joints: {bad}"
+            )
+        self.model = model
+        self.data = model.createData()
+        self.collision_model = collision_model
+        self.collision_data = pin.GeometryData(collision_model)
+        self.visual_model = visual_model
+        self.name, self.side, self.source = name, side, source
+        self.root_link = root_link or (model.frames[1].name if model.nframes > 1 else "universe")
+        self.joint_names: tuple[str, ...] = tuple(model.names[i] for i in range(1, model.njoints))
+        self.coupling = coupling or Coupling.identity(self.joint_names)
+        if self.coupling.joint_names != self.joint_names:
+            raise ModelError(
+                f"{name}: coupling joints {self.coupling.joint_names} differ from the model's {self.joint_names}"
+            )
+        self.lower = _ro(np.array(model.lowerPositionLimit, dtype=float))
+        self.upper = _ro(np.array(model.upperPositionLimit, dtype=float))
+        idx = self.coupling.independent_index
+        self.lower_independent = _ro(self.lower[idx].copy())
+        self.upper_independent = _ro(self.upper[idx].copy())
+        self.frame_names: tuple[str, ...] = tuple(f.name for f in model.frames)
+        self.link_names: tuple[str, ...] = tuple(
+            f.name for f in model.frames if f.type == pin.FrameType.BODY
+        )
+        self.description = description
+        self._fid: dict[str, int] = {}
+
+    # ------------------------------------------------------------------ names
+    @property
+    def independent_names(self) -> tuple[str, ...]:
+        return self.coupling.independent_names
+
+    @property
+    def n_joints(self) -> int:
+        return len(self.joint_names)
+
+    @property
+    def n_independent(self) -> int:
+        return self.coupling.n_independent
+
+    def frame_id(self, frame: str) -> int:
+        fid = self._fid.get(frame)
+        if fid is None:
+            if not self.model.existFrame(frame):
+                raise UnknownNameError("frame", frame, self.link_names, f"hand {self.name!r} (links listed)")
+            fid = self._fid[frame] = self.model.getFrameId(frame)
+        return fid
+
+    def joint_index(self, joint: str) -> int:
+        try:
+            return self.joint_names.index(joint)
+        except ValueError:
+            raise UnknownNameError("joint", joint, self.joint_names, f"hand {self.name!r}") from None
+
+    # ------------------------------------------------------------------ inputs
+    def check_q(self, q: np.ndarray, name: str = "q") -> np.ndarray:
+        q = np.asarray(q, dtype=float)
+        if q.shape[-1:] != (self.n_joints,):
+            raise InputError(
+                f"{name} must end in dimension {self.n_joints} (joints of {self.name}: "
+                f"{', '.join(self.joint_names)}), got shape {q.shape}"
+            )
+        if not np.all(np.isfinite(q)):
+            raise InputError(f"{name} contains NaN or inf")
+        return q
+
+    def within_limits(self, q: np.ndarray, tol: float = 1e-9) -> np.ndarray:
+        q = self.check_q(q)
+        return np.all((q >= self.lower - tol) & (q <= self.upper + tol), axis=-1)
+
+    def random_q(self, rng: np.random.Generator, n: int | None = None, margin: float = 0.0) -> np.ndarray:
+        """Uniform random independent joints inside their limits, expanded; coupled joints clipped to limits."""
+        lo, hi = self.lower_independent, self.upper_independent
+        span = hi - lo
+        shape = (self.n_independent,) if n is None else (n, self.n_independent)
+        q_ind = lo + margin * span + rng.random(shape) * span * (1 - 2 * margin)
+        return np.clip(self.coupling.expand(q_ind), self.lower, self.upper)
+
+    # ------------------------------------------------------------------ kinematics
+    def _frame_ids(self, frames: Sequence[str] | str | None) -> list[int]:
+        if frames is None:
+            return list(range(self.model.nframes))
+        if isinstance(frames, str):
+            frames = [frames]
+        return [self.frame_id(f) for f in frames]
+
+    def fk(self, q: np.ndarray, frames: Sequence[str] | str | None = None, T_world_wrist=None) -> np.ndarray:
+        """Poses T_world_frame (k,4,4) of the named frames; q may be batched (T,n) -> (T,k,4,4)."""
+        q = self.check_q(q)
+        T_ww = check_pose(T_world_wrist)
+        ids = self._frame_ids(frames)
+        qs = q.reshape(-1, self.n_joints)
+        out = np.empty((qs.shape[0], len(ids), 4, 4))
+        for t, qt in enumerate(qs):
+            pin.forwardKinematics(self.model, self.data, qt)
+            for k, fid in enumerate(ids):
+                out[t, k] = pin.updateFramePlacement(self.model, self.data, fid).homogeneous
+        if T_ww is not None:
+            out = T_ww @ out
+        return out.reshape(q.shape[:-1] + (len(ids), 4, 4))
+
+    def positions(self, q: np.ndarray, frames: Sequence[str] | str | None = None, T_world_wrist=None) -> np.ndarray:
+        """Frame origins p_world_frame (k,3); batched q (T,n) -> (T,k,3)."""
+        return self.fk(q, frames, T_world_wrist)[..., :3, 3]
+
+    def jacobians(
+        self,
+        q: np.ndarray,
+        frames: Sequence[str] | str,
+        T_world_wrist=None,
+        *,
+        independent: bool = False,
+        wrist: bool = False,
+    ) -> np.ndarray:
+        """Jacobians (k,6,n) of the frames' origin velocity [v; ω] in world-aligned axes.
+
+        ``independent=True`` gives them w.r.t. the independent joints (J · A). ``wrist=True`` appends 6 columns
+        for a world-frame twist [v; ω] of the wrist (δT_world_wrist = exp([ω]×, v) T_world_wrist).
+        """
+        q = self.check_q(q)
+        if q.ndim != 1:
+            raise InputError(f"jacobians take one configuration (n,), got shape {q.shape}")
+        T_ww = check_pose(T_world_wrist)
+        R = np.eye(3) if T_ww is None else T_ww[:3, :3]
+        ids = self._frame_ids(frames)
+        pin.computeJointJacobians(self.model, self.data, q)
+        pin.updateFramePlacements(self.model, self.data)
+        ncol = self.n_independent if independent else self.n_joints
+        out = np.zeros((len(ids), 6, ncol + (6 if wrist else 0)))
+        for k, fid in enumerate(ids):
+            J = pin.getFrameJacobian(self.model, self.data, fid, pin.LOCAL_WORLD_ALIGNED)
+            J = np.vstack([R @ J[:3], R @ J[3:]])
+            out[k, :, :ncol] = J @ self.coupling.A if independent else J
+            if wrist:
+                p = self.data.oMf[fid].translation
+                p_world = p if T_ww is None else T_ww[:3, :3] @ p + T_ww[:3, 3]
+                out[k, :3, ncol:ncol + 3] = np.eye(3)
+                out[k, :3, ncol + 3:] = -_skew(p_world)
+                out[k, 3:, ncol + 3:] = np.eye(3)
+        return out
+
+    # ------------------------------------------------------------------ geometry
+    def collision_poses(self, q: np.ndarray, T_world_wrist=None) -> list[tuple[str, str, np.ndarray]]:
+        """(geometry name, parent link, T_world_geometry) of every collision object at q."""
+        q = self.check_q(q)
+        T_ww = check_pose(T_world_wrist)
+        pin.updateGeometryPlacements(self.model, self.data, self.collision_model, self.collision_data, q)
+        out = []
+        for g, M in zip(self.collision_model.geometryObjects, self.collision_data.oMg):
+            T = M.homogeneous if T_ww is None else T_ww @ M.homogeneous
+            out.append((g.name, self.model.frames[g.parentFrame].name, T))
+        return out
+
+    def __repr__(self) -> str:
+        return (
+            f"Hand({self.name!r}, side={self.side!r}, joints={self.n_joints}, independent={self.n_independent}, "
+            f"collision_objects={self.collision_model.ngeoms})"
+        )
+
+
+def _skew(p: np.ndarray) -> np.ndarray:
+    x, y, z = p
+    return np.array([[0, -z, y], [z, 0, -x], [-y, x, 0]])
+
+
+def load_urdf(
+    path: str | Path | None = None,
+    *,
+    xml: str | None = None,
+    name: str | None = None,
+    side: str | None = None,
+    package_dirs: Sequence[str | Path] = (),
+    check_visual: bool = True,
+    description=None,
+) -> Hand:
+    """Load a URDF (file ``path`` or string ``xml``) into a :class:`Hand`.
+
+    Mimic tags become the coupling (not Pinocchio's mimic joints). Every referenced mesh must exist (one error
+    lists the missing ones); ``check_visual=False`` only requires the collision meshes.
+    """
+    from .urdf import check_meshes, parse_urdf
+
+    if (path is None) == (xml is None):
+        raise InputError("give exactly one of path= or xml=")
+    if path is not None:
+        path = Path(path)
+        if not path.is_file():
+            raise ModelError(f"URDF file not found: {path}")
+        xml = path.read_text()
+        base = path.parent
+    else:
+        base = Path.cwd()
+    pkg = [Path(p) for p in package_dirs] + [base, base.parent]
+    info = parse_urdf(xml, base, pkg)
+    check_meshes(info, str(path or "URDF string"), ("collision", "visual") if check_visual else ("collision",))
+    try:
+        model = pin.buildModelFromXML(xml)
+        # Mesh paths in the XML resolve against package_dirs and, for relative paths, the URDF's folder.
+        if path is not None:
+            collision = pin.buildGeomFromUrdf(model, str(path), pin.COLLISION, package_dirs=[str(p) for p in pkg])
+        else:
+            collision = pin.buildGeomFromUrdfString(model, xml, pin.COLLISION, package_dirs=[str(p) for p in pkg])
+    except (RuntimeError, ValueError) as exc:
+        raise ModelError(f"Pinocchio could not load {path or 'the URDF string'}: {exc}") from None
+    from .coupling import Coupling
+
+    joint_names = tuple(model.names[i] for i in range(1, model.njoints))
+    coupling = Coupling.from_mimic(joint_names, info.mimic)
+    if side is None:
+        low = (info.robot_name + " " + (str(path) if path else "")).lower()
+        side = "left" if "left" in low else "right"
+    return Hand(
+        model, collision, coupling, name=name or info.robot_name, side=side, root_link=info.root_link,
+        source=str(path or "<xml>"), description=description,
+    )
