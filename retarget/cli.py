@@ -9,6 +9,7 @@ import sys
 COMMANDS = {
     "demo": "demo",
     "hands": "hands",
+    "map": "map",
 }
 
 

@@ -1,5 +1,8 @@
 #include "retarget_core.hpp"
 
 namespace retarget_core {
-void bind_all(nanobind::module_& m) { (void)m; }
+void bind_all(nanobind::module_& m) { bind_capsules(m);
+    bind_lm_solver(m);
+    { void bind_force_closure(nanobind::module_&); bind_force_closure(m); }  // src/force_closure.cpp
+}
 }

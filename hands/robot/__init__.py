@@ -1,5 +1,24 @@
-"""Robot hands: loading (URDF/MJCF), couplings, descriptions, built-in hands."""
-from .coupling import Coupling, MimicRelation
-from .hand import Hand, load_urdf
+"""Robot hands: loading (URDF/MJCF), couplings, descriptions, the registry, MuJoCo compilation, built-in hands.
 
-__all__ = ["Hand", "load_urdf", "Coupling", "MimicRelation"]
+Start with :func:`load_hand` (a built-in name, a description TOML, or a URDF/MJCF file -> a :class:`Hand` with
+its :class:`HandDescription`); :func:`load_urdf` / :func:`load_mjcf` read model files directly.
+"""
+from .coupling import Coupling, MimicRelation
+from .description import (
+    Actuator,
+    CorrespondenceRule,
+    HandDescription,
+    KeypointFrame,
+    description_names,
+    estimate_wrist_pose,
+    load_description,
+)
+from .hand import Hand, load_urdf
+from .mjcf import load_mjcf
+from .registry import load_hand, registered_names
+
+__all__ = [
+    "Hand", "load_urdf", "load_mjcf", "load_hand", "registered_names", "Coupling", "MimicRelation",
+    "HandDescription", "KeypointFrame", "Actuator", "CorrespondenceRule", "load_description", "description_names",
+    "estimate_wrist_pose",
+]

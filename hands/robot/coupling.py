@@ -98,6 +98,66 @@ class Coupling:
         q_ind = np.linalg.lstsq(self.A, rhs, rcond=None)[0].T.reshape(q.shape[:-1] + (self.n_independent,))
         return q_ind, q - self.expand(q_ind)
 
+    def relation_residual(self, q_full: np.ndarray, relation: MimicRelation) -> np.ndarray:
+        """q[joint] − (multiplier · q[source] + offset) of full vector(s); zero where the relation holds."""
+        q = np.asarray(q_full, dtype=float)
+        i, s = self._index(relation.joint), self._index(relation.source)
+        return q[..., i] - (relation.multiplier * q[..., s] + relation.offset)
+
+    def _index(self, joint: str) -> int:
+        try:
+            return self.joint_names.index(joint)
+        except ValueError:
+            raise UnknownNameError("joint", joint, self.joint_names, "the coupling") from None
+
+    def with_relations(self, relations: Sequence[MimicRelation], where: str = "") -> "Coupling":
+        """This coupling with further relations q[joint] = m · q[source] + o merged in.
+
+        A relation on a joint that is already coupled must say the same thing (it is then redundant), otherwise
+        it is a conflict (CouplingError). A relation on an independent joint removes it from the independent set:
+        its column is substituted by m · (row of source) + o in every row. Works on any Coupling (URDF mimic,
+        MuJoCo equalities, hand-made), not only on ones built from relations.
+        """
+        loc = f" ({where})" if where else ""
+        A, b = np.array(self.A), np.array(self.b)
+        independent = list(self.independent_names)
+        seen: set[str] = set()
+        for r in relations:
+            for name, role in ((r.joint, "coupled joint"), (r.source, f"source of coupled joint {r.joint!r}")):
+                if name not in self.joint_names:
+                    raise CouplingError(
+                        f"coupling{loc} names {role} {name!r}, which is not a joint of the hand; valid joints: "
+                        + ", ".join(self.joint_names)
+                    )
+            if r.joint == r.source:
+                raise CouplingError(f"coupling{loc}: joint {r.joint!r} is coupled to itself")
+            if r.joint in seen:
+                raise CouplingError(f"coupling{loc}: joint {r.joint!r} has two coupling relations")
+            seen.add(r.joint)
+            if not (np.isfinite(r.multiplier) and np.isfinite(r.offset)):
+                raise CouplingError(f"coupling{loc} of joint {r.joint!r}: multiplier and offset must be finite")
+            i, s = self.joint_names.index(r.joint), self.joint_names.index(r.source)
+            row_new, off_new = r.multiplier * A[s], r.multiplier * b[s] + r.offset
+            if r.joint not in independent:
+                if np.allclose(A[i], row_new, atol=1e-12) and abs(b[i] - off_new) <= 1e-12:
+                    continue  # redundant with the model's own coupling
+                raise CouplingError(
+                    f"coupling{loc}: joint {r.joint!r} is already coupled by the model "
+                    f"(q = {_affine_text(A[i], b[i], independent)}); the relation "
+                    f"q[{r.joint}] = {r.multiplier:g}·q[{r.source}] + {r.offset:g} conflicts with it"
+                )
+            c = independent.index(r.joint)
+            if abs(row_new[c]) > 0:
+                raise CouplingError(
+                    f"coupling{loc}: joint {r.joint!r} would depend on itself through {r.source!r} (a cycle)"
+                )
+            # every row's dependence on the removed column now goes through the source's row
+            col = A[:, c].copy()
+            A = np.delete(A + np.outer(col, row_new), c, axis=1)
+            b = b + col * off_new
+            independent.pop(c)
+        return Coupling(self.joint_names, tuple(independent), A, b)
+
     @classmethod
     def identity(cls, joint_names: Sequence[str]) -> "Coupling":
         n = len(joint_names)
@@ -136,3 +196,8 @@ class Coupling:
         for i, j in enumerate(joint_names):
             A[i], b[i] = resolve(j, ())
         return cls(joint_names, independent, A, b)
+
+
+def _affine_text(row: np.ndarray, off: float, names: Sequence[str]) -> str:
+    terms = [f"{c:g}·q[{n}]" for c, n in zip(row, names) if c != 0]
+    return " + ".join(terms + ([f"{off:g}"] if off or not terms else []))

@@ -55,6 +55,9 @@ class Hand:
         visual_model: pin.GeometryModel | None = None,
         source: str = "",
         description=None,
+        source_format: str = "",
+        package_dirs: Sequence[str | Path] = (),
+        model_actuators: tuple = (),
     ):
         if side not in ("right", "left"):
             raise InputError(f"side must be 'right' or 'left', got {side!r}")
@@ -86,7 +89,46 @@ class Hand:
             f.name for f in model.frames if f.type == pin.FrameType.BODY
         )
         self.description = description
+        # How the model was read ("urdf", "mjcf", "builtin" or ""), and from where: lets MuJoCo compile it again.
+        self.source_format = source_format
+        self.package_dirs: tuple[Path, ...] = tuple(Path(p) for p in package_dirs)
+        # Actuators the model itself declares (MJCF <actuator>); a description without [[actuators]] uses them.
+        self.model_actuators = tuple(model_actuators)
         self._fid: dict[str, int] = {}
+
+    # ------------------------------------------------------------------ variants
+    def _replace(self, **changes) -> "Hand":
+        kw = dict(
+            model=self.model, collision_model=self.collision_model, coupling=self.coupling, name=self.name,
+            side=self.side, root_link=self.root_link, visual_model=self.visual_model, source=self.source,
+            description=self.description, source_format=self.source_format, package_dirs=self.package_dirs,
+            model_actuators=self.model_actuators,
+        )
+        kw.update(changes)
+        model, collision = kw.pop("model"), kw.pop("collision_model")
+        return Hand(model, collision, **kw)
+
+    def with_coupling(self, coupling: Coupling) -> "Hand":
+        """The same hand (shared Pinocchio/Coal models) with another joint coupling; the description is dropped."""
+        return self._replace(coupling=coupling, description=None)
+
+    def with_description(self, description) -> "Hand":
+        """The same hand with a :class:`~hands.robot.description.HandDescription` attached.
+
+        The description's extra ``[[coupling]]`` relations are merged into the hand's coupling (a conflict with
+        the model's own mimic joints is a CouplingError), then the description is validated against the hand and
+        bound to it (its actuator matrix gets the hand's joint order). One clear error per problem.
+        """
+        from .description import HandDescription
+
+        if not isinstance(description, HandDescription):
+            raise InputError(f"with_description takes a HandDescription, got {type(description).__name__}")
+        description.validate(self, check_couplings=False)
+        coupling = self.coupling
+        if description.couplings:
+            coupling = coupling.with_relations(description.couplings, f"description {description.name!r}")
+        hand = self._replace(coupling=coupling, description=None)
+        return hand._replace(description=description.bind(hand))
 
     # ------------------------------------------------------------------ names
     @property
@@ -114,6 +156,33 @@ class Hand:
             return self.joint_names.index(joint)
         except ValueError:
             raise UnknownNameError("joint", joint, self.joint_names, f"hand {self.name!r}") from None
+
+    def joint_ancestors(self, joint: str) -> tuple[str, ...]:
+        """Movable joints from the root down to ``joint`` (inclusive), root first."""
+        i = self.model.getJointId(joint) if joint in self.joint_names else None
+        if i is None:
+            self.joint_index(joint)  # raises the UnknownNameError listing the joints
+        out = []
+        while i:
+            out.append(self.model.names[i])
+            i = self.model.parents[i]
+        return tuple(reversed(out))
+
+    def frame_joints(self, frame: str) -> tuple[str, ...]:
+        """Movable joints that move ``frame`` (root first)."""
+        j = self.model.frames[self.frame_id(frame)].parentJoint
+        return self.joint_ancestors(self.model.names[j]) if j else ()
+
+    def chains(self) -> tuple[tuple[str, ...], ...]:
+        """Kinematic chains of movable joints, root to leaf: one per leaf joint (a hand's finger count)."""
+        parents = {self.model.names[self.model.parents[i]] for i in range(1, self.model.njoints)}
+        leaves = [j for j in self.joint_names if j not in parents]
+        return tuple(self.joint_ancestors(j) for j in leaves)
+
+    def neutral_q(self) -> np.ndarray:
+        """The open pose: independent joints at zero clipped into their limits, expanded, clipped (read-only)."""
+        q_ind = np.clip(np.zeros(self.n_independent), self.lower_independent, self.upper_independent)
+        return _ro(np.clip(self.coupling.expand(q_ind), self.lower, self.upper))
 
     # ------------------------------------------------------------------ inputs
     def check_q(self, q: np.ndarray, name: str = "q") -> np.ndarray:
@@ -165,6 +234,56 @@ class Hand:
     def positions(self, q: np.ndarray, frames: Sequence[str] | str | None = None, T_world_wrist=None) -> np.ndarray:
         """Frame origins p_world_frame (k,3); batched q (T,n) -> (T,k,3)."""
         return self.fk(q, frames, T_world_wrist)[..., :3, 3]
+
+    # ------------------------------------------------------------------ keypoints (need a description)
+    def _desc(self):
+        if self.description is None:
+            from ..errors import DescriptionError
+
+            raise DescriptionError(
+                f"hand {self.name!r} has no description: load it with hands.robot.load_hand(...) or attach one with "
+                "hand.with_description(load_description(...))"
+            )
+        return self.description
+
+    @property
+    def keypoint_names(self) -> tuple[str, ...]:
+        """Human keypoints this hand has a robot point for (canonical order); needs a description."""
+        return self._desc().keypoint_names
+
+    def _keypoint_frames(self, names) -> tuple[list[str], np.ndarray]:
+        d = self._desc()
+        names = d.keypoint_names if names is None else ([names] if isinstance(names, str) else list(names))
+        frames, offsets = d.keypoint_frames(names)
+        return frames, offsets
+
+    def keypoints(self, q: np.ndarray, names: Sequence[str] | str | None = None, T_world_wrist=None) -> np.ndarray:
+        """Robot points p_world_keypoint (k,3) of human keypoints (frame origin + offset in that frame).
+
+        ``names`` defaults to every described keypoint (:attr:`keypoint_names`); batched q (T,n) -> (T,k,3).
+        """
+        frames, offsets = self._keypoint_frames(names)
+        T = self.fk(q, frames, T_world_wrist)
+        return np.einsum("...kij,kj->...ki", T[..., :3, :3], offsets) + T[..., :3, 3]
+
+    def keypoint_jacobians(
+        self,
+        q: np.ndarray,
+        names: Sequence[str] | str | None = None,
+        T_world_wrist=None,
+        *,
+        independent: bool = False,
+        wrist: bool = False,
+    ) -> np.ndarray:
+        """Jacobians (k,3,n[+6]) of :meth:`keypoints`: d p_world_keypoint / d q (columns as in :meth:`jacobians`).
+
+        A point at offset r = R_world_frame · offset from the frame origin moves with v + ω × r.
+        """
+        frames, offsets = self._keypoint_frames(names)
+        J = self.jacobians(q, frames, T_world_wrist, independent=independent, wrist=wrist)
+        R = self.fk(q, frames, T_world_wrist)[:, :3, :3]
+        r = np.einsum("kij,kj->ki", R, offsets)
+        return J[:, :3] - np.einsum("kij,kjn->kin", np.array([_skew(x) for x in r]).reshape(-1, 3, 3), J[:, 3:])
 
     def jacobians(
         self,
@@ -272,7 +391,12 @@ def load_urdf(
     if side is None:
         low = (info.robot_name + " " + (str(path) if path else "")).lower()
         side = "left" if "left" in low else "right"
-    return Hand(
+    hand = Hand(
         model, collision, coupling, name=name or info.robot_name, side=side, root_link=info.root_link,
-        source=str(path or "<xml>"), description=description,
+        source=str(path or "<xml>"), source_format="urdf", package_dirs=[Path(p) for p in package_dirs],
     )
+    if description is None:
+        return hand
+    from .description import as_description
+
+    return hand.with_description(as_description(description))

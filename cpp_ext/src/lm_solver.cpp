@@ -1,0 +1,387 @@
+// Box-constrained robust Levenberg–Marquardt over a CasADi-generated residual function.
+//
+// The problem is written once in CasADi (retarget/mapping): a function f(x, p) -> (r, J) with r the stacked
+// residual groups and J = dr/dx dense (column-major, as CasADi stores it). CasADi's C code generator turns it
+// into a shared library; this kernel dlopen()s it and runs, per frame of a sequence, a projected LM on
+//     F(x) = sum_g w_g * rho_g(||r_g(x, p_t)||)   subject to  lo <= x <= hi,
+// with rho = squared (u^2), smoothed norm (sqrt(u^2 + eps^2) - eps) or Huber. Non-quadratic kernels use the
+// IRLS weight rho'(u)/u, which majorises the concave kernels and so keeps every accepted step a descent step.
+// Per-frame work (warm start from the previous converged frame, optional temporal smoothness) stays in C++
+// so that a frame costs a few tens of microseconds, and the GIL is released for the whole sequence.
+#include <dlfcn.h>
+#include <nanobind/nanobind.h>
+#include <nanobind/ndarray.h>
+#include <nanobind/stl/string.h>
+#include <nanobind/stl/tuple.h>
+
+#include <Eigen/Dense>
+#include <array>
+#include <chrono>
+#include <cmath>
+#include <limits>
+#include <memory>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include "retarget_core.hpp"
+
+namespace nb = nanobind;
+
+namespace retarget_core {
+namespace {
+
+using casadi_int = long long int;
+using EvalFn = int (*)(const double**, double**, casadi_int*, double*, int);
+using WorkFn = int (*)(casadi_int*, casadi_int*, casadi_int*, casadi_int*);
+using CountFn = casadi_int (*)(void);
+
+enum Status : int {
+    CONVERGED_GRADIENT = 0,
+    CONVERGED_COST = 1,
+    CONVERGED_STEP = 2,
+    MAX_ITERATIONS = 3,
+    NONFINITE = 4,
+    LINESEARCH_FAILED = 5,
+    SKIPPED_INPUT = 6,
+};
+
+// A loaded CasADi function with its work buffers. Not thread-safe: one per thread.
+class CasadiFunction {
+  public:
+    CasadiFunction(const std::string& lib, const std::string& name) {
+        handle_ = dlopen(lib.c_str(), RTLD_NOW | RTLD_LOCAL);
+        if (!handle_) throw std::runtime_error("cannot load compiled CasADi library " + lib + ": " + dlerror());
+        eval_ = reinterpret_cast<EvalFn>(dlsym(handle_, name.c_str()));
+        auto work = reinterpret_cast<WorkFn>(dlsym(handle_, (name + "_work").c_str()));
+        auto n_in = reinterpret_cast<CountFn>(dlsym(handle_, (name + "_n_in").c_str()));
+        auto n_out = reinterpret_cast<CountFn>(dlsym(handle_, (name + "_n_out").c_str()));
+        if (!eval_ || !work || !n_in || !n_out) {
+            dlclose(handle_);
+            throw std::runtime_error("library " + lib + " does not export CasADi function '" + name + "'");
+        }
+        if (n_in() != 2 || n_out() != 2) {
+            dlclose(handle_);
+            throw std::runtime_error("CasADi function '" + name + "' must have inputs (x, p) and outputs (r, J)");
+        }
+        casadi_int sz_arg, sz_res, sz_iw, sz_w;
+        work(&sz_arg, &sz_res, &sz_iw, &sz_w);
+        arg_.assign(static_cast<size_t>(sz_arg), nullptr);
+        res_.assign(static_cast<size_t>(sz_res), nullptr);
+        iw_.assign(static_cast<size_t>(sz_iw), 0);
+        w_.assign(static_cast<size_t>(sz_w), 0.0);
+    }
+    ~CasadiFunction() {
+        if (handle_) dlclose(handle_);
+    }
+    CasadiFunction(const CasadiFunction&) = delete;
+    CasadiFunction& operator=(const CasadiFunction&) = delete;
+
+    int operator()(const double* x, const double* p, double* r, double* J) {
+        arg_[0] = x;
+        arg_[1] = p;
+        res_[0] = r;
+        res_[1] = J;
+        return eval_(arg_.data(), res_.data(), iw_.data(), w_.data(), 0);
+    }
+
+  private:
+    void* handle_ = nullptr;
+    EvalFn eval_ = nullptr;
+    std::vector<const double*> arg_;
+    std::vector<double*> res_;
+    std::vector<casadi_int> iw_;
+    std::vector<double> w_;
+};
+
+struct Options {
+    int max_iter = 50;
+    double gtol = 1e-8;
+    double ftol = 1e-10;
+    double xtol = 1e-10;
+    double lambda0 = 1e-4;
+    int max_rejects = 12;
+    double stall_gtol = 1e-5;
+};
+
+struct Groups {
+    std::vector<int> start, size, kernel;
+    std::vector<double> param, weight;
+};
+
+// rho(u) and the IRLS weight rho'(u)/u of each kernel.
+inline void kernel_eval(int kernel, double u2, double c, double& rho, double& omega) {
+    switch (kernel) {
+        case 0:  // squared
+            rho = u2;
+            omega = 2.0;
+            break;
+        case 1: {  // smoothed norm: sqrt(u^2 + c^2) - c
+            double s = std::sqrt(u2 + c * c);
+            rho = s - c;
+            omega = 1.0 / s;
+            break;
+        }
+        default: {  // Huber with threshold c: u^2 / (2c) inside, u - c/2 outside (continuous, slope 1)
+            double u = std::sqrt(u2);
+            if (u <= c) {
+                rho = u2 / (2.0 * c);
+                omega = 1.0 / c;
+            } else {
+                rho = u - 0.5 * c;
+                omega = 1.0 / u;
+            }
+        }
+    }
+}
+
+class Solver {
+  public:
+    Solver(CasadiFunction& f, int n, int m, const Groups& g, const Options& o, const double* smooth_w)
+        : f_(f), n_(n), m_(m), g_(g), o_(o), r_(m), J_(m, n), rt_(m), Jt_(m, n), smooth_(n) {
+        for (int i = 0; i < n; ++i) smooth_[i] = smooth_w ? smooth_w[i] : 0.0;
+    }
+
+    // F(x) from residuals (and optionally gradient / IRLS Hessian). Returns false if not finite.
+    bool objective(const Eigen::VectorXd& r, const Eigen::MatrixXd& J, const Eigen::VectorXd& x,
+                   const Eigen::VectorXd* xprev, double& F, Eigen::VectorXd* grad, Eigen::MatrixXd* H) {
+        F = 0.0;
+        if (grad) grad->setZero(n_);
+        if (H) H->setZero(n_, n_);
+        for (size_t k = 0; k < g_.size.size(); ++k) {
+            auto rg = r.segment(g_.start[k], g_.size[k]);
+            double rho, omega;
+            kernel_eval(g_.kernel[k], rg.squaredNorm(), g_.param[k], rho, omega);
+            F += g_.weight[k] * rho;
+            if (grad) {
+                auto Jg = J.middleRows(g_.start[k], g_.size[k]);
+                double a = g_.weight[k] * omega;
+                grad->noalias() += a * (Jg.transpose() * rg);
+                H->noalias() += a * (Jg.transpose() * Jg);
+            }
+        }
+        if (xprev) {
+            for (int i = 0; i < n_; ++i) {
+                double d = x[i] - (*xprev)[i];
+                F += smooth_[i] * d * d;
+                if (grad) {
+                    (*grad)[i] += 2.0 * smooth_[i] * d;
+                    (*H)(i, i) += 2.0 * smooth_[i];
+                }
+            }
+        }
+        return std::isfinite(F);
+    }
+
+    // One frame. x is the warm start in, the solution out.
+    int solve(Eigen::VectorXd& x, const double* p, const Eigen::VectorXd& lo, const Eigen::VectorXd& hi,
+              const Eigen::VectorXd* xprev, double& F, int& iters, Eigen::VectorXd& r_out) {
+        x = x.cwiseMax(lo).cwiseMin(hi);
+        Eigen::VectorXd grad(n_), step(n_), xt(n_);
+        Eigen::MatrixXd H(n_, n_);
+        f_(x.data(), p, r_.data(), J_.data());
+        if (!objective(r_, J_, x, xprev, F, &grad, &H)) {
+            r_out = r_;
+            iters = 0;
+            return NONFINITE;
+        }
+        double lambda = o_.lambda0;
+        int status = MAX_ITERATIONS;
+        iters = 0;
+        std::vector<int> freeidx;
+        freeidx.reserve(n_);
+        for (; iters < o_.max_iter; ++iters) {
+            // Projected gradient: zero where a bound is active and the gradient pushes outwards.
+            double pg = 0.0;
+            freeidx.clear();
+            for (int i = 0; i < n_; ++i) {
+                bool at_lo = x[i] <= lo[i] && grad[i] > 0.0;
+                bool at_hi = x[i] >= hi[i] && grad[i] < 0.0;
+                if (!(at_lo || at_hi)) {
+                    freeidx.push_back(i);
+                    pg = std::max(pg, std::abs(grad[i]));
+                }
+            }
+            if (pg < o_.gtol) {
+                status = CONVERGED_GRADIENT;
+                break;
+            }
+            const int nf = static_cast<int>(freeidx.size());
+            Eigen::MatrixXd Hf(nf, nf);
+            Eigen::VectorXd gf(nf);
+            for (int a = 0; a < nf; ++a) {
+                gf[a] = grad[freeidx[a]];
+                for (int b = 0; b < nf; ++b) Hf(a, b) = H(freeidx[a], freeidx[b]);
+            }
+            bool accepted = false;
+            double Ft = F;
+            for (int rej = 0; rej < o_.max_rejects; ++rej) {
+                Eigen::MatrixXd A = Hf;
+                for (int a = 0; a < nf; ++a) A(a, a) += lambda * std::max(Hf(a, a), 1e-12) + 1e-12;
+                Eigen::VectorXd df = A.llt().solve(-gf);
+                step.setZero();
+                for (int a = 0; a < nf; ++a) step[freeidx[a]] = df[a];
+                xt = (x + step).cwiseMax(lo).cwiseMin(hi);
+                f_(xt.data(), p, rt_.data(), Jt_.data());
+                if (objective(rt_, Jt_, xt, xprev, Ft, nullptr, nullptr) && Ft < F) {
+                    accepted = true;
+                    break;
+                }
+                lambda *= 4.0;
+            }
+            if (!accepted) {
+                // No descent even with heavy damping (tiny gradient steps): a stationary point to rounding
+                // when the projected gradient is already small, a genuine failure otherwise.
+                status = pg < o_.stall_gtol ? CONVERGED_STEP : LINESEARCH_FAILED;
+                break;
+            }
+            double dF = F - Ft;
+            double dx = (xt - x).norm();
+            x = xt;
+            std::swap(r_, rt_);
+            std::swap(J_, Jt_);
+            objective(r_, J_, x, xprev, F, &grad, &H);
+            lambda = std::max(lambda / 3.0, 1e-12);
+            if (dF <= o_.ftol * (F + o_.ftol)) {
+                status = CONVERGED_COST;
+                ++iters;
+                break;
+            }
+            if (dx <= o_.xtol * (x.norm() + o_.xtol)) {
+                status = CONVERGED_STEP;
+                ++iters;
+                break;
+            }
+        }
+        r_out = r_;
+        return status;
+    }
+
+  private:
+    CasadiFunction& f_;
+    int n_, m_;
+    const Groups& g_;
+    const Options& o_;
+    Eigen::VectorXd r_;
+    Eigen::MatrixXd J_;
+    Eigen::VectorXd rt_;
+    Eigen::MatrixXd Jt_;
+    Eigen::VectorXd smooth_;
+};
+
+using CArr1 = nb::ndarray<const double, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
+using CArr2 = nb::ndarray<const double, nb::ndim<2>, nb::c_contig, nb::device::cpu>;
+using IArr1 = nb::ndarray<const int32_t, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
+
+template <typename T, size_t D>
+nb::ndarray<nb::numpy, T, nb::ndim<D>> owned(std::vector<T>* v, std::array<size_t, D> shape) {
+    nb::capsule owner(v, [](void* p) noexcept { delete static_cast<std::vector<T>*>(p); });
+    return nb::ndarray<nb::numpy, T, nb::ndim<D>>(v->data(), D, shape.data(), owner);
+}
+
+nb::tuple lm_solve_sequence(const std::string& lib, const std::string& name, CArr1 x0, CArr2 params, CArr1 lower,
+                            CArr1 upper, int n_residuals, IArr1 group_sizes, IArr1 group_kernels, CArr1 group_params,
+                            CArr1 group_weights, CArr1 smooth_weights, int max_iter, double gtol, double ftol,
+                            double xtol, double lambda0, bool warm_start) {
+    const int n = static_cast<int>(x0.shape(0));
+    const int T = static_cast<int>(params.shape(0));
+    const int P = static_cast<int>(params.shape(1));
+    const int m = n_residuals;
+    if (lower.shape(0) != static_cast<size_t>(n) || upper.shape(0) != static_cast<size_t>(n) ||
+        smooth_weights.shape(0) != static_cast<size_t>(n))
+        throw std::invalid_argument("lower, upper and smooth_weights must have the length of x0");
+    const size_t G = group_sizes.shape(0);
+    if (group_kernels.shape(0) != G || group_params.shape(0) != G || group_weights.shape(0) != G)
+        throw std::invalid_argument("group_sizes, group_kernels, group_params, group_weights must have one length");
+    Groups groups;
+    int start = 0;
+    for (size_t k = 0; k < G; ++k) {
+        groups.start.push_back(start);
+        groups.size.push_back(group_sizes(k));
+        groups.kernel.push_back(group_kernels(k));
+        groups.param.push_back(group_params(k));
+        groups.weight.push_back(group_weights(k));
+        if (group_kernels(k) < 0 || group_kernels(k) > 2)
+            throw std::invalid_argument("group kernel must be 0 (squared), 1 (norm) or 2 (huber)");
+        start += group_sizes(k);
+    }
+    if (start != m) throw std::invalid_argument("group sizes must add up to n_residuals");
+    Options opt;
+    opt.max_iter = max_iter;
+    opt.gtol = gtol;
+    opt.ftol = ftol;
+    opt.xtol = xtol;
+    opt.lambda0 = lambda0;
+
+    auto* X = new std::vector<double>(static_cast<size_t>(T) * n, std::numeric_limits<double>::quiet_NaN());
+    auto* R = new std::vector<double>(static_cast<size_t>(T) * m, std::numeric_limits<double>::quiet_NaN());
+    auto* cost = new std::vector<double>(T, std::numeric_limits<double>::quiet_NaN());
+    auto* iters = new std::vector<int32_t>(T, 0);
+    auto* status = new std::vector<int32_t>(T, SKIPPED_INPUT);
+    auto* seconds = new std::vector<double>(T, 0.0);
+    std::string error;
+    {
+        std::unique_ptr<CasadiFunction> f;
+        try {
+            f = std::make_unique<CasadiFunction>(lib, name);
+        } catch (...) {
+            delete X; delete R; delete cost; delete iters; delete status; delete seconds;
+            throw;
+        }
+        nb::gil_scoped_release release;
+        Eigen::Map<const Eigen::VectorXd> lo(lower.data(), n), hi(upper.data(), n);
+        Eigen::VectorXd xlo = lo, xhi = hi;
+        Solver solver(*f, n, m, groups, opt, smooth_weights.data());
+        Eigen::VectorXd x0v = Eigen::Map<const Eigen::VectorXd>(x0.data(), n);
+        Eigen::VectorXd warm = x0v, x(n), r(m), prev(n);
+        bool have_prev = false;
+        for (int t = 0; t < T; ++t) {
+            auto tic = std::chrono::steady_clock::now();
+            const double* p = params.data() + static_cast<size_t>(t) * P;
+            bool finite = true;
+            for (int j = 0; j < P; ++j) finite = finite && std::isfinite(p[j]);
+            if (!finite) {
+                (*status)[t] = SKIPPED_INPUT;  // the frame is reported as failed; nothing is copied into it
+                continue;
+            }
+            x = warm_start ? warm : x0v;
+            double F;
+            int it;
+            int st = solver.solve(x, p, xlo, xhi, have_prev ? &prev : nullptr, F, it, r);
+            (*status)[t] = st;
+            (*iters)[t] = it;
+            (*cost)[t] = F;
+            for (int i = 0; i < n; ++i) (*X)[static_cast<size_t>(t) * n + i] = x[i];
+            for (int i = 0; i < m; ++i) (*R)[static_cast<size_t>(t) * m + i] = r[i];
+            if (st <= CONVERGED_STEP) {
+                warm = x;
+                prev = x;
+                have_prev = true;
+            }
+            (*seconds)[t] = std::chrono::duration<double>(std::chrono::steady_clock::now() - tic).count();
+        }
+    }
+    size_t Ts = static_cast<size_t>(T);
+    return nb::make_tuple(owned<double, 2>(X, {Ts, static_cast<size_t>(n)}),
+                          owned<double, 2>(R, {Ts, static_cast<size_t>(m)}), owned<double, 1>(cost, {Ts}),
+                          owned<int32_t, 1>(iters, {Ts}), owned<int32_t, 1>(status, {Ts}),
+                          owned<double, 1>(seconds, {Ts}));
+}
+
+}  // namespace
+
+void bind_lm_solver(nb::module_& m) {
+    m.def("lm_solve_sequence", &lm_solve_sequence, nb::arg("lib"), nb::arg("name"), nb::arg("x0"),
+          nb::arg("params"), nb::arg("lower"), nb::arg("upper"), nb::arg("n_residuals"), nb::arg("group_sizes"),
+          nb::arg("group_kernels"), nb::arg("group_params"), nb::arg("group_weights"), nb::arg("smooth_weights"),
+          nb::arg("max_iter") = 50, nb::arg("gtol") = 1e-8, nb::arg("ftol") = 1e-10, nb::arg("xtol") = 1e-10,
+          nb::arg("lambda0") = 1e-4, nb::arg("warm_start") = true,
+          "Projected robust Levenberg-Marquardt per frame over a compiled CasADi (x, p) -> (r, J) function.\n"
+          "Returns (X (T,n), residuals (T,m), cost (T,), iterations (T,), status (T,), seconds (T,)).\n"
+          "status: 0 converged (gradient), 1 converged (cost), 2 converged (step), 3 max iterations,\n"
+          "4 non-finite residual, 5 no descent step found, 6 skipped (non-finite parameters).");
+    m.attr("LM_STATUS") = nb::make_tuple("converged_gradient", "converged_cost", "converged_step", "max_iterations",
+                                         "nonfinite_residual", "no_descent_step", "skipped_nonfinite_input");
+}
+
+}  // namespace retarget_core

@@ -1,0 +1,13 @@
+"""Kinematic mapping: human keypoints -> robot joint angles (keypoint optimisation, rules A/B/C)."""
+from .costs import KeypointCost
+from .problem import ConvexParts, MappingProblem, ProblemOptions, Sphere, build_problem
+from .result import STATUS_NAMES, MappingResult, SequenceResult
+from .retargeter import Retargeter
+from .rules import BUILTIN_RULES, Correspondence, Rule, RuleError, builtin_rule, custom_rule, resolve_rule
+from .solvers import SolverOptions
+
+__all__ = [
+    "Retargeter", "Rule", "RuleError", "builtin_rule", "custom_rule", "resolve_rule", "Correspondence",
+    "BUILTIN_RULES", "MappingProblem", "ProblemOptions", "build_problem", "ConvexParts", "Sphere", "KeypointCost",
+    "SolverOptions", "MappingResult", "SequenceResult", "STATUS_NAMES",
+]

@@ -1,0 +1,117 @@
+"""Robot collision geometry as spheres attached to links, for the mapping's penetration and self-collision terms.
+
+A capsule (radius r, half-length h) is a chain of spheres of radius r spaced at most ``spacing`` apart along its
+axis (their union is inside the capsule and misses at most r − √(r² − (s/2)²) of it between spheres); a sphere
+is itself; a box becomes a grid of spheres of radius ½·(smallest side) across its largest face; a cylinder a
+chain like a capsule of the same radius; a mesh (vendor URDFs) a farthest-point subsample of its vertices with
+radius 0. Each sphere records the finger its link belongs to (from the description's finger joints), which the
+self-collision term uses to pair spheres of different fingers only.
+"""
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+
+import coal
+import numpy as np
+import pinocchio as pin
+
+from .problem import Sphere
+
+
+def finger_of_links(hand, fingers: Mapping[str, Sequence[str]]) -> dict[str, str]:
+    """link name -> finger, for every link downstream of a finger's first joint."""
+    model = hand.model
+    out: dict[str, str] = {}
+    for finger, joints in fingers.items():
+        if not joints:
+            continue
+        j0 = model.getJointId(joints[0])
+        sub = set(model.subtrees[j0])
+        for f in model.frames:
+            if f.type == pin.FrameType.BODY and f.parentJoint in sub:
+                out[f.name] = finger
+    return out
+
+
+def _fps(points: np.ndarray, k: int) -> np.ndarray:
+    if len(points) <= k:
+        return points
+    chosen = [0]
+    d = np.linalg.norm(points - points[0], axis=1)
+    for _ in range(k - 1):
+        i = int(np.argmax(d))
+        chosen.append(i)
+        d = np.minimum(d, np.linalg.norm(points - points[i], axis=1))
+    return points[chosen]
+
+
+def hand_spheres(
+    hand,
+    fingers: Mapping[str, Sequence[str]] | None = None,
+    *,
+    spacing: float = 0.01,
+    mesh_points: int = 24,
+    exclude_links: Sequence[str] = (),
+) -> tuple[Sphere, ...]:
+    """Spheres covering the hand's collision geometry (see the module doc)."""
+    model = hand.model
+    link_finger = finger_of_links(hand, fingers or {})
+    out: list[Sphere] = []
+    for g in hand.collision_model.geometryObjects:
+        frame = model.frames[g.parentFrame]
+        if frame.name in exclude_links:
+            continue
+        # GeometryObject.placement is relative to the parent joint; express it in the parent frame.
+        M = frame.placement.inverse() * g.placement
+        R, t = M.rotation, M.translation
+        geom = g.geometry
+        local: list[tuple[np.ndarray, float]] = []
+        if isinstance(geom, coal.Capsule):
+            r, h = float(geom.radius), float(geom.halfLength)
+            n = max(2, int(np.ceil(2 * h / spacing)) + 1)
+            local = [(np.array([0, 0, z]), r) for z in np.linspace(-h, h, n)]
+        elif isinstance(geom, coal.Cylinder):
+            r, h = float(geom.radius), float(geom.halfLength)
+            n = max(2, int(np.ceil(2 * h / spacing)) + 1)
+            local = [(np.array([0, 0, z]), r) for z in np.linspace(-h, h, n)]
+        elif isinstance(geom, coal.Sphere):
+            local = [(np.zeros(3), float(geom.radius))]
+        elif isinstance(geom, coal.Box):
+            half = np.asarray(geom.halfSide, float)
+            thin = int(np.argmin(half))
+            r = float(half[thin])
+            axes = [a for a in range(3) if a != thin]
+            grids = [np.linspace(-max(half[a] - r, 0), max(half[a] - r, 0),
+                                 max(1, int(np.ceil(2 * max(half[a] - r, 0) / spacing)) + 1)) for a in axes]
+            for u in grids[0]:
+                for v in grids[1]:
+                    c = np.zeros(3)
+                    c[axes[0]], c[axes[1]] = u, v
+                    local.append((c, r))
+        else:
+            verts = _mesh_vertices(geom)
+            if verts is None:
+                continue
+            local = [(v, 0.0) for v in _fps(verts, mesh_points)]
+        for c, r in local:
+            off = R @ c + t
+            out.append(Sphere(frame.name, tuple(float(v) for v in off), float(r), link_finger.get(frame.name),
+                              frame.name))
+    return tuple(out)
+
+
+def _mesh_vertices(geom) -> np.ndarray | None:
+    for attr in ("vertices",):
+        fn = getattr(geom, attr, None)
+        if fn is not None:
+            try:
+                v = np.asarray(fn() if callable(fn) else fn, float)
+                if v.ndim == 2 and v.shape[1] == 3 and len(v):
+                    return v
+            except Exception:  # noqa: BLE001 - Coal exposes vertices differently per geometry type
+                pass
+    try:
+        n = geom.num_vertices
+        return np.array([geom.vertices(i) for i in range(n)], float)
+    except Exception:  # noqa: BLE001
+        return None

@@ -1,0 +1,285 @@
+"""The keypoint-mapping problem, written once in CasADi and inspectable before it is solved.
+
+    min_x  Σ_i w_i ρ(‖v_R,i(x) − v̂_H,i‖) + Σ_j w_pen max(0, m_pen − sd_obj(c_j(x)) + r_j)²
+                                        + Σ_(a,b) w_self max(0, r_a + r_b + m_self − ‖c_a(x) − c_b(x)‖)²
+                                        + w_wrist ‖δ_wrist‖²
+    s.t.   q_lower ≤ q ≤ q_upper           (independent joints; coupled joints follow q_full = A q + b)
+
+x = [q_independent; δ_wrist (6, free wrist only)]. The parameter vector p of one frame is
+[v̂_H (3K, the scaled human targets in the world frame); T (16, row-major: the wrist pose for a fixed wrist,
+the reference pose for a free wrist); T_object_world (16, row-major, only with an object)].
+
+Robot collision geometry enters as spheres (centre c_j attached to a link, radius r_j): capsules become sphere
+chains, boxes sphere grids, meshes vertex samples with r = 0 (see :mod:`retarget.mapping.geometry`). The object
+enters through its convex parts (its convex hull, or a convex decomposition): inside a convex part the signed
+distance is exactly max_f (n_f·p − d_f), and the union's is the min over parts; outside, that value is a lower
+bound of the distance, so the penalty is conservative.
+"""
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from hands.kinematics import symbolic_fk
+from hands.kinematics.symbolic import FramePoint
+
+from ..errors import RetargetError
+from .costs import HingeCost, KeypointCost, RegularisationCost, Terms, kernel_code
+from .rules import Correspondence
+
+WRIST_MODES = ("fixed", "free")
+
+
+@dataclass(frozen=True)
+class ConvexParts:
+    """An object as a union of convex parts in its own frame: part k is {p : A_k p ≤ b_k} (unit normals)."""
+
+    normals: tuple[np.ndarray, ...]  # each (F_k, 3)
+    offsets: tuple[np.ndarray, ...]  # each (F_k,)
+
+    @classmethod
+    def from_meshes(cls, meshes, max_faces: int = 64) -> "ConvexParts":
+        """Planes of the convex hull of each trimesh part, merged to at most ``max_faces`` distinct planes."""
+        normals, offsets = [], []
+        for m in meshes:
+            hull = m.convex_hull
+            n = np.asarray(hull.face_normals, float)
+            d = np.einsum("ij,ij->i", n, hull.vertices[hull.faces[:, 0]])
+            n, d = _merge_planes(n, d, max_faces, hull.vertices)
+            normals.append(n)
+            offsets.append(d)
+        return cls(tuple(normals), tuple(offsets))
+
+    def signed_distance(self, p: np.ndarray) -> np.ndarray:
+        """NumPy version of the symbolic expression (exact inside, a lower bound outside)."""
+        p = np.asarray(p, float)
+        per = [np.max(p @ n.T - d, axis=-1) for n, d in zip(self.normals, self.offsets)]
+        return np.min(np.stack(per, axis=-1), axis=-1)
+
+    def signed_distance_sx(self, p) -> ca.SX:
+        vals = []
+        for n, d in zip(self.normals, self.offsets):
+            s = ca.mtimes(ca.DM(n), p) - ca.DM(d)
+            vals.append(ca.mmax(s))
+        out = vals[0]
+        for v in vals[1:]:
+            out = ca.fmin(out, v)
+        return out
+
+
+def _merge_planes(n: np.ndarray, d: np.ndarray, max_faces: int, vertices: np.ndarray):
+    """Keep distinct planes; if still too many, keep a subset that loses the least depth (greedy).
+
+    Dropping a plane of a convex polytope enlarges it; the greedy choice keeps the planes that most reduce the
+    enclosed region, measured on the hull vertices pushed outward (a cheap proxy).
+    """
+    key = np.round(np.hstack([n, d[:, None]]), 6)
+    _, idx = np.unique(key, axis=0, return_index=True)
+    n, d = n[np.sort(idx)], d[np.sort(idx)]
+    if len(n) <= max_faces:
+        return n, d
+    # Farthest-point sampling on normal directions keeps the polytope tight in every direction.
+    chosen = [int(np.argmax(d))]
+    dist = 1 - n @ n[chosen[0]]
+    while len(chosen) < max_faces:
+        k = int(np.argmax(dist))
+        chosen.append(k)
+        dist = np.minimum(dist, 1 - n @ n[k])
+    return n[chosen], d[chosen]
+
+
+@dataclass(frozen=True)
+class Sphere:
+    frame: str
+    offset: tuple[float, float, float]
+    radius: float
+    finger: str | None = None
+    link: str = ""
+
+
+@dataclass(frozen=True)
+class ProblemOptions:
+    """Everything that shapes the problem (not the solver). Immutable: building never changes it."""
+
+    wrist: str = "fixed"
+    keypoint_cost: KeypointCost = KeypointCost()
+    wrist_regularisation: float = 1e-4  # weight on ‖δ_wrist‖² (free wrist), m² / rad²
+    penetration_weight: float = 1e4
+    penetration_margin: float = 5e-4  # m
+    self_collision_weight: float = 1e3
+    self_collision_margin: float = 1e-3  # m
+    error_tolerance: float = 0.02  # m: mean keypoint error at or below which a solved frame counts as converged
+
+    def __post_init__(self) -> None:
+        if self.wrist not in WRIST_MODES:
+            raise RetargetError(f"unknown wrist mode {self.wrist!r}; valid modes: {', '.join(WRIST_MODES)}")
+        kernel_code(self.keypoint_cost.kernel)
+        for name in ("penetration_weight", "self_collision_weight", "error_tolerance"):
+            if not getattr(self, name) >= 0:
+                raise RetargetError(f"{name} must be >= 0, got {getattr(self, name)}")
+
+
+@dataclass(frozen=True, eq=False)
+class MappingProblem:
+    """A built problem: its variables, parameters, residual groups and CasADi functions.
+
+    Inspect it (``describe()``, ``groups``, ``residual_fn``) before solving; solvers only read it.
+    """
+
+    hand_name: str
+    correspondences: tuple[Correspondence, ...]
+    options: ProblemOptions
+    variable_names: tuple[str, ...]
+    lower: np.ndarray
+    upper: np.ndarray
+    n_params: int
+    param_layout: dict
+    groups: tuple
+    residual_fn: ca.Function  # (x, p) -> r
+    residual_jacobian_fn: ca.Function  # (x, p) -> (r, J)
+    spheres: tuple[Sphere, ...] = ()
+    self_pairs: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), int))
+    has_object: bool = False
+    n_independent: int = 0
+
+    @property
+    def n_var(self) -> int:
+        return len(self.variable_names)
+
+    @property
+    def n_residuals(self) -> int:
+        return sum(g.size for g in self.groups)
+
+    @property
+    def keypoint_names(self) -> tuple[str, ...]:
+        return tuple(c.keypoint for c in self.correspondences)
+
+    def group_arrays(self):
+        sizes = np.array([g.size for g in self.groups], np.int32)
+        kernels = np.array([kernel_code(g.kernel) for g in self.groups], np.int32)
+        params = np.array([g.param for g in self.groups], float)
+        weights = np.array([g.weight for g in self.groups], float)
+        return sizes, kernels, params, weights
+
+    def objective(self, r: np.ndarray) -> float:
+        """Σ_g w_g ρ_g(‖r_g‖) for a residual vector r (what the solvers minimise, without smoothness)."""
+        from .costs import kernel_value
+
+        total, k = 0.0, 0
+        for g in self.groups:
+            u2 = float(np.dot(r[k:k + g.size], r[k:k + g.size]))
+            total += g.weight * float(kernel_value(g.kernel, u2, g.param))
+            k += g.size
+        return total
+
+    def describe(self) -> str:
+        lines = [
+            f"MappingProblem for {self.hand_name}: {self.n_var} variables, {self.n_params} parameters, "
+            f"{len(self.groups)} residual groups ({self.n_residuals} rows)",
+            f"  wrist: {self.options.wrist}; keypoint kernel: {self.options.keypoint_cost.kernel} "
+            f"(param {self.options.keypoint_cost.epsilon:g}); object: {self.has_object}; "
+            f"self-collision pairs: {len(self.self_pairs)}",
+            "  variables: " + ", ".join(
+                f"{n} [{lo:.3g}, {hi:.3g}]" for n, lo, hi in zip(self.variable_names, self.lower, self.upper)
+            ),
+            "  keypoints: " + ", ".join(
+                f"{c.keypoint}->{c.frame}" + (f"+{c.offset}" if any(c.offset) else "") + f" (w={c.weight:g})"
+                for c in self.correspondences
+            ),
+        ]
+        counts: dict[str, int] = {}
+        for g in self.groups:
+            counts[g.name.split(":")[0]] = counts.get(g.name.split(":")[0], 0) + 1
+        lines.append("  groups: " + ", ".join(f"{k} x{v}" for k, v in counts.items()))
+        return "\n".join(lines)
+
+
+def build_problem(
+    hand,
+    correspondences: Sequence[Correspondence],
+    options: ProblemOptions = ProblemOptions(),
+    *,
+    spheres: Sequence[Sphere] = (),
+    object_parts: ConvexParts | None = None,
+    self_collision: bool = False,
+) -> MappingProblem:
+    """Compose the keypoint cost, penetration and self-collision penalties and the limits into a problem."""
+    corr = tuple(correspondences)
+    if not corr:
+        raise RetargetError("a mapping problem needs at least one keypoint correspondence")
+    points = [FramePoint(c.frame, c.offset) for c in corr]
+    spheres = tuple(spheres)
+    use_spheres = bool(spheres) and (object_parts is not None or self_collision)
+    if use_spheres:
+        points += [FramePoint(s.frame, s.offset) for s in spheres]
+    sym = symbolic_fk(hand, points, independent=True, wrist=options.wrist, name=f"map_{hand.name}")
+    x, T_flat = sym.x, sym.T_flat
+    K = len(corr)
+    targets = ca.SX.sym("targets", 3 * K)
+    p_parts = [targets, T_flat]
+    layout = {"targets": (0, 3 * K), "T": (3 * K, 3 * K + 16)}
+    P = ca.reshape(sym.p, 3, -1).T  # (k, 3) rows of points
+    terms = Terms()
+    options.keypoint_cost.build(
+        terms, [c.keypoint for c in corr], P[:K, :], ca.reshape(targets, 3, K).T, [c.weight for c in corr]
+    )
+    n_ind = hand.n_independent
+    if options.wrist == "free":
+        RegularisationCost(options.wrist_regularisation).build(terms, "wrist_regularisation", x[n_ind:], 0)
+    pairs = np.zeros((0, 2), int)
+    if object_parts is not None:
+        if not spheres:
+            raise RetargetError("an object penetration term needs the hand's collision spheres (spheres=...)")
+        T_obj_flat = ca.SX.sym("T_object_world", 16)
+        p_parts.append(T_obj_flat)
+        layout["T_object_world"] = (3 * K + 16, 3 * K + 32)
+        T_ow = ca.reshape(T_obj_flat, 4, 4).T
+        g = []
+        for j, s in enumerate(spheres):
+            c_world = P[K + j, :].T
+            c_obj = T_ow[:3, :3] @ c_world + T_ow[:3, 3]
+            g.append(options.penetration_margin + s.radius - object_parts.signed_distance_sx(c_obj))
+        HingeCost(options.penetration_weight).build(terms, "penetration", ca.vertcat(*g))
+    if self_collision and spheres:
+        pairs = self_collision_pairs(spheres)
+        g = []
+        for a, b in pairs:
+            d = ca.norm_2(P[K + a, :] - P[K + b, :])
+            g.append(spheres[a].radius + spheres[b].radius + options.self_collision_margin - d)
+        if g:
+            HingeCost(options.self_collision_weight).build(terms, "self_collision", ca.vertcat(*g))
+    p = ca.vertcat(*p_parts)
+    r = terms.stacked()
+    J = ca.jacobian(r, x)
+    tag = f"map_{abs(hash((hand.name, K, len(spheres), options))) % 10**8}"
+    residual_fn = ca.Function(f"{tag}_r", [x, p], [ca.densify(r)], ["x", "p"], ["r"])
+    rj_fn = ca.Function(f"{tag}_rJ", [x, p], [ca.densify(r), ca.densify(J)], ["x", "p"], ["r", "J"])
+    lower = np.concatenate([hand.lower_independent, np.full(x.numel() - n_ind, -np.inf)])
+    upper = np.concatenate([hand.upper_independent, np.full(x.numel() - n_ind, np.inf)])
+    return MappingProblem(
+        hand_name=hand.name, correspondences=corr, options=options, variable_names=sym.variable_names,
+        lower=_ro(lower), upper=_ro(upper), n_params=int(p.numel()), param_layout=layout,
+        groups=tuple(terms.groups), residual_fn=residual_fn, residual_jacobian_fn=rj_fn,
+        spheres=spheres if use_spheres else (), self_pairs=pairs, has_object=object_parts is not None,
+        n_independent=n_ind,
+    )
+
+
+def self_collision_pairs(spheres: Sequence[Sphere]) -> np.ndarray:
+    """Sphere pairs on different fingers (finger–finger self-collision); palm and wrist spheres are left out."""
+    out = []
+    for a in range(len(spheres)):
+        for b in range(a + 1, len(spheres)):
+            fa, fb = spheres[a].finger, spheres[b].finger
+            if fa and fb and fa != fb:
+                out.append((a, b))
+    return np.array(out, dtype=int).reshape(-1, 2)
+
+
+def _ro(a: np.ndarray) -> np.ndarray:
+    a = np.array(a, dtype=float)
+    a.setflags(write=False)
+    return a

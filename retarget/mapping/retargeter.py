@@ -1,0 +1,310 @@
+"""The retargeter: a Hand + a rule (+ an object) -> robot joint angles for human keypoint frames.
+
+    rt = Retargeter(hand, rule="C", wrist="fixed")
+    seq = rt.map_sequence(keypoints)          # (T, 21, 3) metres, any world/camera frame
+    seq.summary()                             # converged_fraction, mean_keypoint_error_mm, ms_per_frame, ...
+
+Per frame: the canonical human wrist frame T_world_humanwrist comes from the keypoints (hands.human.wrist_frame),
+the robot root is placed at T_world_root = T_world_humanwrist · T_humanwrist_root (the description's wrist
+pose); human targets are scaled about the human wrist by ``scale`` (robot size / human size); the problem is
+solved for q (and, for ``wrist="free"``, a 6-DoF wrist increment about that pose).
+"""
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from hands.keypoints import FINGERS, KEYPOINT_INDEX
+
+from ..errors import RetargetError
+from .costs import KeypointCost
+from .problem import ConvexParts, ProblemOptions, build_problem
+from .result import SOLVER_CONVERGED, STATUS_NAMES, MappingResult, SequenceResult
+from .rules import PIP_KEYPOINTS, Rule, resolve_rule
+from .solvers import CompiledProblem, IpoptSolver, SolverOptions, solve_lm
+
+SCALE_MODES = ("auto", "optimise")
+
+
+@dataclass(frozen=True)
+class HandMappingSpec:
+    """What the mapping needs from a hand description."""
+
+    keypoint_frames: dict  # human keypoint name -> (frame, offset (3,))
+    fingers: dict  # finger -> joint names
+    T_humanwrist_root: np.ndarray  # (4,4)
+    user_rules: dict
+    actuator_matrix: np.ndarray | None  # (n_act, n_joints) actuator = C q
+    actuator_names: tuple[str, ...] = ()
+
+
+def mapping_spec(hand) -> HandMappingSpec:
+    """Read the mapping-relevant parts of ``hand.description`` (a hands.robot HandDescription)."""
+    d = hand.description
+    if d is None:
+        raise RetargetError(
+            f"hand {hand.name!r} has no description (which robot frame matches which human keypoint); "
+            "load it with hands.robot.load_hand(...) or pass description=..."
+        )
+    kf = {}
+    for name, kp in d.keypoints.items():
+        kf[name] = (kp.frame, tuple(kp.offset))
+    fingers = {f: tuple(j) for f, j in d.fingers.items()}
+    rules = {}
+    for rname, r in getattr(d, "rules", {}).items():
+        rules[rname] = r if isinstance(r, Rule) else Rule(rname, tuple(r.keypoints), tuple(r.weights))
+    C = d.C if d.actuators else None
+    names = tuple(d.actuator_names)
+    return HandMappingSpec(kf, fingers, np.asarray(d.T_humanwrist_root, float), rules,
+                           None if C is None or np.size(C) == 0 else np.asarray(C, float), names)
+
+
+def human_hand_length(keypoints: np.ndarray) -> float:
+    """Median over frames of the wrist→middle-fingertip chain length (wrist, MCP, PIP, DIP, tip), m."""
+    k = np.asarray(keypoints, float).reshape(-1, 21, 3)
+    chain = k[:, [0, 9, 10, 11, 12]]
+    lengths = np.linalg.norm(np.diff(chain, axis=1), axis=2).sum(axis=1)
+    lengths = lengths[np.isfinite(lengths)]
+    if not lengths.size:
+        raise RetargetError("no finite frame to measure the human hand size from")
+    return float(np.median(lengths))
+
+
+class Retargeter:
+    """Keypoint mapping of one hand with one rule. Build once; map many frames.
+
+    Parameters: ``rule`` "A" | "B" | "C" | a user rule name from the description | a Rule; ``wrist`` "fixed" |
+    "free"; ``scale`` a number, "auto" (robot length / human length, measured per sequence) or "optimise"
+    (the scale minimising the keypoint error over a subsample of the sequence, once per sequence);
+    ``object_parts``: the object's convex parts (object frame) to penalise penetration; ``self_collision``:
+    penalise finger–finger sphere overlaps; ``solver``: "lm" (compiled, fast) or "ipopt" (cold, reference).
+    """
+
+    def __init__(
+        self,
+        hand,
+        rule: str | Rule = "C",
+        *,
+        wrist: str = "fixed",
+        scale: float | str = "auto",
+        thumb_pip: str = PIP_KEYPOINTS["thumb"],
+        kernel: str = "norm",
+        object_parts: ConvexParts | None = None,
+        self_collision: bool = False,
+        solver: str = "lm",
+        solver_options: SolverOptions = SolverOptions(),
+        problem_options: ProblemOptions | None = None,
+        sphere_spacing: float = 0.01,
+    ):
+        if solver not in ("lm", "ipopt"):
+            raise RetargetError(f"unknown solver {solver!r}; valid solvers: lm, ipopt")
+        if isinstance(scale, str) and scale not in SCALE_MODES:
+            raise RetargetError(f"scale must be a number or one of {', '.join(SCALE_MODES)}, got {scale!r}")
+        if not isinstance(scale, str) and not (np.isfinite(scale) and scale > 0):
+            raise RetargetError(f"scale must be > 0, got {scale}")
+        self.hand = hand
+        self.spec = mapping_spec(hand)
+        fingers = [f for f in FINGERS if f in self.spec.fingers]
+        self.rule, self.correspondences = resolve_rule(
+            rule, self.spec.keypoint_frames, fingers, user_rules=self.spec.user_rules, thumb_pip=thumb_pip,
+            hand_name=hand.name,
+        )
+        base = problem_options or ProblemOptions()
+        self.problem_options = replace(
+            base, wrist=wrist, keypoint_cost=replace(base.keypoint_cost, kernel=kernel)
+        )
+        spheres = ()
+        if object_parts is not None or self_collision:
+            from .geometry import hand_spheres
+
+            spheres = hand_spheres(hand, self.spec.fingers, spacing=sphere_spacing)
+        self.problem = build_problem(hand, self.correspondences, self.problem_options, spheres=spheres,
+                                     object_parts=object_parts, self_collision=self_collision)
+        self.object_parts = object_parts
+        self.solver = solver
+        self.solver_options = solver_options
+        self.scale_mode = scale
+        self._compiled = CompiledProblem(self.problem) if solver == "lm" else None
+        self._ipopt = IpoptSolver(self.problem) if solver == "ipopt" else None
+        self.robot_length = self._robot_length()
+
+    # ------------------------------------------------------------------ set-up helpers
+    def _robot_length(self) -> float:
+        """Wrist keypoint → middle (else index) fingertip distance of the robot at its zero / clipped pose."""
+        kf = self.spec.keypoint_frames
+        tip = next((k for k in ("middle_tip", "index_tip", "ring_tip") if k in kf), None)
+        if tip is None or "wrist" not in kf:
+            raise RetargetError(f"{self.hand.name}: the description must map 'wrist' and a fingertip for scaling")
+        q0 = np.clip(self.hand.coupling.expand(np.zeros(self.hand.n_independent)), self.hand.lower, self.hand.upper)
+        pts = []
+        for name in ("wrist", tip):
+            frame, off = kf[name]
+            T = self.hand.fk(q0, frame)[0]
+            pts.append(T[:3, :3] @ np.asarray(off) + T[:3, 3])
+        return float(np.linalg.norm(pts[1] - pts[0]))
+
+    @property
+    def x0(self) -> np.ndarray:
+        """Initial guess: independent joints at zero clipped into their limits (open hand), wrist increment 0."""
+        q = np.clip(np.zeros(self.hand.n_independent), self.hand.lower_independent, self.hand.upper_independent)
+        return np.concatenate([q, np.zeros(self.problem.n_var - self.hand.n_independent)])
+
+    def check_keypoints(self, keypoints) -> np.ndarray:
+        k = np.asarray(keypoints, dtype=float)
+        if k.ndim == 2:
+            k = k[None]
+        if k.ndim != 3 or k.shape[1:] != (21, 3):
+            raise RetargetError(f"keypoints must be (21, 3) or (T, 21, 3) in metres, got shape {np.shape(keypoints)}")
+        finite = np.isfinite(k).all(axis=(1, 2))
+        if finite.any():
+            span = np.linalg.norm(k[finite][:, 12] - k[finite][:, 0], axis=-1)
+            if np.median(span) > 1.0:
+                raise RetargetError(
+                    f"the hand is {np.median(span):.3g} long from wrist to middle tip: keypoints must be in metres "
+                    "(millimetres? divide by 1000)"
+                )
+        return k
+
+    def frame_params(self, keypoints: np.ndarray, scale: float, T_world_object: np.ndarray | None = None):
+        """Per-frame problem parameters (T, n_params), the human wrist poses and a finite-input mask."""
+        from hands.human import wrist_frame
+
+        k = self.check_keypoints(keypoints)
+        T = k.shape[0]
+        finite = np.isfinite(k).all(axis=(1, 2))
+        T_world_root = np.full((T, 4, 4), np.nan)
+        if finite.any():
+            T_wh = np.asarray(wrist_frame(k[finite]))
+            T_world_root[finite] = T_wh @ self.spec.T_humanwrist_root
+        idx = [c.human_index for c in self.correspondences]
+        wrist = k[:, [KEYPOINT_INDEX["wrist"]]]
+        targets = wrist + scale * (k[:, idx] - wrist)
+        parts = [targets.reshape(T, -1), T_world_root.reshape(T, 16)]
+        if self.problem.has_object:
+            if T_world_object is None:
+                raise RetargetError("this retargeter was built with an object: give T_world_object (4,4) or (T,4,4)")
+            T_wo = np.asarray(T_world_object, float)
+            T_wo = np.broadcast_to(T_wo, (T, 4, 4)) if T_wo.shape == (4, 4) else T_wo
+            if T_wo.shape != (T, 4, 4):
+                raise RetargetError(f"T_world_object must be (4,4) or ({T},4,4), got {np.shape(T_world_object)}")
+            T_ow = np.linalg.inv(T_wo)
+            parts.append(T_ow.reshape(T, 16))
+        return np.concatenate(parts, axis=1), T_world_root, finite
+
+    def resolve_scale(self, keypoints: np.ndarray, T_world_object=None) -> float:
+        if not isinstance(self.scale_mode, str):
+            return float(self.scale_mode)
+        s0 = self.robot_length / human_hand_length(keypoints)
+        if self.scale_mode == "auto":
+            return s0
+        return self._optimise_scale(keypoints, s0, T_world_object)
+
+    def _optimise_scale(self, keypoints, s0: float, T_world_object) -> float:
+        """Golden-section search of the total keypoint error over s ∈ [0.6 s0, 1.6 s0] on ≤ 20 frames."""
+        k = self.check_keypoints(keypoints)
+        sel = np.linspace(0, len(k) - 1, min(20, len(k))).astype(int)
+        ks = k[sel]
+        T_wo = None if T_world_object is None else (
+            T_world_object if np.shape(T_world_object) == (4, 4) else np.asarray(T_world_object)[sel]
+        )
+
+        def err(s: float) -> float:
+            params, _, _ = self.frame_params(ks, s, T_wo)
+            raw = self._solve(params)
+            e = self._keypoint_errors(raw.residuals)
+            # Error relative to the human size the robot is scaled to: compares scales fairly.
+            return float(np.nanmean(e) / s)
+
+        lo, hi = 0.6 * s0, 1.6 * s0
+        g = (np.sqrt(5) - 1) / 2
+        a, b = hi - g * (hi - lo), lo + g * (hi - lo)
+        fa, fb = err(a), err(b)
+        for _ in range(14):
+            if fa < fb:
+                hi, b, fb = b, a, fa
+                a = hi - g * (hi - lo)
+                fa = err(a)
+            else:
+                lo, a, fa = a, b, fb
+                b = lo + g * (hi - lo)
+                fb = err(b)
+        return float(0.5 * (lo + hi))
+
+    def _solve(self, params):
+        if self.solver == "lm":
+            return solve_lm(self.problem, params, self.x0, self.solver_options, self._compiled)
+        return self._ipopt.solve(params, self.x0, warm_start=self.solver_options.warm_start)
+
+    def _keypoint_errors(self, residuals: np.ndarray) -> np.ndarray:
+        K = len(self.correspondences)
+        return np.linalg.norm(residuals[:, :3 * K].reshape(-1, K, 3), axis=2)
+
+    # ------------------------------------------------------------------ mapping
+    def map_sequence(self, keypoints, T_world_object=None, *, scale: float | None = None) -> SequenceResult:
+        """Map (T,21,3) keypoints (warm-started frame after frame). Failed frames are flagged, never copied."""
+        tic = time.perf_counter()
+        k = self.check_keypoints(keypoints)
+        s = float(scale) if scale is not None else self.resolve_scale(k, T_world_object)
+        t_scale = time.perf_counter() - tic
+        tic = time.perf_counter()
+        params, T_world_root, finite = self.frame_params(k, s, T_world_object)
+        raw = self._solve(params)
+        out = self._assemble(raw, T_world_root, finite, s, k.shape[0])
+        overhead = (time.perf_counter() - tic - float(np.sum(raw.seconds))) / max(k.shape[0], 1)
+        seconds = raw.seconds + max(overhead, 0.0)
+        return replace(out, seconds=seconds, info={
+            **out.info, "scale_seconds": t_scale, "backend": raw.backend,
+            "python_overhead_ms_per_frame": max(overhead, 0.0) * 1e3,
+        })
+
+    def map(self, keypoints, T_world_object=None, *, scale: float | None = None) -> MappingResult:
+        """Map one (21,3) frame (cold start unless ``warm`` was set in the solver options)."""
+        return self.map_sequence(np.asarray(keypoints)[None] if np.ndim(keypoints) == 2 else keypoints,
+                                 T_world_object, scale=scale).frame(0)
+
+    def _assemble(self, raw, T_world_root, finite, scale: float, T: int) -> SequenceResult:
+        from hands.kinematics import compose_wrist_pose
+
+        hand = self.hand
+        n_ind = hand.n_independent
+        q_ind = raw.x[:, :n_ind]
+        q = hand.coupling.expand(np.nan_to_num(q_ind, nan=0.0))
+        q[~np.isfinite(q_ind).all(axis=1)] = np.nan
+        wrist = T_world_root.copy()
+        if self.problem_options.wrist == "free":
+            for t in range(T):
+                if np.isfinite(raw.x[t]).all() and np.isfinite(T_world_root[t]).all():
+                    wrist[t] = compose_wrist_pose(T_world_root[t], raw.x[t, n_ind:])
+        err = self._keypoint_errors(raw.residuals)
+        status = np.asarray(raw.status, np.int32).copy()
+        solver_ok = np.isin(status, SOLVER_CONVERGED)
+        within = np.nanmean(err, axis=1) <= self.problem_options.error_tolerance
+        converged = solver_ok & within & finite
+        status[solver_ok & ~within] = STATUS_NAMES.index("error_above_tolerance")
+        act = None
+        if self.spec.actuator_matrix is not None:
+            act = q @ self.spec.actuator_matrix.T
+        pen = None
+        if self.object_parts is not None and self.problem.spheres:
+            pen = self._penetration(raw)
+        return SequenceResult(
+            hand=hand.name, rule=self.rule.name, joint_names=hand.joint_names,
+            keypoint_names=tuple(c.keypoint for c in self.correspondences), q=q, q_independent=q_ind,
+            actuators=act, wrist_pose=wrist, keypoint_error=err, converged=converged, status=status,
+            iterations=raw.iterations, cost=raw.cost, seconds=raw.seconds, scale=scale, max_penetration=pen,
+            info={"wrist": self.problem_options.wrist, "solver": self.solver,
+                  "error_tolerance_mm": self.problem_options.error_tolerance * 1e3},
+        )
+
+    def _penetration(self, raw) -> np.ndarray:
+        """Max sphere penetration depth into the object's convex parts per frame (m, > 0 inside)."""
+        names = [g.name for g in self.problem.groups]
+        start = sum(g.size for g in self.problem.groups[: names.index("penetration")])
+        size = self.problem.groups[names.index("penetration")].size
+        # residual = max(0, margin + r − sd): depth = residual − margin where positive
+        r = raw.residuals[:, start:start + size]
+        depth = np.where(r > 0, r - self.problem_options.penetration_margin, -np.inf).max(axis=1)
+        return np.where(np.isfinite(raw.residuals).all(axis=1), np.maximum(depth, 0.0), np.nan)

@@ -1,0 +1,255 @@
+"""Solvers for a built :class:`~retarget.mapping.problem.MappingProblem`. They only read the problem.
+
+- ``"lm"`` (default, the fast path): box-constrained robust Levenberg–Marquardt over the problem's
+  residual/Jacobian, compiled to C by CasADi's code generator and run frame after frame in the C++ core
+  (``hands._core.lm_solve_sequence``) with warm start and an optional temporal smoothness term. Without a C
+  compiler the same algorithm runs in NumPy over the CasADi SX function (slower; reported in ``backend``).
+- ``"ipopt"``: the same objective, cold-started per frame through CasADi's nlpsol (IPOPT), for offline data and
+  as a reference; penetration can be a hard constraint here (``penetration="constraint"``).
+"""
+from __future__ import annotations
+
+import time
+import warnings
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from ..errors import RetargetError
+from .costs import kernel_value
+from .problem import MappingProblem
+
+SOLVERS = ("lm", "ipopt")
+
+
+@dataclass(frozen=True)
+class SolverOptions:
+    max_iterations: int = 50
+    gradient_tolerance: float = 1e-9
+    cost_tolerance: float = 1e-10
+    step_tolerance: float = 1e-9
+    initial_damping: float = 1e-3
+    warm_start: bool = True
+    smoothness: float = 0.0  # weight on ‖x_t − x_{t−1}‖² (rad², m²) between consecutive converged frames
+
+    def __post_init__(self) -> None:
+        if self.max_iterations < 1:
+            raise RetargetError(f"max_iterations must be >= 1, got {self.max_iterations}")
+        if self.smoothness < 0:
+            raise RetargetError(f"smoothness must be >= 0, got {self.smoothness}")
+
+
+@dataclass(frozen=True)
+class RawSolution:
+    """What a solver returns per frame, before the retargeter turns it into results."""
+
+    x: np.ndarray  # (T, n_var)
+    residuals: np.ndarray  # (T, n_residuals)
+    cost: np.ndarray  # (T,)
+    iterations: np.ndarray  # (T,)
+    status: np.ndarray  # (T,) STATUS_NAMES index
+    seconds: np.ndarray  # (T,)
+    backend: str
+
+
+class CompiledProblem:
+    """A problem's residual/Jacobian function compiled to a shared library (cached on disk)."""
+
+    def __init__(self, problem: MappingProblem, *, compiler: str | None = None):
+        from hands.kinematics.codegen import CodegenError, compile_library
+
+        self.problem = problem
+        fn = problem.residual_jacobian_fn
+        self.name = fn.name()
+        try:
+            self.library = compile_library([fn], self.name, compiler=compiler)
+            self.backend = "compiled"
+            self.fallback_reason = ""
+        except CodegenError as exc:
+            self.library = None
+            self.backend = "numpy"
+            self.fallback_reason = str(exc)
+            warnings.warn(f"mapping runs without compiled code (slower): {exc}", RuntimeWarning, stacklevel=2)
+
+
+def solve_lm(
+    problem: MappingProblem,
+    params: np.ndarray,
+    x0: np.ndarray,
+    options: SolverOptions = SolverOptions(),
+    compiled: CompiledProblem | None = None,
+) -> RawSolution:
+    """Run the projected robust LM frame by frame over ``params`` (T, n_params)."""
+    params = np.ascontiguousarray(params, dtype=float)
+    if params.ndim != 2 or params.shape[1] != problem.n_params:
+        raise RetargetError(f"params must be (T, {problem.n_params}), got {params.shape}")
+    x0 = np.ascontiguousarray(x0, dtype=float)
+    if x0.shape != (problem.n_var,):
+        raise RetargetError(f"x0 must be ({problem.n_var},), got {x0.shape}")
+    sizes, kernels, gparams, weights = problem.group_arrays()
+    smooth = np.full(problem.n_var, float(options.smoothness))
+    lo = np.ascontiguousarray(np.where(np.isfinite(problem.lower), problem.lower, -1e30))
+    hi = np.ascontiguousarray(np.where(np.isfinite(problem.upper), problem.upper, 1e30))
+    if compiled is None:
+        compiled = CompiledProblem(problem)
+    if compiled.library is not None:
+        from hands import _core
+
+        X, R, cost, it, st, sec = _core.lm_solve_sequence(
+            str(compiled.library.path), compiled.name, x0, params, lo, hi, problem.n_residuals, sizes, kernels,
+            gparams, weights, smooth, options.max_iterations, options.gradient_tolerance, options.cost_tolerance,
+            options.step_tolerance, options.initial_damping, options.warm_start,
+        )
+        return RawSolution(X, R, cost, it, st, sec, "compiled")
+    return _solve_lm_numpy(problem, params, x0, lo, hi, smooth, options)
+
+
+def _solve_lm_numpy(problem, params, x0, lo, hi, smooth, options) -> RawSolution:
+    """The C++ kernel's algorithm in NumPy (reference and no-compiler fallback); see cpp_ext/src/lm_solver.cpp."""
+    fn = problem.residual_jacobian_fn
+    sizes, kernels, gparams, weights = problem.group_arrays()
+    starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+    T, n = params.shape[0], problem.n_var
+    X = np.full((T, n), np.nan)
+    Rs = np.full((T, problem.n_residuals), np.nan)
+    cost = np.full(T, np.nan)
+    iters = np.zeros(T, np.int32)
+    status = np.full(T, 6, np.int32)
+    secs = np.zeros(T)
+
+    def objective(x, r, J, xprev, need_grad):
+        F, g, H = 0.0, np.zeros(n), np.zeros((n, n))
+        for s, z, k, c, w in zip(starts, sizes, kernels, gparams, weights):
+            rg = r[s:s + z]
+            u2 = float(rg @ rg)
+            if k == 0:
+                rho, om = u2, 2.0
+            elif k == 1:
+                sq = np.sqrt(u2 + c * c)
+                rho, om = sq - c, 1.0 / sq
+            else:
+                u = np.sqrt(u2)
+                rho, om = (u2 / (2 * c), 1.0 / c) if u <= c else (u - 0.5 * c, 1.0 / u)
+            F += w * rho
+            if need_grad:
+                Jg = J[s:s + z]
+                g += w * om * (Jg.T @ rg)
+                H += w * om * (Jg.T @ Jg)
+        if xprev is not None:
+            d = x - xprev
+            F += float(np.sum(smooth * d * d))
+            g += 2 * smooth * d
+            H[np.diag_indices(n)] += 2 * smooth
+        return F, g, H
+
+    def ev(x, p):
+        r, J = fn(x, p)
+        return np.asarray(r).ravel(), np.asarray(J)
+
+    warm, prev = x0.copy(), None
+    for t in range(T):
+        tic = time.perf_counter()
+        p = params[t]
+        if not np.all(np.isfinite(p)):
+            continue
+        x = np.clip(warm if options.warm_start else x0, lo, hi)
+        r, J = ev(x, p)
+        F, g, H = objective(x, r, J, prev, True)
+        if not np.isfinite(F):
+            status[t], Rs[t] = 4, r
+            continue
+        lam, st, it = options.initial_damping, 3, 0
+        while it < options.max_iterations:
+            free = ~(((x <= lo) & (g > 0)) | ((x >= hi) & (g < 0)))
+            if np.max(np.abs(g[free]), initial=0.0) < options.gradient_tolerance:
+                st = 0
+                break
+            Hf, gf = H[np.ix_(free, free)], g[free]
+            accepted = False
+            for _ in range(12):
+                A = Hf + np.diag(lam * np.maximum(np.diag(Hf), 1e-12) + 1e-12)
+                step = np.zeros(n)
+                step[free] = np.linalg.solve(A, -gf)
+                xt = np.clip(x + step, lo, hi)
+                rt, Jt = ev(xt, p)
+                Ft, _, _ = objective(xt, rt, Jt, prev, False)
+                if np.isfinite(Ft) and Ft < F:
+                    accepted = True
+                    break
+                lam *= 4.0
+            if not accepted:
+                # as in the C++ kernel: stationary to rounding if the projected gradient is already small
+                st = 2 if np.max(np.abs(g[free]), initial=0.0) < 1e-5 else 5
+                break
+            dF, dx = F - Ft, np.linalg.norm(xt - x)
+            x, r, J = xt, rt, Jt
+            F, g, H = objective(x, r, J, prev, True)
+            lam = max(lam / 3.0, 1e-12)
+            it += 1
+            if dF <= options.cost_tolerance * (F + options.cost_tolerance):
+                st = 1
+                break
+            if dx <= options.step_tolerance * (np.linalg.norm(x) + options.step_tolerance):
+                st = 2
+                break
+        X[t], Rs[t], cost[t], iters[t], status[t] = x, r, F, it, st
+        if st <= 2:
+            warm, prev = x.copy(), (x.copy() if options.smoothness > 0 else None)
+        secs[t] = time.perf_counter() - tic
+    return RawSolution(X, Rs, cost, iters, status, secs, "numpy")
+
+
+class IpoptSolver:
+    """Cold per-frame IPOPT solves of the same objective (and optional hard penetration constraints)."""
+
+    def __init__(self, problem: MappingProblem, *, max_iterations: int = 300, tolerance: float = 1e-10,
+                 penetration_constraint: bool = False):
+        self.problem = problem
+        x = ca.SX.sym("x", problem.n_var)
+        p = ca.SX.sym("p", problem.n_params)
+        r = problem.residual_fn(x, p)
+        f, k, g = 0, 0, []
+        for grp in problem.groups:
+            rg = r[k:k + grp.size]
+            if penetration_constraint and grp.name == "penetration":
+                # rg = max(0, margin + r_j − sd); as a constraint: margin + r_j − sd ≤ 0 is rg == 0
+                g.append(rg)
+            else:
+                f = f + grp.weight * kernel_value(grp.kernel, ca.dot(rg, rg), grp.param)
+            k += grp.size
+        self.n_g = int(sum(gi.numel() for gi in g))
+        nlp = {"x": x, "p": p, "f": f, "g": ca.vertcat(*g) if g else ca.SX(0, 1)}
+        opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.max_iter": max_iterations,
+                "ipopt.tol": tolerance, "ipopt.acceptable_tol": 1e-8, "ipopt.sb": "yes"}
+        self.solver = ca.nlpsol("mapping_ipopt", "ipopt", nlp, opts)
+
+    def solve(self, params: np.ndarray, x0: np.ndarray, warm_start: bool = False) -> RawSolution:
+        pr = self.problem
+        T = params.shape[0]
+        X = np.full((T, pr.n_var), np.nan)
+        R = np.full((T, pr.n_residuals), np.nan)
+        cost = np.full(T, np.nan)
+        iters = np.zeros(T, np.int32)
+        status = np.full(T, 6, np.int32)
+        secs = np.zeros(T)
+        lbx = np.where(np.isfinite(pr.lower), pr.lower, -1e20)
+        ubx = np.where(np.isfinite(pr.upper), pr.upper, 1e20)
+        guess = np.asarray(x0, float)
+        for t in range(T):
+            tic = time.perf_counter()
+            p = params[t]
+            if not np.all(np.isfinite(p)):
+                continue
+            sol = self.solver(x0=guess, p=p, lbx=lbx, ubx=ubx, lbg=-1e20 if self.n_g else [],
+                              ubg=1e-9 if self.n_g else [])
+            stats = self.solver.stats()
+            X[t] = np.asarray(sol["x"]).ravel()
+            R[t] = np.asarray(pr.residual_fn(X[t], p)).ravel()
+            cost[t] = float(sol["f"])
+            iters[t] = int(stats.get("iter_count", 0))
+            status[t] = 0 if stats.get("success", False) else (3 if "Maximum" in stats.get("return_status", "") else 7)
+            if warm_start and status[t] == 0:
+                guess = X[t]
+            secs[t] = time.perf_counter() - tic
+        return RawSolution(X, R, cost, iters, status, secs, "ipopt")

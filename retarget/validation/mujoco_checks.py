@@ -1,0 +1,515 @@
+"""Grasp execution and the MuJoCo checks: disturbance, lift, displacement under gravity.
+
+Protocol (every time and magnitude is a field of :class:`CheckConfig`; simulated time, timestep from
+:class:`~.mujoco_scene.SceneConfig`, 2 ms by default):
+
+1. Pregrasp: joints open (each independent joint at 0 clipped into its limits, coupled joints following), the
+   wrist backed off by ``backoff_m`` (3 cm) along the approach direction (the palm normal if given, else the
+   direction from the hand links near the object to the object's centre of mass); gravity off.
+2. Approach (0.25 s): the wrist (mocap) moves to T_world_wrist. Close (0.4 s): actuator targets move from open
+   to the grasp. Squeeze (0.15 s): targets move δ beyond the grasp along the closing direction
+   (0.1 rad revolute, 5 mm prismatic; per actuator, sign(target_grasp − target_open)). Hold 0.2 s.
+   The state here is the *grasped state*; every check starts from it.
+3. (a) Disturbance: gravity off, a force ``disturbance_force_n`` (default m·g) at the object's centre of mass along
+   +x, −x, +y, −y, +z, −z (world) in turn, 0.5 s each: per direction the displacement and rotation of the
+   object; a direction fails when the object moves more than 2 cm or turns more than 15°.
+   (b) Lift: gravity on, the wrist rises 10 cm in 0.5 s and holds 0.5 s; success when the object rose at least
+   8 cm and still touches the hand. (c) Gravity: gravity on, hand static, 1 s: the displacement of the object's
+   centre of mass (m), the "simulation displacement" of knowledge-infused grasp synthesis (lower is better);
+   it passes under 2 cm.
+"""
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "osmesa")  # before the first mujoco import: offscreen CPU renders
+
+import time
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from hands.robot import Hand
+
+from .mujoco_object import ObjectGeometry
+from .mujoco_scene import (
+    GraspScene,
+    MujocoContacts,
+    SceneConfig,
+    SceneInputError,
+    build_scene,
+    check_transform,
+    rotation_angle_deg,
+)
+
+DIRECTION_LABELS = ("+x", "-x", "+y", "-y", "+z", "-z")
+DIRECTIONS = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], dtype=float)
+DIRECTIONS.setflags(write=False)
+
+
+def _ro(a, dtype=float) -> np.ndarray:
+    a = np.array(a, dtype=dtype)
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True)
+class CheckConfig:
+    """Times (s, simulated), distances (m), angles and magnitudes of the execution and the checks."""
+
+    backoff_m: float = 0.03
+    approach_s: float = 0.25
+    close_s: float = 0.4
+    squeeze_s: float = 0.15
+    hold_s: float = 0.2
+    squeeze_rad: float = 0.1
+    squeeze_m: float = 0.005
+    disturbance_force_n: float | None = None  # None: object mass × gravity
+    disturbance_s: float = 0.5
+    max_translation_m: float = 0.02
+    max_rotation_deg: float = 15.0
+    lift_height_m: float = 0.10
+    lift_s: float = 0.5
+    lift_hold_s: float = 0.5
+    lift_success_m: float = 0.08
+    gravity_s: float = 1.0
+
+    def __post_init__(self) -> None:
+        for k, v in asdict(self).items():
+            if v is None:
+                continue
+            if not np.isfinite(v) or v < 0:
+                raise SceneInputError(f"CheckConfig.{k} must be a finite non-negative number, got {v!r}")
+        if self.lift_success_m > self.lift_height_m:
+            raise SceneInputError(
+                f"CheckConfig.lift_success_m {self.lift_success_m} exceeds lift_height_m {self.lift_height_m}"
+            )
+
+    @classmethod
+    def quick(cls) -> "CheckConfig":
+        """Shorter phases (about a third of the simulated time) for tests; same thresholds."""
+        return cls(approach_s=0.1, close_s=0.2, squeeze_s=0.08, hold_s=0.1, disturbance_s=0.25, lift_s=0.3,
+                   lift_hold_s=0.2, gravity_s=0.4)
+
+
+@dataclass(frozen=True)
+class ExecutionResult:
+    """What executing the grasp did. ``object_displacement_m``/``object_rotation_deg``: object motion from its
+    given pose to the grasped state (closing can push it); ``contacts``: hand-object contacts of the grasped
+    state; ``tracking_error``: max |actuator length − grasp target| (rad or m: contact stops fingers short);
+    ``pregrasp_penetration_m``: hand-object penetration at the pregrasp (non-zero: the approach starts inside)."""
+
+    q_grasp: np.ndarray
+    q_open: np.ndarray
+    T_world_pregrasp: np.ndarray
+    approach_dir_world: np.ndarray
+    object_displacement_m: float
+    object_rotation_deg: float
+    contacts: MujocoContacts
+    tracking_error: float
+    pregrasp_penetration_m: float
+    grasp_penetration_m: float
+    sim_time_s: float
+    stable: bool
+
+
+@dataclass(frozen=True)
+class DisturbanceResult:
+    """Per direction (``labels`` +x..−z, world ``directions`` (6,3)) the object's displacement (m) and rotation
+    (deg) after ``duration_s`` of force ``force_n``; ``passed_each`` (6,) and ``passed`` (all)."""
+
+    labels: tuple[str, ...]
+    directions: np.ndarray
+    force_n: float
+    duration_s: float
+    translation_m: np.ndarray
+    rotation_deg: np.ndarray
+    passed_each: np.ndarray
+    passed: bool
+    max_translation_m: float
+    max_rotation_deg: float
+    stable: bool
+
+    @property
+    def worst_translation_m(self) -> float:
+        return float(self.translation_m.max())
+
+    @property
+    def worst_rotation_deg(self) -> float:
+        return float(self.rotation_deg.max())
+
+    @property
+    def worst_direction(self) -> str:
+        score = np.maximum(self.translation_m / self.max_translation_m, self.rotation_deg / self.max_rotation_deg)
+        return self.labels[int(np.argmax(score))]
+
+
+@dataclass(frozen=True)
+class LiftResult:
+    """Wrist raised ``wrist_lift_m``; the object rose ``object_lift_m`` (centre of mass, world z), moved
+    ``slip_m`` relative to the wrist, and touches the hand at ``contacts_at_end`` points at the end."""
+
+    wrist_lift_m: float
+    object_lift_m: float
+    slip_m: float
+    contacts_at_end: int
+    success_height_m: float
+    passed: bool
+    stable: bool
+
+
+@dataclass(frozen=True)
+class GravityResult:
+    """Displacement (m) and rotation (deg) of the object's centre of mass after ``duration_s`` under gravity
+    with the hand static; ``passed`` when under ``max_translation_m``. ``wrist_deviation_m``: how far the
+    welded wrist is from its mocap target at the end (the object's weight must not push the hand)."""
+
+    displacement_m: float
+    rotation_deg: float
+    duration_s: float
+    max_translation_m: float
+    passed: bool
+    stable: bool
+    wrist_deviation_m: float = 0.0
+
+
+@dataclass(frozen=True)
+class MujocoReport:
+    """Every number of the MuJoCo checks of one grasp. ``passed`` = disturbance and lift and gravity passed."""
+
+    hand: str
+    object_source: str
+    object_method: str
+    object_mass_kg: float
+    friction: float
+    timestep_s: float
+    kp: float | None
+    execution: ExecutionResult
+    disturbance: DisturbanceResult
+    lift: LiftResult
+    gravity: GravityResult
+    passed: bool
+    stable: bool
+    sim_warnings: dict = field(default_factory=dict)
+    renders: tuple[str, ...] = ()
+    sim_time_s: float = 0.0
+    wall_time_s: float = 0.0
+    check_config: CheckConfig = field(default_factory=CheckConfig)
+    object_warnings: tuple[str, ...] = ()
+
+    def to_dict(self) -> dict:
+        """Plain JSON-ready summary (floats, lists, strings)."""
+        d, lf, g, ex = self.disturbance, self.lift, self.gravity, self.execution
+        return {
+            "mujoco_passed": bool(self.passed),
+            "stable": bool(self.stable),
+            "hand": self.hand,
+            "object": self.object_source,
+            "object_collision": self.object_method,
+            "object_mass_kg": self.object_mass_kg,
+            "friction": self.friction,
+            "timestep_s": self.timestep_s,
+            "kp": self.kp,
+            "disturbance_passed": bool(d.passed),
+            "disturbance_force_n": d.force_n,
+            "disturbance_worst_translation_m": d.worst_translation_m,
+            "disturbance_worst_rotation_deg": d.worst_rotation_deg,
+            "disturbance_worst_direction": d.worst_direction,
+            "disturbance_translation_m": dict(zip(d.labels, map(float, d.translation_m))),
+            "disturbance_rotation_deg": dict(zip(d.labels, map(float, d.rotation_deg))),
+            "lift_passed": bool(lf.passed),
+            "lift_object_m": lf.object_lift_m,
+            "lift_slip_m": lf.slip_m,
+            "lift_contacts_at_end": lf.contacts_at_end,
+            "gravity_displacement_m": g.displacement_m,
+            "gravity_rotation_deg": g.rotation_deg,
+            "gravity_passed": bool(g.passed),
+            "gravity_wrist_deviation_m": g.wrist_deviation_m,
+            "execution_object_displacement_m": ex.object_displacement_m,
+            "execution_contacts": ex.contacts.count,
+            "execution_touching_links": list(ex.contacts.touching_links),
+            "execution_tracking_error": ex.tracking_error,
+            "pregrasp_penetration_m": ex.pregrasp_penetration_m,
+            "grasp_penetration_m": ex.grasp_penetration_m,
+            "sim_warnings": dict(self.sim_warnings),
+            "renders": list(self.renders),
+            "sim_time_s": self.sim_time_s,
+            "wall_time_s": self.wall_time_s,
+            "object_warnings": list(self.object_warnings),
+        }
+
+
+# ---------------------------------------------------------------------------------------------------- pieces
+def open_configuration(scene: GraspScene) -> np.ndarray:
+    """The opened hand: every independent joint at 0 clipped into its limits, coupled joints following."""
+    if scene.hand is not None:
+        h = scene.hand
+        q_ind = np.clip(0.0, h.lower_independent, h.upper_independent)
+        return np.clip(h.coupling.expand(q_ind), h.lower, h.upper)
+    return np.clip(0.0, scene.lower, scene.upper)
+
+
+def approach_direction(scene: GraspScene, q: np.ndarray, T_world_wrist, T_world_object, radius: float = 0.10) -> np.ndarray:
+    """Unit world direction the hand moves in to reach the grasp: from the mean origin of the hand bodies
+    within ``radius`` of the object's centre of mass (all bodies when none is) to that centre."""
+    scene.reset(q, T_world_wrist, T_world_object)
+    c = scene.object_com()
+    m, d = scene.model, scene.data
+    bids = np.unique(m.geom_bodyid[scene._hand_geom])
+    P = d.xpos[bids]
+    near = np.linalg.norm(P - c, axis=1) < radius
+    p = P[near].mean(0) if near.any() else P.mean(0)
+    v = c - p
+    n = np.linalg.norm(v)
+    if n < 1e-6:
+        v = c - np.asarray(T_world_wrist)[:3, 3]
+        n = np.linalg.norm(v)
+    return v / n if n > 1e-9 else np.array([0.0, 0.0, -1.0])
+
+
+def _smooth(s: float) -> float:
+    return s * s * (3.0 - 2.0 * s)  # zero velocity at both ends: no jerk into contact
+
+
+def _steps(scene: GraspScene, seconds: float) -> int:
+    return max(1, int(round(seconds / scene.model.opt.timestep)))
+
+
+def _run(scene: GraspScene, seconds: float, ctrl_from=None, ctrl_to=None, pos_from=None, pos_to=None) -> bool:
+    """Step ``seconds``, ramping ctrl and/or the mocap position smoothly; False when the state blew up."""
+    m, d = scene.model, scene.data
+    n = _steps(scene, seconds)
+    ramp = ctrl_from is not None or pos_from is not None
+    if not ramp:
+        mujoco.mj_step(m, d, nstep=n)
+    else:
+        mid = scene._mocap
+        for i in range(1, n + 1):
+            s = _smooth(i / n)
+            if ctrl_from is not None:
+                d.ctrl[:] = ctrl_from + s * (ctrl_to - ctrl_from)
+            if pos_from is not None:
+                d.mocap_pos[mid] = pos_from + s * (pos_to - pos_from)
+            mujoco.mj_step(m, d)
+    return _healthy(scene)
+
+
+def _healthy(scene: GraspScene) -> bool:
+    d = scene.data
+    bad = d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number + d.warning[mujoco.mjtWarning.mjWARN_BADQPOS].number
+    return bool(np.all(np.isfinite(d.qpos)) and bad == 0)
+
+
+def squeeze_targets(scene: GraspScene, ctrl_open: np.ndarray, ctrl_grasp: np.ndarray, cfg: CheckConfig) -> np.ndarray:
+    """Targets δ beyond the grasp along the closing direction sign(ctrl_grasp − ctrl_open), per actuator
+    (δ = squeeze_rad for hinge/tendon transmissions, squeeze_m for slide joints); actuators that do not move
+    between open and grasp (|Δ| < 1e-3) get no squeeze."""
+    m = scene.model
+    delta = np.full(m.nu, cfg.squeeze_rad)
+    for a in range(m.nu):
+        if m.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_JOINT:
+            if m.jnt_type[m.actuator_trnid[a, 0]] == mujoco.mjtJoint.mjJNT_SLIDE:
+                delta[a] = cfg.squeeze_m
+    diff = ctrl_grasp - ctrl_open
+    return ctrl_grasp + delta * np.sign(diff) * (np.abs(diff) > 1e-3)
+
+
+def execute_grasp(
+    scene: GraspScene,
+    q: np.ndarray,
+    T_world_wrist: np.ndarray,
+    T_world_object: np.ndarray,
+    cfg: CheckConfig | None = None,
+    *,
+    q_pregrasp: np.ndarray | None = None,
+    approach_dir_world: np.ndarray | None = None,
+    on_pregrasp=None,
+) -> ExecutionResult:
+    """Run the pregrasp → approach → close → squeeze → hold sequence; leaves ``scene.data`` in the grasped
+    state. ``on_pregrasp(scene)`` is called at the pregrasp (used for the "before" render)."""
+    cfg = cfg or CheckConfig()
+    q = scene.check_q(q, "q")
+    T_ww = check_transform(T_world_wrist, "T_world_wrist")
+    T_wo = check_transform(T_world_object, "T_world_object")
+    q_open = open_configuration(scene) if q_pregrasp is None else scene.check_q(q_pregrasp, "q_pregrasp")
+    if approach_dir_world is None:
+        n = approach_direction(scene, q, T_ww, T_wo)
+    else:
+        n = np.asarray(approach_dir_world, float)
+        if n.shape != (3,) or not np.all(np.isfinite(n)) or np.linalg.norm(n) < 1e-9:
+            raise SceneInputError(f"approach_dir_world must be a finite non-zero (3,) vector, got {n!r}")
+        n = n / np.linalg.norm(n)
+    T_pre = T_ww.copy()
+    T_pre[:3, 3] -= cfg.backoff_m * n
+    ctrl_open = scene.actuator_targets(q_open)
+    ctrl_grasp = scene.actuator_targets(q)
+    ctrl_squeeze = squeeze_targets(scene, ctrl_open, ctrl_grasp, cfg)
+
+    scene.reset(q, T_ww, T_wo)
+    grasp_pen = scene.penetration_now()
+    scene.reset(q_open, T_pre, T_wo)
+    pre_pen = scene.penetration_now()
+    com0, R0 = scene.object_com(), scene.object_pose()[:3, :3]
+    if on_pregrasp is not None:
+        on_pregrasp(scene)
+    ok = _run(scene, cfg.approach_s, pos_from=T_pre[:3, 3], pos_to=T_ww[:3, 3])
+    ok &= _run(scene, cfg.close_s, ctrl_from=ctrl_open, ctrl_to=ctrl_grasp)
+    ok &= _run(scene, cfg.squeeze_s, ctrl_from=ctrl_grasp, ctrl_to=ctrl_squeeze)
+    ok &= _run(scene, cfg.hold_s)
+    mujoco.mj_forward(scene.model, scene.data)
+    com1, R1 = scene.object_com(), scene.object_pose()[:3, :3]
+    tracking = float(np.abs(scene.data.actuator_length - ctrl_grasp).max(initial=0.0))
+    return ExecutionResult(
+        q_grasp=_ro(q), q_open=_ro(q_open), T_world_pregrasp=_ro(T_pre), approach_dir_world=_ro(n),
+        object_displacement_m=float(np.linalg.norm(com1 - com0)), object_rotation_deg=rotation_angle_deg(R1, R0),
+        contacts=scene.contacts(), tracking_error=tracking, pregrasp_penetration_m=pre_pen,
+        grasp_penetration_m=grasp_pen, sim_time_s=float(scene.data.time), stable=bool(ok),
+    )
+
+
+def _pose(scene: GraspScene) -> tuple[np.ndarray, np.ndarray]:
+    return scene.object_com(), scene.object_pose()[:3, :3]
+
+
+def disturbance_test(scene: GraspScene, grasped_state: np.ndarray, cfg: CheckConfig | None = None) -> DisturbanceResult:
+    """(a) From the grasped state, gravity off, force F along ±x, ±y, ±z (world) in turn at the object's centre
+    of mass; per direction the displacement |c_T − c_0| and rotation angle of R_T R_0ᵀ."""
+    cfg = cfg or CheckConfig()
+    F = cfg.disturbance_force_n if cfg.disturbance_force_n is not None else scene.object_mass * scene.config.gravity
+    trans, rot, ok_all = np.zeros(6), np.zeros(6), True
+    for k, dvec in enumerate(DIRECTIONS):
+        scene.restore_state(grasped_state)
+        scene.set_gravity(False)
+        c0, R0 = _pose(scene)
+        scene.apply_object_force(F * dvec)
+        ok = _run(scene, cfg.disturbance_s)
+        scene.apply_object_force(None)
+        mujoco.mj_forward(scene.model, scene.data)
+        c1, R1 = _pose(scene)
+        trans[k] = np.linalg.norm(c1 - c0) if ok else np.inf
+        rot[k] = rotation_angle_deg(R1, R0) if ok else 180.0
+        ok_all &= ok
+    passed_each = (trans <= cfg.max_translation_m) & (rot <= cfg.max_rotation_deg)
+    return DisturbanceResult(
+        DIRECTION_LABELS, DIRECTIONS, float(F), cfg.disturbance_s, _ro(trans), _ro(rot), _ro(passed_each, bool),
+        bool(passed_each.all()), cfg.max_translation_m, cfg.max_rotation_deg, bool(ok_all),
+    )
+
+
+def lift_test(scene: GraspScene, grasped_state: np.ndarray, cfg: CheckConfig | None = None) -> LiftResult:
+    """(b) From the grasped state, gravity on, raise the wrist ``lift_height_m`` (world +z) and hold."""
+    cfg = cfg or CheckConfig()
+    scene.restore_state(grasped_state)
+    scene.set_gravity(True)
+    c0, _ = _pose(scene)
+    T0 = scene.wrist_pose()
+    p0 = scene.wrist_target()[:3, 3].copy()
+    p1 = p0 + np.array([0.0, 0.0, cfg.lift_height_m])
+    ok = _run(scene, cfg.lift_s, pos_from=p0, pos_to=p1)
+    ok &= _run(scene, cfg.lift_hold_s)
+    mujoco.mj_forward(scene.model, scene.data)
+    c1, _ = _pose(scene)
+    T1 = scene.wrist_pose()
+    # Slip: the object's centre in the wrist frame before and after (the wrist only translates here).
+    slip = float(np.linalg.norm(T1[:3, :3].T @ (c1 - T1[:3, 3]) - T0[:3, :3].T @ (c0 - T0[:3, 3])))
+    n_contacts = scene.contacts().count
+    lift = float(c1[2] - c0[2]) if ok else -np.inf
+    scene.set_gravity(False)
+    return LiftResult(
+        float(T1[2, 3] - T0[2, 3]), lift, slip if ok else np.inf, n_contacts, cfg.lift_success_m,
+        bool(ok and lift >= cfg.lift_success_m and n_contacts > 0), bool(ok),
+    )
+
+
+def gravity_test(scene: GraspScene, grasped_state: np.ndarray, cfg: CheckConfig | None = None) -> GravityResult:
+    """(c) From the grasped state, gravity on with the hand static: the object's displacement after
+    ``gravity_s`` (the "simulation displacement", m)."""
+    cfg = cfg or CheckConfig()
+    scene.restore_state(grasped_state)
+    scene.set_gravity(True)
+    c0, R0 = _pose(scene)
+    ok = _run(scene, cfg.gravity_s)
+    mujoco.mj_forward(scene.model, scene.data)
+    c1, R1 = _pose(scene)
+    wrist_dev = float(np.linalg.norm(scene.wrist_pose()[:3, 3] - scene.wrist_target()[:3, 3]))
+    scene.set_gravity(False)
+    disp = float(np.linalg.norm(c1 - c0)) if ok else np.inf
+    return GravityResult(
+        disp, rotation_angle_deg(R1, R0) if ok else 180.0, cfg.gravity_s, cfg.max_translation_m,
+        bool(ok and disp <= cfg.max_translation_m), bool(ok), wrist_dev,
+    )
+
+
+# ---------------------------------------------------------------------------------------------------- all
+def run_mujoco_checks(
+    hand: Hand | str | Path | None,
+    q: np.ndarray,
+    T_world_wrist: np.ndarray,
+    obj_mesh_path_or_parts: ObjectGeometry | str | Path | Sequence | None,
+    T_world_object: np.ndarray,
+    *,
+    config: CheckConfig | None = None,
+    scene_config: SceneConfig | None = None,
+    scene: GraspScene | None = None,
+    render_dir: str | Path | None = None,
+    render_prefix: str = "grasp",
+    q_pregrasp: np.ndarray | None = None,
+    approach_dir_world: np.ndarray | None = None,
+) -> MujocoReport:
+    """Execute one grasp in MuJoCo and run the disturbance, lift and gravity checks.
+
+    ``hand``: a Hand loaded from a URDF, a .urdf path or an MJCF path; ``q`` (n,) its full joint vector
+    (``scene.joint_names`` order: the Hand's for URDF hands); ``T_world_wrist`` (4,4) the pose of its root link;
+    ``obj_mesh_path_or_parts`` a mesh path, a decomposition, (vertices, faces) parts or an ObjectGeometry;
+    ``T_world_object`` (4,4) the mesh frame's pose. Pass ``scene`` (from :func:`build_scene`) to reuse a
+    compiled scene across grasps (hand and object may then be None). ``render_dir`` writes
+    ``<prefix>_before.png`` (pregrasp), ``<prefix>_grasped.png`` and ``<prefix>_after.png`` (after the lift).
+    World z is up (gravity −z).
+    """
+    t0 = time.perf_counter()
+    cfg = config or CheckConfig()
+    if scene is None:
+        if hand is None or obj_mesh_path_or_parts is None:
+            raise SceneInputError("give hand and obj_mesh_path_or_parts, or a compiled scene=")
+        scene = build_scene(hand, obj_mesh_path_or_parts, scene_config)
+    elif scene_config is not None and scene_config != scene.config:
+        raise SceneInputError("scene_config differs from the given scene's config: rebuild the scene with it")
+    renders: list[str] = []
+    render_dir = Path(render_dir) if render_dir is not None else None
+
+    def shot(name: str):
+        if render_dir is not None:
+            from .render import render_png
+
+            renders.append(str(render_png(scene, render_dir / f"{render_prefix}_{name}.png")))
+
+    ex = execute_grasp(
+        scene, q, T_world_wrist, T_world_object, cfg, q_pregrasp=q_pregrasp, approach_dir_world=approach_dir_world,
+        on_pregrasp=(lambda s: shot("before")) if render_dir is not None else None,
+    )
+    shot("grasped")
+    grasped = scene.save_state()
+    warn_exec = scene.warning_counts()
+    sim_time = ex.sim_time_s
+    grav = gravity_test(scene, grasped, cfg)
+    sim_time += grav.duration_s
+    dist = disturbance_test(scene, grasped, cfg)
+    sim_time += 6 * dist.duration_s
+    lift = lift_test(scene, grasped, cfg)
+    sim_time += cfg.lift_s + cfg.lift_hold_s
+    shot("after")
+    warns = {k: max(v, warn_exec.get(k, 0)) for k, v in scene.warning_counts().items()} | {
+        k: v for k, v in warn_exec.items() if k not in scene.warning_counts()
+    }
+    stable = ex.stable and grav.stable and dist.stable and lift.stable
+    passed = bool(stable and dist.passed and lift.passed and grav.passed)
+    return MujocoReport(
+        hand=scene.hand_name, object_source=scene.object.source, object_method=scene.object.method,
+        object_mass_kg=scene.object_mass, friction=scene.config.friction, timestep_s=scene.config.timestep,
+        kp=scene.kp, execution=ex, disturbance=dist, lift=lift, gravity=grav, passed=passed, stable=stable,
+        sim_warnings=warns, renders=tuple(renders), sim_time_s=float(sim_time),
+        wall_time_s=time.perf_counter() - t0, check_config=cfg, object_warnings=scene.object.warnings,
+    )

@@ -1,0 +1,83 @@
+"""PNG renders of a grasp scene, offscreen on the CPU (MuJoCo's renderer on OSMesa, ``MUJOCO_GL=osmesa``).
+
+The camera looks at the midpoint of the object's centre of mass and the wrist, from a distance that fits both;
+azimuth and elevation are fixed so that before/after renders of a grasp compare directly.
+"""
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "osmesa")  # must precede the first mujoco import to take effect
+
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from .mujoco_scene import GraspScene, SimulationError
+
+
+def _ensure_offscreen_backend() -> None:
+    """Switch mujoco's renderer to OSMesa when mujoco was imported without MUJOCO_GL and there is no display
+    (its GLFW default then fails); the Renderer looks the context class up at each construction."""
+    from mujoco.rendering.classic import gl_context
+
+    if getattr(gl_context, "_MUJOCO_GL", "") in ("osmesa", "egl") or os.environ.get("DISPLAY"):
+        return
+    from mujoco import osmesa
+
+    gl_context.GLContext = osmesa.GLContext
+
+
+def camera_for(scene: GraspScene, azimuth: float = 135.0, elevation: float = -25.0) -> mujoco.MjvCamera:
+    """A free camera framing the object and the hand's bodies near it."""
+    d = scene.data
+    c = scene.object_com()
+    bids = np.unique(scene.model.geom_bodyid[scene._hand_geom])
+    P = d.xpos[bids]
+    near = P[np.linalg.norm(P - c, axis=1) < 0.25]
+    pts = np.vstack([near, c[None]]) if len(near) else c[None]
+    cam = mujoco.MjvCamera()
+    cam.type = mujoco.mjtCamera.mjCAMERA_FREE
+    cam.lookat[:] = 0.5 * (pts.min(0) + pts.max(0))
+    radius = max(0.5 * float(np.linalg.norm(pts.max(0) - pts.min(0))), scene.object.extent_m * 0.6, 0.05)
+    cam.distance = 2.6 * radius
+    cam.azimuth, cam.elevation = azimuth, elevation
+    return cam
+
+
+def render_image(scene: GraspScene, *, width: int | None = None, height: int | None = None,
+                 camera: mujoco.MjvCamera | None = None) -> np.ndarray:
+    """RGB image (height, width, 3) uint8 of the scene's current state (collision geoms shown for URDF hands,
+    the MJCF's visual geoms for MJCF hands, the object's mesh when it has one)."""
+    width = width or scene.config.render_width
+    height = height or scene.config.render_height
+    mujoco.mj_forward(scene.model, scene.data)
+    opt = mujoco.MjvOption()
+    opt.geomgroup[:] = 0
+    opt.geomgroup[0] = opt.geomgroup[2] = 1
+    if scene.kind == "urdf":
+        opt.geomgroup[1] = 1
+    _ensure_offscreen_backend()
+    try:
+        renderer = mujoco.Renderer(scene.model, height=height, width=width)
+    except Exception as exc:  # the GL backend fails in many ways without a display
+        raise SimulationError(
+            f"MuJoCo cannot open an offscreen GL context ({exc}); set MUJOCO_GL=osmesa before mujoco is "
+            "imported and install Debian's libosmesa6"
+        ) from None
+    try:
+        renderer.update_scene(scene.data, camera=camera or camera_for(scene), scene_option=opt)
+        return renderer.render().copy()
+    finally:
+        renderer.close()
+
+
+def render_png(scene: GraspScene, path: str | Path, **kwargs) -> Path:
+    """Write :func:`render_image` of the current state to ``path`` (PNG); returns the path."""
+    from PIL import Image
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    Image.fromarray(render_image(scene, **kwargs)).save(path)
+    return path
