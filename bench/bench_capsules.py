@@ -125,7 +125,7 @@ def main() -> int:
         print(f"real data not present: {SHARED} (set RETARGET_SHARED or place shared/ beside the checkout)")
         return 1
     print(f"numpy {np.__version__}; best of {args.repeat} (NumPy: of {max(1, args.repeat // 3)}); "
-          "gradients on; single thread")
+          f"gradients on; single thread; {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f}")
     worst = 0.0
     for T in (1, 1000):
         worst = max(worst, bench_pairs("human hand (bones)", *human_case(T), args.repeat))

@@ -7,9 +7,11 @@ import sys
 
 # subcommand -> module in retarget.commands defining add_arguments(parser) and run(args) -> int
 COMMANDS = {
+    "calibrate": "calibrate",
     "demo": "demo",
     "hands": "hands",
     "map": "map",
+    "validate": "validate",
 }
 
 

@@ -63,7 +63,7 @@ def three_finger_urdf() -> str:
     """A small synthetic 3-finger hand (thumb, index, middle), box/capsule geometry, one mimic joint.
 
     Root "palm" (fingers along +z, palm normal +x, thumb on +y); each finger: base joint about y (flexion),
-    a second joint about y; the middle finger's second joint mimics its first (0.8·q + 0.05).
+    a second joint about y; the middle finger's second joint mimics its first (0.8·q).
     """
     def finger(name, xyz, rpy="0 0 0", mimic=""):
         return f"""
@@ -82,7 +82,7 @@ def three_finger_urdf() -> str:
   <link name="palm"><collision><origin xyz="0 0 0.04"/><geometry><box size="0.02 0.08 0.08"/></geometry></collision></link>
   {finger("thumb", "0.02 0.045 0.02", "-1.2 0 0")}
   {finger("index", "0 0.02 0.09")}
-  {finger("middle", "0 -0.02 0.09", mimic='<mimic joint="middle_j1" multiplier="0.8" offset="0.05"/>')}
+  {finger("middle", "0 -0.02 0.09", mimic='<mimic joint="middle_j1" multiplier="0.8" offset="0.0"/>')}
 </robot>
 """
 

@@ -539,7 +539,8 @@ def test_human_hand_bones_on_captured_keypoints():
     i, j = pairs[:, 0], pairs[:, 1]
     ends = np.linalg.norm(seg[:, i, :, None] - seg[:, j, None, :], axis=-1).min(axis=(-1, -2)) - 0.016
     assert np.all(cpp.distance <= ends + 1e-15)
-    # neighbouring fingertip bones (index-middle distal) come within a few cm but never cross
+    # the index and middle distal bones (capsules 7, 11: the bones ending at keypoints 8, 12) run side by
+    # side: their axes are typically 0-5 cm apart
     k = next(p for p, (a, b) in enumerate(pairs) if (a, b) == (7, 11))
     assert 0.0 < np.median(cpp.distance[:, k] + 0.016) < 0.05
 

@@ -11,7 +11,6 @@ fingertips on the human ones.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -32,6 +31,7 @@ LINK_PAIRS = {
     ),
 }
 HAND_URDFS = {"svh": ("schunk_svh", "schunk_svh_hand_right.urdf"), "shadow_right": ("shadow", "shadow_hand_right.urdf")}
+FROZEN = {"shadow_right": ("WRJ1", "WRJ2")}  # wrist joints: the fit moves the arm, not the wrist
 DEXMV_FRAME = 80  # the hand holds the bottle and has lifted it 7.7 cm
 
 
@@ -70,16 +70,19 @@ class FittedGrasp:
     closed_joints: tuple[str, ...]
 
 
-def dls_fit(hand, links, targets, weights, T0, q0, iters=200, lam=1e-2):
-    """Damped least squares on x = [q_ind; twist]: Δx = (JᵀWJ + λ²I)⁻¹ JᵀW r, r = targets − p(x)."""
+def dls_fit(hand, links, targets, weights, T0, q0, iters=200, lam=1e-2, frozen=()):
+    """Damped least squares on x = [q_ind; twist]: Δx = (JᵀWJ + λ²I)⁻¹ JᵀW r, r = targets − p(x).
+    ``frozen`` independent joints keep their q0 value (the Shadow's wrist joints: the arm follows the palm)."""
     q_ind = hand.coupling.reduce(q0)[0]
     T = T0.copy()
     W = np.repeat(weights, 3)
+    keep = np.array([n not in frozen for n in hand.independent_names] + [True] * 6, float)
     for it in range(iters):
         q = np.clip(hand.coupling.expand(q_ind), hand.lower, hand.upper)
         p = hand.positions(q, links, T)
         r = (targets - p).ravel()
         J = hand.jacobians(q, links, T, independent=True, wrist=True)[:, :3, :].reshape(-1, hand.n_independent + 6)
+        J = J * keep
         H = J.T @ (W[:, None] * J) + lam**2 * np.eye(J.shape[1])
         dx = np.linalg.solve(H, J.T @ (W * r))
         q_ind = np.clip(q_ind + dx[:hand.n_independent], hand.lower_independent, hand.upper_independent)
@@ -120,33 +123,67 @@ def _touching_geoms(scene) -> set[int]:
     return hits
 
 
-def close_until_contact(scene, hand, q, T_world_wrist, T_world_object, step=0.01, max_steps=300):
-    """With the wrist fixed: open joints whose geoms penetrate the object, then close every independent joint
-    (direction: the one that brings the fingertips towards the object, from the gradient of Σ|p_tip − c|²)
-    until a geom it moves touches the object or it reaches its limit."""
+def closing_directions(hand) -> np.ndarray:
+    """+1 / −1 per independent joint that closes towards its far limit (the joint range lies mostly on one
+    side of the open value 0: flexion), 0 for joints open in mid-range (abduction, thumb rotation)."""
+    lo, hi = hand.lower_independent, hand.upper_independent
+    return np.where(hi > 3 * np.maximum(-lo, 0), 1.0, np.where(-lo > 3 * np.maximum(hi, 0), -1.0, 0.0))
+
+
+def settle_on_object(scene, hand, q, T_world_wrist, T_world_object, step=0.01, max_steps=300, frozen=(),
+                     wrist_out_m=0.06):
+    """Make the fitted pose touch the object instead of passing through it, then close the fingers onto it.
+
+    1. Out: the wrist moves the palm out of the object along the palm's mean contact normal, 2 mm at a time,
+       up to ``wrist_out_m``; then flexion joints whose geoms still penetrate open (towards 0 clipped into the
+       limits), and where that is not enough the wrist moves out again, until nothing touches.
+    2. In: every flexion joint (closing_directions) closes until a geom it moves touches the object (it then
+       keeps half a step more: just in contact) or it reaches a limit.
+    Returns (q, T_world_wrist, names of the joints that closed)."""
     aff = _affected_geoms(scene, hand)
     q_ind = hand.coupling.reduce(q)[0]
     lo, hi = hand.lower_independent, hand.upper_independent
+    q_open = np.clip(0.0, lo, hi)
+    movable = np.array([n not in frozen for n in hand.independent_names])
+    flex = closing_directions(hand)
+    T = T_world_wrist.copy()
 
     def set_q(qi):
         qf = np.clip(hand.coupling.expand(qi), hand.lower, hand.upper)
-        scene.reset(qf, T_world_wrist, T_world_object)
+        scene.reset(qf, T, T_world_object)
         return qf
 
-    tips = LINK_PAIRS[hand.name][0][:5]
-    qf = set_q(q_ind)
-    c = scene.object_com()
-    J = hand.jacobians(qf, tips, T_world_wrist, independent=True)[:, :3, :]
-    p = hand.positions(qf, tips, T_world_wrist)
-    grad = np.einsum("ki,kij->j", p - c, J)
-    closing = -np.sign(grad) * (np.abs(grad) > 1e-4)
-    for _ in range(max_steps):  # out of the object first
-        hits = _touching_geoms(scene)
-        movers = aff[:, sorted(hits)].any(1) if hits else np.zeros(len(q_ind), bool)
-        if not movers.any():
-            break
-        q_ind = np.clip(q_ind - step * closing * movers, lo, hi)
+    rigid = scene._hand_geom & ~aff.any(0)  # geoms no joint moves: the palm (and a forearm)
+    rigid_links = {scene.model.body(int(scene.model.geom_bodyid[g])).name for g in np.flatnonzero(rigid)}
+    for _ in range(int(wrist_out_m / 0.002)):
+        # The palm out first, along its own contact normals: that keeps the fitted finger shape and, for a
+        # pinch, slides the fingertips along the faces they are on rather than off them.
         set_q(q_ind)
+        c = scene.contacts()
+        sel = [i for i, link in enumerate(c.links) if link in rigid_links]
+        if not sel:
+            break
+        n = c.normals[sel].mean(0)
+        T[:3, 3] -= 0.002 * n / max(np.linalg.norm(n), 1e-9)
+    for _ in range(60):
+        for _ in range(max_steps):
+            set_q(q_ind)
+            hits = _touching_geoms(scene)
+            movers = (aff[:, sorted(hits)].any(1) if hits else np.zeros(len(q_ind), bool)) & movable
+            # Only flexion joints open (against their closing direction, never past the open value): turning
+            # a thumb's rotation joint to 0 would undo the opposition that makes the grasp.
+            towards = np.clip(q_open - q_ind, -step, step) * movers * (flex != 0)
+            if not np.abs(towards).max(initial=0.0) > 1e-12:
+                break
+            q_ind = q_ind + towards
+        set_q(q_ind)
+        c = scene.contacts()
+        if c.count == 0:
+            break
+        n = c.normals.mean(0)
+        T[:3, 3] -= 0.002 * n / max(np.linalg.norm(n), 1e-9)
+
+    closing = flex * movable
     active = closing != 0
     for _ in range(max_steps):
         if not active.any():
@@ -156,11 +193,11 @@ def close_until_contact(scene, hand, q, T_world_wrist, T_world_object, step=0.01
         hits = _touching_geoms(scene)
         stop = aff[:, sorted(hits)].any(1) if hits else np.zeros(len(q_ind), bool)
         at_limit = np.isclose(trial, lo) | np.isclose(trial, hi)
-        # Joints that touched keep their last contact-free value plus half a step: just in contact.
         q_ind = np.where(active & ~stop, trial, np.where(active & stop, q_ind + 0.5 * step * closing, q_ind))
         active &= ~stop & ~at_limit
     closed = tuple(n for n, c_ in zip(hand.independent_names, closing) if c_ != 0)
-    return np.clip(hand.coupling.expand(np.clip(q_ind, lo, hi)), hand.lower, hand.upper), closed
+    q_out = np.clip(hand.coupling.expand(np.clip(q_ind, lo, hi)), hand.lower, hand.upper)
+    return q_out, T, closed
 
 
 def dexmv_world(frame: int = DEXMV_FRAME):
@@ -184,8 +221,9 @@ def fit_grasp(hand, scene, kp_world, T_world_object) -> FittedGrasp:
     weights = np.array([1.0] * 5 + [0.3] * 5)
     q0 = np.clip(hand.coupling.expand(np.clip(0.0, hand.lower_independent, hand.upper_independent)), hand.lower, hand.upper)
     T0 = kabsch(hand.positions(q0, links), targets)
-    q, T, err, it = dls_fit(hand, links, targets, weights, T0, q0)
-    q_closed, closed = close_until_contact(scene, hand, q, T, T_world_object)
+    frozen = FROZEN.get(hand.name, ())
+    q, T, err, it = dls_fit(hand, links, targets, weights, T0, q0, frozen=frozen)
+    q_closed, T, closed = settle_on_object(scene, hand, q, T, T_world_object, frozen=frozen)
     return FittedGrasp(q_closed, T, err, it, closed)
 
 
@@ -229,7 +267,7 @@ def test_dls_fit_puts_fingertips_on_the_human_ones(name):
     links, idx = LINK_PAIRS[name]
     q0 = np.clip(hand.coupling.expand(np.clip(0.0, hand.lower_independent, hand.upper_independent)), hand.lower, hand.upper)
     T0 = kabsch(hand.positions(q0, links), kp[idx])
-    q, T, err, _ = dls_fit(hand, links, kp[idx], np.array([1.0] * 5 + [0.3] * 5), T0, q0)
+    q, T, err, _ = dls_fit(hand, links, kp[idx], np.array([1.0] * 5 + [0.3] * 5), T0, q0, frozen=FROZEN.get(name, ()))
     assert hand.within_limits(q)
     # Robot and human hands differ in size and joints: the fingertips land within a couple of centimetres.
     assert err[:5].mean() < 0.025, err

@@ -2,7 +2,6 @@
 compiled == SX, for a synthetic hand (always) and every vendor / built-in hand available."""
 from __future__ import annotations
 
-import warnings
 from functools import lru_cache
 
 import casadi as ca
@@ -207,6 +206,10 @@ def test_jacobians_match_finite_differences_and_pinocchio(hand):
         assert np.all(np.isfinite(J))
         J_fd = _fd_columns(pin_points, x)  # (k, 3, n_var)
         assert np.abs(J - J_fd).max() < FD_TOL, np.abs(J - J_fd).max()
+
+        # the geometric joint columns equal CasADi's own AD of the position expression
+        J_ad = np.asarray(ca.Function("ad", [kin.x, kin.T], [ca.jacobian(kin.p, kin.x)])(x, T_ref))
+        assert np.abs(J.reshape(J_ad.shape) - J_ad).max() < 1e-12
 
         R, J_w = kin.orientations(x, T_ref)
         R0 = pin_rot(x)

@@ -5,7 +5,7 @@
 // into a shared library; this kernel dlopen()s it and runs, per frame of a sequence, a projected LM on
 //     F(x) = sum_g w_g * rho_g(||r_g(x, p_t)||)   subject to  lo <= x <= hi,
 // with rho = squared (u^2), smoothed norm (sqrt(u^2 + eps^2) - eps) or Huber. Non-quadratic kernels use the
-// IRLS weight rho'(u)/u, which majorises the concave kernels and so keeps every accepted step a descent step.
+// kernel's exact Hessian in r inside a Gauss-Newton model, with LM damping and a descent test on every step.
 // Per-frame work (warm start from the previous converged frame, optional temporal smoothness) stays in C++
 // so that a frame costs a few tens of microseconds, and the GIL is released for the whole sequence.
 #include <dlfcn.h>
@@ -135,11 +135,64 @@ inline void kernel_eval(int kernel, double u2, double c, double& rho, double& om
     }
 }
 
+// The radial term b of d2rho/dr2 = omega I - b r r^T (0 for the squared kernel and inside Huber's threshold).
+inline double kernel_radial(int kernel, double u2, double c) {
+    if (kernel == 1) {
+        double s2 = u2 + c * c;
+        return 1.0 / (s2 * std::sqrt(s2));
+    }
+    if (kernel == 2) {
+        double u = std::sqrt(u2);
+        return u <= c ? 0.0 : 1.0 / (u2 * u);
+    }
+    return 0.0;
+}
+
 class Solver {
   public:
     Solver(CasadiFunction& f, int n, int m, const Groups& g, const Options& o, const double* smooth_w)
         : f_(f), n_(n), m_(m), g_(g), o_(o), r_(m), J_(m, n), rt_(m), Jt_(m, n), smooth_(n) {
         for (int i = 0; i < n; ++i) smooth_[i] = smooth_w ? smooth_w[i] : 0.0;
+    }
+
+    // Damped Newton step on the free variables; a variable the step would carry past a bound is put on that
+    // bound and the step re-solved for the rest (active-set passes), so the step is not merely clipped.
+    void damped_step(const Eigen::MatrixXd& H, const Eigen::VectorXd& grad, const Eigen::VectorXd& x,
+                     const Eigen::VectorXd& lo, const Eigen::VectorXd& hi, const std::vector<int>& freeidx0,
+                     double lambda, Eigen::VectorXd& step) {
+        std::vector<int> fr = freeidx0;
+        step.setZero(n_);
+        std::vector<char> pinned(n_, 0);
+        for (int pass = 0; pass <= n_; ++pass) {
+            const int nf = static_cast<int>(fr.size());
+            if (nf == 0) break;
+            Eigen::MatrixXd A(nf, nf);
+            Eigen::VectorXd rhs(nf);
+            for (int a = 0; a < nf; ++a) {
+                rhs[a] = -grad[fr[a]];
+                for (int i = 0; i < n_; ++i)
+                    if (pinned[i]) rhs[a] -= H(fr[a], i) * step[i];
+                for (int b = 0; b < nf; ++b) A(a, b) = H(fr[a], fr[b]);
+                A(a, a) += lambda * std::max(H(fr[a], fr[a]), 1e-12) + 1e-12;
+            }
+            Eigen::VectorXd d = A.llt().solve(rhs);
+            std::vector<int> keep;
+            bool clipped = false;
+            for (int a = 0; a < nf; ++a) {
+                int i = fr[a];
+                double v = x[i] + d[a];
+                if (v < lo[i] || v > hi[i]) {
+                    step[i] = (v < lo[i] ? lo[i] : hi[i]) - x[i];
+                    pinned[i] = 1;
+                    clipped = true;
+                } else {
+                    step[i] = d[a];
+                    keep.push_back(i);
+                }
+            }
+            if (!clipped) break;
+            fr.swap(keep);
+        }
     }
 
     // F(x) from residuals (and optionally gradient / IRLS Hessian). Returns false if not finite.
@@ -156,8 +209,13 @@ class Solver {
             if (grad) {
                 auto Jg = J.middleRows(g_.start[k], g_.size[k]);
                 double a = g_.weight[k] * omega;
-                grad->noalias() += a * (Jg.transpose() * rg);
+                Eigen::VectorXd v = Jg.transpose() * rg;
+                grad->noalias() += a * v;
                 H->noalias() += a * (Jg.transpose() * Jg);
+                // Gauss-Newton with the kernel's exact Hessian in r: for the norm-like kernels
+                // d2rho/dr2 = (I - r r^T / s^2) / s, i.e. omega I minus the curvature-free radial part.
+                double b = kernel_radial(g_.kernel[k], rg.squaredNorm(), g_.param[k]);
+                if (b != 0.0) H->noalias() -= (g_.weight[k] * b) * (v * v.transpose());
             }
         }
         if (xprev) {
@@ -206,21 +264,10 @@ class Solver {
                 status = CONVERGED_GRADIENT;
                 break;
             }
-            const int nf = static_cast<int>(freeidx.size());
-            Eigen::MatrixXd Hf(nf, nf);
-            Eigen::VectorXd gf(nf);
-            for (int a = 0; a < nf; ++a) {
-                gf[a] = grad[freeidx[a]];
-                for (int b = 0; b < nf; ++b) Hf(a, b) = H(freeidx[a], freeidx[b]);
-            }
             bool accepted = false;
             double Ft = F;
             for (int rej = 0; rej < o_.max_rejects; ++rej) {
-                Eigen::MatrixXd A = Hf;
-                for (int a = 0; a < nf; ++a) A(a, a) += lambda * std::max(Hf(a, a), 1e-12) + 1e-12;
-                Eigen::VectorXd df = A.llt().solve(-gf);
-                step.setZero();
-                for (int a = 0; a < nf; ++a) step[freeidx[a]] = df[a];
+                damped_step(H, grad, x, lo, hi, freeidx, lambda, step);
                 xt = (x + step).cwiseMax(lo).cwiseMin(hi);
                 f_(xt.data(), p, rt_.data(), Jt_.data());
                 if (objective(rt_, Jt_, xt, xprev, Ft, nullptr, nullptr) && Ft < F) {
@@ -242,7 +289,7 @@ class Solver {
             std::swap(J_, Jt_);
             objective(r_, J_, x, xprev, F, &grad, &H);
             lambda = std::max(lambda / 3.0, 1e-12);
-            if (dF <= o_.ftol * (F + o_.ftol)) {
+            if (dF <= o_.ftol * (F + 1.0)) {
                 status = CONVERGED_COST;
                 ++iters;
                 break;
@@ -282,7 +329,7 @@ nb::ndarray<nb::numpy, T, nb::ndim<D>> owned(std::vector<T>* v, std::array<size_
 nb::tuple lm_solve_sequence(const std::string& lib, const std::string& name, CArr1 x0, CArr2 params, CArr1 lower,
                             CArr1 upper, int n_residuals, IArr1 group_sizes, IArr1 group_kernels, CArr1 group_params,
                             CArr1 group_weights, CArr1 smooth_weights, int max_iter, double gtol, double ftol,
-                            double xtol, double lambda0, bool warm_start) {
+                            double xtol, double lambda0, bool warm_start, CArr2 starts, int restart) {
     const int n = static_cast<int>(x0.shape(0));
     const int T = static_cast<int>(params.shape(0));
     const int P = static_cast<int>(params.shape(1));
@@ -306,6 +353,9 @@ nb::tuple lm_solve_sequence(const std::string& lib, const std::string& name, CAr
         start += group_sizes(k);
     }
     if (start != m) throw std::invalid_argument("group sizes must add up to n_residuals");
+    if (starts.shape(0) > 0 && starts.shape(1) != static_cast<size_t>(n))
+        throw std::invalid_argument("starts must be (S, n) with n the length of x0");
+    if (restart < 0 || restart > 2) throw std::invalid_argument("restart must be 0 (never), 1 (cold frames), 2 (every frame)");
     Options opt;
     opt.max_iter = max_iter;
     opt.gtol = gtol;
@@ -344,10 +394,31 @@ nb::tuple lm_solve_sequence(const std::string& lib, const std::string& name, CAr
                 (*status)[t] = SKIPPED_INPUT;  // the frame is reported as failed; nothing is copied into it
                 continue;
             }
-            x = warm_start ? warm : x0v;
+            const bool cold = !warm_start || !have_prev;
+            x = cold ? x0v : warm;
             double F;
             int it;
             int st = solver.solve(x, p, xlo, xhi, have_prev ? &prev : nullptr, F, it, r);
+            // Multi-start: from every row of `starts` too, keeping the lowest objective (restart 1: cold
+            // frames only, i.e. the first frame or every frame without warm start; restart 2: every frame).
+            if (restart == 2 || (restart == 1 && cold)) {
+                Eigen::VectorXd xs(n), rs(m);
+                for (size_t k = 0; k < starts.shape(0); ++k) {
+                    xs = Eigen::Map<const Eigen::VectorXd>(starts.data() + k * n, n);
+                    double Fs;
+                    int its;
+                    int sts = solver.solve(xs, p, xlo, xhi, have_prev ? &prev : nullptr, Fs, its, rs);
+                    it += its;
+                    bool better = (sts <= CONVERGED_STEP && (st > CONVERGED_STEP || Fs < F)) ||
+                                  (st > CONVERGED_STEP && sts > CONVERGED_STEP && Fs < F);
+                    if (better) {
+                        x = xs;
+                        r = rs;
+                        F = Fs;
+                        st = sts;
+                    }
+                }
+            }
             (*status)[t] = st;
             (*iters)[t] = it;
             (*cost)[t] = F;
@@ -375,11 +446,14 @@ void bind_lm_solver(nb::module_& m) {
           nb::arg("params"), nb::arg("lower"), nb::arg("upper"), nb::arg("n_residuals"), nb::arg("group_sizes"),
           nb::arg("group_kernels"), nb::arg("group_params"), nb::arg("group_weights"), nb::arg("smooth_weights"),
           nb::arg("max_iter") = 50, nb::arg("gtol") = 1e-8, nb::arg("ftol") = 1e-10, nb::arg("xtol") = 1e-10,
-          nb::arg("lambda0") = 1e-4, nb::arg("warm_start") = true,
+          nb::arg("lambda0") = 1e-4, nb::arg("warm_start") = true, nb::arg("starts"), nb::arg("restart") = 0,
           "Projected robust Levenberg-Marquardt per frame over a compiled CasADi (x, p) -> (r, J) function.\n"
           "Returns (X (T,n), residuals (T,m), cost (T,), iterations (T,), status (T,), seconds (T,)).\n"
           "status: 0 converged (gradient), 1 converged (cost), 2 converged (step), 3 max iterations,\n"
-          "4 non-finite residual, 5 no descent step found, 6 skipped (non-finite parameters).");
+          "4 non-finite residual, 5 no descent step found, 6 skipped (non-finite parameters).\n"
+          "starts (S,n): extra initial points tried on cold frames (restart=1: first frame, or all without warm\n"
+          "start) or on every frame (restart=2);\n"
+          "the lowest objective among converged runs is kept (iterations add up).");
     m.attr("LM_STATUS") = nb::make_tuple("converged_gradient", "converged_cost", "converged_step", "max_iterations",
                                          "nonfinite_residual", "no_descent_step", "skipped_nonfinite_input");
 }

@@ -79,3 +79,13 @@ ANGLE_LIMITS_DEG: np.ndarray = np.array([_LIMITS_DEG[n] for n in K2J_ANGLE_NAMES
 ANGLE_LIMITS: np.ndarray = np.deg2rad(ANGLE_LIMITS_DEG)
 ANGLE_LIMITS_DEG.setflags(write=False)
 ANGLE_LIMITS.setflags(write=False)
+
+# The parametrisation's principal domain (not anatomy): abductions and elevations within +-90 deg keep
+# a bone direction's (azimuth, elevation) pair unique, the other angles within +-180 deg. The fitter
+# bounds its angles to this domain so that it cannot wander to an equivalent mirrored configuration
+# (abduction + 180, flexion 180 - flexion); the anatomical limits above are only reported.
+_DOMAIN_DEG: dict[str, tuple[float, float]] = {n: (-180.0, 180.0) for n in K2J_ANGLE_NAMES}
+for _n in ("thumb_cmc_abduction", "thumb_mcp_abduction") + tuple(f"{f}_mcp_abduction" for f in FINGERS4):
+    _DOMAIN_DEG[_n] = (-90.0, 90.0)
+ANGLE_DOMAIN: np.ndarray = np.deg2rad(np.array([_DOMAIN_DEG[n] for n in K2J_ANGLE_NAMES]))
+ANGLE_DOMAIN.setflags(write=False)

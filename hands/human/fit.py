@@ -1,20 +1,25 @@
 """Fitting the parametric hand to measured keypoints: bone lengths from a sequence, angles per frame.
 
-Unknowns: per frame the global pose T_world_wrist = T0 . [Exp(omega) | t - t0] (T0 the frame's
+Unknowns: per frame the global pose T_world_wrist = [R0 Exp(omega) | t] (R0 the rotation of the frame's
 keypoint wrist frame, so omega starts at 0) and the angles theta (21); shared by the sequence the 20
-bone lengths and the 7 palm-ray angles (the subject's hand). Objective (metres):
+bone lengths and the 7 palm-ray angles (the subject's hand). Objective of a frame (metres):
 
-    sum_t sum_k w_tk |p_model_k(x_t, shape) - p_measured_tk|^2  +  sum_t |lambda theta_t|^2,
+    sum_k w_k |p_model_k(x, shape) - p_measured_k|^2 + |lambda theta|^2 + |mu viol(theta)|^2,
 
-w_tk = 1 for a present keypoint and 0 for a missing one; lambda (``angle_prior``, default 1e-4 m/rad,
-i.e. 0.1 mm per radian) only holds unobservable directions (the abduction of a finger flexed 90 deg)
-still and moves observable angles by ~(lambda / bone length)^2, below 1e-5 rad.
+w_k = 1 for a present keypoint, 0 for a missing one. lambda (``angle_prior``, 1e-4 m/rad = 0.1 mm per
+radian) holds unobservable directions still (a finger's abduction at 90 deg flexion) and moves
+observable angles by ~(lambda / bone length)^2 < 1e-5 rad. viol(theta) = max(lo - theta, 0) +
+max(theta - hi, 0) against the anatomical limits, weighted by mu (``limit_weight``, m/rad); it is 0 by
+default, so the fit is plain least squares and the angles' plausibility is measured, not forced.
+Angles stay in the parametrisation's principal domain (:data:`hands.human.angles.ANGLE_DOMAIN`).
 
-Solver: scipy.optimize.least_squares ('trf', sparse Jacobian, LSMR) on the whole sequence, with the
-Jacobian *analytic*: CasADi differentiates the same forward kinematics the model evaluates. Then, the
-shape fixed, every frame is polished on its own ('lm', dense) so that each frame has its own
-convergence flag. Initial guess: wrist frames, median bone lengths and palm directions, and K2J angles.
-Angles are not bounded: the fraction of frames inside the anatomical limits is reported, not forced.
+Solver: scipy.optimize.least_squares throughout, Jacobians analytic (CasADi differentiates the same
+forward kinematics the model evaluates). The shape comes from variable projection over a subset of
+frames: an outer 'lm' over the 27 shape unknowns, whose residual is every subset frame solved for its
+own pose and angles and whose Jacobian is the shape Jacobian projected off the frame's, J_s - J_f J_f^+
+J_s (exact at the inner optimum). Then every frame is solved on its own with the shape fixed ('lm', or
+'trf' bounded to the domain when 'lm' leaves it), which gives each frame its own convergence flag.
+Initial guess: the keypoints' wrist frames, median bone lengths and palm directions, K2J angles.
 """
 from __future__ import annotations
 
@@ -23,13 +28,12 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 import scipy.optimize
-import scipy.sparse
 from tqdm.auto import tqdm
 
 from hands.errors import InputError
 
 from ._ops import CA
-from .angles import K2J_ANGLE_NAMES, N_ANGLES
+from .angles import ANGLE_DOMAIN, K2J_ANGLE_NAMES, N_ANGLES
 from .frames import to_wrist_frame, wrist_frame
 from .k2j import k2j
 from .model import BONES, N_BONES, PALM_ANGLE_NAMES, HandParams, HumanHandModel, hand_keypoints_base
@@ -37,6 +41,9 @@ from .model import BONES, N_BONES, PALM_ANGLE_NAMES, HandParams, HumanHandModel,
 N_PALM = len(PALM_ANGLE_NAMES)
 N_FRAME = 6 + N_ANGLES  # omega (3), t (3), angles
 N_SHAPE = N_BONES + N_PALM
+# Bounds of a frame's unknowns: the pose is free, the angles stay in their principal domain.
+_LO = np.concatenate([np.full(6, -np.inf), ANGLE_DOMAIN[:, 0]])
+_HI = np.concatenate([np.full(6, np.inf), ANGLE_DOMAIN[:, 1]])
 
 
 def _ro(a) -> np.ndarray:
@@ -53,8 +60,9 @@ class HandFitResult:
     palm_angles (7,) rad; per frame: angles (T, 21) rad, T_world_wrist (T, 4, 4), keypoints (T, 21, 3)
     fitted, errors (T, 21) m (distance fitted-measured, NaN where missing), residual (T,) m (mean error
     over the frame's present keypoints), converged (T,) (the frame's own polish converged),
-    within_limits (T,) (all 21 angles inside the model's limits). Solver diagnostics: shape_converged,
-    status, message, nfev, cost_initial / cost_final (the objective, m^2).
+    within_limits (T,) (all 21 angles inside the model's limits, angle_limits (21, 2)). Solver
+    diagnostics: shape_converged, status, message, nfev (of the outer shape solve), cost_initial /
+    cost_final (the objective, m^2, over the shape frames before and over all frames after).
     """
 
     bone_lengths: np.ndarray
@@ -74,6 +82,7 @@ class HandFitResult:
     nfev: int
     cost_initial: float
     cost_final: float
+    angle_limits: np.ndarray
     angle_names: tuple[str, ...] = K2J_ANGLE_NAMES
 
     @property
@@ -85,8 +94,10 @@ class HandFitResult:
     def all_converged(self) -> bool:
         return bool(self.shape_converged and np.all(self.converged))
 
-    def fraction_within_limits(self) -> float:
-        return float(np.mean(self.within_limits))
+    def fraction_within_limits(self, tolerance: float = 0.0) -> float:
+        """Fraction of frames whose 21 angles are all inside the limits widened by ``tolerance`` rad."""
+        lo, hi = self.angle_limits[:, 0] - tolerance, self.angle_limits[:, 1] + tolerance
+        return float(np.mean(np.all((self.angles >= lo) & (self.angles <= hi), axis=1)))
 
     def residual_stats_mm(self) -> dict[str, float]:
         r = self.residual * 1e3
@@ -125,9 +136,9 @@ def _exp_so3_np(w: np.ndarray) -> np.ndarray:
 
 
 class _Problem:
-    """The CasADi frame function and its Jacobian, mapped over the frames."""
+    """CasADi functions of one frame (keypoints and Jacobians) and the frame's least-squares problem."""
 
-    def __init__(self, model: HumanHandModel, n_frames: int):
+    def __init__(self, model: HumanHandModel, lam: float, limit_weight: float):
         w, t, a = ca.SX.sym("w", 3), ca.SX.sym("t", 3), ca.SX.sym("a", N_ANGLES)
         L, pa, R0 = ca.SX.sym("L", N_BONES), ca.SX.sym("pa", N_PALM), ca.SX.sym("R0", 3, 3)
         pts = hand_keypoints_base(CA, [a[i] for i in range(N_ANGLES)], [L[i] for i in range(N_BONES)],
@@ -135,21 +146,95 @@ class _Problem:
         R = R0 @ _exp_so3(w)
         world = ca.vertcat(*[R @ p + t for p in pts])
         xf, xs = ca.vertcat(w, t, a), ca.vertcat(L, pa)
-        f = ca.Function("frame", [xf, xs, R0], [world, ca.jacobian(world, xf), ca.jacobian(world, xs)])
-        self.f = f
-        self.fm = f.map(n_frames, "serial") if n_frames > 1 else f
-        self.n = n_frames
+        self.frame = ca.Function("frame", [xf, xs, R0], [world, ca.jacobian(world, xf)])
+        self.full = ca.Function("frame_full", [xf, xs, R0],
+                                [world, ca.jacobian(world, xf), ca.jacobian(world, xs)])
+        self._maps: dict[int, ca.Function] = {}
+        self.fast = _FastFrame(self.frame)
+        self.lam, self.mu = float(lam), float(limit_weight)
+        self.lo, self.hi = model.angle_limits[:, 0], model.angle_limits[:, 1]
 
-    def eval(self, XF: np.ndarray, xs: np.ndarray, R0: np.ndarray):
+    def eval_all(self, XF: np.ndarray, xs: np.ndarray, R0: np.ndarray):
         """XF (T, 27), xs (27,), R0 (T, 3, 3) -> pred (T, 63), Jf (T, 63, 27), Js (T, 63, 27)."""
         T = XF.shape[0]
-        fm = self.fm if T == self.n else self.f.map(T, "serial")
+        if T not in self._maps:
+            self._maps[T] = self.full.map(T, "serial")
         R0c = np.asarray(R0).transpose(1, 0, 2).reshape(3, 3 * T)  # horizontally stacked, one per frame
-        pred, jf, js = fm(XF.T, np.repeat(xs[:, None], T, axis=1), R0c)
+        pred, jf, js = self._maps[T](XF.T, np.repeat(xs[:, None], T, axis=1), R0c)
         pred = np.asarray(pred).T
         jf = np.asarray(jf).reshape(63, T, N_FRAME).transpose(1, 0, 2)
         js = np.asarray(js).reshape(63, T, N_SHAPE).transpose(1, 0, 2)
         return pred, jf, js
+
+    def angle_rows(self, theta: np.ndarray):
+        """Residual rows on the angles (prior, then limit violation) and their d/d(frame unknowns)."""
+        below, above = theta < self.lo, theta > self.hi
+        viol = np.where(below, self.lo - theta, 0.0) + np.where(above, theta - self.hi, 0.0)
+        r = np.concatenate([self.lam * theta, self.mu * viol], axis=-1)
+        dviol = np.where(below, -1.0, 0.0) + np.where(above, 1.0, 0.0)
+        J = np.zeros(theta.shape[:-1] + (2 * N_ANGLES, N_FRAME))
+        i = np.arange(N_ANGLES)
+        J[..., i, 6 + i] = self.lam
+        J[..., N_ANGLES + i, 6 + i] = self.mu * dviol
+        return r, J
+
+    def solve_frame(self, z0, xs, R0, w, target):
+        """One frame, shape fixed: the scipy result ('lm'; 'trf' bounded to the domain if 'lm' leaves it)."""
+        ev = self.fast
+        ev.set_inputs(xs, R0)
+
+        def f(z):
+            p, _ = ev(z)
+            return np.concatenate([w * (p - target), self.angle_rows(z[6:])[0]])
+
+        def j(z):
+            _, jf = ev(z)
+            return np.vstack([w[:, None] * jf, self.angle_rows(z[6:])[1]])
+
+        z0 = np.clip(z0, _LO + 1e-9, _HI - 1e-9)
+        sol = scipy.optimize.least_squares(f, z0, jac=j, method="lm", xtol=1e-10, ftol=1e-10, gtol=1e-10,
+                                           max_nfev=100 * N_FRAME)
+        if np.all((sol.x >= _LO) & (sol.x <= _HI)):
+            return sol
+        return scipy.optimize.least_squares(f, z0, jac=j, method="trf", bounds=(_LO, _HI), xtol=1e-10,
+                                            ftol=1e-10, gtol=1e-10, max_nfev=100 * N_FRAME)
+
+
+class _FastFrame:
+    """Evaluates the one-frame CasADi function through its buffer (no per-call conversions).
+
+    The Jacobian output is sparse; it is scattered into a dense (63, 27) array.
+    """
+
+    def __init__(self, f: ca.Function):
+        self.buf, self.run = f.buffer()
+        self.z = np.zeros(N_FRAME)
+        self.xs = np.zeros(N_SHAPE)
+        self.R0 = np.zeros(9)
+        self.p = np.zeros(63)
+        sp = f.sparsity_out(1)
+        self.jnz = np.zeros(sp.nnz())
+        self.rows, self.cols = (np.asarray(v, dtype=int) for v in sp.get_triplet())
+        for k, a in enumerate((self.z, self.xs, self.R0)):
+            self.buf.set_arg(k, memoryview(a))
+        self.buf.set_res(0, memoryview(self.p))
+        self.buf.set_res(1, memoryview(self.jnz))
+        self._last = None
+
+    def set_inputs(self, xs, R0):
+        self.xs[:] = xs
+        self.R0[:] = np.asarray(R0).ravel(order="F")  # CasADi matrices are column-major
+        self._last = None
+
+    def __call__(self, z):
+        z = np.asarray(z, dtype=float)
+        if self._last is None or not np.array_equal(self._last, z):
+            self.z[:] = z
+            self.run()
+            self._last = z.copy()
+        J = np.zeros((63, N_FRAME))
+        J[self.rows, self.cols] = self.jnz
+        return self.p.copy(), J
 
 
 def _validate(keypoints_seq):
@@ -195,28 +280,36 @@ def _initial_shape(local: np.ndarray, valid: np.ndarray, model: HumanHandModel):
 
 
 def fit_hand_model(keypoints_seq, model: HumanHandModel | None = None, *, bone_lengths=None,
-                   palm_angles=None, angle_prior: float = 1e-4, max_nfev: int = 200,
-                   progress: bool = True) -> HandFitResult:
+                   palm_angles=None, shape_frames: int | None = 64, angle_prior: float = 1e-4,
+                   limit_weight: float = 0.0, max_nfev: int = 60, progress: bool = True) -> HandFitResult:
     """Fit :class:`HumanHandModel` to (T, 21, 3) keypoints (metres) or a HumanKeypoints.
 
-    ``bone_lengths`` (20,) and ``palm_angles`` (7,), when given, fix the subject's shape (only poses
-    and angles are fitted). Missing keypoints (NaN, or ``valid`` False in a HumanKeypoints) are left out
-    of the objective; the wrist, index MCP and pinky MCP must be present in every frame.
+    The subject's shape (bone lengths, palm angles) is estimated from ``shape_frames`` frames spread
+    evenly over the sequence (all frames when None or when T is smaller), by variable projection: an
+    outer least_squares over the 27 shape unknowns whose residual is that of every frame solved for its
+    own pose and angles (Jacobian: the shape Jacobian projected off the frame's, exact at the inner
+    optimum). Then every frame is solved with the shape fixed. ``bone_lengths`` (20,) and/or
+    ``palm_angles`` (7,) fix those parts of the shape. Missing keypoints (NaN, or ``valid`` False in a
+    HumanKeypoints) are left out; the wrist, index MCP and pinky MCP must be present in every frame.
+    ``limit_weight`` (m/rad, e.g. 0.05) softly pulls angles back inside the anatomical limits.
     """
     model = HumanHandModel() if model is None else model
     pos, valid = _validate(keypoints_seq)
     T = pos.shape[0]
     pos0 = np.where(valid[..., None], pos, 0.0)
-    if not np.all(np.isfinite(pos0)) or np.abs(pos0).max() > 100:
-        raise InputError("keypoints must be finite and in metres (coordinates beyond 100 m found)")
-    T0 = np.array(wrist_frame(np.where(valid[..., None], pos, pos[:, :1])))
-    local, _ = to_wrist_frame(np.where(valid[..., None], pos, pos[:, :1]))
-    fix_shape = bone_lengths is not None and palm_angles is not None
+    if np.abs(pos0).max() > 100:
+        raise InputError("keypoints must be in metres (coordinates beyond 100 m found)")
+    filled_in = np.where(valid[..., None], pos, pos[:, :1])
+    T0 = np.array(wrist_frame(filled_in))
+    local, _ = to_wrist_frame(filled_in)
     L0, pa0 = _initial_shape(local, valid, model)
+    free = np.ones(N_SHAPE, dtype=bool)
     if bone_lengths is not None:
         L0 = np.asarray(bone_lengths, float).reshape(N_BONES)
+        free[:N_BONES] = False
     if palm_angles is not None:
         pa0 = np.asarray(palm_angles, float).reshape(N_PALM)
+        free[N_BONES:] = False
     # K2J needs every keypoint; missing ones start from the template's flat hand.
     filled = np.where(valid[..., None], local, model.keypoints_base(np.zeros(N_ANGLES), L0, pa0)[None])
     th0 = np.array(k2j(filled).angles)
@@ -225,85 +318,74 @@ def fit_hand_model(keypoints_seq, model: HumanHandModel | None = None, *, bone_l
     R0 = T0[:, :3, :3]
     W = np.repeat(valid.astype(float), 3, axis=1)  # (T, 63)
     target = pos0.reshape(T, 63)
-    lam = float(angle_prior)
-    prob = _Problem(model, T)
-    bar = tqdm(total=2, desc="fit hand model", disable=not progress, leave=False)
+    if not (angle_prior >= 0 and limit_weight >= 0):
+        raise InputError(f"angle_prior and limit_weight must be >= 0, got {angle_prior}, {limit_weight}")
+    prob = _Problem(model, angle_prior, limit_weight)
 
-    # -- the whole sequence ------------------------------------------------------------------------
-    n_free_shape = 0 if fix_shape else N_SHAPE
-    cache = {}
+    # -- the shape, by variable projection over a spread subset of frames -----------------------------
+    n_sub = T if shape_frames is None else max(1, min(T, int(shape_frames)))
+    idx = np.unique(np.linspace(0, T - 1, n_sub).round().astype(int))
+    Z = XF0[idx].copy()
+    state: dict = {}
 
-    def unpack(x):
-        XF = x[:T * N_FRAME].reshape(T, N_FRAME)
-        xs = x[T * N_FRAME:] if not fix_shape else xs0
-        return XF, xs
+    def full_shape(s_free):
+        xs = xs0.copy()
+        xs[free] = s_free
+        return xs
 
-    def evaluate(x):
-        key = x.tobytes()
-        if cache.get("key") != key:
-            XF, xs = unpack(x)
-            cache.update(key=key, out=prob.eval(XF, xs, R0), XF=XF)
-        return cache["out"], cache["XF"]
+    def inner(s_free):
+        key = np.asarray(s_free).tobytes()
+        if state.get("key") != key:
+            xs = full_shape(s_free)
+            res = []
+            for k, i in enumerate(idx):
+                sol = prob.solve_frame(Z[k], xs, R0[i], W[i], target[i])
+                Z[k] = sol.x
+                res.append(sol.fun)
+            state.update(key=key, res=np.concatenate(res), Z=Z.copy(), xs=xs)
+        return state
 
-    def fun(x):
-        (pred, _, _), XF = evaluate(x)
-        r = (W * (pred - target)).ravel()
-        return np.concatenate([r, lam * XF[:, 6:].ravel()])
+    def outer_fun(s_free):
+        return inner(s_free)["res"]
 
-    rows_f = np.arange(T * 63).reshape(T, 63, 1).repeat(N_FRAME, axis=2)
-    cols_f = (np.arange(T)[:, None, None] * N_FRAME + np.arange(N_FRAME)[None, None, :]).repeat(63, axis=1)
-    rows_s = np.arange(T * 63).reshape(T, 63, 1).repeat(N_SHAPE, axis=2)
-    cols_s = np.broadcast_to(T * N_FRAME + np.arange(N_SHAPE), (T, 63, N_SHAPE))
-    prior_rows = T * 63 + np.arange(T * N_ANGLES)
-    prior_cols = (np.arange(T)[:, None] * N_FRAME + 6 + np.arange(N_ANGLES)[None, :]).ravel()
-    n_res, n_var = T * 63 + T * N_ANGLES, T * N_FRAME + n_free_shape
+    def outer_jac(s_free):
+        st = inner(s_free)
+        _, jf, js = prob.eval_all(st["Z"], st["xs"], R0[idx])
+        n = len(idx)
+        Jf = np.concatenate([W[idx, :, None] * jf, prob.angle_rows(st["Z"][:, 6:])[1]], axis=1)
+        Js = np.concatenate([W[idx, :, None] * js[..., free], np.zeros((n, 2 * N_ANGLES, int(free.sum())))], axis=1)
+        JtJ = np.einsum("nki,nkj->nij", Jf, Jf)
+        JtJs = np.einsum("nki,nkj->nij", Jf, Js)
+        return (Js - Jf @ np.linalg.solve(JtJ, JtJs)).reshape(-1, int(free.sum()))
 
-    def jac(x):
-        (_, jf, js), _ = evaluate(x)
-        parts_r, parts_c, parts_v = [rows_f.ravel(), prior_rows], [cols_f.ravel(), prior_cols], \
-            [(W[..., None] * jf).ravel(), np.full(T * N_ANGLES, lam)]
-        if not fix_shape:
-            parts_r.append(rows_s.ravel())
-            parts_c.append(cols_s.ravel())
-            parts_v.append((W[..., None] * js).ravel())
-        return scipy.sparse.csr_matrix((np.concatenate(parts_v), (np.concatenate(parts_r), np.concatenate(parts_c))),
-                                       shape=(n_res, n_var))
+    cost0 = 0.5 * float(np.sum(outer_fun(xs0[free]) ** 2)) if free.any() else float("nan")
+    if free.any():
+        sol = scipy.optimize.least_squares(outer_fun, xs0[free], jac=outer_jac, method="lm", x_scale="jac",
+                                           ftol=1e-10, xtol=1e-10, gtol=1e-10, max_nfev=max_nfev)
+        xs = full_shape(sol.x)
+        shape_ok, status, message, nfev = bool(sol.status > 0), int(sol.status), str(sol.message), int(sol.nfev)
+    else:
+        xs, shape_ok, status, message, nfev = xs0, True, 0, "shape given, not fitted", 0
 
-    x0 = np.concatenate([XF0.ravel(), [] if fix_shape else xs0])
-    sol = scipy.optimize.least_squares(fun, x0, jac=jac, method="trf", tr_solver="lsmr", x_scale="jac",
-                                       ftol=1e-12, xtol=1e-12, gtol=1e-12, max_nfev=max_nfev)
-    cost0 = 0.5 * float(np.sum(fun(x0) ** 2))
-    XF, xs = unpack(sol.x)
-    XF = XF.copy()
-    bar.update(1)
-
-    # -- per frame, shape fixed: each frame's own convergence -----------------------------------------
-    single = prob.f
+    # -- every frame, shape fixed ------------------------------------------------------------------
+    XF = XF0.copy()
+    XF[idx] = state["Z"] if "Z" in state else XF0[idx]
     converged = np.zeros(T, dtype=bool)
-    for i in tqdm(range(T), desc="polish frames", disable=not progress or T < 50, leave=False):
-        Wi, ti, R0i = W[i], target[i], R0[i]
-
-        def f_i(z):
-            p, _, _ = single(z, xs, R0i)
-            return np.concatenate([Wi * (np.asarray(p).ravel() - ti), lam * z[6:]])
-
-        def j_i(z):
-            _, jf, _ = single(z, xs, R0i)
-            return np.vstack([Wi[:, None] * np.asarray(jf), lam * np.eye(N_FRAME)[6:]])
-
-        s_i = scipy.optimize.least_squares(f_i, XF[i], jac=j_i, method="lm", xtol=1e-12, ftol=1e-12,
-                                           gtol=1e-12, max_nfev=100 * N_FRAME)
-        converged[i] = s_i.status > 0 or s_i.optimality < 1e-12
-        if s_i.cost <= 0.5 * np.sum(f_i(XF[i]) ** 2):
-            XF[i] = s_i.x
-    bar.update(1)
-    bar.close()
+    for i in tqdm(range(T), desc="fit hand frames", disable=not progress, leave=False):
+        s_i = prob.solve_frame(XF[i], xs, R0[i], W[i], target[i])
+        if i > 0:
+            # A sequence moves little between frames: the previous frame's angles are a second start.
+            z = XF0[i].copy()
+            z[6:] = XF[i - 1, 6:]
+            s_b = prob.solve_frame(z, xs, R0[i], W[i], target[i])
+            if s_b.cost < s_i.cost:
+                s_i = s_b
+        XF[i], converged[i] = s_i.x, s_i.status > 0
 
     # -- results -----------------------------------------------------------------------------------
-    pred, _, _ = prob.eval(XF, xs, R0)
+    pred, _, _ = prob.eval_all(XF, xs, R0)
     fitted = pred.reshape(T, 21, 3)
-    errors = np.linalg.norm(fitted - pos0, axis=-1)
-    errors = np.where(valid, errors, np.nan)
+    errors = np.where(valid, np.linalg.norm(fitted - pos0, axis=-1), np.nan)
     residual = np.nanmean(errors, axis=1)
     Tw = np.tile(np.eye(4), (T, 1, 1))
     Tw[:, :3, :3] = R0 @ _exp_so3_np(XF[:, :3])
@@ -311,11 +393,11 @@ def fit_hand_model(keypoints_seq, model: HumanHandModel | None = None, *, bone_l
     angles = XF[:, 6:]
     L, pa = xs[:N_BONES], xs[N_BONES:]
     g = float(np.sum(L) / np.sum(model.template_bone_lengths))
-    r_full = np.concatenate([(W * (pred - target)).ravel(), lam * angles.ravel()])
+    r_full = np.concatenate([(W * (pred - target)).ravel(), prob.angle_rows(angles)[0].ravel()])
     return HandFitResult(
         bone_lengths=_ro(L), global_scale=g, bone_scale=_ro(L / (g * model.template_bone_lengths)),
         palm_angles=_ro(pa), angles=_ro(angles), T_world_wrist=_ro(Tw), keypoints=_ro(fitted),
         errors=_ro(errors), residual=_ro(residual), converged=_ro(converged),
         within_limits=_ro(np.all(model.within_limits(angles), axis=1)),
-        shape_converged=bool(sol.status > 0), status=int(sol.status), message=str(sol.message),
-        nfev=int(sol.nfev), cost_initial=cost0, cost_final=0.5 * float(np.sum(r_full ** 2)))
+        shape_converged=shape_ok, status=status, message=message, nfev=nfev,
+        cost_initial=cost0, cost_final=0.5 * float(np.sum(r_full ** 2)), angle_limits=_ro(model.angle_limits))

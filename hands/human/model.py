@@ -263,7 +263,7 @@ class HumanHandModel:
         return ca.Function("human_keypoints", [a, L, pa], [ca.vertcat(*pts)], ["angles", "lengths", "palm"],
                            ["keypoints"])
 
-    def random_angles(self, rng: np.random.Generator, shape=(), margin: float = 0.0) -> np.ndarray:
-        """Angles drawn uniformly inside the limits shrunk by ``margin`` rad on each side."""
+    def random_angles(self, rng: np.random.Generator, n: int | None = None, margin: float = 0.0) -> np.ndarray:
+        """Angles (21,) or (n, 21) drawn uniformly inside the limits shrunk by ``margin`` rad per side."""
         lo, hi = self.angle_limits[:, 0] + margin, self.angle_limits[:, 1] - margin
-        return rng.uniform(lo, hi, size=tuple(np.atleast_1d(shape)) + (N_ANGLES,) if shape != () else (N_ANGLES,))
+        return rng.uniform(lo, hi, size=(N_ANGLES,) if n is None else (n, N_ANGLES))

@@ -7,7 +7,15 @@ Pinocchio model (couplings included, fixed or free wrist), and their compiled C 
     fast = kin.compile()       # gcc-compiled, cached in ~/.cache/retarget or $RETARGET_CACHE_DIR
     p, J, R, J_w = fast(x, T_ref)
 """
-from .codegen import CKernel, CodegenError, CompiledKinematics, CompiledLibrary, cache_dir, compile_library, find_compiler
+from .codegen import (
+    CKernel,
+    CodegenError,
+    CompiledKinematics,
+    CompiledLibrary,
+    cache_dir,
+    compile_library,
+    find_compiler,
+)
 from .symbolic import (
     WRIST_MODES,
     WRIST_VARIABLE_NAMES,

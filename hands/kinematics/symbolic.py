@@ -203,6 +203,66 @@ def point_jacobian_column_sx(motion: str, a_world, o_world, p_world) -> ca.SX:
     return ca.cross(a_world, p_world - o_world) if motion == "revolute" else a_world
 
 
+def coupled_joints_sx(q: ca.SX, A: np.ndarray, b: np.ndarray) -> ca.SX:
+    """q_full = A·q + b, written entry by entry over A's nonzeros (no 0·q terms in the graph)."""
+    q_full = ca.SX.zeros(A.shape[0])
+    for i in range(A.shape[0]):
+        acc = ca.SX(float(b[i])) if b[i] != 0 else None
+        for j in np.flatnonzero(A[i]):
+            term = q[int(j)] if A[i, j] == 1.0 else float(A[i, j]) * q[int(j)]
+            acc = term if acc is None else acc + term
+        q_full[i] = 0 if acc is None else acc
+    return q_full
+
+
+def joint_jacobians_sx(tree: KinematicTreeSX, T_world_wrist: tuple[ca.SX, ca.SX], A: np.ndarray,
+                       points: Sequence[tuple[int, ca.SX]], orientation_frames: Sequence[int]):
+    """Joint-variable Jacobian blocks: (3, m) per point, ∂p/∂q = Σ_j col_j · A[j, :], and (3, m) per frame, J_ω.
+
+    For each joint j supporting the point's frame, with world axis a_j and origin o_j:
+    col_j = a_j × (p − o_j) (revolute) or a_j (prismatic), and ω-column a_j (revolute) or 0 (prismatic).
+    ``points`` are (frame id, world position SX); the coupling A (n_joints, m) maps full to variable columns.
+    """
+    model = tree.model
+    R_ww, t_ww = T_world_wrist
+    m = A.shape[1]
+    axes: dict[int, tuple[str, ca.SX, ca.SX]] = {}
+
+    def world_axis(j: int):
+        if j not in axes:
+            motion, a_local = joint_axis(model.joints[j])
+            R_j, p_j = tree.joint_pose(j)
+            k = np.flatnonzero(a_local)
+            # an axis along a joint-frame basis vector is a column of R_j: no products
+            a_root = R_j[:, int(k[0])] * float(a_local[k[0]]) if len(k) == 1 else R_j @ ca.DM(a_local)
+            axes[j] = (motion, R_ww @ a_root, R_ww @ p_j + t_ww)
+        return axes[j]
+
+    A_cols = [[(int(j), float(A[j, c])) for j in np.flatnonzero(A[:, c])] for c in range(m)]
+
+    def block(fid: int, column_of) -> ca.SX:
+        support = {model.joints[j].idx_q: j for j in model.supports[model.frames[fid].parentJoint][1:]}
+        out = ca.SX(3, m)
+        for c, entries in enumerate(A_cols):
+            acc = None
+            for j_q, coef in entries:
+                col = column_of(support[j_q]) if j_q in support else None
+                if col is not None:
+                    term = col if coef == 1.0 else coef * col
+                    acc = term if acc is None else acc + term
+            if acc is not None:
+                out[:, c] = acc
+        return out
+
+    def angular(j: int):
+        motion, a, _ = world_axis(j)
+        return a if motion == "revolute" else None
+
+    J_rows = [block(fid, lambda j, p=p: point_jacobian_column_sx(*world_axis(j), p)) for fid, p in points]
+    Jw_rows = [block(fid, angular) for fid in orientation_frames]
+    return J_rows, Jw_rows
+
+
 def angular_jacobian_sx(R: ca.SX, x: ca.SX) -> ca.SX:
     """J_ω (3, n) of a rotation R(x): column j is vee(∂R/∂x_j · Rᵀ) (the skew part, averaged for rounding)."""
     dvec = ca.jacobian(ca.vec(R), x)  # vec is column-major: entry r + 3c
@@ -260,17 +320,11 @@ def compose_wrist_pose(T_ref: np.ndarray, delta: np.ndarray) -> np.ndarray:
 
 
 def _check_T(T, name: str) -> np.ndarray:
-    if T is None:
-        return np.eye(4)
-    T = np.asarray(T, dtype=float)
-    if T.shape != (4, 4):
-        raise InputError(f"{name} must be a (4,4) homogeneous transform, got shape {T.shape}")
-    if not np.all(np.isfinite(T)):
-        raise InputError(f"{name} contains NaN or inf")
-    R = T[:3, :3]
-    if np.abs(R.T @ R - np.eye(3)).max() > 1e-6 or np.linalg.det(R) < 0:
-        raise InputError(f"{name} rotation block is not a proper rotation (R^T R = I, det R = +1)")
-    return T
+    """T as a checked (4,4) pose (the Hand's own check: shape, NaN, proper rotation); identity for None."""
+    from ..robot.hand import check_pose
+
+    T = check_pose(T, name)
+    return np.eye(4) if T is None else T
 
 
 def _c_identifier(s: str) -> str:
@@ -348,15 +402,7 @@ class SymbolicFK:
         # T enters through a row-major flat symbol so that a C-ordered NumPy (4,4) is the compiled input as is.
         self.T_flat = ca.SX.sym("T", 16)
         self.T = ca.reshape(self.T_flat, 4, 4).T
-        q = self.x[:nq]
-        q_full = ca.SX.zeros(model.nq)
-        for i in range(model.nq):
-            row = A[i]
-            acc = ca.SX(float(b[i])) if b[i] != 0 else None
-            for j in np.flatnonzero(row):
-                term = q[int(j)] if row[j] == 1.0 else float(row[j]) * q[int(j)]
-                acc = term if acc is None else acc + term
-            q_full[i] = 0 if acc is None else acc
+        q_full = coupled_joints_sx(self.x[:nq], A, b)
         if wrist == "free":
             R_ww, t_ww = wrist_pose_sx(self.T, self.x[nq:nq + 3], self.x[nq + 3:nq + 6])
         else:
@@ -377,42 +423,7 @@ class SymbolicFK:
         self.R = ca.vertcat(*Rs) if Rs else ca.SX(0, 3)
 
         # Joint columns from the joint axes (geometric Jacobian), not AD of p: about 3x fewer operations.
-        axes: dict[int, tuple[str, ca.SX, ca.SX]] = {}
-
-        def world_axis(j: int):
-            if j not in axes:
-                motion, a_local = joint_axis(model.joints[j])
-                R_j, p_j = tree.joint_pose(j)
-                k = np.flatnonzero(a_local)
-                a_root = R_j[:, int(k[0])] * float(a_local[k[0]]) if len(k) == 1 else R_j @ ca.DM(a_local)
-                axes[j] = (motion, R_ww @ a_root, R_ww @ p_j + t_ww)
-            return axes[j]
-
-        A_cols = [[(int(j), float(A[j, c])) for j in np.flatnonzero(A[:, c])] for c in range(nq)]
-
-        def joint_columns(fid: int, column_of) -> ca.SX:
-            """(3, nq) block: Σ_j column_of(j) · A[j, c] over the joints j supporting frame fid."""
-            support = {model.joints[j].idx_q: j for j in model.supports[model.frames[fid].parentJoint][1:]}
-            block = ca.SX(3, nq)
-            for c, entries in enumerate(A_cols):
-                acc = None
-                for j_q, coef in entries:
-                    if j_q in support:
-                        col = column_of(support[j_q])
-                        if col is None:
-                            continue
-                        term = col if coef == 1.0 else coef * col
-                        acc = term if acc is None else acc + term
-                if acc is not None:
-                    block[:, c] = acc
-            return block
-
-        J_rows = []
-        for p_i, fid in zip(ps, pt_ids):
-            J_rows.append(joint_columns(fid, lambda j: point_jacobian_column_sx(*world_axis(j), p_i)))
-        Jw_rows = []
-        for fid in or_ids:
-            Jw_rows.append(joint_columns(fid, lambda j: world_axis(j)[1] if world_axis(j)[0] == "revolute" else None))
+        J_rows, Jw_rows = joint_jacobians_sx(tree, (R_ww, t_ww), A, list(zip(pt_ids, ps)), or_ids)
         J_q = ca.vertcat(*J_rows) if J_rows else ca.SX(0, nq)
         Jw_q = ca.vertcat(*Jw_rows) if Jw_rows else ca.SX(0, nq)
         if wrist == "free":
@@ -424,15 +435,12 @@ class SymbolicFK:
         self.J = J_q
         self.J_w = Jw_q
 
-        tag = _c_identifier(name)
-        io = dict(input_names=["x", "T"])
-        self.positions_fn = ca.Function(f"{tag}_positions", [self.x, self.T], [ca.densify(self.p)],
-                                        io["input_names"], ["p"])
-        self.jacobian_fn = ca.Function(f"{tag}_positions_jacobian", [self.x, self.T],
-                                       [ca.densify(self.p), ca.densify(self.J)], io["input_names"], ["p", "J"])
-        self.orientations_fn = ca.Function(f"{tag}_orientations", [self.x, self.T],
-                                           [ca.densify(self.R), ca.densify(self.J_w)], io["input_names"],
-                                           ["R", "J_w"])
+        tag, inputs, names_in = _c_identifier(name), [self.x, self.T], ["x", "T"]
+        self.positions_fn = ca.Function(f"{tag}_positions", inputs, [ca.densify(self.p)], names_in, ["p"])
+        self.jacobian_fn = ca.Function(f"{tag}_positions_jacobian", inputs,
+                                       [ca.densify(self.p), ca.densify(self.J)], names_in, ["p", "J"])
+        self.orientations_fn = ca.Function(f"{tag}_orientations", inputs,
+                                           [ca.densify(self.R), ca.densify(self.J_w)], names_in, ["R", "J_w"])
         self._maps: dict[tuple[str, int, str], ca.Function] = {}
 
     # ---------------------------------------------------------------- the kernel (what codegen compiles)

@@ -15,10 +15,11 @@ from .description import (
 )
 from .hand import Hand, load_urdf
 from .mjcf import load_mjcf
+from .mujoco_compile import MujocoHand, compile_hand, compile_urdf
 from .registry import load_hand, registered_names
 
 __all__ = [
     "Hand", "load_urdf", "load_mjcf", "load_hand", "registered_names", "Coupling", "MimicRelation",
     "HandDescription", "KeypointFrame", "Actuator", "CorrespondenceRule", "load_description", "description_names",
-    "estimate_wrist_pose",
+    "estimate_wrist_pose", "MujocoHand", "compile_hand", "compile_urdf",
 ]

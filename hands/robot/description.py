@@ -162,7 +162,8 @@ class HandDescription:
         """(4,4) pose of the robot root link in the canonical human wrist frame (read-only)."""
         if self.R_humanwrist_root is None or self.p_humanwrist_root is None:
             raise DescriptionError(
-                f"description {self.name!r}: the wrist {'rotation' if self.R_humanwrist_root is None else 'translation'}"
+                f"description {self.name!r}: the wrist "
+                f"{'rotation' if self.R_humanwrist_root is None else 'translation'}"
                 " is derived from the hand; bind the description to its hand first (load_hand and "
                 "Hand.with_description do)"
             )
@@ -219,6 +220,9 @@ class HandDescription:
 
         if self.side != hand.side:
             raise DescriptionError(f"{where}: the description is for a {self.side} hand, the hand is {hand.side}")
+        # fingers first: a description for another hand (e.g. 5 fingers on a 3-finger hand) is the root cause
+        # of its unknown frames too
+        self._validate_fingers(hand, where)
         check_frame(self.wrist_frame, "[wrist] frame")
         for k in self.keypoint_names:
             check_frame(self.keypoints[k].frame, f"keypoint {k!r}")
@@ -226,7 +230,6 @@ class HandDescription:
         for j in self.wrist_joints:
             if j not in joints:
                 raise UnknownNameError("joint", j, hand.joint_names, f"{where} ([wrist] joints)")
-        self._validate_fingers(hand, where)
         self._validate_keypoint_fingers(hand, where)
         for r in self.couplings:
             for name, role in ((r.joint, "joint"), (r.source, "source")):
@@ -432,8 +435,8 @@ def estimate_wrist_pose(hand, description: "HandDescription", snap_deg: float = 
     """R_humanwrist_root, p_humanwrist_root of a hand from its own model at the open pose (``neutral_q``).
 
     The human wrist frame's rule applied to the robot's points: finger direction = mean over the non-thumb
-    fingers of unit(p_tip − p_mcp) is +z, the radial direction (most ulnar MCP → index MCP, or the thumb side on
-    hands without an index) is +y after orthogonalising, x = y × z is palmar; the origin is the wrist keypoint.
+    fingers of unit(p_tip − p_mcp) is +z, the radial direction (most ulnar finger's MCP → most radial non-thumb
+    finger's MCP) is +y after orthogonalising, x = y × z is palmar; the origin is the wrist keypoint.
     Vendor root frames are usually aligned with the hand, so a rotation within ``snap_deg`` of an axis-aligned one
     is returned exactly axis-aligned (fanned fingers, e.g. the Inspire's 6°, should not tilt the frame). Used to
     write (and to test) the ``[wrist]`` numbers of a description.

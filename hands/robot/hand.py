@@ -41,7 +41,8 @@ def check_pose(T: np.ndarray | None, name: str = "T_world_wrist") -> np.ndarray 
 
 
 class Hand:
-    """A robot hand. Build one with :func:`load_urdf`, :func:`load_mjcf` or :func:`hands.robot.builtin.load`."""
+    """A robot hand. Get one from :func:`hands.robot.load_hand` (with its description), :func:`load_urdf`,
+    :func:`hands.robot.mjcf.load_mjcf` or :func:`hands.robot.builtin.build`."""
 
     def __init__(
         self,

@@ -43,7 +43,8 @@ def registered_names() -> tuple[str, ...]:
 def _is_path(x) -> bool:
     if isinstance(x, Path):
         return True
-    return isinstance(x, str) and ("/" in x or os.sep in x or Path(x).suffix.lower() in (".toml", ".urdf") + MJCF_SUFFIXES)
+    suffixes = (".toml", ".urdf") + MJCF_SUFFIXES
+    return isinstance(x, str) and ("/" in x or os.sep in x or Path(x).suffix.lower() in suffixes)
 
 
 def _vendor_dirs(vendor_dir) -> list[Path]:
@@ -62,12 +63,9 @@ def _load_model_file(path: Path, *, name: str | None, side: str | None, package_
     return load_urdf(path, name=name, side=side, package_dirs=package_dirs, check_visual=check_visual)
 
 
-def _attach(hand: Hand, desc: HandDescription | None, side: str) -> Hand:
-    if desc is None:
-        return hand
-    if desc.side != side:
-        desc = desc.mirrored()
-    return hand.with_description(desc)
+def _attach(hand: Hand, desc: HandDescription | None) -> Hand:
+    """Attach a description to a model read from a file; its side must be the model's (only built-ins mirror)."""
+    return hand if desc is None else hand.with_description(desc)
 
 
 def _vendor_model(desc: HandDescription, vendor_dir) -> Path:
@@ -121,7 +119,7 @@ def load_hand(
         side = side or (desc.side if desc is not None else None)
         hand = _load_model_file(path, name=desc.name if desc else None, side=side, package_dirs=package_dirs,
                                 check_visual=check_visual)
-        return _attach(hand, desc, hand.side)
+        return _attach(hand, desc)
 
     if _is_path(name_or_path):
         desc = load_description(name_or_path)
@@ -174,4 +172,4 @@ def load_hand(
             f"hand {name!r}: the {model if isinstance(model, str) else 'given'} model is a {hand.side} hand and "
             f"cannot be mirrored here; side={side!r} is available for the built-in hands (model='builtin')"
         )
-    return _attach(hand, desc, side)
+    return _attach(hand, desc)

@@ -71,7 +71,7 @@ class KeypointCost:
     """Σ_i w_i ρ(‖s·(v_H,i − v_H,wrist) + v_H,wrist − v_R,i(x)‖): robot points onto (scaled) human keypoints."""
 
     kernel: str = "norm"
-    epsilon: float = 1e-4  # m: smoothing of the norm (ε) or Huber threshold δ
+    epsilon: float = 1e-3  # m: smoothing of the norm (ε) or Huber threshold δ; 1 mm keeps the LM fast (measured)
     weight: float = 1.0
 
     def build(self, terms: Terms, names: Sequence[str], robot_points, targets, point_weights: Sequence[float]) -> None:

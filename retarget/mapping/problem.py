@@ -257,8 +257,9 @@ def build_problem(
     tag = f"map_{abs(hash((hand.name, K, len(spheres), options))) % 10**8}"
     residual_fn = ca.Function(f"{tag}_r", [x, p], [ca.densify(r)], ["x", "p"], ["r"])
     rj_fn = ca.Function(f"{tag}_rJ", [x, p], [ca.densify(r), ca.densify(J)], ["x", "p"], ["r", "J"])
-    lower = np.concatenate([hand.lower_independent, np.full(x.numel() - n_ind, -np.inf)])
-    upper = np.concatenate([hand.upper_independent, np.full(x.numel() - n_ind, np.inf)])
+    q_lo, q_hi = independent_bounds(hand)
+    lower = np.concatenate([q_lo, np.full(x.numel() - n_ind, -np.inf)])
+    upper = np.concatenate([q_hi, np.full(x.numel() - n_ind, np.inf)])
     return MappingProblem(
         hand_name=hand.name, correspondences=corr, options=options, variable_names=sym.variable_names,
         lower=_ro(lower), upper=_ro(upper), n_params=int(p.numel()), param_layout=layout,
@@ -266,6 +267,32 @@ def build_problem(
         spheres=spheres if use_spheres else (), self_pairs=pairs, has_object=object_parts is not None,
         n_independent=n_ind,
     )
+
+
+def independent_bounds(hand) -> tuple[np.ndarray, np.ndarray]:
+    """Bounds on the independent joints that keep every joint inside its own limits.
+
+    A coupled joint driven by one source, q_j = a·q_s + b, adds [(lo_j − b)/a, (hi_j − b)/a] (swapped for a < 0)
+    to its source's range; rows mixing several sources would need general linear constraints and raise.
+    """
+    A, b = np.asarray(hand.coupling.A), np.asarray(hand.coupling.b)
+    lo, hi = np.array(hand.lower_independent, float), np.array(hand.upper_independent, float)
+    for j in range(A.shape[0]):
+        nz = np.flatnonzero(np.abs(A[j]) > 1e-15)
+        if len(nz) == 0:
+            continue
+        if len(nz) > 1:
+            raise RetargetError(
+                f"{hand.name}: joint {hand.joint_names[j]!r} depends on several independent joints; "
+                "the mapping supports one source per coupled joint"
+            )
+        s, a = int(nz[0]), float(A[j, nz[0]])
+        l, h = sorted(((hand.lower[j] - b[j]) / a, (hand.upper[j] - b[j]) / a))
+        lo[s], hi[s] = max(lo[s], l), min(hi[s], h)
+    if np.any(lo > hi + 1e-12):
+        bad = [hand.independent_names[i] for i in np.flatnonzero(lo > hi + 1e-12)]
+        raise RetargetError(f"{hand.name}: coupled joint limits leave no feasible range for {bad}")
+    return lo, np.maximum(hi, lo)
 
 
 def self_collision_pairs(spheres: Sequence[Sphere]) -> np.ndarray:

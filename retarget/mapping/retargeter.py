@@ -149,8 +149,9 @@ class Retargeter:
     @property
     def x0(self) -> np.ndarray:
         """Initial guess: independent joints at zero clipped into their limits (open hand), wrist increment 0."""
-        q = np.clip(np.zeros(self.hand.n_independent), self.hand.lower_independent, self.hand.upper_independent)
-        return np.concatenate([q, np.zeros(self.problem.n_var - self.hand.n_independent)])
+        n_q = self.hand.n_independent
+        q = np.clip(np.zeros(n_q), self.problem.lower[:n_q], self.problem.upper[:n_q])
+        return np.concatenate([q, np.zeros(self.problem.n_var - n_q)])
 
     def check_keypoints(self, keypoints) -> np.ndarray:
         k = np.asarray(keypoints, dtype=float)
@@ -281,7 +282,8 @@ class Retargeter:
         err = self._keypoint_errors(raw.residuals)
         status = np.asarray(raw.status, np.int32).copy()
         solver_ok = np.isin(status, SOLVER_CONVERGED)
-        within = np.nanmean(err, axis=1) <= self.problem_options.error_tolerance
+        with np.errstate(invalid="ignore"):
+            within = np.mean(err, axis=1) <= self.problem_options.error_tolerance  # NaN rows: False
         converged = solver_ok & within & finite
         status[solver_ok & ~within] = STATUS_NAMES.index("error_above_tolerance")
         act = None

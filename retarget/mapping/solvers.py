@@ -25,13 +25,15 @@ SOLVERS = ("lm", "ipopt")
 
 @dataclass(frozen=True)
 class SolverOptions:
-    max_iterations: int = 50
+    max_iterations: int = 100
     gradient_tolerance: float = 1e-9
-    cost_tolerance: float = 1e-10
+    cost_tolerance: float = 1e-7
     step_tolerance: float = 1e-9
     initial_damping: float = 1e-3
     warm_start: bool = True
     smoothness: float = 0.0  # weight on ‖x_t − x_{t−1}‖² (rad², m²) between consecutive converged frames
+    restarts: int = 8  # extra deterministic starting points (mid-range, quasi-random) tried on cold frames
+    restart_every_frame: bool = False  # also on warm-started frames (for independent poses)
 
     def __post_init__(self) -> None:
         if self.max_iterations < 1:
@@ -100,9 +102,28 @@ def solve_lm(
             str(compiled.library.path), compiled.name, x0, params, lo, hi, problem.n_residuals, sizes, kernels,
             gparams, weights, smooth, options.max_iterations, options.gradient_tolerance, options.cost_tolerance,
             options.step_tolerance, options.initial_damping, options.warm_start,
+            start_points(problem, options.restarts), 2 if options.restart_every_frame else 1,
         )
         return RawSolution(X, R, cost, it, st, sec, "compiled")
     return _solve_lm_numpy(problem, params, x0, lo, hi, smooth, options)
+
+
+def start_points(problem: MappingProblem, k: int) -> np.ndarray:
+    """k deterministic starts: the middle of the joint ranges, then Halton points inside them (wrist δ = 0)."""
+    n_q = problem.n_independent
+    lo, hi = np.asarray(problem.lower[:n_q]), np.asarray(problem.upper[:n_q])
+    pts = []
+    if k > 0:
+        pts.append(0.5 * (lo + hi))
+    if k > 1:
+        from scipy.stats import qmc
+
+        u = qmc.Halton(d=n_q, scramble=False).random(k)[1:]  # row 0 is the origin corner
+        pts += list(lo + u * (hi - lo))
+    out = np.zeros((len(pts), problem.n_var))
+    if pts:
+        out[:, :n_q] = pts
+    return np.ascontiguousarray(out)
 
 
 def _solve_lm_numpy(problem, params, x0, lo, hi, smooth, options) -> RawSolution:
@@ -124,18 +145,19 @@ def _solve_lm_numpy(problem, params, x0, lo, hi, smooth, options) -> RawSolution
             rg = r[s:s + z]
             u2 = float(rg @ rg)
             if k == 0:
-                rho, om = u2, 2.0
+                rho, om, rad = u2, 2.0, 0.0
             elif k == 1:
                 sq = np.sqrt(u2 + c * c)
-                rho, om = sq - c, 1.0 / sq
+                rho, om, rad = sq - c, 1.0 / sq, 1.0 / sq**3
             else:
                 u = np.sqrt(u2)
-                rho, om = (u2 / (2 * c), 1.0 / c) if u <= c else (u - 0.5 * c, 1.0 / u)
+                rho, om, rad = (u2 / (2 * c), 1.0 / c, 0.0) if u <= c else (u - 0.5 * c, 1.0 / u, 1.0 / u**3)
             F += w * rho
             if need_grad:
                 Jg = J[s:s + z]
-                g += w * om * (Jg.T @ rg)
-                H += w * om * (Jg.T @ Jg)
+                v = Jg.T @ rg
+                g += w * om * v
+                H += w * om * (Jg.T @ Jg) - w * rad * np.outer(v, v)
         if xprev is not None:
             d = x - xprev
             F += float(np.sum(smooth * d * d))
@@ -147,30 +169,22 @@ def _solve_lm_numpy(problem, params, x0, lo, hi, smooth, options) -> RawSolution
         r, J = fn(x, p)
         return np.asarray(r).ravel(), np.asarray(J)
 
-    warm, prev = x0.copy(), None
-    for t in range(T):
-        tic = time.perf_counter()
-        p = params[t]
-        if not np.all(np.isfinite(p)):
-            continue
-        x = np.clip(warm if options.warm_start else x0, lo, hi)
+    def frame(x, p, prev):
+        x = np.clip(x, lo, hi)
         r, J = ev(x, p)
         F, g, H = objective(x, r, J, prev, True)
         if not np.isfinite(F):
-            status[t], Rs[t] = 4, r
-            continue
+            return x, r, F, 0, 4
         lam, st, it = options.initial_damping, 3, 0
         while it < options.max_iterations:
             free = ~(((x <= lo) & (g > 0)) | ((x >= hi) & (g < 0)))
-            if np.max(np.abs(g[free]), initial=0.0) < options.gradient_tolerance:
+            pg = np.max(np.abs(g[free]), initial=0.0)
+            if pg < options.gradient_tolerance:
                 st = 0
                 break
-            Hf, gf = H[np.ix_(free, free)], g[free]
             accepted = False
             for _ in range(12):
-                A = Hf + np.diag(lam * np.maximum(np.diag(Hf), 1e-12) + 1e-12)
-                step = np.zeros(n)
-                step[free] = np.linalg.solve(A, -gf)
+                step = _damped_step(H, g, x, lo, hi, free, lam)
                 xt = np.clip(x + step, lo, hi)
                 rt, Jt = ev(xt, p)
                 Ft, _, _ = objective(xt, rt, Jt, prev, False)
@@ -180,24 +194,65 @@ def _solve_lm_numpy(problem, params, x0, lo, hi, smooth, options) -> RawSolution
                 lam *= 4.0
             if not accepted:
                 # as in the C++ kernel: stationary to rounding if the projected gradient is already small
-                st = 2 if np.max(np.abs(g[free]), initial=0.0) < 1e-5 else 5
+                st = 2 if pg < 1e-5 else 5
                 break
             dF, dx = F - Ft, np.linalg.norm(xt - x)
             x, r, J = xt, rt, Jt
             F, g, H = objective(x, r, J, prev, True)
             lam = max(lam / 3.0, 1e-12)
             it += 1
-            if dF <= options.cost_tolerance * (F + options.cost_tolerance):
+            if dF <= options.cost_tolerance * (F + 1.0):
                 st = 1
                 break
             if dx <= options.step_tolerance * (np.linalg.norm(x) + options.step_tolerance):
                 st = 2
                 break
+        return x, r, F, it, st
+
+    restart_points = start_points(problem, options.restarts)
+    warm, prev = x0.copy(), None
+    for t in range(T):
+        tic = time.perf_counter()
+        p = params[t]
+        if not np.all(np.isfinite(p)):
+            continue
+        cold = not options.warm_start or prev is None
+        x, r, F, it, st = frame(x0 if cold else warm, p, prev if options.smoothness > 0 else None)
+        if options.restart_every_frame or cold:
+            for xs0 in restart_points:
+                xs, rs, Fs, its, sts = frame(xs0, p, prev if options.smoothness > 0 else None)
+                it += its
+                better = (sts <= 2 and (st > 2 or Fs < F)) or (st > 2 and sts > 2 and Fs < F)
+                if better:
+                    x, r, F, st = xs, rs, Fs, sts
         X[t], Rs[t], cost[t], iters[t], status[t] = x, r, F, it, st
         if st <= 2:
-            warm, prev = x.copy(), (x.copy() if options.smoothness > 0 else None)
+            warm, prev = x.copy(), x.copy()
         secs[t] = time.perf_counter() - tic
     return RawSolution(X, Rs, cost, iters, status, secs, "numpy")
+
+
+def _damped_step(H, g, x, lo, hi, free, lam):
+    """The C++ kernel's damped step with active-set passes (variables carried past a bound are pinned there)."""
+    n = len(x)
+    step = np.zeros(n)
+    pinned = np.zeros(n, bool)
+    fr = np.flatnonzero(free)
+    for _ in range(n + 1):
+        if not len(fr):
+            break
+        A = H[np.ix_(fr, fr)].copy()
+        A[np.diag_indices(len(fr))] += lam * np.maximum(np.diag(A), 1e-12) + 1e-12
+        rhs = -g[fr] - H[np.ix_(fr, np.flatnonzero(pinned))] @ step[pinned]
+        d = np.linalg.solve(A, rhs)
+        v = x[fr] + d
+        out = (v < lo[fr]) | (v > hi[fr])
+        step[fr] = np.where(v < lo[fr], lo[fr] - x[fr], np.where(v > hi[fr], hi[fr] - x[fr], d))
+        if not out.any():
+            break
+        pinned[fr[out]] = True
+        fr = fr[~out]
+    return step
 
 
 class IpoptSolver:

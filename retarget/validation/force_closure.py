@@ -9,8 +9,9 @@ Method (UniFucGrasp, section "Force-closure validation"; symbols as there):
 - force closure iff the origin is strictly inside conv{w_ij}.
 
 The verdict and the margin:
-- the QP  d = min ‖G λ‖  s.t. λ ≥ 0, Σλ = 1  (:func:`hull_distance_qp`; qpsolvers/DAQP, OSQP, or Wolfe's
-  min-norm-point active-set method in the C++ core for batches) is the distance from the origin to the hull;
+- the QP  d = min ‖G λ‖  s.t. λ ≥ 0, Σλ = 1  (:func:`hull_distance_qp`: OSQP through qpsolvers, DAQP on its
+  strictly convex dual, or Wolfe's min-norm-point active-set method in the C++ core for batches) is the
+  distance from the origin to the hull;
 - d > tol: outside, ``margin = −d`` (exact up to the solver tolerance);
 - d ≤ tol: the origin is in the hull; it is strictly inside iff rank G = 6 and the inner radius r > tol, where r
   is the Ferrari–Canny radius ε = min over hull facets F of dist(0, aff F) (the largest ball about the origin in
@@ -35,7 +36,6 @@ import numpy as np
 from .errors import SolverError, ValidationInputError
 
 DEFAULT_K = 6
-DAQP_SETTINGS = dict(eps_prox=1e-4, eta_prox=1e-13, primal_tol=1e-12, dual_tol=1e-12)
 DEFAULT_TOL = 1e-9
 N_STARTS = 8
 
@@ -95,13 +95,14 @@ def tangent_basis(normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return t1, np.cross(n, t1)
 
 
-def friction_cone_edges(normals: np.ndarray, mu: float, k: int = DEFAULT_K) -> np.ndarray:
+def friction_cone_edges(normals: np.ndarray, mu, k: int = DEFAULT_K) -> np.ndarray:
     """Edges f_j = n cos α + sin α (t₁ cos 2πj/k + t₂ sin 2πj/k), j = 0..k−1, of the linearised cone: (..., k, 3).
 
-    Unit vectors; α = arctan μ. For μ = 0 all k edges are n (a frictionless contact).
+    Unit vectors; α = arctan μ (``mu`` a scalar or an array broadcasting against ``normals[..., 0]``). For μ = 0
+    all k edges are n (a frictionless contact).
     """
     n = np.asarray(normals, dtype=float)
-    alpha = friction_cone_half_angle(mu)
+    alpha = np.arctan(np.asarray(mu, dtype=float))[..., None, None]
     t1, t2 = tangent_basis(n)
     theta = 2 * np.pi * np.arange(k) / k
     tang = np.cos(theta)[:, None] * t1[..., None, :] + np.sin(theta)[:, None] * t2[..., None, :]
@@ -125,15 +126,20 @@ def torque_reference(points: np.ndarray, center=None, torque_scale=None) -> tupl
     return c, rho
 
 
-def contact_wrenches(points: np.ndarray, edges: np.ndarray, center: np.ndarray, torque_scale: float) -> np.ndarray:
+def contact_wrenches(points: np.ndarray, edges: np.ndarray, center: np.ndarray, torque_scale) -> np.ndarray:
     """Grasp matrix G = [w_ij] (6, m·k) of primitive wrenches w_ij = [f_ij ; (p_i − c) × f_ij / ρ].
 
-    ``edges`` (m, k, 3) from :func:`friction_cone_edges`; column i·k + j is contact i, edge j.
+    ``points`` (m, 3), ``edges`` (m, k, 3) from :func:`friction_cone_edges`; column i·k + j is contact i, edge j.
+    Leading batch dimensions are allowed: points (..., m, 3), edges (..., m, k, 3), center (..., 3), torque_scale
+    (...) -> (..., 6, m·k).
     """
     p = np.asarray(points, dtype=float)
     f = np.asarray(edges, dtype=float)
-    tau = np.cross((p - center)[:, None, :], f) / torque_scale
-    return np.concatenate([f, tau], axis=-1).reshape(-1, 6).T.copy()
+    c = np.asarray(center, dtype=float)[..., None, :]
+    rho = np.asarray(torque_scale, dtype=float)[..., None, None, None]
+    tau = np.cross((p - c)[..., :, None, :], f) / rho
+    w = np.concatenate([f, tau], axis=-1)  # (..., m, k, 6)
+    return np.ascontiguousarray(np.swapaxes(w.reshape(w.shape[:-3] + (-1, 6)), -1, -2))
 
 
 # ------------------------------------------------------------------------------------------------ QP
@@ -143,62 +149,61 @@ def available_solvers() -> tuple[str, ...]:
     return tuple(qpsolvers.available_solvers)
 
 
-def hull_distance_qp(W: np.ndarray, solver: str = "daqp") -> tuple[float, np.ndarray, str, int]:
-    """Distance from the origin to conv W: the QP min ½‖Wλ‖² s.t. λ ≥ 0, 1ᵀλ = 1.
+DAQP_STATUS = {1: "optimal", 2: "optimal_soft", -1: "infeasible", -2: "cycling", -3: "unbounded",
+               -4: "iteration_limit", -5: "nonconvex", -6: "overdetermined_initial_set"}
 
-    Returns (d, λ, status, iterations). ``solver`` is any qpsolvers backend; "daqp" is called directly
-    with :data:`DAQP_SETTINGS` (qpsolvers drops DAQP's exit flag and iteration count), OSQP runs at 1e-10 tolerances with polishing so
-    the verdict is as sharp as DAQP's.
+
+def hull_distance_qp(W: np.ndarray, solver: str = "daqp") -> tuple[float, np.ndarray, str, int]:
+    """Distance d from the origin to conv W and the hull weights λ: returns (d, λ, status, iterations).
+
+    - ``solver="daqp"`` (default, fastest): the dual QP  min ½‖u‖²  s.t.  Wᵀu ≥ 1  (6 variables, Hessian I, the
+      strictly convex form DAQP needs: on the primal's semidefinite Hessian WᵀW it returns "unbounded" or stops
+      1e-5 short). Feasible: the origin is outside, d = 1/‖u*‖, λ = the normalised multipliers (x* = Wλ is the
+      closest hull point, u* = x*/d²). Infeasible (status "infeasible"): the origin is in the hull, d = 0.
+      Called directly, since qpsolvers drops DAQP's exit flag and iteration count.
+    - any other qpsolvers backend (e.g. "osqp"): the primal QP  min ½‖Wλ‖²  s.t.  λ ≥ 0, 1ᵀλ = 1; OSQP runs at
+      1e-11 tolerances with polishing so its verdict is as sharp as DAQP's.
     """
     import qpsolvers
 
     W = np.asarray(W, dtype=float)
     N = W.shape[1]
-    P = W.T @ W
     if solver == "daqp":
         from ctypes import c_int
 
         import daqp
 
-        A = np.vstack([np.eye(N), np.ones((1, N))])
-        bu = np.concatenate([np.full(N, 1e30), [1.0]])
-        bl = np.concatenate([np.zeros(N), [1.0]])
-        sense = np.zeros(N + 1, dtype=c_int)
-        sense[-1] = 5  # equality
-        # P = WᵀW is only semidefinite (rank ≤ 6 < N): DAQP needs its proximal-point outer loop for it, and
-        # tight tolerances, or it stops 1e-5 short of the optimum (measured against Wolfe's exact method).
-        x, _obj, flag, info = daqp.solve(P, np.zeros(N), A, bu, bl, sense, **DAQP_SETTINGS)
-        names = {1: "optimal", 2: "optimal_soft", -1: "infeasible", -2: "cycling", -3: "unbounded",
-                 -4: "iteration_limit", -5: "nonconvex", -6: "overdetermined_initial_set"}
-        status = names.get(int(flag), f"daqp_exitflag_{int(flag)}")
-        iters = int(info.get("iterations", -1)) if isinstance(info, dict) else -1
+        u, _obj, flag, info = daqp.solve(
+            np.eye(6), np.zeros(6), np.ascontiguousarray(W.T), np.full(N, 1e30), np.ones(N),
+            np.zeros(N, dtype=c_int),
+        )
+        status = DAQP_STATUS.get(int(flag), f"daqp_exitflag_{int(flag)}")
+        iters = int(info.get("iterations", -1))
+        if flag == -1:
+            return 0.0, np.full(N, np.nan), status, iters
         if flag <= 0:
             return float("nan"), np.full(N, np.nan), status, iters
-    else:
-        if solver not in qpsolvers.available_solvers:
-            raise SolverError(
-                f"unknown or uninstalled QP solver {solver!r}; available: {', '.join(qpsolvers.available_solvers)}"
-            )
-        opts = {}
-        if solver == "osqp":
-            import scipy.sparse as sp
+        lam = np.abs(np.asarray(info["lam"], dtype=float))
+        lam = lam / lam.sum() if lam.sum() > 0 else np.full(N, np.nan)
+        return 1.0 / float(np.linalg.norm(u)), lam, status, iters
+    if solver not in qpsolvers.available_solvers:
+        raise SolverError(
+            f"unknown or uninstalled QP solver {solver!r}; available: {', '.join(qpsolvers.available_solvers)}"
+        )
+    P, Aeq, opts = W.T @ W, np.ones((1, N)), {}
+    if solver == "osqp":
+        import scipy.sparse as sp
 
-            P = sp.csc_matrix(P)
-            opts = dict(eps_abs=1e-11, eps_rel=1e-11, polishing=True, max_iter=200000)
-        Aeq = np.ones((1, N))
-        if solver == "osqp":
-            import scipy.sparse as sp
-
-            Aeq = sp.csc_matrix(Aeq)
-        prob = qpsolvers.Problem(P, np.zeros(N), None, None, Aeq, np.ones(1), np.zeros(N), None)
-        sol = qpsolvers.solve_problem(prob, solver=solver, **opts)
-        info = (sol.extras or {}).get("info")
-        status = str(getattr(info, "status", "optimal" if sol.found else "failed"))
-        iters = int(getattr(info, "iter", -1))
-        if not sol.found or sol.x is None:
-            return float("nan"), np.full(N, np.nan), status, iters
-        x = sol.x
-    lam = np.clip(x, 0.0, None)
+        P, Aeq = sp.csc_matrix(P), sp.csc_matrix(Aeq)
+        opts = dict(eps_abs=1e-11, eps_rel=1e-11, polishing=True, max_iter=200000, raise_error=False)
+    prob = qpsolvers.Problem(P, np.zeros(N), None, None, Aeq, np.ones(1), np.zeros(N), None)
+    sol = qpsolvers.solve_problem(prob, solver=solver, **opts)
+    info = (sol.extras or {}).get("info")
+    status = str(getattr(info, "status", "optimal" if sol.found else "failed"))
+    iters = int(getattr(info, "iter", -1))
+    if not sol.found or sol.x is None:
+        return float("nan"), np.full(N, np.nan), status, iters
+    lam = np.clip(sol.x, 0.0, None)
     lam /= lam.sum()
     return float(np.linalg.norm(W @ lam)), lam, status, iters
 
@@ -379,7 +384,8 @@ def batch_wrenches(points, normals, mu, k: int = DEFAULT_K, centers=None, torque
     """Wrench matrices of B contact sets, padded: (W (B, 6, N_max), counts (B,)).
 
     ``points``/``normals``: (B, m, 3) arrays or sequences of (m_b, 3) arrays (contact counts may differ);
-    ``mu`` scalar or (B,); ``centers`` None, (3,) or (B, 3); ``torque_scales`` None, scalar or (B,).
+    ``mu`` scalar or (B,); ``centers`` None, (3,) or (B, 3); ``torque_scales`` None, scalar or (B,). Sets of the
+    same size are built together (vectorised); frictionless sets (μ = 0) get one edge per contact.
     """
     if isinstance(points, np.ndarray) and points.ndim == 3:
         pts, nrm = list(points), list(np.asarray(normals, dtype=float))
@@ -392,22 +398,49 @@ def batch_wrenches(points, normals, mu, k: int = DEFAULT_K, centers=None, torque
     B = len(pts)
     if B == 0:
         raise ValidationInputError("empty batch: no contact sets given")
+    _check_mu_k(0.0, k)
     mus = np.broadcast_to(np.asarray(mu, dtype=float), (B,))
+    if not np.all(np.isfinite(mus)) or np.any(mus < 0):
+        raise ValidationInputError(f"friction coefficients must be finite and >= 0; bad sets {np.flatnonzero(~(mus >= 0)).tolist()}")
     cen = None if centers is None else np.broadcast_to(np.asarray(centers, dtype=float), (B, 3))
-    rho = None if torque_scales is None else np.broadcast_to(np.asarray(torque_scales, dtype=float), (B,))
-    mats = []
+    rho_in = None if torque_scales is None else np.broadcast_to(np.asarray(torque_scales, dtype=float), (B,))
+    if cen is not None and not np.all(np.isfinite(cen)):
+        raise ValidationInputError("centers contain NaN or inf")
+    if rho_in is not None and not (np.all(np.isfinite(rho_in)) and np.all(rho_in > 0)):
+        raise ValidationInputError("torque_scales must be finite and > 0")
+    sizes = np.array([np.shape(p)[0] if np.ndim(p) == 2 else -1 for p in pts])
+    groups: dict[tuple[int, bool], list[int]] = {}
     for b in range(B):
+        groups.setdefault((int(sizes[b]), bool(mus[b] > 0)), []).append(b)
+    kk = {True: int(k), False: 1}
+    counts = np.array([sizes[b] * kk[bool(mus[b] > 0)] for b in range(B)], dtype=np.int64)
+    W = np.zeros((B, 6, max(int(counts.max()), 1)))
+    for (m, fric), idx in groups.items():
         try:
-            p, n = _check_contacts(pts[b], nrm[b])
-            m_b, k_b = _check_mu_k(mus[b], k)
-            c, r = torque_reference(p, None if cen is None else cen[b], None if rho is None else rho[b])
-        except ValidationInputError as exc:
-            raise ValidationInputError(f"contact set {b}: {exc}") from None
-        mats.append(contact_wrenches(p, friction_cone_edges(n, m_b, k_b if m_b > 0 else 1), c, r))
-    counts = np.array([w.shape[1] for w in mats], dtype=np.int64)
-    W = np.zeros((B, 6, counts.max()))
-    for b, w in enumerate(mats):
-        W[b, :, : w.shape[1]] = w
+            p = np.asarray([pts[b] for b in idx], dtype=float)
+            n = np.asarray([nrm[b] for b in idx], dtype=float)
+        except ValueError:
+            raise ValidationInputError(f"contact sets {idx[:10]} are not (m, 3) arrays of numbers") from None
+        if m <= 0 or p.shape[1:] != (m, 3) or n.shape != p.shape:
+            bad = [b for b in idx if np.shape(pts[b]) != np.shape(nrm[b]) or np.ndim(pts[b]) != 2 or m <= 0]
+            if m == 0:
+                raise ValidationInputError(f"contact sets {idx[:10]} are empty: force closure needs contacts")
+            raise ValidationInputError(f"contact sets {bad[:10] or idx[:10]} must be (m, 3) points with (m, 3) normals")
+        if not (np.all(np.isfinite(p)) and np.all(np.isfinite(n))):
+            bad = [b for b, pp, nn in zip(idx, p, n) if not (np.all(np.isfinite(pp)) and np.all(np.isfinite(nn)))]
+            raise ValidationInputError(f"contact sets {bad[:10]} contain NaN or inf")
+        norm = np.linalg.norm(n, axis=-1)
+        if np.any(norm < 1e-12):
+            raise ValidationInputError(f"contact sets {[idx[i] for i in np.flatnonzero((norm < 1e-12).any(1))[:10]]} have zero-length normals")
+        n = n / norm[..., None]
+        c = p.mean(axis=1) if cen is None else cen[idx]
+        if rho_in is None:
+            rho = np.linalg.norm(p - c[:, None], axis=-1).max(axis=1)
+            rho = np.where(rho > 1e-12, rho, 1.0)
+        else:
+            rho = rho_in[idx]
+        Wg = contact_wrenches(p, friction_cone_edges(n, mus[idx][:, None], kk[fric]), c, rho)
+        W[idx, :, : Wg.shape[-1]] = Wg
     return W, counts
 
 

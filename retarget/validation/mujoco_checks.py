@@ -3,9 +3,11 @@
 Protocol (every time and magnitude is a field of :class:`CheckConfig`; simulated time, timestep from
 :class:`~.mujoco_scene.SceneConfig`, 2 ms by default):
 
-1. Pregrasp: joints open (each independent joint at 0 clipped into its limits, coupled joints following), the
-   wrist backed off by ``backoff_m`` (3 cm) along the approach direction (the palm normal if given, else the
-   direction from the hand links near the object to the object's centre of mass); gravity off.
+1. Pregrasp: the wrist backed off by ``backoff_m`` (3 cm) along the approach direction (the palm normal if
+   given, else the direction from the hand links near the object to the object's centre of mass); the joints
+   open: q_pre = q + α (q_open − q) with q_open every independent joint at 0 clipped into its limits (coupled
+   joints following) and α the largest of 1, 0.9, ..., 0 whose straight approach touches nothing (fully open,
+   α = 1, whenever the object allows); gravity off.
 2. Approach (0.25 s): the wrist (mocap) moves to T_world_wrist. Close (0.4 s): actuator targets move from open
    to the grasp. Squeeze (0.15 s): targets move δ beyond the grasp along the closing direction
    (0.1 rad revolute, 5 mm prismatic; per actuator, sign(target_grasp − target_open)). Hold 0.2 s.
@@ -100,12 +102,16 @@ class ExecutionResult:
     """What executing the grasp did. ``object_displacement_m``/``object_rotation_deg``: object motion from its
     given pose to the grasped state (closing can push it); ``contacts``: hand-object contacts of the grasped
     state; ``tracking_error``: max |actuator length − grasp target| (rad or m: contact stops fingers short);
-    ``pregrasp_penetration_m``: hand-object penetration at the pregrasp (non-zero: the approach starts inside)."""
+    ``pregrasp_penetration_m``: hand-object penetration at the pregrasp; ``open_fraction`` α of the pregrasp
+    q_pre = q + α (q_open − q) (1: fully open; NaN when ``q_pregrasp`` was given)."""
 
     q_grasp: np.ndarray
     q_open: np.ndarray
+    q_pregrasp: np.ndarray
+    open_fraction: float
     T_world_pregrasp: np.ndarray
     approach_dir_world: np.ndarray
+    backoff_m: float
     object_displacement_m: float
     object_rotation_deg: float
     contacts: MujocoContacts
@@ -201,9 +207,10 @@ class MujocoReport:
     object_warnings: tuple[str, ...] = ()
 
     def to_dict(self) -> dict:
-        """Plain JSON-ready summary (floats, lists, strings)."""
+        """Plain JSON-ready summary (floats, lists, strings; a number the simulation could not give, after an
+        unstable phase, is None)."""
         d, lf, g, ex = self.disturbance, self.lift, self.gravity, self.execution
-        return {
+        return _json_safe({
             "mujoco_passed": bool(self.passed),
             "stable": bool(self.stable),
             "hand": self.hand,
@@ -233,13 +240,27 @@ class MujocoReport:
             "execution_touching_links": list(ex.contacts.touching_links),
             "execution_tracking_error": ex.tracking_error,
             "pregrasp_penetration_m": ex.pregrasp_penetration_m,
+            "pregrasp_backoff_m": ex.backoff_m,
+            "pregrasp_open_fraction": ex.open_fraction,
             "grasp_penetration_m": ex.grasp_penetration_m,
             "sim_warnings": dict(self.sim_warnings),
             "renders": list(self.renders),
             "sim_time_s": self.sim_time_s,
             "wall_time_s": self.wall_time_s,
             "object_warnings": list(self.object_warnings),
-        }
+        })
+
+
+def _json_safe(x):
+    if isinstance(x, dict):
+        return {k: _json_safe(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_json_safe(v) for v in x]
+    if isinstance(x, (float, np.floating)):
+        return float(x) if np.isfinite(x) else None
+    if isinstance(x, np.integer):
+        return int(x)
+    return x
 
 
 # ---------------------------------------------------------------------------------------------------- pieces
@@ -282,6 +303,7 @@ def _run(scene: GraspScene, seconds: float, ctrl_from=None, ctrl_to=None, pos_fr
     """Step ``seconds``, ramping ctrl and/or the mocap position smoothly; False when the state blew up."""
     m, d = scene.model, scene.data
     n = _steps(scene, seconds)
+    bad0 = _bad_count(scene)
     ramp = ctrl_from is not None or pos_from is not None
     if not ramp:
         mujoco.mj_step(m, d, nstep=n)
@@ -294,13 +316,37 @@ def _run(scene: GraspScene, seconds: float, ctrl_from=None, ctrl_to=None, pos_fr
             if pos_from is not None:
                 d.mocap_pos[mid] = pos_from + s * (pos_to - pos_from)
             mujoco.mj_step(m, d)
-    return _healthy(scene)
+    # MuJoCo resets a state whose accelerations blow up and counts it: a phase with new counts is unusable.
+    return bool(np.all(np.isfinite(d.qpos)) and _bad_count(scene) == bad0)
 
 
-def _healthy(scene: GraspScene) -> bool:
-    d = scene.data
-    bad = d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number + d.warning[mujoco.mjtWarning.mjWARN_BADQPOS].number
-    return bool(np.all(np.isfinite(d.qpos)) and bad == 0)
+def _bad_count(scene: GraspScene) -> int:
+    w = scene.data.warning
+    return int(w[mujoco.mjtWarning.mjWARN_BADQACC].number + w[mujoco.mjtWarning.mjWARN_BADQPOS].number
+               + w[mujoco.mjtWarning.mjWARN_BADQVEL].number)
+
+
+def pregrasp_opening(
+    scene: GraspScene, q: np.ndarray, q_open: np.ndarray, T_pre: np.ndarray, T_grasp: np.ndarray,
+    T_world_object: np.ndarray, fractions: Sequence[float] = tuple(np.linspace(1.0, 0.0, 11)), samples: int = 5,
+) -> tuple[np.ndarray, float]:
+    """The most opened pregrasp q_pre = q + α (q_open − q), α from 1 down in steps of 0.1, whose approach from
+    T_pre to T_grasp (checked at ``samples`` wrist positions, both ends included) touches nothing: straight open
+    fingers would sweep through the object of a wrap grasp on the way in. When none is free, α = 0 (the grasp
+    itself penetrates the object); the penetration is reported."""
+    for alpha in fractions:
+        q_pre = q + alpha * (q_open - q)
+        free = True
+        for s in np.linspace(0.0, 1.0, samples):
+            T = T_grasp.copy()
+            T[:3, 3] = T_pre[:3, 3] + s * (T_grasp[:3, 3] - T_pre[:3, 3])
+            scene.reset(q_pre, T, T_world_object)
+            if scene.contacts().count:
+                free = False
+                break
+        if free:
+            return q_pre, float(alpha)
+    return q.copy(), 0.0
 
 
 def squeeze_targets(scene: GraspScene, ctrl_open: np.ndarray, ctrl_grasp: np.ndarray, cfg: CheckConfig) -> np.ndarray:
@@ -342,15 +388,18 @@ def execute_grasp(
         if n.shape != (3,) or not np.all(np.isfinite(n)) or np.linalg.norm(n) < 1e-9:
             raise SceneInputError(f"approach_dir_world must be a finite non-zero (3,) vector, got {n!r}")
         n = n / np.linalg.norm(n)
-    T_pre = T_ww.copy()
-    T_pre[:3, 3] -= cfg.backoff_m * n
-    ctrl_open = scene.actuator_targets(q_open)
     ctrl_grasp = scene.actuator_targets(q)
-    ctrl_squeeze = squeeze_targets(scene, ctrl_open, ctrl_grasp, cfg)
-
     scene.reset(q, T_ww, T_wo)
     grasp_pen = scene.penetration_now()
-    scene.reset(q_open, T_pre, T_wo)
+    T_pre = T_ww.copy()
+    T_pre[:3, 3] -= cfg.backoff_m * n
+    if q_pregrasp is None:
+        q_pre, alpha = pregrasp_opening(scene, q, q_open, T_pre, T_ww, T_wo)
+    else:
+        q_pre, alpha = q_open, float("nan")
+    ctrl_open = scene.actuator_targets(q_pre)
+    ctrl_squeeze = squeeze_targets(scene, scene.actuator_targets(q_open), ctrl_grasp, cfg)
+    scene.reset(q_pre, T_pre, T_wo)
     pre_pen = scene.penetration_now()
     com0, R0 = scene.object_com(), scene.object_pose()[:3, :3]
     if on_pregrasp is not None:
@@ -364,6 +413,7 @@ def execute_grasp(
     tracking = float(np.abs(scene.data.actuator_length - ctrl_grasp).max(initial=0.0))
     return ExecutionResult(
         q_grasp=_ro(q), q_open=_ro(q_open), T_world_pregrasp=_ro(T_pre), approach_dir_world=_ro(n),
+        backoff_m=float(cfg.backoff_m), q_pregrasp=_ro(q_pre), open_fraction=float(alpha),
         object_displacement_m=float(np.linalg.norm(com1 - com0)), object_rotation_deg=rotation_angle_deg(R1, R0),
         contacts=scene.contacts(), tracking_error=tracking, pregrasp_penetration_m=pre_pen,
         grasp_penetration_m=grasp_pen, sim_time_s=float(scene.data.time), stable=bool(ok),
@@ -492,7 +542,6 @@ def run_mujoco_checks(
     )
     shot("grasped")
     grasped = scene.save_state()
-    warn_exec = scene.warning_counts()
     sim_time = ex.sim_time_s
     grav = gravity_test(scene, grasped, cfg)
     sim_time += grav.duration_s
@@ -501,9 +550,7 @@ def run_mujoco_checks(
     lift = lift_test(scene, grasped, cfg)
     sim_time += cfg.lift_s + cfg.lift_hold_s
     shot("after")
-    warns = {k: max(v, warn_exec.get(k, 0)) for k, v in scene.warning_counts().items()} | {
-        k: v for k, v in warn_exec.items() if k not in scene.warning_counts()
-    }
+    warns = scene.warning_counts()  # counted since the execution's reset: every phase of this grasp
     stable = ex.stable and grav.stable and dist.stable and lift.stable
     passed = bool(stable and dist.passed and lift.passed and grav.passed)
     return MujocoReport(

@@ -1,19 +1,21 @@
-"""MuJoCo grasp scenes: a robot hand held at its wrist by a mocap body, and a free object made of convex parts.
+"""MuJoCo grasp scenes: a robot hand whose wrist is welded to a mocap body, and a free object of convex parts.
 
 One :class:`GraspScene` is compiled per (hand, object) and reused for any number of grasps: the grasp (joint
 vector ``q``, ``T_world_wrist``, ``T_world_object``) is state, not model, so a batch pays the compile once.
 
 How the scene is composed (every number is a field of :class:`SceneConfig`, stated there):
-- Hand from a URDF (a :class:`hands.robot.Hand`, or a ``.urdf`` path) or an MJCF file (e.g. the Menagerie
-  Shadow ``right_hand.xml``). URDF: visuals are dropped, mesh files are read with trimesh and handed to MuJoCo as
-  vertex/face arrays (the vendor Shadow OBJs otherwise warn about texture coordinates), ``balanceinertia`` is on
-  (SVH and Allegro need it), static bodies are not fused (link names stay URDF link names), mimic joints become
-  joint equalities whose polycoef come from ``Hand.coupling`` (q_j = b_j + A_jk q_k), and each independent joint
-  gets a position actuator (kp per hand, :data:`KP_PER_HAND`). MJCF: its own actuators, tendons and
-  equalities are kept as they are (the Menagerie Shadow couples J1+J2 with tendons).
-- The hand's root body (its "wrist") is made a mocap body: the whole hand hangs from it and moves only when
-  the mocap pose is set, so the object's weight can never push the wrist. Hand bodies have gravity
-  compensation (``gravcomp=1``): gravity acts on the object, not on the fingers' own links.
+- Hand from a URDF (a :class:`hands.robot.Hand` loaded from a file or built in, or a ``.urdf`` path) or an
+  MJCF file / MJCF Hand (e.g. the Menagerie Shadow ``right_hand.xml``). URDF: compiled by
+  :func:`hands.robot.mujoco_compile.compile_urdf` (visuals dropped, ``balanceinertia`` for SVH and Allegro,
+  static bodies not fused so link names stay URDF link names, OBJ meshes passed without the texture
+  coordinates the vendor Shadow files warn about), whose XML and assets become the scene's MjSpec; mimic
+  joints are joint equalities whose polycoef come from ``Hand.coupling`` (q_j = b_j + A_jk q_k), and each
+  independent joint gets a position actuator (kp per hand, :data:`KP_PER_HAND`). MJCF: its own actuators,
+  tendons and equalities are kept (the Menagerie Shadow couples J1+J2 with tendons).
+- The hand's root body (its "wrist") gets a free joint welded stiffly to a mocap body (time constant two
+  timesteps): moving the mocap drives the hand with real velocities, so friction carries a held object in the
+  lift, and the object's weight cannot push the wrist (the deviation is reported, micrometres). Hand bodies have
+  gravity compensation (``gravcomp=1``): gravity acts on the object, not on the fingers' own links.
 - Hand-hand contacts are off (contype 2 / conaffinity 0): self-collision is checked geometrically elsewhere, and
   a pose that jams its own fingers would say nothing about the grasp.
 - Object: a free body whose collision is a set of convex parts (:mod:`.mujoco_object`), with mass and inertia
@@ -30,7 +32,7 @@ import contextlib
 import warnings
 import xml.etree.ElementTree as ET
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import mujoco
@@ -194,30 +196,35 @@ def _urdf_efforts(root: ET.Element) -> dict[str, float]:
     return out
 
 
-def _mesh_arrays(path: Path) -> tuple[np.ndarray, np.ndarray]:
-    import trimesh
+def _urdf_text(hand: Hand) -> tuple[str, Path, list[Path]]:
+    """(URDF XML, folder for relative paths, package dirs) of a Hand loaded from a URDF file or built in."""
+    src = Path(hand.source) if hand.source and hand.source != "<xml>" else None
+    if src is None:
+        try:
+            from hands.robot import builtin
+        except ImportError:
+            builtin = None
+        if builtin is not None and hand.name in builtin.BUILTIN_NAMES:
+            return builtin.urdf_xml(hand.name, hand.side), Path.cwd(), []
+    if src is None or not src.is_file():
+        raise SceneInputError(
+            f"hand {hand.name!r} was not loaded from a URDF file (source {hand.source!r}); MuJoCo scenes are "
+            "built from the file: load it with hands.robot.load_urdf(path)"
+        )
+    base = src.parent
+    return src.read_text(), base, [*map(Path, getattr(hand, "package_dirs", ())), base, base.parent]
 
-    m = trimesh.load(str(path), force="mesh", process=False)
-    if len(m.faces) == 0:
-        raise SceneModelError(f"mesh {path} has no faces")
-    return np.asarray(m.vertices, dtype=float), np.asarray(m.faces, dtype=np.int32)
 
+def _hand_from_urdf(hand: Hand, cfg: SceneConfig) -> _HandPart:
+    from hands.robot.mujoco_compile import compile_urdf
 
-def _hand_from_urdf(urdf_path: Path, hand: Hand | None, cfg: SceneConfig) -> _HandPart:
-    if hand is None:
-        from hands.robot import load_urdf
-
-        hand = load_urdf(urdf_path, check_visual=False)
-    root = ET.fromstring(urdf_path.read_text())
-    base = urdf_path.parent
-    for link in root.findall("link"):
-        for vis in link.findall("visual"):
-            link.remove(vis)
-        for el in link.findall("collision/geometry/mesh"):
-            cands = resolve_mesh_path(el.get("filename", ""), base, [base, base.parent])
-            found = next((c for c in cands if c.is_file()), None)
-            if found is None:
-                raise SceneModelError(f"{urdf_path}: collision mesh {el.get('filename')!r} not found (tried {cands})")
+    text, base, pkg = _urdf_text(hand)
+    root = ET.fromstring(text)
+    for el in root.iter("mesh"):
+        # Absolute paths: the compiler below reads an XML string, which has no folder of its own.
+        cands = resolve_mesh_path(el.get("filename", ""), base, pkg)
+        found = next((c for c in cands if c.is_file()), None)
+        if found is not None:
             el.set("filename", str(found.resolve()))
     efforts = _urdf_efforts(root)
     root_body = hand.root_link
@@ -226,21 +233,20 @@ def _hand_from_urdf(urdf_path: Path, hand: Hand | None, cfg: SceneConfig) -> _Ha
         # with no single body to hold; renamed, it stays the hand's root (the Shadow URDF has one).
         root_body = URDF_WORLD_RENAME
         for el in root.iter():
-            for attr in ("name", "link"):
-                if el.tag in ("link", "parent", "child") and el.get(attr) == "world":
-                    el.set(attr, root_body)
-    spec = mujoco.MjSpec.from_string(ET.tostring(root, encoding="unicode"))
-    spec.compiler.balanceinertia = True
-    spec.compiler.discardvisual = True
-    spec.compiler.fusestatic = False
-    spec.strippath = False
-    for mesh in spec.meshes:
-        # Handing MuJoCo the arrays instead of the file skips its OBJ decoder, which warns about the texture
-        # coordinates of some vendor Shadow meshes; the geometry is the same.
-        V, F = _mesh_arrays(Path(mesh.file))
-        mesh.file = ""
-        mesh.uservert = V.ravel().tolist()
-        mesh.userface = F.ravel().tolist()
+            if el.tag in ("link", "parent", "child"):
+                for attr in ("name", "link"):
+                    if el.get(attr) == "world":
+                        el.set(attr, root_body)
+    # hands.robot.mujoco_compile does the URDF -> MuJoCo part (visuals dropped, balanceinertia, no fused
+    # bodies, meshes as in-memory assets without texture coordinates); its XML and assets become our spec.
+    try:
+        mh = compile_urdf(xml=ET.tostring(root, encoding="unicode"), joint_names=hand.joint_names)
+    except Exception as exc:  # ModelError / InputError of hands: re-raised as this package's error
+        raise SceneModelError(f"{hand.source or hand.name}: {exc}") from None
+    spec = mujoco.MjSpec.from_string(mh.xml, assets=dict(mh.assets))
+    # The <visual> elements are already gone; discarding at compile would also drop the object's visual mesh.
+    spec.compiler.discardvisual = False
+    urdf_path = hand.source or hand.name
     mj_joints = {j.name: j for j in spec.joints}
     missing = [n for n in hand.joint_names if n not in mj_joints]
     if missing:
@@ -271,9 +277,11 @@ def _hand_from_urdf(urdf_path: Path, hand: Hand | None, cfg: SceneConfig) -> _Ha
                 f"{[C.independent_names[k] for k in nz]}; MuJoCo joint equalities take one source"
             )
         k = int(nz[0])
+        # Mimic joints are rigid gear/linkage couplings: as stiff as the timestep allows (2 steps), not
+        # MuJoCo's default 20 ms spring, which lets a coupled finger lag millimetres behind under load.
         spec.add_equality(
             name=f"couple_{jname}", type=mujoco.mjtEq.mjEQ_JOINT, name1=jname, name2=C.independent_names[k],
-            data=_polycoef(C.b[i], row[k]),
+            data=_polycoef(C.b[i], row[k]), solref=[2 * cfg.timestep, 1.0],
         )
     kp = cfg.kp if cfg.kp is not None else kp_for_hand(hand.name)
     for jname in C.independent_names:
@@ -313,23 +321,25 @@ def _hand_from_mjcf(path: Path) -> _HandPart:
     return _HandPart(spec, "mjcf", spec.modelname or path.stem, str(path), tops[0].name, joint_names)
 
 
-def _hand_part(hand: Hand | str | Path, cfg: SceneConfig) -> _HandPart:
+def _hand_part(hand: Hand | str | Path, cfg: SceneConfig) -> tuple[_HandPart, Hand | None]:
+    """The hand's MuJoCo spec and the Hand it belongs to (None for an MJCF path given without a Hand)."""
     if isinstance(hand, Hand):
-        src = Path(hand.source) if hand.source and hand.source != "<xml>" else None
-        if src is None or not src.is_file():
-            raise SceneInputError(
-                f"hand {hand.name!r} was not loaded from a URDF file (source {hand.source!r}); MuJoCo scenes are "
-                "built from the file: load it with hands.robot.load_urdf(path)"
-            )
-        return _hand_from_urdf(src, hand, cfg)
+        if getattr(hand, "source_format", "") == "mjcf":
+            part = _hand_from_mjcf(Path(hand.source))
+            part.joint_names = tuple(hand.joint_names)
+            return part, hand
+        return _hand_from_urdf(hand, cfg), hand
     p = Path(hand)
     if not p.is_file():
         raise SceneInputError(f"hand model file not found: {p} (give a Hand, a .urdf or an MJCF .xml path)")
-    if p.suffix.lower() == ".urdf":
-        return _hand_from_urdf(p, None, cfg)
+    head = p.read_text(errors="replace")[:4000]
+    if p.suffix.lower() == ".urdf" or (p.suffix.lower() == ".xml" and "<robot" in head and "<mujoco" not in head):
+        from hands.robot import load_urdf
+
+        h = load_urdf(p, check_visual=False)
+        return _hand_from_urdf(h, cfg), h
     if p.suffix.lower() == ".xml":
-        head = p.read_text(errors="replace")[:2000]
-        return _hand_from_urdf(p, None, cfg) if "<robot" in head and "<mujoco" not in head else _hand_from_mjcf(p)
+        return _hand_from_mjcf(p), None
     raise SceneInputError(f"unknown hand model type {p.suffix!r} of {p}; valid: .urdf, .xml (MJCF)")
 
 
@@ -387,7 +397,11 @@ class GraspScene:
         spec.option.gravity = [0.0, 0.0, -cfg.gravity]
         spec.visual.global_.offwidth = max(spec.visual.global_.offwidth, cfg.render_width)
         spec.visual.global_.offheight = max(spec.visual.global_.offheight, cfg.render_height)
-        spec.worldbody.add_light(pos=[0, 0, 2.0], dir=[0, 0, -1], type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL)
+        spec.worldbody.add_light(
+            pos=[0, 0, 2.0], dir=[0, 0, -1], type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL, castshadow=False
+        )
+        spec.visual.headlight.ambient = [0.35, 0.35, 0.35]
+        spec.visual.headlight.diffuse = [0.6, 0.6, 0.6]
         with capture_mujoco_warnings() as msgs:
             try:
                 self.model = spec.compile()
@@ -647,8 +661,8 @@ def build_scene(
     :func:`load_object` for what ``obj`` may be). Raises SceneModelError when MuJoCo warns (``strict``)."""
     cfg = config or SceneConfig()
     geom = obj if isinstance(obj, ObjectGeometry) else load_object(obj)
-    part = _hand_part(hand, cfg)
-    return GraspScene(part, geom, cfg, hand if isinstance(hand, Hand) else None)
+    part, h = _hand_part(hand, cfg)
+    return GraspScene(part, geom, cfg, h)
 
 
 # ---------------------------------------------------------------------------------------------------- poses

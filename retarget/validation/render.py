@@ -41,7 +41,7 @@ def camera_for(scene: GraspScene, azimuth: float = 135.0, elevation: float = -25
     cam.type = mujoco.mjtCamera.mjCAMERA_FREE
     cam.lookat[:] = 0.5 * (pts.min(0) + pts.max(0))
     radius = max(0.5 * float(np.linalg.norm(pts.max(0) - pts.min(0))), scene.object.extent_m * 0.6, 0.05)
-    cam.distance = 2.6 * radius
+    cam.distance = 3.2 * radius
     cam.azimuth, cam.elevation = azimuth, elevation
     return cam
 

@@ -1,0 +1,184 @@
+"""Validate many frames of a grasp sequence: a process pool (one hand and object per worker) and a progress bar.
+
+Workers are started with the "spawn" method (Pinocchio, Coal, libigl and MuJoCo hold native state that is not
+safe to fork), load the hand and the object once, and return each frame's :meth:`GraspReport.to_dict`.
+"""
+from __future__ import annotations
+
+import os
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .errors import ValidationInputError
+
+
+@dataclass(frozen=True)
+class HandSpec:
+    """How to load a hand in a worker: a registered name or a URDF/MJCF/TOML path for ``load_hand``."""
+
+    name_or_path: str
+    model: str | None = None
+    vendor_dir: str | None = None
+
+    def load(self):
+        from hands.robot import load_hand
+
+        return load_hand(self.name_or_path, model=self.model, vendor_dir=self.vendor_dir)
+
+
+@dataclass(frozen=True)
+class ObjectSpec:
+    path: str
+    units: str = "m"
+
+    def load(self):
+        from transfer.objects import load_object
+
+        return load_object(self.path, units=self.units)
+
+
+@dataclass(frozen=True)
+class FrameTask:
+    frame: int
+    q: np.ndarray
+    T_world_wrist: np.ndarray
+    T_world_object: np.ndarray | None
+    options: dict = field(default_factory=dict)
+
+
+_WORKER: dict = {}
+
+
+def _init_worker(hand_spec: HandSpec, object_spec: ObjectSpec) -> None:
+    os.environ.setdefault("MUJOCO_GL", "osmesa")
+    _WORKER["hand"] = hand_spec.load()
+    _WORKER["object"] = object_spec.load()
+
+
+def _validate_one(task: FrameTask) -> dict:
+    from .report import validate_grasp
+
+    try:
+        rep = validate_grasp(_WORKER["hand"], task.q, task.T_world_wrist, _WORKER["object"], task.T_world_object,
+                             frame=task.frame, **task.options)
+        return rep.to_dict()
+    except Exception as exc:  # one bad frame must not lose the others: its error is its result
+        return {"frame": task.frame, "error": f"{type(exc).__name__}: {exc}"}
+
+
+def validate_frames(
+    hand_spec: HandSpec,
+    object_spec: ObjectSpec,
+    q: np.ndarray,
+    wrist_pose: np.ndarray,
+    object_poses: np.ndarray | None = None,
+    frames=None,
+    *,
+    workers: int = 1,
+    progress: bool = True,
+    **options,
+) -> list[dict]:
+    """Reports (dicts, frame order) of ``frames`` (default all) of q (T,n) and wrist_pose (T,4,4).
+
+    ``object_poses``: None (object frame = world), one (4,4) pose, or (≥T, 4, 4) per frame. ``options`` go to
+    :func:`validate_grasp` (mu, contact_threshold, voxel, mujoco, ...). ``workers`` > 1 uses a process pool.
+    """
+    from tqdm import tqdm
+
+    q = np.asarray(q, dtype=float)
+    wrist_pose = np.asarray(wrist_pose, dtype=float)
+    if q.ndim != 2 or wrist_pose.shape != (len(q), 4, 4):
+        raise ValidationInputError(
+            f"q must be (T, n) and wrist_pose (T, 4, 4) with the same T, got {q.shape} and {wrist_pose.shape}"
+        )
+    frames = list(range(len(q))) if frames is None else [int(f) for f in frames]
+    bad = [f for f in frames if not 0 <= f < len(q)]
+    if bad:
+        raise ValidationInputError(f"frames {bad[:10]} out of range: valid frames 0..{len(q) - 1}")
+    if object_poses is not None:
+        object_poses = np.asarray(object_poses, dtype=float)
+        if object_poses.shape == (4, 4):
+            object_poses = object_poses[None]
+        if len(object_poses) not in (1,) and len(object_poses) < len(q):
+            raise ValidationInputError(
+                f"{len(object_poses)} object poses for {len(q)} grasp frames: give one pose or one per frame"
+            )
+    if workers < 1:
+        raise ValidationInputError(f"workers must be >= 1, got {workers}")
+
+    def pose(f):
+        if object_poses is None:
+            return None
+        return object_poses[0] if len(object_poses) == 1 else object_poses[f]
+
+    tasks = [FrameTask(f, q[f], wrist_pose[f], pose(f), dict(options)) for f in frames]
+    results: dict[int, dict] = {}
+    bar = tqdm(total=len(tasks), desc="validate", unit="grasp", disable=not progress)
+    if workers == 1:
+        _init_worker(hand_spec, object_spec)
+        for t in tasks:
+            results[t.frame] = _validate_one(t)
+            bar.update()
+    else:
+        import multiprocessing as mp
+
+        with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_init_worker,
+                                 initargs=(hand_spec, object_spec)) as pool:
+            futs = {pool.submit(_validate_one, t): t.frame for t in tasks}
+            for fut in as_completed(futs):
+                results[futs[fut]] = fut.result()
+                bar.update()
+    bar.close()
+    return [results[f] for f in frames]
+
+
+def summarize(reports: list[dict]) -> dict:
+    """Rates over a batch: force closure, self-collision, pass; mean max penetration; errors."""
+    ok = [r for r in reports if "error" not in r]
+    if not ok:
+        return {"frames": len(reports), "errors": len(reports)}
+    return {
+        "frames": len(reports),
+        "errors": len(reports) - len(ok),
+        "force_closure_rate": float(np.mean([r["force_closure"] for r in ok])),
+        "self_collision_rate": float(np.mean([r["self_collision"] for r in ok])),
+        "passed_rate": float(np.mean([r["passed"] for r in ok])),
+        "mean_max_penetration_mm": float(np.mean([r["max_penetration_mm"] for r in ok])),
+        "mean_penetration_volume_cm3": float(np.mean([r["penetration_volume_cm3"] for r in ok])),
+    }
+
+
+def load_grasp_file(path) -> dict:
+    """The arrays of a ``retarget map --out`` file: q (T,n), wrist_pose (T,4,4) and the optional fields."""
+    path = Path(path)
+    if not path.is_file():
+        raise ValidationInputError(f"grasp file not found: {path}")
+    try:
+        z = np.load(path, allow_pickle=False)
+    except Exception as exc:
+        raise ValidationInputError(f"cannot read {path} as .npz: {exc}") from None
+    with z:
+        keys = list(z.keys())
+        missing = [k for k in ("q", "wrist_pose") if k not in keys]
+        if missing:
+            raise ValidationInputError(
+                f"{path}: missing {', '.join(missing)} (a `retarget map --out` file has q (T,n), wrist_pose "
+                f"(T,4,4), keypoint_error, converged, rule, hand); it has: {', '.join(keys) or 'nothing'}"
+            )
+        out = {k: z[k] for k in keys}
+    q = np.asarray(out["q"], dtype=float)
+    W = np.asarray(out["wrist_pose"], dtype=float)
+    if q.ndim == 1:
+        q = q[None]
+    if W.shape == (4, 4):
+        W = W[None]
+    if q.ndim != 2 or W.shape != (len(q), 4, 4):
+        raise ValidationInputError(f"{path}: q must be (T, n) and wrist_pose (T, 4, 4), got {q.shape} and {W.shape}")
+    if not (np.all(np.isfinite(q)) and np.all(np.isfinite(W))):
+        bad = sorted(set(np.flatnonzero(~np.isfinite(q).all(1)).tolist() + np.flatnonzero(~np.isfinite(W).all((1, 2))).tolist()))
+        raise ValidationInputError(f"{path}: q or wrist_pose contain NaN or inf in frames {bad[:10]}")
+    out["q"], out["wrist_pose"] = q, W
+    return out

@@ -1,0 +1,115 @@
+"""Hand-object contacts from a hand configuration and an object (mesh + pose), and from MuJoCo contacts.
+
+Method: the surface samples of every collision object of the hand (:mod:`.hand_geometry`, 2 mm spacing by
+default) are placed at (q, T_world_wrist); their exact signed distance to the object (:class:`ToolObject`) is
+computed; a link touches the object when its closest sample is within ``threshold`` (default 5 mm; negative =
+penetrating) of the surface. Each touching link gives ONE contact: the object surface point closest to that
+sample, the object's inward normal there (minus the outward face normal) and the link's name. The resolution of
+the distance test is the sample spacing: a contact patch smaller than it can be missed.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import ValidationInputError
+from .hand_geometry import DEFAULT_SAMPLE_SPACING, hand_geometry, object_box_world
+
+DEFAULT_CONTACT_THRESHOLD = 0.005  # m
+
+
+def _ro(a, dtype=float) -> np.ndarray:
+    a = np.array(a, dtype=dtype, copy=True)
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True)
+class ContactSet:
+    """Contacts of one grasp, world frame. ``normals`` point INTO the object (the direction the hand pushes).
+
+    ``distances`` (m,) the signed distance of each link's closest hand sample (negative = penetrating);
+    ``hand_points`` that sample. Arrays read-only.
+    """
+
+    points: np.ndarray  # (m, 3) on the object surface
+    normals: np.ndarray  # (m, 3) inward unit normals
+    links: tuple[str, ...]
+    geometries: tuple[str, ...]
+    distances: np.ndarray  # (m,)
+    hand_points: np.ndarray  # (m, 3)
+    threshold: float
+    sample_spacing: float
+    source: str = "geometry"  # or "mujoco"
+    min_distance_per_link: dict = field(default_factory=dict)  # every tested link -> closest signed distance (m)
+
+    def __post_init__(self) -> None:
+        for name in ("points", "normals", "distances", "hand_points"):
+            object.__setattr__(self, name, _ro(getattr(self, name)))
+
+    def __len__(self) -> int:
+        return len(self.links)
+
+    def to_dict(self) -> dict:
+        return {
+            "n_contacts": len(self), "contact_links": list(self.links), "contact_threshold_m": self.threshold,
+            "contact_distances_mm": [round(float(d) * 1000, 3) for d in self.distances],
+            "contact_source": self.source,
+        }
+
+
+def find_contacts(
+    hand,
+    q,
+    T_world_wrist,
+    obj,
+    T_world_object=None,
+    *,
+    threshold: float = DEFAULT_CONTACT_THRESHOLD,
+    sample_spacing: float = DEFAULT_SAMPLE_SPACING,
+) -> ContactSet:
+    """Contacts between ``hand`` at full joints ``q`` and wrist pose ``T_world_wrist`` and the ToolObject ``obj``
+    at ``T_world_object`` (None: the object frame is the world). See the module docstring for the method."""
+    if not (np.isfinite(threshold) and 0 <= threshold <= 0.05):
+        raise ValidationInputError(f"contact threshold must be in 0 .. 0.05 m (metres), got {threshold}")
+    geo = hand_geometry(hand, sample_spacing)
+    poses = geo.poses(q, T_world_wrist)
+    lo, hi = object_box_world(obj, T_world_object)
+    which = geo.near(poses, lo, hi, threshold)
+    pts, gid = geo.surface_points(poses, which)
+    empty = ContactSet(np.zeros((0, 3)), np.zeros((0, 3)), (), (), np.zeros(0), np.zeros((0, 3)), threshold,
+                       sample_spacing)
+    if len(pts) == 0:
+        return empty
+    sd = obj.signed_distance(pts, T_world_object)
+    links = np.array([geo.shapes[g].link for g in gid])
+    per_link = {}
+    best = []
+    for link in dict.fromkeys(links):
+        sel = np.flatnonzero(links == link)
+        j = sel[np.argmin(sd[sel])]
+        per_link[str(link)] = float(sd[j])
+        if sd[j] <= threshold:
+            best.append(j)
+    if not best:
+        return ContactSet(empty.points, empty.normals, (), (), empty.distances, empty.hand_points, threshold,
+                          sample_spacing, min_distance_per_link=per_link)
+    best = np.array(best)
+    c, _, _, n_out = obj.closest_points(pts[best], T_world_object)
+    n_in = -n_out / np.linalg.norm(n_out, axis=1, keepdims=True)
+    return ContactSet(
+        points=c, normals=n_in, links=tuple(str(links[j]) for j in best),
+        geometries=tuple(geo.shapes[gid[j]].name for j in best), distances=sd[best], hand_points=pts[best],
+        threshold=threshold, sample_spacing=sample_spacing, min_distance_per_link=per_link,
+    )
+
+
+def contacts_from_mujoco(mj_contacts, threshold: float = 0.0) -> ContactSet:
+    """A :class:`ContactSet` from MuJoCo contacts (``MujocoContacts`` of :mod:`.mujoco_scene`: points, normals
+    from the hand into the object, depths positive when penetrating, links), one contact per MuJoCo contact."""
+    pts = np.asarray(mj_contacts.points, dtype=float).reshape(-1, 3)
+    nrm = np.asarray(mj_contacts.normals, dtype=float).reshape(-1, 3)
+    depth = np.asarray(mj_contacts.depths, dtype=float).reshape(-1)
+    return ContactSet(pts, nrm, tuple(mj_contacts.links), tuple(mj_contacts.links), -depth, pts, threshold, 0.0,
+                      source="mujoco")

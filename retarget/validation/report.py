@@ -1,0 +1,176 @@
+"""One call that runs every check of a grasp and returns a :class:`GraspReport`.
+
+Checks: contacts (:mod:`.contacts`), force closure of those contacts (:mod:`.force_closure`, torque reference
+= the object's centre of mass), penetration depth and volume (:mod:`.penetration`), self-collision
+(:mod:`.self_collision`) and, when asked and importable, the MuJoCo checks of
+:func:`retarget.validation.mujoco_checks.run_mujoco_checks` (disturbance, lift, displacement under gravity).
+
+``passed`` = force closure AND max penetration ≤ ``max_penetration_m`` (default 5 mm, the contact threshold)
+AND no self-collision AND (the MuJoCo checks passed, when they ran).
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from .contacts import DEFAULT_CONTACT_THRESHOLD, ContactSet, find_contacts
+from .errors import ValidationInputError
+from .force_closure import DEFAULT_K, ForceClosureResult, force_closure
+from .hand_geometry import DEFAULT_SAMPLE_SPACING
+from .penetration import DEFAULT_VOXEL, PenetrationResult, penetration
+from .self_collision import SelfCollisionResult, self_collision
+
+DEFAULT_MU = 0.5  # friction coefficient of the geometric check (UniFucGrasp gives none; rubber on plastic ≈ 0.5)
+DEFAULT_MAX_PENETRATION = 0.005  # m
+
+
+@dataclass(frozen=True)
+class GraspReport:
+    """Every number of the geometric checks of one grasp, and the MuJoCo report when it ran.
+
+    ``force_closure`` is None when there are no contacts (``fc_verdict`` "no_contacts", not closure).
+    ``mujoco`` holds the MuJoCo engineer's ``MujocoReport`` (None when skipped; ``mujoco_skipped`` says why).
+    """
+
+    hand: str
+    object: str
+    frame: int | None
+    mu: float
+    contacts: ContactSet
+    force_closure: ForceClosureResult | None
+    penetration: PenetrationResult
+    self_collision: SelfCollisionResult
+    mujoco: object | None
+    mujoco_skipped: str
+    passed: bool
+    seconds: float
+    max_penetration_m: float = DEFAULT_MAX_PENETRATION
+
+    @property
+    def is_force_closure(self) -> bool:
+        return self.force_closure is not None and self.force_closure.is_force_closure
+
+    @property
+    def fc_margin(self) -> float:
+        return float("nan") if self.force_closure is None else self.force_closure.margin
+
+    def to_dict(self) -> dict:
+        """Plain JSON-ready summary: the issue's fields first, then the diagnostics."""
+        fc = self.force_closure
+        d = {
+            "hand": self.hand,
+            "object": self.object,
+            "frame": self.frame,
+            "passed": bool(self.passed),
+            "force_closure": bool(self.is_force_closure),
+            "fc_margin": None if fc is None else float(fc.margin),
+            "max_penetration_mm": round(self.penetration.max_depth_mm, 4),
+            "penetration_volume_cm3": round(self.penetration.volume_cm3, 5),
+            "self_collision": bool(self.self_collision.in_collision),
+        }
+        mj = self.mujoco
+        if mj is not None:
+            m = mj.to_dict()
+            d["mujoco"] = {
+                "passed": m["mujoco_passed"],
+                "disturbance_passed": m["disturbance_passed"],
+                "disturbance_worst_displacement_m": m["disturbance_worst_translation_m"],
+                "disturbance_worst_rotation_deg": m["disturbance_worst_rotation_deg"],
+                "lift_passed": m["lift_passed"],
+                "gravity_displacement_m": m["gravity_displacement_m"],
+                "details": m,
+            }
+        else:
+            d["mujoco"] = None
+            d["mujoco_skipped"] = self.mujoco_skipped
+        d.update({
+            "mu": self.mu,
+            "fc_verdict": "no_contacts" if fc is None else fc.verdict,
+            "fc_status": None if fc is None else fc.status,
+            "fc_solver": None if fc is None else fc.solver,
+            **self.contacts.to_dict(),
+            **{k: v for k, v in self.penetration.to_dict().items() if k not in d},
+            **{k: v for k, v in self.self_collision.to_dict().items() if k not in d},
+            "max_penetration_allowed_mm": self.max_penetration_m * 1000,
+            "seconds": round(self.seconds, 4),
+        })
+        return d
+
+
+def check_joint_limits(hand, q, tol: float = 1e-6) -> np.ndarray:
+    """q (n,) finite and within the hand's limits (± tol rad/m); raises naming every joint outside."""
+    q = hand.check_q(q)
+    if q.ndim != 1:
+        raise ValidationInputError(f"one grasp configuration q (n,) expected, got shape {q.shape}")
+    bad = np.flatnonzero((q < hand.lower - tol) | (q > hand.upper + tol))
+    if bad.size:
+        items = ", ".join(
+            f"{hand.joint_names[i]} = {q[i]:.4f} not in [{hand.lower[i]:.4f}, {hand.upper[i]:.4f}]" for i in bad[:8]
+        )
+        raise ValidationInputError(
+            f"hand pose outside the joint limits of {hand.name}: {items}{' ...' if bad.size > 8 else ''}"
+        )
+    return q
+
+
+def run_mujoco(hand, q, T_world_wrist, obj, T_world_object, mujoco_object=None, **kwargs):
+    """(MujocoReport | None, reason skipped): the MuJoCo checks when their module is importable."""
+    try:
+        from .mujoco_checks import run_mujoco_checks
+    except ImportError as exc:
+        return None, f"MuJoCo checks unavailable: {exc}"
+    target = mujoco_object
+    if target is None:
+        target = obj.source if obj.source and obj.units == "m" else [(np.asarray(obj.vertices), np.asarray(obj.faces))]
+    T_wo = np.eye(4) if T_world_object is None else T_world_object
+    return run_mujoco_checks(hand, q, T_world_wrist, target, T_wo, **kwargs), ""
+
+
+def validate_grasp(
+    hand,
+    q,
+    T_world_wrist,
+    obj,
+    T_world_object=None,
+    *,
+    frame: int | None = None,
+    mu: float = DEFAULT_MU,
+    k: int = DEFAULT_K,
+    contact_threshold: float = DEFAULT_CONTACT_THRESHOLD,
+    voxel: float = DEFAULT_VOXEL,
+    sample_spacing: float = DEFAULT_SAMPLE_SPACING,
+    max_penetration: float = DEFAULT_MAX_PENETRATION,
+    mujoco: bool = False,
+    mujoco_object=None,
+    mujoco_kwargs: dict | None = None,
+) -> GraspReport:
+    """Run every check on one grasp: ``hand`` (a Hand) at full joints ``q`` with root-link pose ``T_world_wrist``,
+    the ToolObject ``obj`` at ``T_world_object`` (None: object frame = world). ``mujoco=True`` also runs the
+    MuJoCo checks (``mujoco_kwargs`` are passed to ``run_mujoco_checks``; ``mujoco_object`` overrides the mesh it
+    collides with, e.g. a VHACD file)."""
+    t0 = time.perf_counter()
+    q = check_joint_limits(hand, q)
+    contacts = find_contacts(hand, q, T_world_wrist, obj, T_world_object, threshold=contact_threshold,
+                             sample_spacing=sample_spacing)
+    fc = None
+    if len(contacts):
+        com = obj.center_of_mass if T_world_object is None else (
+            np.asarray(T_world_object)[:3, :3] @ obj.center_of_mass + np.asarray(T_world_object)[:3, 3]
+        )
+        fc = force_closure(contacts.points, contacts.normals, mu, k, center=com)
+    pen = penetration(hand, q, T_world_wrist, obj, T_world_object, voxel=voxel, sample_spacing=sample_spacing)
+    sc = self_collision(hand, q)
+    mj, skipped = None, "not requested (pass mujoco=True)"
+    if mujoco:
+        mj, skipped = run_mujoco(hand, q, T_world_wrist, obj, T_world_object, mujoco_object, **(mujoco_kwargs or {}))
+    passed = bool(
+        fc is not None and fc.is_force_closure and pen.max_depth_m <= max_penetration and not sc.in_collision
+        and (mj is None or mj.passed)
+    )
+    return GraspReport(
+        hand=hand.name, object=obj.name, frame=frame, mu=float(mu), contacts=contacts, force_closure=fc,
+        penetration=pen, self_collision=sc, mujoco=mj, mujoco_skipped=skipped if mj is None else "", passed=passed,
+        seconds=time.perf_counter() - t0, max_penetration_m=max_penetration,
+    )

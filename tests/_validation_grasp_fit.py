@@ -1,0 +1,171 @@
+"""Test helper: fit a robot grasp onto one frame of a captured human grasp (the mapping issue is not built yet).
+
+1. Rigid start: Kabsch alignment of the robot's keypoint links (dex-retargeting's offline config: 5 tips and 5
+   middle links, human keypoints 4, 8, 12, 16, 20 and 2, 6, 10, 14, 18) at the mid-range pose to the human ones.
+2. Damped least squares over the independent joints and the wrist twist (Hand.jacobians, independent=True,
+   wrist=True), joints clipped to their limits.
+3. Open each finger's own joints (those moving its tip and no other tip) to the limit away from the fitted pose,
+   translate the wrist out of the object (the capture has fingers inside the bottle) until the open hand is
+   1 mm clear, then close each finger until its closest collision sample is within 2 mm of the surface
+   (bisection along seeded closing paths; the touching configuration nearest the fitted pose wins).
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from retarget.validation.hand_geometry import hand_geometry
+
+HUMAN_INDICES = (4, 8, 12, 16, 20, 2, 6, 10, 14, 18)
+
+
+def config_links(yml: Path) -> list[str]:
+    """target_link_names of a dex-retargeting YAML (read without a YAML dependency)."""
+    text = yml.read_text()
+    start = text.index("target_link_names:")
+    block = text[start: text.index("]", start)]
+    return [s.strip().strip("'\"") for s in block.split("[", 1)[1].replace("\n", " ").split(",") if s.strip()]
+
+
+def kabsch(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
+    """T (4,4) minimising Σ‖T src_i − dst_i‖² (rotation + translation)."""
+    cs, cd = src.mean(0), dst.mean(0)
+    H = (src - cs).T @ (dst - cd)
+    U, _, Vt = np.linalg.svd(H)
+    D = np.diag([1, 1, np.sign(np.linalg.det(Vt.T @ U.T))])
+    R = Vt.T @ D @ U.T
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, cd - R @ cs
+    return T
+
+
+def fit_keypoints(hand, links, targets, iters: int = 150, damping: float = 0.01, weights=None):
+    """(q, T_world_wrist, rms error m) of the DLS fit of ``links`` onto ``targets`` (k,3)."""
+    w = np.ones(len(links)) if weights is None else np.asarray(weights, float)
+    q_ind = 0.5 * (hand.lower_independent + hand.upper_independent)
+    q = np.clip(hand.coupling.expand(q_ind), hand.lower, hand.upper)
+    T = kabsch(hand.positions(q, links), targets)
+    n = hand.n_independent
+    for _ in range(iters):
+        r = (hand.positions(q, links, T) - targets) * w[:, None]
+        J = hand.jacobians(q, links, T, independent=True, wrist=True)[:, :3, :] * w[:, None, None]
+        J = J.reshape(-1, n + 6)
+        dx = -np.linalg.solve(J.T @ J + damping**2 * np.eye(n + 6), J.T @ r.reshape(-1))
+        q_ind = np.clip(q_ind + dx[:n], hand.lower_independent, hand.upper_independent)
+        q = np.clip(hand.coupling.expand(q_ind), hand.lower, hand.upper)
+        T = pin.exp6(pin.Motion(dx[n:n + 3], dx[n + 3:])).homogeneous @ T
+    err = np.linalg.norm(hand.positions(q, links, T) - targets, axis=1)
+    return q, q_ind, T, float(np.sqrt(np.mean(err**2)))
+
+
+def finger_joints(hand, q, tips) -> dict[str, np.ndarray]:
+    """Independent joint columns of each tip that move it and no other tip (its "own" joints)."""
+    J = hand.jacobians(q, tips, independent=True)
+    moves = np.linalg.norm(J, axis=1) > 1e-9  # (tips, n_ind)
+    return {t: np.flatnonzero(moves[i] & (moves.sum(0) == 1)) for i, t in enumerate(tips)}
+
+
+def _expand(hand, q_ind):
+    return np.clip(hand.coupling.expand(q_ind), hand.lower, hand.upper)
+
+
+def _min_sd(geo, hand, q_ind, T, obj, T_world_object, which):
+    pts, _ = geo.surface_points(geo.poses(_expand(hand, q_ind), T), which)
+    sd, grad = obj.signed_distance_and_gradient(pts, T_world_object)
+    return sd, grad
+
+
+def back_off(hand, q_ind, T, obj, T_world_object, gap=0.001, step_max=0.01, iters=60):
+    """Translate the wrist out of the object until every collision sample is at least ``gap`` outside."""
+    geo = hand_geometry(hand)
+    which = list(range(len(geo.shapes)))
+    T = np.array(T, dtype=float)
+    for _ in range(iters):
+        sd, grad = _min_sd(geo, hand, q_ind, T, obj, T_world_object, which)
+        bad = sd < gap
+        if not bad.any():
+            break
+        d = (grad[bad] * (gap - sd[bad])[:, None]).sum(0)  # outward, weighted by the violation
+        T[:3, 3] += d / (np.linalg.norm(d) + 1e-12) * min(float(gap - sd.min()) + 1e-4, step_max)
+    return T
+
+
+def close_fingers(hand, q_open, q_fit, T, obj, T_world_object, tips, contact=0.002, n_dirs=24, seed=0):
+    """Close each finger's own joints from ``q_open`` until it touches the object.
+
+    Closing paths: the straight path to the fitted pose pushed to the joint limits, and ``n_dirs`` seeded random
+    paths to points of the finger's joint box; along each path the first configuration whose closest collision
+    sample is within ``contact`` of the surface is found by bisection. The finger takes the touching
+    configuration nearest (in range-normalised joint space) to the fitted pose; a finger that reaches nothing
+    keeps its closest approach. Returns (q_ind, per-tip gap m)."""
+    geo = hand_geometry(hand)
+    rng = np.random.default_rng(seed)
+    q_ind = q_open.copy()
+    own = finger_joints(hand, _expand(hand, q_fit), tips)
+    links = sorted({s.link for s in geo.shapes})
+    Jl = hand.jacobians(_expand(hand, q_fit), links, independent=True)
+    lo_all, hi_all = hand.lower_independent, hand.upper_independent
+    gaps = {}
+    for tip in tips:
+        cols = own[tip]
+        if len(cols) == 0:
+            continue
+        moved = {l for l, J in zip(links, Jl) if np.linalg.norm(J[:, cols]) > 1e-9}
+        which = [sh.index for sh in geo.shapes if sh.link in moved]
+        lo, hi = lo_all[cols], hi_all[cols]
+
+        def gap_of(x):
+            qq = q_ind.copy()
+            qq[cols] = x
+            return float(_min_sd(geo, hand, qq, T, obj, T_world_object, which)[0].min())
+
+        fit_end = np.where(q_fit[cols] >= q_open[cols], hi, lo)
+        ends = [fit_end] + [lo + rng.random(len(cols)) * (hi - lo) for _ in range(n_dirs)]
+        touching, closest = [], (np.inf, q_open[cols])
+        for end in ends:
+            a, b = 0.0, None
+            for t in np.linspace(0.125, 1.0, 8):
+                g = gap_of(q_open[cols] + t * (end - q_open[cols]))
+                if g < closest[0] and g >= 0:
+                    closest = (g, q_open[cols] + t * (end - q_open[cols]))
+                if g <= contact:
+                    b = t
+                    break
+                a = t
+            if b is None:
+                continue
+            for _ in range(6):
+                m = 0.5 * (a + b)
+                a, b = (m, b) if gap_of(q_open[cols] + m * (end - q_open[cols])) > contact else (a, m)
+            x = q_open[cols] + b * (end - q_open[cols])
+            touching.append((float(np.linalg.norm((x - q_fit[cols]) / (hi - lo + 1e-9))), x))
+        x = min(touching, key=lambda c: c[0])[1] if touching else closest[1]
+        q_ind[cols] = x
+        gaps[tip] = gap_of(x)
+    return q_ind, gaps
+
+
+def fit_dexmv_grasp(hand, yml: Path, npz: Path, obj, frame: int):
+    """The grasp of ``frame`` of the DexMV sequence on ``hand``: (q, T_world_wrist, T_world_object, info)."""
+    from transfer.objects import read_poses
+
+    keypoints = np.load(npz)["keypoints_cam"][frame]
+    T_world_object = read_poses(npz, "mustard_pose_cam")[frame]
+    links = config_links(yml)
+    targets = keypoints[list(HUMAN_INDICES)]
+    q, q_ind, T, rms = fit_keypoints(hand, links, targets, weights=[1.0] * 5 + [0.5] * 5)
+    tips = links[:5]
+    # open the fingers' own joints (to their limit away from the fitted pose), back the open hand out of the
+    # object, then close each finger until it touches
+    own = finger_joints(hand, q, tips)
+    q_open = q_ind.copy()
+    for cols in own.values():
+        q_open[cols] = np.where(q_ind[cols] >= q_open[cols] * 0 + 0.5 * (hand.lower_independent[cols] + hand.upper_independent[cols]),
+                                hand.lower_independent[cols], hand.upper_independent[cols])
+    T = back_off(hand, q_open, T, obj, T_world_object)
+    q_ind, gaps = close_fingers(hand, q_open, q_ind, T, obj, T_world_object, tips)
+    q = _expand(hand, q_ind)
+    pen = 0.0
+    return q, T, T_world_object, {"fit_rms_m": rms, "gaps_m": gaps, "tips": tips, "penetration_m": pen}

@@ -1,0 +1,96 @@
+"""MuJoCo checks on real data: the DexMV mustard bottle (its scan, decomposed by CoACD: it ships no V-HACD),
+held by the test gripper, and the DexMV human grasp (frame 80, the bottle in the hand) fitted onto the vendor
+SVH and Shadow URDFs. Numbers are printed (pytest -s) and written to the test's tmp folder as JSON."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from conftest import shared_path
+from test_mujoco_checks import gripper_hand
+from test_mujoco_fit import DEXMV_FRAME, _hand, dexmv_world, fit_grasp, settle_on_object
+
+from retarget.validation.mujoco_checks import CheckConfig, open_configuration, run_mujoco_checks
+from retarget.validation.mujoco_object import load_object
+from retarget.validation.mujoco_scene import SceneConfig, build_scene
+
+QUICK = CheckConfig.quick()
+
+
+@pytest.fixture(scope="module")
+def bottle():
+    return load_object(shared_path("data", "human", "dexmv_mustard_bottle_centered.obj"))
+
+
+def _summary(r) -> dict:
+    d = r.to_dict()
+    keep = ("mujoco_passed", "disturbance_passed", "disturbance_worst_translation_m", "disturbance_worst_rotation_deg",
+            "disturbance_worst_direction", "lift_passed", "lift_object_m", "gravity_displacement_m",
+            "gravity_passed", "execution_contacts", "execution_touching_links", "execution_object_displacement_m",
+            "pregrasp_open_fraction", "object_mass_kg", "stable", "sim_warnings")
+    return {k: d[k] for k in keep}
+
+
+def _fails_everything(r):
+    return not (r.disturbance.passed or r.lift.passed or r.gravity.passed or r.passed)
+
+
+def test_bottle_is_decomposed_with_a_stated_method(bottle):
+    assert bottle.method in ("coacd", "convex-hull")
+    if bottle.method == "convex-hull":
+        assert bottle.warnings  # no coacd: the approximation is said
+    # Mustard bottle: 97 × 67 × 191 mm; its parts hold 0.6-0.75 L.
+    assert 6e-4 < bottle.volume_m3 < 7.5e-4
+
+
+def test_gripper_pinch_on_the_real_bottle(tmp_path, bottle):
+    """A two-finger pinch across the bottle's 67 mm side at mid-height, squeezing 10 N (kp 2000 N/m × 5 mm,
+    split over both fingers): it lifts the 0.34 kg bottle and holds it under gravity; the disturbance test
+    reports how it turns about the pinch axis (point contacts resist torque only by torsional friction)."""
+    hand = gripper_hand(tmp_path)
+    scene = build_scene(hand, bottle, SceneConfig(kp_slide=2000.0))
+    T_wo = np.eye(4)
+    T_wo[2, 3] = 0.2
+    T_ww = np.eye(4)
+    T_ww[:3, :3] = np.column_stack([(0, 0, -1), (0, 1, 0), (1, 0, 0)])  # fingers along world +x, closing along y
+    T_ww[:3, 3] = [-0.06, 0.0, 0.2]
+    q, T_ww, _ = settle_on_object(scene, hand, np.zeros(2), T_ww, T_wo)
+    assert 0.005 < q[0] < 0.02  # closed until the fingers touch the 33 mm half-width
+    r = run_mujoco_checks(None, q, T_ww, None, T_wo, scene=scene, config=QUICK, render_dir=tmp_path)
+    s = _summary(r)
+    print("gripper pinch on the DexMV bottle:", json.dumps(s))
+    assert r.stable and set(r.execution.contacts.touching_links) == {"left_finger", "right_finger"}
+    assert r.lift.passed and r.lift.object_lift_m > 0.09
+    assert r.gravity.passed and r.gravity.displacement_m < 0.005
+    tr = dict(zip(r.disturbance.labels, r.disturbance.translation_m))
+    assert max(tr["+y"], tr["-y"]) < 0.02  # pushing into a finger: the finger stiffness holds it
+    opened = run_mujoco_checks(None, np.zeros(2), T_ww, None, T_wo, scene=scene, config=QUICK)
+    print("opened gripper:", json.dumps(_summary(opened)))
+    assert _fails_everything(opened)
+
+
+@pytest.mark.parametrize("name", ["svh", "shadow_right"])
+def test_dexmv_grasp_fitted_on_vendor_hand(name, bottle, tmp_path):
+    """The human grasp of frame 80 fitted onto the robot hand, executed and checked; its numbers are the
+    report. A deliberately broken version (the same wrist pose, fingers opened) must fail every check."""
+    hand = _hand(name)
+    scene = build_scene(hand, bottle)
+    kp, T_wo = dexmv_world(DEXMV_FRAME)
+    fit = fit_grasp(hand, scene, kp, T_wo)
+    assert hand.within_limits(fit.q)
+    r = run_mujoco_checks(None, fit.q, fit.T_world_wrist, None, T_wo, scene=scene, config=QUICK,
+                          render_dir=tmp_path, render_prefix=name)
+    s = _summary(r)
+    s["fit_tip_error_mm"] = [round(float(e) * 1000, 1) for e in fit.tip_error_m[:5]]
+    (tmp_path / f"{name}_report.json").write_text(json.dumps(r.to_dict(), indent=1))
+    print(f"DexMV frame {DEXMV_FRAME} on {name}:", json.dumps(s))
+    assert r.stable and r.sim_warnings == {}
+    for v in (r.disturbance.worst_translation_m, r.lift.object_lift_m, r.gravity.displacement_m):
+        assert np.isfinite(v)
+    assert len(r.renders) == 3
+    broken = run_mujoco_checks(None, open_configuration(scene), fit.T_world_wrist, None, T_wo, scene=scene,
+                               config=QUICK)
+    print(f"broken (fingers opened) on {name}:", json.dumps(_summary(broken)))
+    assert _fails_everything(broken)
+    assert broken.gravity.displacement_m > 0.02 and broken.lift.object_lift_m < 0.08

@@ -1,0 +1,455 @@
+"""Tools/objects: mesh loading with unit checks, signed distance valid for open scans, poses.
+
+Signed distance (method and why): sd(p) = s(p) · ‖p − c(p)‖, c(p) the closest point of the triangle mesh (exact,
+libigl's AABB tree), s = −1 inside, +1 outside, where *inside* means the generalized winding number
+w(p) = Σ_f Ω_f(p) / 4π > ½ (Jacobson et al. 2013), evaluated by libigl's fast winding number (Barill et al.
+2018, a Barnes–Hut tree: on the 450k-point grid of the DexMV bottle it differs from the exact w by at most 3e-3
+and never on the side of ½, at 1/7 of the exact evaluation's time). For a closed,
+consistently oriented mesh w is exactly 1 inside and 0 outside, so this is the usual signed distance; for the
+YCB scans, which are not watertight (a few non-manifold edges, small holes), w stays ≈ 1 inside and ≈ 0
+outside away from the defects and degrades gracefully near them, where ray-parity tests (trimesh ``contains``)
+flip whole rays and a convex hull would fill the concavities (mug handle, drill grip). Its error on watertight
+meshes is measured in tests/test_validation_objects.py (sign against trimesh's exact containment, volume against
+the divergence theorem).
+
+The fast path for optimisers (:meth:`ToolObject.sdf_grid`): the signed distance sampled on a regular grid
+(2 mm default, padded 2 cm around the bounding box) with trilinear interpolation and its analytic gradient; its
+error against the exact value is measured in the tests (and is below the grid spacing near the surface).
+
+Frames: a ToolObject lives in its mesh frame ("object"); ``T_world_object`` (4,4) places it in the world, and
+every query takes world points with an optional ``T_world_object`` (p_object = Rᵀ (p_world − t)).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+
+import numpy as np
+
+from .errors import ObjectError
+
+UNITS: dict[str, float] = {"m": 1.0, "cm": 0.01, "mm": 0.001}
+# A hand-held tool is between a few millimetres and a couple of metres across; outside that the unit is wrong.
+MAX_EXTENT_M = 2.5
+MIN_EXTENT_M = 0.003
+DEFAULT_GRID_SPACING = 0.002
+DEFAULT_GRID_PADDING = 0.02
+
+
+def _ro(a, dtype=float) -> np.ndarray:
+    a = np.array(a, dtype=dtype, copy=True)
+    a.setflags(write=False)
+    return a
+
+
+def _igl():
+    try:
+        import igl
+    except ImportError:
+        raise ObjectError(
+            "signed distance needs libigl (generalized winding numbers, AABB closest points): pip install libigl"
+        ) from None
+    return igl
+
+
+# ---------------------------------------------------------------------------------------------------- poses
+def check_transform(T, name: str = "T_world_object") -> np.ndarray:
+    """A (4,4) homogeneous transform from a (4,4) or (3,4) [R | t] array; checks finiteness and R ∈ SO(3)."""
+    T = np.asarray(T, dtype=float)
+    if T.shape == (3, 4):
+        T = np.vstack([T, [0.0, 0.0, 0.0, 1.0]])
+    if T.shape != (4, 4):
+        raise ObjectError(f"{name} must be a (4,4) or (3,4) [R | t] transform, got shape {T.shape}")
+    if not np.all(np.isfinite(T)):
+        raise ObjectError(f"{name} contains NaN or inf")
+    R = T[:3, :3]
+    if np.abs(R.T @ R - np.eye(3)).max() > 1e-5 or np.linalg.det(R) < 0:
+        raise ObjectError(f"{name}: the rotation block is not a proper rotation (RᵀR = I, det R = +1)")
+    if np.abs(T[3] - [0, 0, 0, 1]).max() > 1e-12:
+        raise ObjectError(f"{name}: the last row must be [0, 0, 0, 1], got {T[3].tolist()}")
+    return T
+
+
+MAX_ROTATION_DEVIATION = 0.02
+
+
+def nearest_rotation(R, name: str = "rotation", max_deviation: float = MAX_ROTATION_DEVIATION) -> np.ndarray:
+    """The rotation closest to R (Frobenius; SVD polar factor), for estimated rotations that are slightly off
+    orthonormal (DexMV's object poses: max |RᵀR − I| = 7e-3). Raises when |RᵀR − I| > ``max_deviation``."""
+    R = np.asarray(R, dtype=float)
+    dev = float(np.abs(R.T @ R - np.eye(3)).max())
+    if not np.isfinite(dev) or dev > max_deviation or np.linalg.det(R) <= 0:
+        raise ObjectError(
+            f"{name}: not a rotation (max |RᵀR − I| = {dev:.3g} > {max_deviation} or det R <= 0)"
+        )
+    U, _, Vt = np.linalg.svd(R)
+    return U @ Vt
+
+
+def pose_from_rt(R, t) -> np.ndarray:
+    """T = [[R, t], [0, 1]] from a rotation (3,3) and a translation (3,)."""
+    T = np.eye(4)
+    T[:3, :3] = np.asarray(R, dtype=float)
+    T[:3, 3] = np.asarray(t, dtype=float)
+    return check_transform(T, "pose")
+
+
+def to_object_frame(points_world, T_world_object=None) -> np.ndarray:
+    """p_object = Rᵀ (p_world − t) for points (..., 3)."""
+    p = np.asarray(points_world, dtype=float)
+    if T_world_object is None:
+        return p
+    T = check_transform(T_world_object)
+    return (p - T[:3, 3]) @ T[:3, :3]
+
+
+def _stack_poses(a: np.ndarray, source: str, project: bool = True) -> np.ndarray:
+    a = np.asarray(a, dtype=float)
+    if a.ndim == 2 and a.shape[1] in (12, 16) and a.shape not in ((3, 4), (4, 4)):
+        a = a.reshape(len(a), -1, 4)  # one pose per row (12 or 16 numbers)
+    elif a.ndim == 1 and a.size in (12, 16):
+        a = a.reshape(-1, 4)
+    if a.ndim == 2:
+        a = a[None]
+    if a.ndim != 3 or a.shape[1:] not in ((3, 4), (4, 4)):
+        raise ObjectError(
+            f"{source}: poses must be (4,4), (3,4), (T,4,4), (T,3,4) or rows of 12/16 numbers, got shape {a.shape}"
+        )
+    out = []
+    for i, T in enumerate(a):
+        T = np.vstack([T, [0.0, 0.0, 0.0, 1.0]]) if T.shape == (3, 4) else np.array(T)
+        if project and np.all(np.isfinite(T)):
+            T[:3, :3] = nearest_rotation(T[:3, :3], f"{source}[{i}]")
+        out.append(check_transform(T, f"{source}[{i}]"))
+    return np.stack(out)
+
+
+def read_poses(path, key: str | None = None, project: bool = True) -> np.ndarray:
+    """Object poses T_world_object (T,4,4), read-only, from .npy, .npz (``key``, or the only/first pose-shaped
+    array) or text (.txt/.csv: a 4×4 or 3×4 block, or one pose per row of 12 or 16 numbers).
+
+    ``project``: replace each rotation block by the nearest rotation when it is off by at most
+    :data:`MAX_ROTATION_DEVIATION` (estimated poses); otherwise every block must be a rotation to 1e-5."""
+    path = Path(path)
+    if not path.is_file():
+        raise ObjectError(f"pose file not found: {path}")
+    suffix = path.suffix.lower()
+    if suffix == ".npy":
+        a = np.load(path)
+    elif suffix == ".npz":
+        with np.load(path) as z:
+            names = list(z.keys())
+            if key is not None:
+                if key not in names:
+                    raise ObjectError(f"{path}: no array {key!r}; arrays: {', '.join(names)}")
+                a = z[key]
+            else:
+                shaped = [n for n in names if z[n].shape[-2:] in ((4, 4), (3, 4))]
+                if not shaped:
+                    raise ObjectError(f"{path}: no array of poses (…,4,4) or (…,3,4); arrays: {', '.join(names)}")
+                a = z[shaped[0]]
+    elif suffix in (".txt", ".csv", ".dat"):
+        try:
+            a = np.loadtxt(path, delimiter="," if suffix == ".csv" else None, ndmin=2)
+        except ValueError as exc:
+            raise ObjectError(f"{path}: not a table of numbers ({exc})") from None
+    else:
+        raise ObjectError(f"{path}: unknown pose file type {suffix!r}; use .npy, .npz, .txt or .csv")
+    return _ro(_stack_poses(a, str(path), project))
+
+
+def read_pose(path, frame: int | None = None, key: str | None = None, project: bool = True) -> np.ndarray:
+    """One pose (4,4): the only one in the file, or ``frame`` of a sequence (an error lists the valid range)."""
+    poses = read_poses(path, key, project)
+    if frame is None:
+        if len(poses) != 1:
+            raise ObjectError(f"{path} holds {len(poses)} poses: pass frame= (0..{len(poses) - 1})")
+        return poses[0]
+    if not -len(poses) <= frame < len(poses):
+        raise ObjectError(f"frame {frame} out of range for {path}: valid frames 0..{len(poses) - 1}")
+    return poses[frame]
+
+
+# ---------------------------------------------------------------------------------------------------- grid
+@dataclass(frozen=True)
+class SdfGrid:
+    """Signed distance sampled at origin + spacing · (i, j, k); trilinear value and its analytic gradient.
+
+    Outside the grid box: sd(q) + ‖p − q‖ with q the nearest point of the box (continuous, exact far away in
+    direction, approximate in magnitude).
+    """
+
+    origin: np.ndarray  # (3,) m, object frame
+    spacing: float  # m
+    values: np.ndarray = field(repr=False)  # (nx, ny, nz) m
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "origin", _ro(self.origin))
+        object.__setattr__(self, "values", _ro(self.values))
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        return tuple(self.values.shape)
+
+    @property
+    def upper(self) -> np.ndarray:
+        return self.origin + self.spacing * (np.array(self.values.shape) - 1)
+
+    def value_and_gradient(self, points_object: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(sd (N,), ∇sd (N,3)) at object-frame points (N,3)."""
+        p = np.asarray(points_object, dtype=float).reshape(-1, 3)
+        q = np.clip(p, self.origin, self.upper)
+        u = (q - self.origin) / self.spacing
+        n = np.array(self.values.shape)
+        i = np.clip(np.floor(u).astype(np.int64), 0, n - 2)
+        f = u - i
+        v = self.values
+        x, y, z = i[:, 0], i[:, 1], i[:, 2]
+        c = {(a, b, d): v[x + a, y + b, z + d] for a in (0, 1) for b in (0, 1) for d in (0, 1)}
+        fx, fy, fz = f[:, 0], f[:, 1], f[:, 2]
+        gx, gy, gz = 1 - fx, 1 - fy, 1 - fz
+        # trilinear interpolation, then its exact partial derivatives
+        c00 = c[0, 0, 0] * gx + c[1, 0, 0] * fx
+        c10 = c[0, 1, 0] * gx + c[1, 1, 0] * fx
+        c01 = c[0, 0, 1] * gx + c[1, 0, 1] * fx
+        c11 = c[0, 1, 1] * gx + c[1, 1, 1] * fx
+        c0 = c00 * gy + c10 * fy
+        c1 = c01 * gy + c11 * fy
+        val = c0 * gz + c1 * fz
+        dx = ((c[1, 0, 0] - c[0, 0, 0]) * gy * gz + (c[1, 1, 0] - c[0, 1, 0]) * fy * gz
+              + (c[1, 0, 1] - c[0, 0, 1]) * gy * fz + (c[1, 1, 1] - c[0, 1, 1]) * fy * fz)
+        dy = (c10 - c00) * gz + (c11 - c01) * fz
+        dz = c1 - c0
+        grad = np.stack([dx, dy, dz], axis=1) / self.spacing
+        out = p - q
+        dist_out = np.linalg.norm(out, axis=1)
+        far = dist_out > 0
+        if np.any(far):
+            val = val + dist_out
+            g = grad[far]
+            # the box face clamps the in-box gradient's outward component; the offset adds its own direction
+            g[np.abs(out[far]) > 0] = 0.0
+            grad[far] = g + out[far] / dist_out[far, None]
+        return val, grad
+
+    def __call__(self, points_object: np.ndarray) -> np.ndarray:
+        return self.value_and_gradient(points_object)[0]
+
+
+# ---------------------------------------------------------------------------------------------------- object
+@dataclass(frozen=True, eq=False)
+class ToolObject:
+    """An object mesh in metres, in its own frame, with signed-distance queries (see the module docstring)."""
+
+    mesh: object = field(repr=False)  # trimesh.Trimesh, metres, faces oriented outward
+    name: str
+    source: str
+    units: str
+    watertight: bool
+    inverted_on_load: bool = False
+
+    # -------------------------------------------------------------- properties
+    @cached_property
+    def vertices(self) -> np.ndarray:
+        return _ro(self.mesh.vertices)
+
+    @cached_property
+    def faces(self) -> np.ndarray:
+        return _ro(self.mesh.faces, np.int64)
+
+    @property
+    def extents(self) -> np.ndarray:
+        return _ro(self.mesh.extents)
+
+    @property
+    def bounds(self) -> np.ndarray:
+        return _ro(self.mesh.bounds)
+
+    @cached_property
+    def volume(self) -> float:
+        """m³, divergence theorem (exact for closed meshes; open scans add hole area × distance errors)."""
+        return float(abs(self.mesh.volume))
+
+    @cached_property
+    def center_of_mass(self) -> np.ndarray:
+        """Centre of mass for uniform density (object frame, m)."""
+        return _ro(self.mesh.center_mass)
+
+    def _V(self) -> np.ndarray:
+        return np.ascontiguousarray(self.mesh.vertices, dtype=float)
+
+    def _F(self) -> np.ndarray:
+        return np.ascontiguousarray(self.mesh.faces, dtype=np.int64)
+
+    # -------------------------------------------------------------- queries
+    @staticmethod
+    def _points(points, T_world_object) -> np.ndarray:
+        p = np.asarray(points, dtype=float)
+        if p.ndim != 2 or p.shape[1] != 3:
+            raise ObjectError(f"query points must have shape (N, 3), got {p.shape}")
+        if not np.all(np.isfinite(p)):
+            raise ObjectError("query points contain NaN or inf")
+        return np.ascontiguousarray(to_object_frame(p, T_world_object))
+
+    def winding_number(self, points, T_world_object=None) -> np.ndarray:
+        """Generalized winding number w (N,) at world points: ≈ 1 inside, ≈ 0 outside."""
+        p = self._points(points, T_world_object)
+        if len(p) == 0:
+            return np.zeros(0)
+        return np.asarray(_igl().fast_winding_number(self._V(), self._F(), p), dtype=float)
+
+    def contains(self, points, T_world_object=None) -> np.ndarray:
+        """Inside test (N,) bool: w > ½."""
+        return self.winding_number(points, T_world_object) > 0.5
+
+    def closest_points(self, points, T_world_object=None):
+        """(closest (N,3), distance (N,), face (N,), outward normal (N,3)) — world frame when a pose is given."""
+        p = self._points(points, T_world_object)
+        if len(p) == 0:
+            return np.zeros((0, 3)), np.zeros(0), np.zeros(0, np.int64), np.zeros((0, 3))
+        igl = _igl()
+        d2, face, c = igl.point_mesh_squared_distance(p, self._V(), self._F())
+        n = np.asarray(self.mesh.face_normals)[face]
+        if T_world_object is not None:
+            T = check_transform(T_world_object)
+            c = c @ T[:3, :3].T + T[:3, 3]
+            n = n @ T[:3, :3].T
+        return c, np.sqrt(np.maximum(d2, 0.0)), np.asarray(face, np.int64), n
+
+    def signed_distance(self, points, T_world_object=None) -> np.ndarray:
+        """Exact signed distance (N,) in m at world points, negative inside (winding-number sign)."""
+        return self.signed_distance_and_gradient(points, T_world_object)[0]
+
+    def signed_distance_and_gradient(self, points, T_world_object=None) -> tuple[np.ndarray, np.ndarray]:
+        """(sd (N,), ∇sd (N,3) world frame): ∇sd = s (p − c)/‖p − c‖, the outward surface normal direction;
+        the face normal where p is on the surface (‖p − c‖ < 1e-9 m)."""
+        p = self._points(points, T_world_object)
+        if len(p) == 0:
+            return np.zeros(0), np.zeros((0, 3))
+        igl = _igl()
+        sd, face, c, _ = igl.signed_distance(
+            p, self._V(), self._F(), igl.SignedDistanceType.SIGNED_DISTANCE_TYPE_FAST_WINDING_NUMBER
+        )
+        diff = p - c
+        dist = np.linalg.norm(diff, axis=1)
+        sign = np.where(sd < 0, -1.0, 1.0)
+        grad = np.asarray(self.mesh.face_normals)[face].copy()
+        ok = dist > 1e-9
+        grad[ok] = sign[ok, None] * diff[ok] / dist[ok, None]
+        if T_world_object is not None:
+            grad = grad @ check_transform(T_world_object)[:3, :3].T
+        return np.asarray(sd, dtype=float), grad
+
+    # -------------------------------------------------------------- fast path
+    @cached_property
+    def _grids(self) -> dict:
+        return {}
+
+    def sdf_grid(self, spacing: float = DEFAULT_GRID_SPACING, padding: float = DEFAULT_GRID_PADDING) -> SdfGrid:
+        """The signed distance on a regular grid over the bounding box + ``padding`` (cached per arguments)."""
+        if not (np.isfinite(spacing) and 1e-4 <= spacing <= 0.05):
+            raise ObjectError(f"grid spacing must be in 0.1 mm .. 5 cm (metres), got {spacing}")
+        key = (float(spacing), float(padding))
+        if key not in self._grids:
+            lo = self.mesh.bounds[0] - padding
+            n = np.ceil((self.mesh.bounds[1] + padding - lo) / spacing).astype(int) + 1
+            axes = [lo[i] + spacing * np.arange(n[i]) for i in range(3)]
+            G = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+            self._grids[key] = SdfGrid(lo, float(spacing), self.signed_distance(G).reshape(tuple(n)))
+        return self._grids[key]
+
+    def signed_distance_fast(self, points, T_world_object=None, spacing: float = DEFAULT_GRID_SPACING):
+        """(sd (N,), ∇sd (N,3) world) from :meth:`sdf_grid`: for optimisers; error stated in the tests."""
+        p = self._points(points, T_world_object)
+        val, grad = self.sdf_grid(spacing).value_and_gradient(p)
+        if T_world_object is not None:
+            grad = grad @ check_transform(T_world_object)[:3, :3].T
+        return val, grad
+
+
+# ---------------------------------------------------------------------------------------------------- loading
+def _unit_scale(units: str) -> float:
+    if units not in UNITS:
+        raise ObjectError(f"unknown length unit {units!r}; valid units: {', '.join(UNITS)}")
+    return UNITS[units]
+
+
+def object_from_mesh(mesh, *, units: str = "m", name: str = "mesh", source: str = "") -> ToolObject:
+    """A :class:`ToolObject` from a trimesh.Trimesh or (vertices, faces); checks units, faces and volume."""
+    import trimesh
+
+    scale = _unit_scale(units)
+    if isinstance(mesh, tuple) and len(mesh) == 2:
+        V, F = (np.asarray(a) for a in mesh)
+        if V.ndim != 2 or V.shape[-1] != 3 or (F.size and (F.ndim != 2 or F.shape[-1] != 3)):
+            raise ObjectError(f"{name}: vertices must be (V,3) and faces (F,3), got {V.shape} and {F.shape}")
+        mesh = trimesh.Trimesh(V.astype(float), F.reshape(-1, 3).astype(np.int64), process=True)
+    elif not isinstance(mesh, trimesh.Trimesh):
+        raise ObjectError(f"{name}: expected a trimesh.Trimesh or (vertices, faces), got {type(mesh).__name__}")
+    else:
+        mesh = mesh.copy()
+    if len(mesh.faces) == 0 or len(mesh.vertices) < 4:
+        raise ObjectError(f"{name}: the mesh has no faces (an empty or point/line file): nothing to grasp")
+    if not np.all(np.isfinite(mesh.vertices)):
+        raise ObjectError(f"{name}: mesh vertices contain NaN or inf")
+    if scale != 1.0:
+        mesh.apply_scale(scale)
+    ext = float(np.max(mesh.extents))
+    if ext > MAX_EXTENT_M:
+        hint = next((u for u, s in UNITS.items() if MIN_EXTENT_M * 3 < ext / scale * s < MAX_EXTENT_M), "mm")
+        raise ObjectError(
+            f"{name}: the object is {ext:.4g} m across with units={units!r}: far too large for a hand-held "
+            f"object; the file is probably in {'millimetres' if hint == 'mm' else hint} (pass units={hint!r})"
+        )
+    if ext < MIN_EXTENT_M:
+        raise ObjectError(
+            f"{name}: the object is {ext * 1000:.3g} mm across with units={units!r}: too small for a grasp; "
+            f"is the file already in metres? (valid units: {', '.join(UNITS)})"
+        )
+    centered = mesh.vertices - mesh.vertices.mean(axis=0)
+    sv = np.linalg.svd(centered, compute_uv=False)
+    if sv[-1] < 1e-9 * sv[0]:
+        raise ObjectError(f"{name}: the mesh is flat (all vertices on one plane): it has no volume to grasp")
+    # Outward orientation: a mesh wound inside-out has negative signed volume (and winding number −1 inside).
+    inverted = bool(mesh.volume < 0)
+    if inverted:
+        mesh.invert()
+    watertight = bool(mesh.is_watertight)
+    obj = ToolObject(mesh=mesh, name=name, source=source, units=units, watertight=watertight,
+                     inverted_on_load=inverted)
+    # An open sheet (a few faces, a surface patch) encloses nothing: no grid point is inside it.
+    lo, hi = mesh.bounds
+    axes = [np.linspace(lo[i], hi[i], 22)[1:-1] for i in range(3)]
+    probe = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    if not np.any(obj.contains(probe)):
+        raise ObjectError(
+            f"{name}: the mesh encloses no volume (an open surface: its winding number is below ½ everywhere)"
+        )
+    return obj
+
+
+def load_object(path, *, units: str = "m", name: str | None = None) -> ToolObject:
+    """Load an object mesh (.obj, .stl, .ply, ...) as a :class:`ToolObject` in metres.
+
+    Loaded with trimesh (``force="mesh"``: scenes are concatenated; materials skipped, so textured scans need no
+    image library), then vertices are merged across texture seams (``merge_tex=True``) so a scan's surface is one
+    connected sheet. ``units``: the file's length unit ("m", "cm", "mm"); an object implausibly large or small
+    for that unit raises :class:`ObjectError` naming the likely unit.
+    """
+    import trimesh
+
+    path = Path(path)
+    if not path.is_file():
+        raise ObjectError(f"object mesh not found: {path}")
+    _unit_scale(units)
+    try:
+        mesh = trimesh.load(str(path), force="mesh", process=True, skip_materials=True)
+    except Exception as exc:  # trimesh raises many types for unreadable files
+        raise ObjectError(f"cannot read mesh {path}: {exc}") from None
+    if not isinstance(mesh, trimesh.Trimesh) or len(getattr(mesh, "faces", ())) == 0:
+        raise ObjectError(f"{path}: the file holds no triangles (empty mesh or a point cloud)")
+    mesh.merge_vertices(merge_tex=True, merge_norm=True)
+    if name is None:
+        name = path.parent.name if path.stem in ("textured", "collision_vhacd", "nontextured") else path.stem
+    return object_from_mesh(mesh, units=units, name=name, source=str(path))
