@@ -4,7 +4,7 @@
    middle links, human keypoints 4, 8, 12, 16, 20 and 2, 6, 10, 14, 18) at the mid-range pose to the human ones.
 2. Damped least squares over the independent joints and the wrist twist (Hand.jacobians, independent=True,
    wrist=True), joints clipped to their limits.
-3. Open each finger's own joints (those moving its tip and no other tip) to the limit away from the fitted pose,
+3. Open each finger's own joints (those moving its tip and no other tip) to their rest value (0, clipped),
    translate the wrist out of the object (the capture has fingers inside the bottle) until the open hand is
    1 mm clear, then close each finger until its closest collision sample is within 2 mm of the surface
    (bisection along seeded closing paths; the touching configuration nearest the fitted pose wins).
@@ -19,6 +19,7 @@ import pinocchio as pin
 from retarget.validation.hand_geometry import hand_geometry
 
 HUMAN_INDICES = (4, 8, 12, 16, 20, 2, 6, 10, 14, 18)
+FIT_SPACING = 0.004  # m: coarser collision samples than the validation's 2 mm, the fit only needs the gaps
 
 
 def config_links(yml: Path) -> list[str]:
@@ -67,6 +68,14 @@ def finger_joints(hand, q, tips) -> dict[str, np.ndarray]:
     return {t: np.flatnonzero(moves[i] & (moves.sum(0) == 1)) for i, t in enumerate(tips)}
 
 
+def open_fingers(hand, q_ind, own) -> np.ndarray:
+    """q_ind with every finger's own joints at their rest value (0 clipped into the limits: the open hand)."""
+    q_open = np.array(q_ind, dtype=float)
+    for cols in own.values():
+        q_open[cols] = np.clip(0.0, hand.lower_independent[cols], hand.upper_independent[cols])
+    return q_open
+
+
 def _expand(hand, q_ind):
     return np.clip(hand.coupling.expand(q_ind), hand.lower, hand.upper)
 
@@ -79,10 +88,15 @@ def _min_sd(geo, hand, q_ind, T, obj, T_world_object, which):
 
 def back_off(hand, q_ind, T, obj, T_world_object, gap=0.001, step_max=0.01, iters=60):
     """Translate the wrist out of the object until every collision sample is at least ``gap`` outside."""
-    geo = hand_geometry(hand)
-    which = list(range(len(geo.shapes)))
+    from retarget.validation.hand_geometry import object_box_world
+
+    geo = hand_geometry(hand, FIT_SPACING)
     T = np.array(T, dtype=float)
+    lo, hi = object_box_world(obj, T_world_object)
     for _ in range(iters):
+        which = geo.near(geo.poses(_expand(hand, q_ind), T), lo, hi, 0.0)
+        if not which:
+            break
         sd, grad = _min_sd(geo, hand, q_ind, T, obj, T_world_object, which)
         bad = sd < gap
         if not bad.any():
@@ -92,56 +106,54 @@ def back_off(hand, q_ind, T, obj, T_world_object, gap=0.001, step_max=0.01, iter
     return T
 
 
-def close_fingers(hand, q_open, q_fit, T, obj, T_world_object, tips, contact=0.002, n_dirs=24, seed=0):
-    """Close each finger's own joints from ``q_open`` until it touches the object.
-
-    Closing paths: the straight path to the fitted pose pushed to the joint limits, and ``n_dirs`` seeded random
-    paths to points of the finger's joint box; along each path the first configuration whose closest collision
-    sample is within ``contact`` of the surface is found by bisection. The finger takes the touching
-    configuration nearest (in range-normalised joint space) to the fitted pose; a finger that reaches nothing
-    keeps its closest approach. Returns (q_ind, per-tip gap m)."""
-    geo = hand_geometry(hand)
-    rng = np.random.default_rng(seed)
+def close_fingers(hand, q_open, q_fit, T, obj, T_world_object, tips, contact=0.002):
+    """Close each finger's own joints from ``q_open`` until the finger's closest collision sample is within
+    ``contact`` of the object. Two straight closing paths per finger: along the fitted pose's direction until a
+    joint limit, and to the limits on the fitted pose's side; along each the first touching configuration is
+    found (20 steps, then 8 bisections) and the one nearest the fitted pose (range-normalised) is kept. A finger
+    that reaches nothing keeps its closest approach. Returns (q_ind, per-tip gap m)."""
+    geo = hand_geometry(hand, FIT_SPACING)
     q_ind = q_open.copy()
     own = finger_joints(hand, _expand(hand, q_fit), tips)
     links = sorted({s.link for s in geo.shapes})
     Jl = hand.jacobians(_expand(hand, q_fit), links, independent=True)
-    lo_all, hi_all = hand.lower_independent, hand.upper_independent
     gaps = {}
     for tip in tips:
         cols = own[tip]
-        if len(cols) == 0:
-            continue
         moved = {l for l, J in zip(links, Jl) if np.linalg.norm(J[:, cols]) > 1e-9}
         which = [sh.index for sh in geo.shapes if sh.link in moved]
-        lo, hi = lo_all[cols], hi_all[cols]
+        lo, hi, x0, xf = (hand.lower_independent[cols], hand.upper_independent[cols], q_open[cols], q_fit[cols])
+        d = xf - x0
+        with np.errstate(divide="ignore", invalid="ignore"):
+            room = np.where(d > 0, (hi - x0) / d, np.where(d < 0, (lo - x0) / d, np.inf))
+        ends = [np.where(xf >= x0, hi, lo)]
+        if np.isfinite(room.min()) and room.min() > 0:
+            ends.insert(0, x0 + room.min() * d)
 
         def gap_of(x):
             qq = q_ind.copy()
             qq[cols] = x
             return float(_min_sd(geo, hand, qq, T, obj, T_world_object, which)[0].min())
 
-        fit_end = np.where(q_fit[cols] >= q_open[cols], hi, lo)
-        ends = [fit_end] + [lo + rng.random(len(cols)) * (hi - lo) for _ in range(n_dirs)]
-        touching, closest = [], (np.inf, q_open[cols])
+        found, closest = [], (np.inf, x0)
         for end in ends:
             a, b = 0.0, None
-            for t in np.linspace(0.125, 1.0, 8):
-                g = gap_of(q_open[cols] + t * (end - q_open[cols]))
-                if g < closest[0] and g >= 0:
-                    closest = (g, q_open[cols] + t * (end - q_open[cols]))
+            for t in np.linspace(0.05, 1.0, 20):
+                g = gap_of(x0 + t * (end - x0))
+                if 0 <= g < closest[0]:
+                    closest = (g, x0 + t * (end - x0))
                 if g <= contact:
                     b = t
                     break
                 a = t
             if b is None:
                 continue
-            for _ in range(6):
+            for _ in range(8):
                 m = 0.5 * (a + b)
-                a, b = (m, b) if gap_of(q_open[cols] + m * (end - q_open[cols])) > contact else (a, m)
-            x = q_open[cols] + b * (end - q_open[cols])
-            touching.append((float(np.linalg.norm((x - q_fit[cols]) / (hi - lo + 1e-9))), x))
-        x = min(touching, key=lambda c: c[0])[1] if touching else closest[1]
+                a, b = (m, b) if gap_of(x0 + m * (end - x0)) > contact else (a, m)
+            x = x0 + b * (end - x0)
+            found.append((float(np.linalg.norm((x - xf) / (hi - lo + 1e-9))), x))
+        x = min(found, key=lambda c: c[0])[1] if found else closest[1]
         q_ind[cols] = x
         gaps[tip] = gap_of(x)
     return q_ind, gaps
@@ -160,10 +172,7 @@ def fit_dexmv_grasp(hand, yml: Path, npz: Path, obj, frame: int):
     # open the fingers' own joints (to their limit away from the fitted pose), back the open hand out of the
     # object, then close each finger until it touches
     own = finger_joints(hand, q, tips)
-    q_open = q_ind.copy()
-    for cols in own.values():
-        q_open[cols] = np.where(q_ind[cols] >= q_open[cols] * 0 + 0.5 * (hand.lower_independent[cols] + hand.upper_independent[cols]),
-                                hand.lower_independent[cols], hand.upper_independent[cols])
+    q_open = open_fingers(hand, q_ind, own)
     T = back_off(hand, q_open, T, obj, T_world_object)
     q_ind, gaps = close_fingers(hand, q_open, q_ind, T, obj, T_world_object, tips)
     q = _expand(hand, q_ind)

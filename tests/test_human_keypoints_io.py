@@ -84,7 +84,8 @@ def test_nan_rows(seq):
 
 
 def test_unknown_names(tmp_path, seq):
-    with pytest.raises(UnknownNameError, match="unknown joint order 'coco'; valid joint orders: mediapipe, openpose, mano"):
+    with pytest.raises(UnknownNameError,
+                       match="unknown joint order 'coco'; valid joint orders: mediapipe, openpose, mano"):
         as_keypoints(seq, order="coco")
     with pytest.raises(UnknownNameError, match="valid joint orders"):
         load_keypoints(tmp_path / "missing.npy", order="coco")

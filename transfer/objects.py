@@ -176,8 +176,8 @@ def read_pose(path, frame: int | None = None, key: str | None = None, project: b
 class SdfGrid:
     """Signed distance sampled at origin + spacing · (i, j, k); trilinear value and its analytic gradient.
 
-    Outside the grid box: sd(q) + ‖p − q‖ with q the nearest point of the box (continuous, exact far away in
-    direction, approximate in magnitude).
+    Outside the grid box: sd(q) + ‖p − q‖ with q the nearest point of the box: continuous, and an upper bound of
+    the true sd since sd is 1-Lipschitz (2 % high 1 m from a cup).
     """
 
     origin: np.ndarray  # (3,) m, object frame
@@ -328,11 +328,14 @@ class ToolObject:
         if len(p) == 0:
             return np.zeros(0), np.zeros((0, 3))
         igl = _igl()
-        sd, face, c, _ = igl.signed_distance(
-            p, self._V(), self._F(), igl.SignedDistanceType.SIGNED_DISTANCE_TYPE_FAST_WINDING_NUMBER
-        )
+        V, F = self._V(), self._F()
+        # exact closest points (AABB tree) and the winding-number sign; igl.signed_distance's fast-winding
+        # mode returns distances that are off by ~1e-6 m
+        d2, face, c = igl.point_mesh_squared_distance(p, V, F)
+        w = np.asarray(igl.fast_winding_number(V, F, p), dtype=float)
         diff = p - c
         dist = np.linalg.norm(diff, axis=1)
+        sd = np.where(w > 0.5, -dist, dist)
         sign = np.where(sd < 0, -1.0, 1.0)
         grad = np.asarray(self.mesh.face_normals)[face].copy()
         ok = dist > 1e-9
@@ -397,7 +400,8 @@ def object_from_mesh(mesh, *, units: str = "m", name: str = "mesh", source: str 
         mesh.apply_scale(scale)
     ext = float(np.max(mesh.extents))
     if ext > MAX_EXTENT_M:
-        hint = next((u for u, s in UNITS.items() if MIN_EXTENT_M * 3 < ext / scale * s < MAX_EXTENT_M), "mm")
+        # the unit that makes the object closest (in log) to a typical hand-held size of 15 cm
+        hint = min(UNITS, key=lambda u: abs(np.log(ext / scale * UNITS[u] / 0.15)))
         raise ObjectError(
             f"{name}: the object is {ext:.4g} m across with units={units!r}: far too large for a hand-held "
             f"object; the file is probably in {'millimetres' if hint == 'mm' else hint} (pass units={hint!r})"
@@ -418,13 +422,14 @@ def object_from_mesh(mesh, *, units: str = "m", name: str = "mesh", source: str 
     watertight = bool(mesh.is_watertight)
     obj = ToolObject(mesh=mesh, name=name, source=source, units=units, watertight=watertight,
                      inverted_on_load=inverted)
-    # An open sheet (a few faces, a surface patch) encloses nothing: no grid point is inside it.
+    # An open sheet (a surface patch, a bowl) encloses nothing: its winding number stays near or below ½ (a
+    # bowl reaches about ½ under its apex), while a closed or nearly closed surface reaches 1 inside.
     lo, hi = mesh.bounds
     axes = [np.linspace(lo[i], hi[i], 22)[1:-1] for i in range(3)]
     probe = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
-    if not np.any(obj.contains(probe)):
+    if not np.max(obj.winding_number(probe)) > 0.75:
         raise ObjectError(
-            f"{name}: the mesh encloses no volume (an open surface: its winding number is below ½ everywhere)"
+            f"{name}: the mesh encloses no volume (an open surface: its winding number stays below 0.75)"
         )
     return obj
 

@@ -11,10 +11,14 @@ not round the pixel). No valid value -> the keypoint is invalid, with the reason
 
 Keypoints lie inside the hand: the depth read at a keypoint's pixel is the skin in front of it.
 ``surface_offset`` sets how far behind the skin, along the viewing ray, the keypoint is placed:
-    "capsule" (default)  the entry distance of the viewing ray into the capsules of the hand model that
-                         meet at the keypoint, computed from the current estimate of the neighbouring
-                         keypoints and refined ``iterations`` times; exact when the keypoint's own
-                         capsules are what the camera sees there;
+    "capsule" (default)  the keypoint is placed where the viewing ray first enters the capsules of the
+                         hand model that meet at it exactly at the skin read (bisection along the ray,
+                         the neighbours at their current estimates, ``iterations`` Gauss-Seidel sweeps);
+                         exact when the keypoint's own joint is what the camera sees there. Where it is
+                         not (a bone runs towards the camera and hides the joint, or the bone to the
+                         parent comes out more than ``length_tolerance`` off the model's length: another
+                         finger in front), the keypoint is put on its ray one model bone length behind
+                         its parent, and flagged (``over_joint`` False, ``from_bone_length`` True);
     "radius"             the capsule radius at the keypoint (right for a ray perpendicular to the bone);
     a float or (21,)     metres, given by the caller (0 gives the skin points).
 
@@ -22,8 +26,11 @@ Palm centre (UniFucGrasp): its pixel is the mean of the wrist and four MCP pixel
 seen whole, so its depth is read with a wider window and placed ``palm_offset`` (default: the palm
 capsules' radius) behind the skin. It replaces the wrist in the palm normal n = (p_ring - p_palm) x
 (p_index - p_palm), returned with the keypoints; with ``wrist="palm_plane"`` the wrist keypoint is
-moved onto the plane through p_palm normal to n along its viewing ray, for captures where the wrist's
-own depth (at the hand's border, often on the sleeve) cannot be trusted.
+moved along its viewing ray to the model's height over the plane through p_palm normal to n, for
+captures where the wrist's own depth (at the hand's border, often on the sleeve) cannot be trusted.
+The model used (radii, bone lengths) is ``model`` scaled by ``global_scale``: the template hand by
+default, a fitted subject's (HumanHandModel(template_bone_lengths=fit.bone_lengths, ...)) for best
+results. Occlusion by other fingers or objects is only detected through the bone lengths.
 """
 from __future__ import annotations
 
@@ -199,11 +206,20 @@ def _ray_sphere_behind(unit, centre, radius, skin_dist):
     return min(roots) if roots else None
 
 
-def _ray_on_plane(unit, points):
-    """Where a unit ray from the camera meets the least-squares plane of ``points`` (N, 3)."""
-    c = points.mean(axis=0)
-    normal = np.linalg.svd(points - c)[2][-1]
-    return (float(c @ normal) / float(unit @ normal)) * unit
+def _wrist_from_mcps(unit, pos, model, global_scale):
+    """The point on the wrist's ray whose distances to the four MCPs best match the model's palm rays."""
+    L = model.template_bone_lengths * global_scale
+    mcps, lengths = pos[[5, 9, 13, 17]], L[[4, 8, 12, 16]]
+    best, best_cost = None, np.inf
+    for m, length in zip(mcps, lengths):
+        b = float(unit @ m)
+        disc = b * b - float(m @ m) + length * length
+        for t in ((b - np.sqrt(disc), b + np.sqrt(disc)) if disc >= 0 else (b,)):
+            x = t * unit
+            cost = float(np.sum((np.linalg.norm(mcps - x, axis=1) - lengths) ** 2))
+            if t > 0 and cost < best_cost:
+                best, best_cost = x, cost
+    return best
 
 
 def backproject_keypoints(pixels_uv, depth, K, *, depth_scale: float = 1.0, window: int = 3,
@@ -294,8 +310,8 @@ def backproject_keypoints(pixels_uv, depth, K, *, depth_scale: float = 1.0, wind
             # The keypoints' centroid, projected on the palm ray, placed behind the measured skin by
             # the model's depth of the centroid under the palm capsules' surface.
             est = pos.copy()
-            if not ok[0]:  # provisional wrist: its ray on the plane of the four MCPs
-                est[0] = _ray_on_plane(unit[0], pos[palm_idx[1:]])
+            if not ok[0]:  # provisional wrist: on its ray, the model's palm-ray lengths from the MCPs
+                est[0] = _wrist_from_mcps(unit[0], pos, model, global_scale)
             c_est = np.mean(est[palm_idx], axis=0)
             t_in = np.min(ray_capsule_depth(unit_p[None], est[_PALM_CAPS_A], est[_PALM_CAPS_B],
                                             cap_r[_PALM_CAPS])[0])

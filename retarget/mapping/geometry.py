@@ -1,10 +1,11 @@
 """Robot collision geometry as spheres attached to links, for the mapping's penetration and self-collision terms.
 
 A capsule (radius r, half-length h) is a chain of spheres of radius r spaced at most ``spacing`` apart along its
-axis (their union is inside the capsule and misses at most r − √(r² − (s/2)²) of it between spheres); a sphere
-is itself; a box becomes a grid of spheres of radius ½·(smallest side) across its largest face; a cylinder a
-chain like a capsule of the same radius; a mesh (vendor URDFs) a farthest-point subsample of its vertices with
-radius 0. Each sphere records the finger its link belongs to (from the description's finger joints), which the
+axis, at most ``max_per_axis`` of them (their union is inside the capsule and misses at most r − √(r² − (s/2)²)
+of it between spheres); a sphere is itself; a box becomes a grid of spheres of radius ½·(smallest side) across its
+largest face (at most ``max_per_axis`` per side); a cylinder a chain like a capsule of the same radius; a mesh
+(vendor URDFs) a farthest-point subsample of its vertices with radius 0. The budget keeps the compiled
+penetration term small (a few hundred planes × spheres); the validation layer measures penetration exactly. Each sphere records the finger its link belongs to (from the description's finger joints), which the
 self-collision term uses to pair spheres of different fingers only.
 """
 from __future__ import annotations
@@ -49,9 +50,11 @@ def hand_spheres(
     hand,
     fingers: Mapping[str, Sequence[str]] | None = None,
     *,
-    spacing: float = 0.01,
-    mesh_points: int = 24,
+    spacing: float = 0.015,
+    mesh_points: int = 8,
+    max_per_axis: int = 3,
     exclude_links: Sequence[str] = (),
+    merge_finger_links: bool = True,
 ) -> tuple[Sphere, ...]:
     """Spheres covering the hand's collision geometry (see the module doc)."""
     model = hand.model
@@ -66,13 +69,9 @@ def hand_spheres(
         R, t = M.rotation, M.translation
         geom = g.geometry
         local: list[tuple[np.ndarray, float]] = []
-        if isinstance(geom, coal.Capsule):
+        if isinstance(geom, (coal.Capsule, coal.Cylinder)):
             r, h = float(geom.radius), float(geom.halfLength)
-            n = max(2, int(np.ceil(2 * h / spacing)) + 1)
-            local = [(np.array([0, 0, z]), r) for z in np.linspace(-h, h, n)]
-        elif isinstance(geom, coal.Cylinder):
-            r, h = float(geom.radius), float(geom.halfLength)
-            n = max(2, int(np.ceil(2 * h / spacing)) + 1)
+            n = min(max_per_axis, max(2, int(np.ceil(2 * h / spacing)) + 1))
             local = [(np.array([0, 0, z]), r) for z in np.linspace(-h, h, n)]
         elif isinstance(geom, coal.Sphere):
             local = [(np.zeros(3), float(geom.radius))]
@@ -81,8 +80,10 @@ def hand_spheres(
             thin = int(np.argmin(half))
             r = float(half[thin])
             axes = [a for a in range(3) if a != thin]
+            step = max(spacing, 2 * r)
             grids = [np.linspace(-max(half[a] - r, 0), max(half[a] - r, 0),
-                                 max(1, int(np.ceil(2 * max(half[a] - r, 0) / spacing)) + 1)) for a in axes]
+                                 min(max_per_axis, max(1, int(np.ceil(2 * max(half[a] - r, 0) / step)) + 1)))
+                     for a in axes]
             for u in grids[0]:
                 for v in grids[1]:
                     c = np.zeros(3)
@@ -97,7 +98,60 @@ def hand_spheres(
             off = R @ c + t
             out.append(Sphere(frame.name, tuple(float(v) for v in off), float(r), link_finger.get(frame.name),
                               frame.name))
+    if merge_finger_links:
+        out = _merge_finger_links(out, spacing, max_per_axis)
     return tuple(out)
+
+
+def _box_grid(sps: list[Sphere], per_side: int) -> list[Sphere]:
+    """Spheres on the mid-plane of the oriented bounding box of a link's spheres (radius: half its thickness)."""
+    import trimesh
+
+    dirs = np.vstack([np.eye(3), -np.eye(3)])
+    pts = np.vstack([np.asarray(sp.offset) + sp.radius * dirs for sp in sps])
+    if len(sps) <= per_side:
+        return sps
+    T, ext = trimesh.bounds.oriented_bounds(pts)
+    T_link_box = np.linalg.inv(T)
+    thin = int(np.argmin(ext))
+    r = 0.5 * float(ext[thin])
+    axes = [a for a in range(3) if a != thin]
+    grids = [np.linspace(-max(ext[a] / 2 - r, 0), max(ext[a] / 2 - r, 0), per_side) for a in axes]
+    out = []
+    for u in grids[0]:
+        for v in grids[1]:
+            c = np.zeros(3)
+            c[axes[0]], c[axes[1]] = u, v
+            p = T_link_box[:3, :3] @ c + T_link_box[:3, 3]
+            out.append(Sphere(sps[0].frame, tuple(float(x) for x in p), r, None, sps[0].link))
+    return out
+
+
+def _merge_finger_links(spheres: list[Sphere], spacing: float, max_per_axis: int) -> list[Sphere]:
+    """Replace the spheres of each finger link by a chain along the link's smallest enclosing capsule.
+
+    Finger links are long and round, so one capsule per link covers them with few spheres (the compiled
+    penetration term grows with spheres × object planes); palms and other links keep their own spheres.
+    """
+    from hands.robot.builtin.fit import fit_capsule
+
+    dirs = np.vstack([np.eye(3), -np.eye(3), np.zeros((1, 3))])
+    by_link: dict[str, list[Sphere]] = {}
+    palm: dict[str, list[Sphere]] = {}
+    out: list[Sphere] = []
+    for sp in spheres:
+        (palm if sp.finger is None else by_link).setdefault(sp.link, []).append(sp)
+    for link, sps in palm.items():
+        out += _box_grid(sps, max_per_axis + 1)
+    for link, sps in by_link.items():
+        pts = np.vstack([np.asarray(sp.offset) + sp.radius * dirs for sp in sps])
+        cap = fit_capsule(pts)
+        a, b, r = np.asarray(cap.p0, float), np.asarray(cap.p1, float), float(cap.radius)
+        n = min(max_per_axis, max(1, int(np.ceil(np.linalg.norm(b - a) / spacing)) + 1))
+        for u in np.linspace(0, 1, n) if n > 1 else [0.5]:
+            c = a + u * (b - a)
+            out.append(Sphere(sps[0].frame, tuple(float(v) for v in c), r, sps[0].finger, link))
+    return out
 
 
 def _mesh_vertices(geom) -> np.ndarray | None:

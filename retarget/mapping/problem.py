@@ -41,7 +41,7 @@ class ConvexParts:
     offsets: tuple[np.ndarray, ...]  # each (F_k,)
 
     @classmethod
-    def from_meshes(cls, meshes, max_faces: int = 64) -> "ConvexParts":
+    def from_meshes(cls, meshes, max_faces: int = 32) -> "ConvexParts":
         """Planes of the convex hull of each trimesh part, merged to at most ``max_faces`` distinct planes."""
         normals, offsets = [], []
         for m in meshes:

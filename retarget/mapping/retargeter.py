@@ -73,6 +73,17 @@ def human_hand_length(keypoints: np.ndarray) -> float:
     return float(np.median(lengths))
 
 
+def compose_wrist_poses(T_ref: np.ndarray, delta: np.ndarray) -> np.ndarray:
+    """Batched :func:`hands.kinematics.compose_wrist_pose`: T = [Exp(δθ)·R_ref, t_ref + δt] for (T,4,4), (T,6)."""
+    from scipy.spatial.transform import Rotation
+
+    out = np.array(T_ref, dtype=float, copy=True)
+    if len(out):
+        out[:, :3, :3] = Rotation.from_rotvec(delta[:, 3:]).as_matrix() @ out[:, :3, :3]
+        out[:, :3, 3] += delta[:, :3]
+    return out
+
+
 class Retargeter:
     """Keypoint mapping of one hand with one rule. Build once; map many frames.
 
@@ -80,7 +91,8 @@ class Retargeter:
     "free"; ``scale`` a number, "auto" (robot length / human length, measured per sequence) or "optimise"
     (the scale minimising the keypoint error over a subsample of the sequence, once per sequence);
     ``object_parts``: the object's convex parts (object frame) to penalise penetration; ``self_collision``:
-    penalise finger–finger sphere overlaps; ``solver``: "lm" (compiled, fast) or "ipopt" (cold, reference).
+    penalise finger–finger sphere overlaps; ``solver``: "lm" (compiled, fast) or "ipopt" (cold, reference);
+    ``correspondences``: explicit (keypoint, frame, offset, weight) pairs instead of a rule.
     """
 
     def __init__(
@@ -97,7 +109,8 @@ class Retargeter:
         solver: str = "lm",
         solver_options: SolverOptions = SolverOptions(),
         problem_options: ProblemOptions | None = None,
-        sphere_spacing: float = 0.01,
+        sphere_spacing: float = 0.015,
+        correspondences=None,
     ):
         if solver not in ("lm", "ipopt"):
             raise RetargetError(f"unknown solver {solver!r}; valid solvers: lm, ipopt")
@@ -108,10 +121,18 @@ class Retargeter:
         self.hand = hand
         self.spec = mapping_spec(hand)
         fingers = [f for f in FINGERS if f in self.spec.fingers]
-        self.rule, self.correspondences = resolve_rule(
-            rule, self.spec.keypoint_frames, fingers, user_rules=self.spec.user_rules, thumb_pip=thumb_pip,
-            hand_name=hand.name,
-        )
+        if correspondences is not None:
+            # explicit pairs (e.g. another tool's link list); ``rule`` then only names them
+            self.correspondences = tuple(correspondences)
+            self.rule = Rule(str(rule), tuple(c.keypoint for c in self.correspondences),
+                             tuple(c.weight for c in self.correspondences))
+            for c in self.correspondences:
+                hand.frame_id(c.frame)
+        else:
+            self.rule, self.correspondences = resolve_rule(
+                rule, self.spec.keypoint_frames, fingers, user_rules=self.spec.user_rules, thumb_pip=thumb_pip,
+                hand_name=hand.name,
+            )
         base = problem_options or ProblemOptions()
         self.problem_options = replace(
             base, wrist=wrist, keypoint_cost=replace(base.keypoint_cost, kernel=kernel)
@@ -130,6 +151,9 @@ class Retargeter:
         self._compiled = CompiledProblem(self.problem) if solver == "lm" else None
         self._ipopt = IpoptSolver(self.problem) if solver == "ipopt" else None
         self.robot_length = self._robot_length()
+        # One-time set-up belongs to construction: load what the per-frame path imports lazily.
+        import hands.human  # noqa: F401
+        from hands import _core  # noqa: F401
 
     # ------------------------------------------------------------------ set-up helpers
     def _robot_length(self) -> float:
@@ -267,8 +291,6 @@ class Retargeter:
                                  T_world_object, scale=scale).frame(0)
 
     def _assemble(self, raw, T_world_root, finite, scale: float, T: int) -> SequenceResult:
-        from hands.kinematics import compose_wrist_pose
-
         hand = self.hand
         n_ind = hand.n_independent
         q_ind = raw.x[:, :n_ind]
@@ -276,9 +298,8 @@ class Retargeter:
         q[~np.isfinite(q_ind).all(axis=1)] = np.nan
         wrist = T_world_root.copy()
         if self.problem_options.wrist == "free":
-            for t in range(T):
-                if np.isfinite(raw.x[t]).all() and np.isfinite(T_world_root[t]).all():
-                    wrist[t] = compose_wrist_pose(T_world_root[t], raw.x[t, n_ind:])
+            ok = np.isfinite(raw.x).all(axis=1) & np.isfinite(T_world_root).all(axis=(1, 2))
+            wrist[ok] = compose_wrist_poses(T_world_root[ok], raw.x[ok, n_ind:])
         err = self._keypoint_errors(raw.residuals)
         status = np.asarray(raw.status, np.int32).copy()
         solver_ok = np.isin(status, SOLVER_CONVERGED)
