@@ -41,8 +41,23 @@ def load_pose_file(spec: str) -> np.ndarray:
         raise RetargetError(f"{p}: a pose must be (4,4) or (3,4), or one per frame (T,4,4)/(T,3,4); got {a.shape}")
     if not np.all(np.isfinite(a)):
         raise RetargetError(f"{p}: poses contain NaN or inf")
+    return orthonormalise_poses(a, str(p))
+
+
+MAX_ROTATION_DEVIATION = 0.05
+
+
+def orthonormalise_poses(a: np.ndarray, what: str = "poses") -> np.ndarray:
+    """Poses with their rotation blocks projected onto SO(3) (nearest rotation, by SVD).
+
+    Estimated poses (e.g. DexMV's bottle poses, |RᵀR − I| up to 7e-3) are slightly off; beyond
+    MAX_ROTATION_DEVIATION the block is not a rotation at all and this raises instead of guessing.
+    """
+    a = np.array(a, dtype=float)
     R = a[..., :3, :3]
-    err = np.abs(np.swapaxes(R, -1, -2) @ R - np.eye(3)).max()
-    if err > 1e-4:
-        raise RetargetError(f"{p}: rotation blocks are not orthonormal (max |RᵀR − I| = {err:.2g})")
+    err = float(np.abs(np.swapaxes(R, -1, -2) @ R - np.eye(3)).max())
+    if err > MAX_ROTATION_DEVIATION or np.any(np.linalg.det(R) <= 0):
+        raise RetargetError(f"{what}: rotation blocks are not rotations (max |RᵀR − I| = {err:.2g}, or det ≤ 0)")
+    U, _, Vt = np.linalg.svd(R)
+    a[..., :3, :3] = U @ Vt
     return a

@@ -7,7 +7,7 @@
 3. Open each finger's own joints (those moving its tip and no other tip) to their rest value (0, clipped),
    translate the wrist out of the object (the capture has fingers inside the bottle) until the open hand is
    1 mm clear, then close each finger until its closest collision sample is within 2 mm of the surface
-   (bisection along seeded closing paths; the touching configuration nearest the fitted pose wins).
+   (bisection along two straight closing paths; the touching configuration nearest the fitted pose wins).
 """
 from __future__ import annotations
 
@@ -169,12 +169,9 @@ def fit_dexmv_grasp(hand, yml: Path, npz: Path, obj, frame: int):
     targets = keypoints[list(HUMAN_INDICES)]
     q, q_ind, T, rms = fit_keypoints(hand, links, targets, weights=[1.0] * 5 + [0.5] * 5)
     tips = links[:5]
-    # open the fingers' own joints (to their limit away from the fitted pose), back the open hand out of the
-    # object, then close each finger until it touches
+    # open the fingers' own joints (rest), back the open hand out of the object, close each finger until it touches
     own = finger_joints(hand, q, tips)
     q_open = open_fingers(hand, q_ind, own)
     T = back_off(hand, q_open, T, obj, T_world_object)
     q_ind, gaps = close_fingers(hand, q_open, q_ind, T, obj, T_world_object, tips)
-    q = _expand(hand, q_ind)
-    pen = 0.0
-    return q, T, T_world_object, {"fit_rms_m": rms, "gaps_m": gaps, "tips": tips, "penetration_m": pen}
+    return _expand(hand, q_ind), T, T_world_object, {"fit_rms_m": rms, "gaps_m": gaps, "tips": tips}

@@ -31,7 +31,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--object", help="object mesh (its convex hull is kept out of the hand)")
     p.add_argument("--object-pose", help="object pose file [.npy/.npz[:KEY]/.txt]: (4,4), (3,4) or per frame")
     p.add_argument("--key", default="keypoints", help="array name inside an .npz keypoints file")
-    p.add_argument("--order", default="mediapipe", help="keypoint order of the file (mediapipe, mano)")
+    p.add_argument("--order", default="mediapipe", help="keypoint order of the file (mediapipe, openpose, mano)")
+    p.add_argument("--units", default="m", choices=["m", "cm", "mm"], help="length unit of the keypoints file")
     p.add_argument("--input-side", default="right", choices=["right", "left"], help="side of the human hand")
     p.add_argument("--frames", help="frame range START:STOP of the sequence to map")
     p.add_argument("--out", help="write the result .npz here")
@@ -53,7 +54,7 @@ def run(args: argparse.Namespace) -> int:
     from retarget.errors import RetargetError
     from retarget.io import load_pose_file
 
-    kp = load_keypoints(args.keypoints, order=args.order, key=args.key, side=args.input_side)
+    kp = load_keypoints(args.keypoints, order=args.order, key=args.key, side=args.input_side, units=args.units)
     keypoints = np.asarray(kp.positions)[_slice(args.frames)]
     hand = load_hand(args.hand, side=args.side)
     T_world_object, parts = None, None

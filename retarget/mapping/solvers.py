@@ -108,6 +108,26 @@ def solve_lm(
     return _solve_lm_numpy(problem, params, x0, lo, hi, smooth, options)
 
 
+_PRIMES = (2, 3, 5, 7, 11, 13, 17, 19, 23, 29, 31, 37, 41, 43, 47, 53, 59, 61, 67, 71, 73, 79, 83, 89, 97, 101,
+           103, 107, 109, 113, 127, 131, 137, 139, 149, 151)
+
+
+def _halton(n: int, d: int) -> np.ndarray:
+    """First n points of the (unscrambled) Halton sequence in [0,1)^d: radical inverses in the first d primes."""
+    if d > len(_PRIMES):
+        raise RetargetError(f"restarts support at most {len(_PRIMES)} joints, got {d}")
+    out = np.zeros((n, d))
+    for j, b in enumerate(_PRIMES[:d]):
+        for i in range(n):
+            f, x, k = 1.0, 0.0, i
+            while k:
+                f /= b
+                x += f * (k % b)
+                k //= b
+            out[i, j] = x
+    return out
+
+
 def start_points(problem: MappingProblem, k: int) -> np.ndarray:
     """k deterministic starts: the middle of the joint ranges, then Halton points inside them (wrist δ = 0)."""
     n_q = problem.n_independent
@@ -116,10 +136,7 @@ def start_points(problem: MappingProblem, k: int) -> np.ndarray:
     if k > 0:
         pts.append(0.5 * (lo + hi))
     if k > 1:
-        from scipy.stats import qmc
-
-        u = qmc.Halton(d=n_q, scramble=False).random(k)[1:]  # row 0 is the origin corner
-        pts += list(lo + u * (hi - lo))
+        pts += list(lo + _halton(k, n_q)[1:] * (hi - lo))  # row 0 of the sequence is the origin corner
     out = np.zeros((len(pts), problem.n_var))
     if pts:
         out[:, :n_q] = pts

@@ -16,10 +16,12 @@ The verdict and the margin:
 - d ≤ tol: the origin is in the hull; it is strictly inside iff rank G = 6 and the inner radius r > tol, where r
   is the Ferrari–Canny radius ε = min over hull facets F of dist(0, aff F) (the largest ball about the origin in
   the hull), computed WITHOUT the hull (:func:`inner_radius`): every y in the polar P° = {y : Gᵀy ≤ 1} gives a
-  supporting hyperplane {x : yᵀx = 1} at distance 1/‖y‖ ≥ ε, and ε = 1 / max_{y∈P°} ‖y‖. We maximise ‖y‖ over
-  P° by successive linearisation (each step a 6-variable LP, solved by an active-set method in the C++ core),
-  from the best 8 of 268 fixed directions. ``margin = r``: an upper bound on ε that equals ε when the search
-  reaches the nearest facet (measured against scipy's ConvexHull ε in tests/test_validation_force_closure.py).
+  supporting hyperplane {x : yᵀx = 1} at distance 1/‖y‖ ≥ ε, and ε = 1 / max_{y∈P°} ‖y‖. The C++ core
+  maximises ‖y‖ locally: from each of the 8 best of 268 fixed directions u (lowest support value h(u)), a
+  6-variable LP max uᵀy over P° (active-set method) gives a vertex of P°, then a climb moves to the adjacent
+  vertex of largest norm while the norm grows (adjacent vertices of P° = adjacent facets of the hull).
+  ``margin = r`` = 1/‖y_best‖: an upper bound on ε that equals ε when the climb reaches the nearest facet —
+  in all 376 inside cases of the 1000 random sets of tests/test_validation_force_closure.py, to 2e-13.
 
 Torque reference (the issue leaves it open): c is the object's centre of mass when given (the contact module
 passes it), else the contacts' centroid; ρ = max_i ‖p_i − c‖ unless ``torque_scale`` is given, so the verdict and
