@@ -29,6 +29,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     from hands.errors import HandsError
     from retarget.errors import RetargetError
+    from transfer.errors import TransferError
 
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -37,7 +38,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         return int(args._run(args) or 0)
-    except (HandsError, RetargetError) as exc:
+    except (HandsError, TransferError, RetargetError) as exc:
         print(f"retarget {args.command}: error: {exc}", file=sys.stderr)
         return 1
 
