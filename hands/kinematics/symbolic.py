@@ -320,11 +320,10 @@ def compose_wrist_pose(T_ref: np.ndarray, delta: np.ndarray) -> np.ndarray:
 
 
 def _check_T(T, name: str) -> np.ndarray:
-    """T as a checked (4,4) pose (the Hand's own check: shape, NaN, proper rotation); identity for None."""
+    """A checked (4,4) pose; None means the identity."""
     from ..robot.hand import check_pose
 
-    T = check_pose(T, name)
-    return np.eye(4) if T is None else T
+    return np.eye(4) if T is None else check_pose(T, name)
 
 
 def _c_identifier(s: str) -> str:

@@ -40,7 +40,8 @@ from .coupling import MimicRelation
 DESCRIPTION_DIR = Path(__file__).resolve().parent / "descriptions"
 S_HUMAN = np.diag([1.0, -1.0, 1.0])  # mirrors the human wrist frame's radial (y) axis
 
-TOP_KEYS = ("name", "side", "urdf", "mjcf", "builtin", "package_dirs", "vendor", "notes", "wrist", "keypoints",
+TOP_KEYS = ("name", "side", "urdf", "mjcf", "builtin", "package_dirs", "vendor", "notes", "joint_mapping", "wrist",
+            "keypoints",
             "fingers", "coupling", "actuators", "rules")
 WRIST_KEYS = ("frame", "offset", "rotation_wxyz", "rotation_matrix", "translation", "joints")
 MAX_OFFSET_M = 0.3  # no keypoint is 30 cm from its frame: larger values are millimetres
@@ -120,6 +121,7 @@ class HandDescription:
     joint_names: tuple[str, ...]
     source: Path | None = None
     notes: str = ""
+    joint_mapping: Path | None = None  # the linear joint map q = M·θ + b of this hand (a mapping TOML)
     bound_to: str | None = None  # name of the hand it was bound to
     mirrored_from: str | None = None  # side it was mirrored from
     actuators_from: str = "description"  # "description", "model" (MJCF <actuator>) or "joints" (one per joint)
@@ -614,12 +616,16 @@ def parse_description(data: Mapping[str, Any], source: Path | None = None) -> Ha
         mentioned += list(a.joints)
     joint_names = tuple(dict.fromkeys(mentioned))
     notes = data.get("notes", "")
+    jm = data.get("joint_mapping")
+    if jm is not None and not isinstance(jm, str):
+        raise fail("joint_mapping is the path of a mapping TOML (relative to this file)")
+    joint_mapping = None if jm is None else ((source.parent if source else Path.cwd()) / jm).resolve()
     return HandDescription(
         name=name, side=side, model=model, wrist_frame=wrist_frame, wrist_offset=wrist_offset,
         wrist_joints=wrist_joints, R_humanwrist_root=R, p_humanwrist_root=p,
         keypoints=MappingProxyType(kps), fingers=MappingProxyType(fingers), couplings=couplings,
         actuators=actuators, rules=MappingProxyType(rules), joint_names=joint_names, source=source,
-        notes=str(notes),
+        notes=str(notes), joint_mapping=joint_mapping,
     )
 
 

@@ -363,16 +363,9 @@ def load_urdf(
     """
     from .urdf import check_meshes, parse_urdf
 
-    if (path is None) == (xml is None):
-        raise InputError("give exactly one of path= or xml=")
-    if path is not None:
-        path = Path(path)
-        if not path.is_file():
-            raise ModelError(f"URDF file not found: {path}")
-        xml = path.read_text()
-        base = path.parent
-    else:
-        base = Path.cwd()
+    from .urdf import read_urdf_source
+
+    xml, base, path = read_urdf_source(path, xml)
     pkg = [Path(p) for p in package_dirs] + [base, base.parent]
     info = parse_urdf(xml, base, pkg)
     check_meshes(info, str(path or "URDF string"), ("collision", "visual") if check_visual else ("collision",))

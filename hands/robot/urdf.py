@@ -42,6 +42,20 @@ def resolve_mesh_path(filename: str, urdf_dir: Path, package_dirs: Sequence[Path
     return [p if p.is_absolute() else urdf_dir / p]
 
 
+def read_urdf_source(path, xml) -> tuple[str, Path, "Path | None"]:
+    """(xml text, folder relative paths resolve against, path) from exactly one of a file path or an XML string."""
+    from ..errors import InputError
+
+    if (path is None) == (xml is None):
+        raise InputError("give exactly one of path= or xml=")
+    if path is None:
+        return xml, Path.cwd(), None
+    path = Path(path)
+    if not path.is_file():
+        raise ModelError(f"URDF file not found: {path}")
+    return path.read_text(), path.parent, path
+
+
 def parse_urdf(xml: str, urdf_dir: Path, package_dirs: Sequence[Path] = ()) -> UrdfInfo:
     try:
         root = ET.fromstring(xml)

@@ -38,8 +38,6 @@ def synthetic_grasp(frames: int):
 
 
 def run(args: argparse.Namespace) -> int:
-    import numpy as np
-
     from hands.robot import load_hand
     from hands.robot.builtin import BUILTIN_NAMES
     from retarget.commands import hands as hands_cmd

@@ -384,7 +384,10 @@ def load_mapping(spec, hand) -> JointMapping:
 
 
 def default_mapping(hand) -> JointMapping:
-    """The shipped default M of a hand (hands/robot/mappings/<hand>.toml): the anatomical correspondence."""
+    """The hand's default M: the description's ``joint_mapping`` file, else hands/robot/mappings/<hand>.toml."""
+    d = getattr(hand, "description", None)
+    if d is not None and getattr(d, "joint_mapping", None) is not None:
+        return load_mapping(d.joint_mapping, hand)
     key = hand_key(hand)
     if key not in mapping_names():
         raise UnknownNameError("default mapping", key, mapping_names(),

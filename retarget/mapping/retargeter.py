@@ -12,7 +12,6 @@ solved for q (and, for ``wrist="free"``, a 6-DoF wrist increment about that pose
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -20,7 +19,6 @@ import numpy as np
 from hands.keypoints import FINGERS, KEYPOINT_INDEX
 
 from ..errors import RetargetError
-from .costs import KeypointCost
 from .problem import ConvexParts, ProblemOptions, build_problem
 from .result import SOLVER_CONVERGED, STATUS_NAMES, MappingResult, SequenceResult
 from .rules import PIP_KEYPOINTS, Rule, resolve_rule
@@ -152,8 +150,13 @@ class Retargeter:
         self._ipopt = IpoptSolver(self.problem) if solver == "ipopt" else None
         self.robot_length = self._robot_length()
         # One-time set-up belongs to construction: load what the per-frame path imports lazily.
+        import scipy.spatial.transform  # noqa: F401
         import hands.human  # noqa: F401
         from hands import _core  # noqa: F401
+
+        if self.solver == "lm":  # a skipped (NaN) frame: runs the whole call path once, solves nothing
+            solve_lm(self.problem, np.full((1, self.problem.n_params), np.nan), self.x0, self.solver_options,
+                     self._compiled)
 
     # ------------------------------------------------------------------ set-up helpers
     def _robot_length(self) -> float:
@@ -294,7 +297,7 @@ class Retargeter:
         hand = self.hand
         n_ind = hand.n_independent
         q_ind = raw.x[:, :n_ind]
-        q = hand.coupling.expand(np.nan_to_num(q_ind, nan=0.0))
+        q = hand.coupling.expand(np.where(np.isfinite(q_ind), q_ind, 0.0))  # NaN rows restored below
         q[~np.isfinite(q_ind).all(axis=1)] = np.nan
         wrist = T_world_root.copy()
         if self.problem_options.wrist == "free":

@@ -68,6 +68,11 @@ class CompiledProblem:
             self.library = compile_library([fn], self.name, compiler=compiler)
             self.backend = "compiled"
             self.fallback_reason = ""
+            # Keep the library mapped for the life of this object: the C++ kernel's dlopen per call is then a
+            # reference-count increment, not a fresh load (which costs milliseconds).
+            import ctypes
+
+            self._keepalive = ctypes.CDLL(str(self.library.path))
         except CodegenError as exc:
             self.library = None
             self.backend = "numpy"
