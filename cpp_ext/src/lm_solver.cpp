@@ -151,7 +151,8 @@ inline double kernel_radial(int kernel, double u2, double c) {
 class Solver {
   public:
     Solver(CasadiFunction& f, int n, int m, const Groups& g, const Options& o, const double* smooth_w)
-        : f_(f), n_(n), m_(m), g_(g), o_(o), r_(m), J_(m, n), rt_(m), Jt_(m, n), smooth_(n) {
+        : f_(f), n_(n), m_(m), g_(g), o_(o), r_(m), J_(m, n), rt_(m), Jt_(m, n), smooth_(n), Jw_(m, n), e_(m),
+          rowtmp_(n) {
         for (int i = 0; i < n; ++i) smooth_[i] = smooth_w ? smooth_w[i] : 0.0;
     }
 
@@ -199,24 +200,40 @@ class Solver {
     bool objective(const Eigen::VectorXd& r, const Eigen::MatrixXd& J, const Eigen::VectorXd& x,
                    const Eigen::VectorXd* xprev, double& F, Eigen::VectorXd* grad, Eigen::MatrixXd* H) {
         F = 0.0;
-        if (grad) grad->setZero(n_);
-        if (H) H->setZero(n_, n_);
         for (size_t k = 0; k < g_.size.size(); ++k) {
-            auto rg = r.segment(g_.start[k], g_.size[k]);
+            const int s0 = g_.start[k], sz = g_.size[k];
+            auto rg = r.segment(s0, sz);
+            const double u2 = rg.squaredNorm();
             double rho, omega;
-            kernel_eval(g_.kernel[k], rg.squaredNorm(), g_.param[k], rho, omega);
+            kernel_eval(g_.kernel[k], u2, g_.param[k], rho, omega);
             F += g_.weight[k] * rho;
             if (grad) {
-                auto Jg = J.middleRows(g_.start[k], g_.size[k]);
-                double a = g_.weight[k] * omega;
-                Eigen::VectorXd v = Jg.transpose() * rg;
-                grad->noalias() += a * v;
-                H->noalias() += a * (Jg.transpose() * Jg);
-                // Gauss-Newton with the kernel's exact Hessian in r: for the norm-like kernels
-                // d2rho/dr2 = (I - r r^T / s^2) / s, i.e. omega I minus the curvature-free radial part.
-                double b = kernel_radial(g_.kernel[k], rg.squaredNorm(), g_.param[k]);
-                if (b != 0.0) H->noalias() -= (g_.weight[k] * b) * (v * v.transpose());
+                // Gauss-Newton with the kernel's exact Hessian in r: H_g = J_g^T M_g J_g with
+                // M_g = a (I - kappa rhat rhat^T), a = w omega, kappa = w b |r|^2 / a in [0, 1]
+                // (d2rho/dr2 = omega I - b r r^T). Its square root scales J_g: Jw_g = sqrt(a) (J_g - gamma
+                // rhat (rhat^T J_g)), gamma = 1 - sqrt(1 - kappa); then H = Jw^T Jw in one rank update.
+                const double a = g_.weight[k] * omega;
+                e_.segment(s0, sz) = a * rg;
+                auto Jg = J.middleRows(s0, sz);
+                auto Wg = Jw_.middleRows(s0, sz);
+                const double b = kernel_radial(g_.kernel[k], u2, g_.param[k]);
+                const double sa = std::sqrt(a);
+                if (b != 0.0 && u2 > 0.0) {
+                    const double kappa = std::min(1.0, std::max(0.0, g_.weight[k] * b * u2 / a));
+                    const double gamma = 1.0 - std::sqrt(1.0 - kappa);
+                    const double inv_u = 1.0 / std::sqrt(u2);
+                    rowtmp_.noalias() = (rg.transpose() * inv_u) * Jg;
+                    Wg.noalias() = sa * Jg - (sa * gamma * inv_u) * (rg * rowtmp_);
+                } else {
+                    Wg = sa * Jg;
+                }
             }
+        }
+        if (grad) {
+            grad->noalias() = J.transpose() * e_;
+            H->setZero(n_, n_);
+            H->selfadjointView<Eigen::Lower>().rankUpdate(Jw_.transpose());
+            *H = H->selfadjointView<Eigen::Lower>();
         }
         if (xprev) {
             for (int i = 0; i < n_; ++i) {
@@ -314,6 +331,9 @@ class Solver {
     Eigen::VectorXd rt_;
     Eigen::MatrixXd Jt_;
     Eigen::VectorXd smooth_;
+    Eigen::MatrixXd Jw_;  // square-root-weighted Jacobian of the Gauss-Newton model
+    Eigen::VectorXd e_;   // kernel-weighted residual: gradient = J^T e
+    Eigen::RowVectorXd rowtmp_;
 };
 
 using CArr1 = nb::ndarray<const double, nb::ndim<1>, nb::c_contig, nb::device::cpu>;

@@ -27,7 +27,7 @@ SOLVERS = ("lm", "ipopt")
 class SolverOptions:
     max_iterations: int = 100
     gradient_tolerance: float = 1e-9
-    cost_tolerance: float = 1e-6  # stop when an accepted step lowers the objective by less than this·(F + 1)
+    cost_tolerance: float = 1e-5  # stop when an accepted step lowers the objective by less than this·(F + 1)
     step_tolerance: float = 1e-9
     initial_damping: float = 1e-3
     warm_start: bool = True
