@@ -260,7 +260,7 @@ class Solver {
             iters = 0;
             return NONFINITE;
         }
-        double lambda = o_.lambda0;
+        double lambda = o_.lambda0, nu = 2.0;
         int status = MAX_ITERATIONS;
         iters = 0;
         std::vector<int> freeidx;
@@ -291,7 +291,8 @@ class Solver {
                     accepted = true;
                     break;
                 }
-                lambda *= 4.0;
+                lambda *= nu;  // Nielsen's update: grow faster after repeated rejections
+                nu *= 2.0;
             }
             if (!accepted) {
                 // No descent even with heavy damping (tiny gradient steps): a stationary point to rounding
@@ -300,12 +301,17 @@ class Solver {
                 break;
             }
             double dF = F - Ft;
-            double dx = (xt - x).norm();
+            Eigen::VectorXd sx = xt - x;
+            double pred = -(grad.dot(sx) + 0.5 * sx.dot(H * sx));
+            double rho_gain = pred > 0.0 ? dF / pred : 0.0;
+            double dx = sx.norm();
             x = xt;
             std::swap(r_, rt_);
             std::swap(J_, Jt_);
             objective(r_, J_, x, xprev, F, &grad, &H);
-            lambda = std::max(lambda / 3.0, 1e-12);
+            double t = 2.0 * rho_gain - 1.0;
+            lambda = std::max(lambda * std::max(1.0 / 3.0, 1.0 - t * t * t), 1e-12);
+            nu = 2.0;
             if (dF <= o_.ftol * (F + 1.0)) {
                 status = CONVERGED_COST;
                 ++iters;

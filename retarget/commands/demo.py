@@ -1,7 +1,7 @@
 """Run the main job on built-in defaults: every built-in hand, a synthetic human grasp motion mapped onto each.
 
 Needs no files: the human motion comes from the project's parametric hand model (an open hand closing into a
-power grasp over 60 frames); each right built-in hand maps it with rules A, B and C (fixed wrist, compiled LM),
+power grasp over 60 frames); each right built-in hand maps it with rules A, B and C (free wrist, compiled LM),
 and the table reports convergence, keypoint error and time per frame. Results go to --out (default out/demo) as
 one .npz per hand and rule plus summary.json.
 """
@@ -53,7 +53,7 @@ def run(args: argparse.Namespace) -> int:
     for name in BUILTIN_NAMES:
         hand = load_hand(name)
         for rule in "ABC":
-            seq = Retargeter(hand, rule, wrist="fixed").map_sequence(keypoints)
+            seq = Retargeter(hand, rule, wrist="free").map_sequence(keypoints)
             seq.save_npz(out / f"{name}_rule{rule}.npz")
             s = seq.summary()
             rows.append({k: s[k] for k in ("hand", "rule", "frames", "converged_fraction", "mean_keypoint_error_mm",
@@ -62,7 +62,7 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(rows))
         return 0
-    print(f"synthetic power grasp, {args.frames} frames, fixed wrist -> {out}/")
+    print(f"synthetic power grasp, {args.frames} frames, free wrist -> {out}/")
     print(f"{'hand':<11} {'rule':<4} {'converged':>9} {'mean err mm':>11} {'max err mm':>10} {'ms/frame':>8} {'scale':>6}")
     for r in rows:
         print(f"{r['hand']:<11} {r['rule']:<4} {r['converged_fraction']:>9.2f} {r['mean_keypoint_error_mm']:>11.2f} "

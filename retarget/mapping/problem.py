@@ -253,8 +253,18 @@ def build_problem(
             HingeCost(options.self_collision_weight).build(terms, "self_collision", ca.vertcat(*g))
     p = ca.vertcat(*p_parts)
     r = terms.stacked()
-    J = ca.jacobian(r, x)
-    tag = f"map_{abs(hash((hand.name, K, len(spheres), options))) % 10**8}"
+    # Keypoint residuals are point positions minus constants: their rows are the kinematics' own Jacobian
+    # (geometric joint columns, cheaper than differentiating the expression); the other terms use AD.
+    n_kp = 3 * K
+    J_kp = sym.J[:n_kp, :]
+    J_rest = ca.jacobian(r[n_kp:], x) if r.numel() > n_kp else ca.SX(0, x.numel())
+    J = ca.vertcat(J_kp, J_rest)
+    # A name that is the same in every process (str hashes are salted per process), so that the compiled
+    # library's cache key, which includes the generated source, hits across runs.
+    import hashlib
+
+    ident = repr((hand.name, hand.joint_names, corr, options, len(spheres), len(pairs), object_parts is not None))
+    tag = "map_" + hashlib.sha1(ident.encode()).hexdigest()[:10]
     residual_fn = ca.Function(f"{tag}_r", [x, p], [ca.densify(r)], ["x", "p"], ["r"])
     rj_fn = ca.Function(f"{tag}_rJ", [x, p], [ca.densify(r), ca.densify(J)], ["x", "p"], ["r", "J"])
     q_lo, q_hi = independent_bounds(hand)

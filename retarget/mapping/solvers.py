@@ -197,7 +197,7 @@ def _solve_lm_numpy(problem, params, x0, lo, hi, smooth, options) -> RawSolution
         F, g, H = objective(x, r, J, prev, True)
         if not np.isfinite(F):
             return x, r, F, 0, 4
-        lam, st, it = options.initial_damping, 3, 0
+        lam, nu, st, it = options.initial_damping, 2.0, 3, 0
         while it < options.max_iterations:
             free = ~(((x <= lo) & (g > 0)) | ((x >= hi) & (g < 0)))
             pg = np.max(np.abs(g[free]), initial=0.0)
@@ -213,15 +213,20 @@ def _solve_lm_numpy(problem, params, x0, lo, hi, smooth, options) -> RawSolution
                 if np.isfinite(Ft) and Ft < F:
                     accepted = True
                     break
-                lam *= 4.0
+                lam *= nu  # Nielsen's update, as in the C++ kernel
+                nu *= 2.0
             if not accepted:
                 # as in the C++ kernel: stationary to rounding if the projected gradient is already small
                 st = 2 if pg < 1e-5 else 5
                 break
-            dF, dx = F - Ft, np.linalg.norm(xt - x)
+            sx = xt - x
+            pred = -(g @ sx + 0.5 * sx @ (H @ sx))
+            gain = (F - Ft) / pred if pred > 0 else 0.0
+            dF, dx = F - Ft, np.linalg.norm(sx)
             x, r, J = xt, rt, Jt
             F, g, H = objective(x, r, J, prev, True)
-            lam = max(lam / 3.0, 1e-12)
+            lam = max(lam * max(1.0 / 3.0, 1.0 - (2.0 * gain - 1.0) ** 3), 1e-12)
+            nu = 2.0
             it += 1
             if dF <= options.cost_tolerance * (F + 1.0):
                 st = 1
