@@ -200,3 +200,16 @@ def test_keypoint_error_is_measured_against_targets(hands_by_name, mediapipe):
             p = T[:3, :3] @ np.asarray(c.offset) + T[:3, 3]
             target = wrist[t, 0] + seq.scale * (mediapipe[t, KEYPOINT_INDEX[c.keypoint]] - wrist[t, 0])
             assert abs(np.linalg.norm(p - target) - seq.keypoint_error[t, j]) < 1e-9
+
+
+def test_ipopt_reference_agrees_with_the_compiled_lm(hands_by_name, mediapipe):
+    """Same problem, two solvers: IPOPT (cold, exact objective) never does better than the LM by much."""
+    k = mediapipe[::20]
+    hand = hands_by_name["allegro"]
+    lm = Retargeter(hand, "C", wrist="free").map_sequence(k)
+    ip = Retargeter(hand, "C", wrist="free", solver="ipopt").map_sequence(k)
+    assert np.all(ip.reasons == np.array(["converged_gradient"] * len(k))) or ip.converged.all()
+    assert np.all(np.isfinite(ip.cost))
+    # the LM reaches IPOPT's objective within 5 % on every frame (both are local solvers; IPOPT solves tighter)
+    assert np.all(lm.cost <= ip.cost * 1.05 + 1e-9), np.c_[lm.cost, ip.cost]
+    assert abs(lm.summary()["mean_keypoint_error_mm"] - ip.summary()["mean_keypoint_error_mm"]) < 0.5

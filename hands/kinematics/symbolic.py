@@ -84,8 +84,10 @@ def so3_exp_sx(w) -> ca.SX:
     switch to their Taylor series, so the value and every derivative are finite at w = 0.
     """
     th2 = ca.dot(w, w)
-    th = ca.sqrt(th2)
     small = th2 < _EXP_TAYLOR_THETA2
+    # θ from a θ² that is 1 on the Taylor side: √ is then never differentiated at 0, so reverse-mode
+    # derivatives (IPOPT's gradients) stay finite at w = 0 instead of 0·∞ = NaN through the unused branch.
+    th = ca.sqrt(ca.if_else(small, 1.0, th2))
     half_sinc = ca.sin(th / 2) / (th / 2)
     a_coef = ca.if_else(small, 1 - th2 / 6 + th2 * th2 / 120, ca.sin(th) / th)
     b_coef = ca.if_else(small, 0.5 - th2 / 24 + th2 * th2 / 720, 0.5 * half_sinc * half_sinc)
