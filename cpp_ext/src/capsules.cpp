@@ -9,6 +9,7 @@
 #include <stdexcept>
 #include <string>
 
+#include "numpy_array.hpp"
 #include "retarget_core.hpp"
 #include "segment_distance.hpp"
 
@@ -21,18 +22,7 @@ using Segments = nb::ndarray<const double, nb::ndim<4>, nb::c_contig, nb::device
 using Radii = nb::ndarray<const double, nb::ndim<1>, nb::c_contig, nb::device::cpu>;     // (M,)
 using Pairs = nb::ndarray<const std::int64_t, nb::ndim<2>, nb::c_contig, nb::device::cpu>;  // (P, 2)
 
-template <typename T>
-using NumpyArray = nb::ndarray<nb::numpy, T>;
 
-// A fresh C-ordered NumPy array that owns its buffer; `data` receives the pointer to fill.
-template <typename T>
-NumpyArray<T> new_array(std::initializer_list<size_t> shape, T*& data) {
-    size_t n = 1;
-    for (size_t s : shape) n *= s;
-    data = new T[n > 0 ? n : 1];
-    nb::capsule owner(data, [](void* p) noexcept { delete[] static_cast<T*>(p); });
-    return NumpyArray<T>(data, shape.size(), shape.begin(), owner);
-}
 
 void check_segments(const Segments& seg, const char* name) {
     if (seg.shape(2) != 2 || seg.shape(3) != 3)

@@ -24,6 +24,7 @@
 #include <stdexcept>
 #include <vector>
 
+#include "numpy_array.hpp"
 #include "retarget_core.hpp"
 
 namespace nb = nanobind;
@@ -34,20 +35,10 @@ namespace {
 using Wrenches = nb::ndarray<const double, nb::ndim<3>, nb::c_contig, nb::device::cpu>;  // (B, 6, N)
 using Counts = nb::ndarray<const std::int64_t, nb::ndim<1>, nb::c_contig, nb::device::cpu>;  // (B,)
 using Dirs = nb::ndarray<const double, nb::ndim<2>, nb::c_contig, nb::device::cpu>;  // (D, 6)
-template <typename T>
-using NumpyArray = nb::ndarray<nb::numpy, T>;
 
 using Mat6X = Eigen::Matrix<double, 6, Eigen::Dynamic>;
 using Vec6 = Eigen::Matrix<double, 6, 1>;
 
-template <typename T>
-NumpyArray<T> new_array(std::initializer_list<size_t> shape, T*& data) {
-    size_t n = 1;
-    for (size_t s : shape) n *= s;
-    data = new T[n > 0 ? n : 1];
-    nb::capsule owner(data, [](void* p) noexcept { delete[] static_cast<T*>(p); });
-    return NumpyArray<T>(data, shape.size(), shape.begin(), owner);
-}
 
 // Grasp b's first `n` columns, copied column-major (the input is row-major (6, N)).
 Mat6X load_grasp(const double* base, size_t N, size_t b, size_t n) {
