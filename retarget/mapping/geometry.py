@@ -60,6 +60,7 @@ def hand_spheres(
     model = hand.model
     link_finger = finger_of_links(hand, fingers or {})
     out: list[Sphere] = []
+    cover: dict[str, list[np.ndarray]] = {}  # link -> points bounding its geometry (frame coordinates)
     for g in hand.collision_model.geometryObjects:
         frame = model.frames[g.parentFrame]
         if frame.name in exclude_links:
@@ -94,13 +95,26 @@ def hand_spheres(
             if verts is None:
                 continue
             local = [(v, 0.0) for v in _fps(verts, mesh_points)]
+            cover.setdefault(frame.name, []).append(verts @ R.T + t)
+        if isinstance(geom, coal.Box):
+            half = np.asarray(geom.halfSide, float)
+            corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * half
+            cover.setdefault(frame.name, []).append(corners @ R.T + t)
+        elif local:
+            pts = np.vstack([c + r * _COVER_DIRS for c, r in local])
+            cover.setdefault(frame.name, []).append(pts @ R.T + t)
         for c, r in local:
             off = R @ c + t
             out.append(Sphere(frame.name, tuple(float(v) for v in off), float(r), link_finger.get(frame.name),
                               frame.name))
     if merge_finger_links:
-        out = _merge_finger_links(out, spacing, max_per_axis)
+        out = _merge_finger_links(out, spacing, max_per_axis, {k: np.vstack(v) for k, v in cover.items()})
     return tuple(out)
+
+
+# unit directions on which sphere surfaces are sampled to bound a link: the axes and the cube diagonals
+_COVER_DIRS = np.vstack([np.eye(3), -np.eye(3),
+                         np.array([[a, b, c] for a in (-1, 1) for b in (-1, 1) for c in (-1, 1)]) / np.sqrt(3)])
 
 
 def _box_grid(sps: list[Sphere], per_side: int) -> list[Sphere]:
@@ -127,11 +141,14 @@ def _box_grid(sps: list[Sphere], per_side: int) -> list[Sphere]:
     return out
 
 
-def _merge_finger_links(spheres: list[Sphere], spacing: float, max_per_axis: int) -> list[Sphere]:
+def _merge_finger_links(spheres: list[Sphere], spacing: float, max_per_axis: int,
+                        cover: dict[str, np.ndarray]) -> list[Sphere]:
     """Replace the spheres of each finger link by a chain along the link's smallest enclosing capsule.
 
     Finger links are long and round, so one capsule per link covers them with few spheres (the compiled
-    penetration term grows with spheres × object planes); palms and other links keep their own spheres.
+    penetration term grows with spheres × object planes); palms and other links become a grid on their
+    oriented bounding box. ``cover`` holds points bounding each link's real geometry (box corners, sampled
+    sphere/capsule surfaces, mesh vertices), so the capsule encloses the geometry, not just its spheres.
     """
     from hands.robot.builtin.fit import fit_capsule
 
@@ -145,9 +162,12 @@ def _merge_finger_links(spheres: list[Sphere], spacing: float, max_per_axis: int
         out += _box_grid(sps, max_per_axis + 1)
     for link, sps in by_link.items():
         pts = np.vstack([np.asarray(sp.offset) + sp.radius * dirs for sp in sps])
+        if link in cover:
+            pts = np.vstack([pts, cover[link]])
         cap = fit_capsule(pts)
         a, b, r = np.asarray(cap.p0, float), np.asarray(cap.p1, float), float(cap.radius)
-        n = min(max_per_axis, max(1, int(np.ceil(np.linalg.norm(b - a) / spacing)) + 1))
+        # spheres at most 0.7 r apart: the chain then misses at most r(1 − √(1 − 0.35²)) ≈ 0.06 r of the capsule
+        n = min(max_per_axis + 2, max(1, int(np.ceil(np.linalg.norm(b - a) / (0.7 * r))) + 1))
         for u in np.linspace(0, 1, n) if n > 1 else [0.5]:
             c = a + u * (b - a)
             out.append(Sphere(sps[0].frame, tuple(float(v) for v in c), r, sps[0].finger, link))
