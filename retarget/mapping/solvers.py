@@ -5,7 +5,9 @@
   (``hands._core.lm_solve_sequence``) with warm start and an optional temporal smoothness term. Without a C
   compiler the same algorithm runs in NumPy over the CasADi SX function (slower; reported in ``backend``).
 - ``"ipopt"``: the same objective, cold-started per frame through CasADi's nlpsol (IPOPT), for offline data and
-  as a reference; penetration can be a hard constraint here (``penetration="constraint"``).
+  as a reference. ``IpoptSolver(penetration_constraint=True)`` turns the penetration residuals into hard
+  constraints; it is experimental (on DexMV frames it reaches IPOPT's iteration limit) and not exposed by the
+  Retargeter.
 """
 from __future__ import annotations
 
