@@ -38,8 +38,7 @@ def main() -> None:
     from hands.robot import load_hand
     from hands.robot.builtin import BUILTIN_NAMES
     from retarget.mapping import ConvexParts, Retargeter
-    from retarget.io import orthonormalise_poses
-    from transfer.objects import load_object, object_from_mesh
+    from transfer.objects import load_object, nearest_rotation, object_from_mesh
 
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--hands", nargs="*", default=list(BUILTIN_NAMES))
@@ -51,7 +50,7 @@ def main() -> None:
     dk = z["keypoints_cam"][40:80]
     T_wo = np.tile(np.eye(4), (40, 1, 1))
     T_wo[:, :3, :] = z["mustard_pose_cam"][40:80]
-    T_wo = orthonormalise_poses(T_wo, "DexMV bottle poses")
+    T_wo[:, :3, :3] = [nearest_rotation(R, "DexMV bottle pose") for R in T_wo[:, :3, :3]]
     bottle = load_object(SHARED / "human" / "dexmv_mustard_bottle_centered.obj")
     hull = object_from_mesh(bottle.mesh.convex_hull, name="mustard_hull")
     parts = ConvexParts.from_meshes([bottle.mesh])

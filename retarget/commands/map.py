@@ -29,7 +29,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--smoothness", type=float, default=0.0, help="temporal smoothness weight (sequences)")
     p.add_argument("--self-collision", action="store_true", help="penalise finger-finger collisions")
     p.add_argument("--object", help="object mesh (its convex hull is kept out of the hand)")
-    p.add_argument("--object-pose", help="object pose file [.npy/.npz[:KEY]/.txt]: (4,4), (3,4) or per frame")
+    p.add_argument("--object-pose", help="object pose file [.npy/.npz[:KEY]/.txt/.csv]: (4,4), (3,4) or per frame")
     p.add_argument("--key", default="keypoints", help="array name inside an .npz keypoints file")
     p.add_argument("--order", default="mediapipe", help="keypoint order of the file (mediapipe, openpose, mano)")
     p.add_argument("--units", default="m", choices=["m", "cm", "mm"], help="length unit of the keypoints file")
@@ -52,7 +52,7 @@ def run(args: argparse.Namespace) -> int:
     from hands.human import load_keypoints
     from hands.robot import load_hand
     from retarget.errors import RetargetError
-    from retarget.io import load_pose_file
+    from retarget.commands._args import read_pose_arg
 
     kp = load_keypoints(args.keypoints, order=args.order, key=args.key, side=args.input_side, units=args.units)
     keypoints = np.asarray(kp.positions)[_slice(args.frames)]
@@ -67,8 +67,10 @@ def run(args: argparse.Namespace) -> int:
         if not args.object_pose:
             raise RetargetError("--object needs --object-pose (the object's pose in the keypoints' frame)")
     if args.object_pose:
-        T_world_object = load_pose_file(args.object_pose)
-        if T_world_object.ndim == 3:
+        T_world_object = read_pose_arg(args.object_pose)
+        if len(T_world_object) == 1:
+            T_world_object = T_world_object[0]
+        else:
             T_world_object = T_world_object[_slice(args.frames)]
             if len(T_world_object) != len(keypoints):
                 raise RetargetError(

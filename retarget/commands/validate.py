@@ -12,6 +12,8 @@ import argparse
 import json
 import sys
 
+from retarget.commands._args import read_pose_arg
+
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("grasp", help="grasp file from `retarget map --out` (.npz with q, wrist_pose)")
@@ -36,17 +38,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", help="also write the JSON result to this file")
 
 
-def _pose_arg(spec: str | None):
-    if not spec:
-        return None
-    from pathlib import Path
-
-    from transfer.objects import read_poses
-
-    path, key = spec, None
-    if ":" in spec and not Path(spec).exists():
-        path, key = spec.rsplit(":", 1)
-    return read_poses(path, key)
 
 
 def _summary(d: dict) -> str:
@@ -111,7 +102,7 @@ def _run(args: argparse.Namespace) -> int:
             f"{args.grasp}: q has {q.shape[1]} joints per frame but hand {hand.name} has {hand.n_joints} "
             f"({', '.join(hand.joint_names)}); was it mapped onto another hand ({grasp.get('hand', '?')})?"
         )
-    poses = _pose_arg(args.object_pose)
+    poses = read_pose_arg(args.object_pose)
     if poses is not None and len(poses) not in (1,) and len(poses) < T:
         raise ValidationInputError(f"{len(poses)} object poses for {T} grasp frames: give one pose or one per frame")
     options = dict(mu=args.mu, k=args.cone_edges, contact_threshold=args.contact_threshold, voxel=args.voxel,

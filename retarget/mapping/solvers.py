@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import time
 import warnings
+from functools import lru_cache
 from dataclasses import dataclass
 
 import casadi as ca
@@ -119,6 +120,7 @@ _PRIMES = (2, 3, 5, 7, 11, 13, 17, 19, 23, 29, 31, 37, 41, 43, 47, 53, 59, 61, 6
            103, 107, 109, 113, 127, 131, 137, 139, 149, 151)
 
 
+@lru_cache(maxsize=64)
 def _halton(n: int, d: int) -> np.ndarray:
     """First n points of the (unscrambled) Halton sequence in [0,1)^d: radical inverses in the first d primes."""
     if d > len(_PRIMES):
@@ -132,6 +134,7 @@ def _halton(n: int, d: int) -> np.ndarray:
                 x += f * (k % b)
                 k //= b
             out[i, j] = x
+    out.setflags(write=False)  # cached: computed once per (n, d), shared by every call
     return out
 
 
