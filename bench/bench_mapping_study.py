@@ -56,7 +56,7 @@ def main() -> None:
     parts = ConvexParts.from_meshes([bottle.mesh])
     rows = []
     hdr = (f"{'hand':>10} {'rule':>4} | {'MP conv':>7} {'MP mm':>6} {'MP ms':>6} | {'DexMV conv':>10} {'err mm':>6} "
-           f"{'pen mm':>6} | {'+object conv':>12} {'err mm':>6} {'pen mm':>6} {'ms':>6}")
+           f"{'pen mm':>6} | {'+object conv':>12} {'err mm':>6} {'capt mm':>7} {'shift':>6} {'pen mm':>6} {'ms':>6}")
     print(hdr)
     for name in args.hands:
         hand = load_hand(name)
@@ -78,12 +78,16 @@ def main() -> None:
             pen = hull_penetration(hand, seq, hull, T_wo)
             row.update(object_converged=float(np.mean(seq.converged)),
                        object_error_mm=float(np.nanmean(seq.keypoint_error) * 1e3),
+                       object_capture_error_mm=float(np.nanmean(seq.capture_error) * 1e3),
+                       object_target_shift_mm=float(np.nanmean(seq.target_shift) * 1e3),
+                       object_max_penetration_mm=float(np.nanmax(pen) * 1e3),
                        object_penetration_mm=float(np.nanmean(pen) * 1e3),
                        object_ms_per_frame=float(np.median(seq.seconds) * 1e3), object_build_s=build_s)
             rows.append(row)
             print(f"{name:>10} {rule:>4} | {row['mediapipe_converged']:7.3f} {row['mediapipe_error_mm']:6.2f} "
                   f"{row['mediapipe_ms_per_frame']:6.3f} | {row['dexmv_converged']:10.3f} {row['dexmv_error_mm']:6.2f} "
                   f"{row['dexmv_penetration_mm']:6.2f} | {row['object_converged']:12.3f} {row['object_error_mm']:6.2f} "
+                  f"{row['object_capture_error_mm']:7.2f} {row['object_target_shift_mm']:6.2f} "
                   f"{row['object_penetration_mm']:6.2f} {row['object_ms_per_frame']:6.2f}", flush=True)
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(rows, indent=1))

@@ -3,8 +3,9 @@
 Cases, all on real data from ../shared except the first:
   gripper_box      test gripper (2 prismatic fingers, mimic) on a 4 cm box
   gripper_bottle   the same gripper pinching the DexMV mustard bottle (CoACD parts)
-  svh_bottle       Schunk SVH URDF, DexMV frame-80 grasp fitted as in tests/test_mujoco_fit.py
-  shadow_bottle    Shadow URDF, same
+  svh_bottle       Schunk SVH URDF, DexMV frame-80 grasp fitted by bench/_grasp_fit.py, in the camera frame with
+                   the data's gravity (_grasp_fit.dexmv_gravity_dir); this grasp holds
+  shadow_bottle    Shadow URDF, same (this fitted grasp drops the bottle: the timing is the same work)
   shadow_mjcf_mug  Menagerie Shadow MJCF (tendons) with the YCB mug (65 V-HACD parts), hand open near it
 
 For each case, one run compares the reference way (build the scene for every grasp) with the reused compiled
@@ -17,34 +18,32 @@ from __future__ import annotations
 
 import argparse
 import os
-import sys
 import time
 from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "osmesa")
-HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE.parent / "tests"))
 
+import _grasp_fit as gf  # noqa: E402  (bench/, the script's folder)
 import numpy as np  # noqa: E402
 import trimesh  # noqa: E402
 
-from hands.robot import load_urdf  # noqa: E402
+from hands.robot import load_hand, load_urdf  # noqa: E402
 from retarget.validation.mujoco_checks import CheckConfig, run_mujoco_checks  # noqa: E402
 from retarget.validation.mujoco_object import load_object  # noqa: E402
 from retarget.validation.mujoco_scene import SceneConfig, build_scene  # noqa: E402
 
+HERE = Path(__file__).resolve().parent
 SHARED = Path(os.environ.get("RETARGET_SHARED", HERE.parents[1] / "shared"))
 
 
 def cases(tmp: Path):
-    import test_mujoco_checks as tc
-    import test_mujoco_fit as tf
+    from transfer.objects import load_object as load_tool
 
-    (tmp / "g.urdf").write_text(tc.GRIPPER_URDF)
+    (tmp / "g.urdf").write_text(gf.GRIPPER_URDF)
     gripper = load_urdf(tmp / "g.urdf")
     box = trimesh.creation.box(extents=[0.04] * 3)
-    T_ww, T_wo = tc.gripper_poses()
-    yield "gripper_box", gripper, [(box.vertices, box.faces)], SceneConfig(), np.full(2, tc.Q_CONTACT), T_ww, T_wo
+    T_ww, T_wo = gf.gripper_poses()
+    yield "gripper_box", gripper, [(box.vertices, box.faces)], SceneConfig(), np.full(2, gf.Q_CONTACT), T_ww, T_wo
 
     bottle = load_object(SHARED / "data/human/dexmv_mustard_bottle_centered.obj")
     T_wo = np.eye(4)
@@ -54,16 +53,17 @@ def cases(tmp: Path):
     T_ww[:3, 3] = [-0.06, 0.0, 0.2]
     cfg = SceneConfig(kp_slide=2000.0)
     sc = build_scene(gripper, bottle, cfg)
-    q, T_ww, _ = tf.settle_on_object(sc, gripper, np.zeros(2), T_ww, T_wo)
+    q, T_ww, _ = gf.settle_on_object(sc, gripper, np.zeros(2), T_ww, T_wo)
     yield "gripper_bottle", gripper, bottle, cfg, q, T_ww, T_wo
 
-    kp, T_wo = tf.dexmv_world(tf.DEXMV_FRAME)
-    for name, folder, file in (("svh", "schunk_svh", "schunk_svh_hand_right.urdf"),
-                               ("shadow_right", "shadow", "shadow_hand_right.urdf")):
-        hand = load_urdf(SHARED / "data/hands" / folder / file)
-        sc = build_scene(hand, bottle)
-        fit = tf.fit_grasp(hand, sc, kp, T_wo)
-        yield f"{name.split('_')[0]}_bottle", hand, bottle, SceneConfig(), fit.q, fit.T_world_wrist, T_wo
+    npz = SHARED / "data/human/dexmv_relocate_mustard.npz"
+    tool = load_tool(SHARED / "data/human/dexmv_mustard_bottle_centered.obj")
+    cam = SceneConfig(gravity_dir=tuple(gf.dexmv_gravity_dir(npz)))
+    for name, yml in (("schunk_svh", "schunk_svh_hand_right.yml"), ("shadow", "shadow_hand_right.yml")):
+        hand = load_hand(name, model="vendor", vendor_dir=SHARED / "data/hands")
+        q, T_ww, T_wo, _ = gf.fit_dexmv_grasp(
+            hand, SHARED / "data/reference/dex_retargeting_configs/offline" / yml, npz, tool, 80)
+        yield f"{name.split('_')[-1]}_bottle", hand, bottle, cam, q, T_ww, T_wo
 
     mug = load_object(SHARED / "data/objects/ycb/025_mug/textured.obj")
     mjcf = SHARED / "data/hands_mjcf/shadow_hand/right_hand.xml"

@@ -1,177 +1,39 @@
-"""Test helper: fit a robot grasp onto one frame of a captured human grasp (the mapping issue is not built yet).
+"""The DexMV grasp-fitting helper for tests: bench/_grasp_fit.py (one copy, shared with the benchmarks).
 
-1. Rigid start: Kabsch alignment of the robot's keypoint links (dex-retargeting's offline config: 5 tips and 5
-   middle links, human keypoints 4, 8, 12, 16, 20 and 2, 6, 10, 14, 18) at the mid-range pose to the human ones.
-2. Damped least squares over the independent joints and the wrist twist (Hand.jacobians, independent=True,
-   wrist=True), joints clipped to their limits.
-3. Open each finger's own joints (those moving its tip and no other tip) to their rest value (0, clipped),
-   translate the wrist out of the object (the capture has fingers inside the bottle) until the open hand is
-   1 mm clear, then close each finger until its closest collision sample is within 2 mm of the surface
-   (bisection along two straight closing paths; the touching configuration nearest the fitted pose wins).
+Loaded from its file (bench/ is a folder of scripts, not a package) and registered as the module ``_grasp_fit``,
+so ``from _validation_grasp_fit import fit_dexmv_grasp`` and the benchmarks' ``import _grasp_fit`` are the same
+code.
 """
 from __future__ import annotations
 
+import importlib.util
+import sys
 from pathlib import Path
 
-import numpy as np
-import pinocchio as pin
+_PATH = Path(__file__).resolve().parents[1] / "bench" / "_grasp_fit.py"
+if "_grasp_fit" not in sys.modules:
+    _spec = importlib.util.spec_from_file_location("_grasp_fit", _PATH)
+    _module = importlib.util.module_from_spec(_spec)
+    sys.modules["_grasp_fit"] = _module
+    _spec.loader.exec_module(_module)
+_gf = sys.modules["_grasp_fit"]
 
-from retarget.validation.hand_geometry import hand_geometry
-
-HUMAN_INDICES = (4, 8, 12, 16, 20, 2, 6, 10, 14, 18)
-FIT_SPACING = 0.004  # m: coarser collision samples than the validation's 2 mm, the fit only needs the gaps
-
-
-def config_links(yml: Path) -> list[str]:
-    """target_link_names of a dex-retargeting YAML (read without a YAML dependency)."""
-    text = yml.read_text()
-    start = text.index("target_link_names:")
-    block = text[start: text.index("]", start)]
-    return [s.strip().strip("'\"") for s in block.split("[", 1)[1].replace("\n", " ").split(",") if s.strip()]
-
-
-def kabsch(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
-    """T (4,4) minimising Σ‖T src_i − dst_i‖² (rotation + translation)."""
-    cs, cd = src.mean(0), dst.mean(0)
-    H = (src - cs).T @ (dst - cd)
-    U, _, Vt = np.linalg.svd(H)
-    D = np.diag([1, 1, np.sign(np.linalg.det(Vt.T @ U.T))])
-    R = Vt.T @ D @ U.T
-    T = np.eye(4)
-    T[:3, :3], T[:3, 3] = R, cd - R @ cs
-    return T
-
-
-def fit_keypoints(hand, links, targets, iters: int = 150, damping: float = 0.01, weights=None):
-    """(q, T_world_wrist, rms error m) of the DLS fit of ``links`` onto ``targets`` (k,3)."""
-    w = np.ones(len(links)) if weights is None else np.asarray(weights, float)
-    q_ind = 0.5 * (hand.lower_independent + hand.upper_independent)
-    q = np.clip(hand.coupling.expand(q_ind), hand.lower, hand.upper)
-    T = kabsch(hand.positions(q, links), targets)
-    n = hand.n_independent
-    for _ in range(iters):
-        r = (hand.positions(q, links, T) - targets) * w[:, None]
-        J = hand.jacobians(q, links, T, independent=True, wrist=True)[:, :3, :] * w[:, None, None]
-        J = J.reshape(-1, n + 6)
-        dx = -np.linalg.solve(J.T @ J + damping**2 * np.eye(n + 6), J.T @ r.reshape(-1))
-        q_ind = np.clip(q_ind + dx[:n], hand.lower_independent, hand.upper_independent)
-        q = np.clip(hand.coupling.expand(q_ind), hand.lower, hand.upper)
-        T = pin.exp6(pin.Motion(dx[n:n + 3], dx[n + 3:])).homogeneous @ T
-    err = np.linalg.norm(hand.positions(q, links, T) - targets, axis=1)
-    return q, q_ind, T, float(np.sqrt(np.mean(err**2)))
-
-
-def finger_joints(hand, q, tips) -> dict[str, np.ndarray]:
-    """Independent joint columns of each tip that move it and no other tip (its "own" joints)."""
-    J = hand.jacobians(q, tips, independent=True)
-    moves = np.linalg.norm(J, axis=1) > 1e-9  # (tips, n_ind)
-    return {t: np.flatnonzero(moves[i] & (moves.sum(0) == 1)) for i, t in enumerate(tips)}
-
-
-def open_fingers(hand, q_ind, own) -> np.ndarray:
-    """q_ind with every finger's own joints at their rest value (0 clipped into the limits: the open hand)."""
-    q_open = np.array(q_ind, dtype=float)
-    for cols in own.values():
-        q_open[cols] = np.clip(0.0, hand.lower_independent[cols], hand.upper_independent[cols])
-    return q_open
-
-
-def _expand(hand, q_ind):
-    return np.clip(hand.coupling.expand(q_ind), hand.lower, hand.upper)
-
-
-def _min_sd(geo, hand, q_ind, T, obj, T_world_object, which):
-    pts, _ = geo.surface_points(geo.poses(_expand(hand, q_ind), T), which)
-    sd, grad = obj.signed_distance_and_gradient(pts, T_world_object)
-    return sd, grad
-
-
-def back_off(hand, q_ind, T, obj, T_world_object, gap=0.001, step_max=0.01, iters=60):
-    """Translate the wrist out of the object until every collision sample is at least ``gap`` outside."""
-    from retarget.validation.hand_geometry import object_box_world
-
-    geo = hand_geometry(hand, FIT_SPACING)
-    T = np.array(T, dtype=float)
-    lo, hi = object_box_world(obj, T_world_object)
-    for _ in range(iters):
-        which = geo.near(geo.poses(_expand(hand, q_ind), T), lo, hi, 0.0)
-        if not which:
-            break
-        sd, grad = _min_sd(geo, hand, q_ind, T, obj, T_world_object, which)
-        bad = sd < gap
-        if not bad.any():
-            break
-        d = (grad[bad] * (gap - sd[bad])[:, None]).sum(0)  # outward, weighted by the violation
-        T[:3, 3] += d / (np.linalg.norm(d) + 1e-12) * min(float(gap - sd.min()) + 1e-4, step_max)
-    return T
-
-
-def close_fingers(hand, q_open, q_fit, T, obj, T_world_object, tips, contact=0.002):
-    """Close each finger's own joints from ``q_open`` until the finger's closest collision sample is within
-    ``contact`` of the object. Two straight closing paths per finger: along the fitted pose's direction until a
-    joint limit, and to the limits on the fitted pose's side; along each the first touching configuration is
-    found (20 steps, then 8 bisections) and the one nearest the fitted pose (range-normalised) is kept. A finger
-    that reaches nothing keeps its closest approach. Returns (q_ind, per-tip gap m)."""
-    geo = hand_geometry(hand, FIT_SPACING)
-    q_ind = q_open.copy()
-    own = finger_joints(hand, _expand(hand, q_fit), tips)
-    links = sorted({s.link for s in geo.shapes})
-    Jl = hand.jacobians(_expand(hand, q_fit), links, independent=True)
-    gaps = {}
-    for tip in tips:
-        cols = own[tip]
-        moved = {l for l, J in zip(links, Jl) if np.linalg.norm(J[:, cols]) > 1e-9}
-        which = [sh.index for sh in geo.shapes if sh.link in moved]
-        lo, hi, x0, xf = (hand.lower_independent[cols], hand.upper_independent[cols], q_open[cols], q_fit[cols])
-        d = xf - x0
-        with np.errstate(divide="ignore", invalid="ignore"):
-            room = np.where(d > 0, (hi - x0) / d, np.where(d < 0, (lo - x0) / d, np.inf))
-        ends = [np.where(xf >= x0, hi, lo)]
-        if np.isfinite(room.min()) and room.min() > 0:
-            ends.insert(0, x0 + room.min() * d)
-
-        def gap_of(x):
-            qq = q_ind.copy()
-            qq[cols] = x
-            return float(_min_sd(geo, hand, qq, T, obj, T_world_object, which)[0].min())
-
-        found, closest = [], (np.inf, x0)
-        for end in ends:
-            a, b = 0.0, None
-            for t in np.linspace(0.05, 1.0, 20):
-                g = gap_of(x0 + t * (end - x0))
-                if 0 <= g < closest[0]:
-                    closest = (g, x0 + t * (end - x0))
-                if g <= contact:
-                    b = t
-                    break
-                a = t
-            if b is None:
-                continue
-            for _ in range(8):
-                m = 0.5 * (a + b)
-                a, b = (m, b) if gap_of(x0 + m * (end - x0)) > contact else (a, m)
-            x = x0 + b * (end - x0)
-            found.append((float(np.linalg.norm((x - xf) / (hi - lo + 1e-9))), x))
-        x = min(found, key=lambda c: c[0])[1] if found else closest[1]
-        q_ind[cols] = x
-        gaps[tip] = gap_of(x)
-    return q_ind, gaps
-
-
-def fit_dexmv_grasp(hand, yml: Path, npz: Path, obj, frame: int):
-    """The grasp of ``frame`` of the DexMV sequence on ``hand``: (q, T_world_wrist, T_world_object, info)."""
-    from transfer.objects import read_poses
-
-    keypoints = np.load(npz)["keypoints_cam"][frame]
-    T_world_object = read_poses(npz, "mustard_pose_cam")[frame]
-    links = config_links(yml)
-    targets = keypoints[list(HUMAN_INDICES)]
-    q, q_ind, T, rms = fit_keypoints(hand, links, targets, weights=[1.0] * 5 + [0.5] * 5)
-    tips = links[:5]
-    # open the fingers' own joints (rest), back the open hand out of the object, close each finger until it touches
-    own = finger_joints(hand, q, tips)
-    q_open = open_fingers(hand, q_ind, own)
-    T = back_off(hand, q_open, T, obj, T_world_object)
-    q_ind, gaps = close_fingers(hand, q_open, q_ind, T, obj, T_world_object, tips)
-    return _expand(hand, q_ind), T, T_world_object, {"fit_rms_m": rms, "gaps_m": gaps, "tips": tips}
+HUMAN_INDICES = _gf.HUMAN_INDICES
+BOX_HALF = _gf.BOX_HALF
+GRIPPER_URDF = _gf.GRIPPER_URDF
+Q_CONTACT = _gf.Q_CONTACT
+gripper_poses = _gf.gripper_poses
+DEXMV_LIFT_FRAMES = _gf.DEXMV_LIFT_FRAMES
+back_off = _gf.back_off
+close_fingers = _gf.close_fingers
+closing_directions = _gf.closing_directions
+config_links = _gf.config_links
+dexmv_gravity_dir = _gf.dexmv_gravity_dir
+dexmv_object_poses = _gf.dexmv_object_poses
+finger_joints = _gf.finger_joints
+fit_dexmv_grasp = _gf.fit_dexmv_grasp
+fit_keypoints = _gf.fit_keypoints
+kabsch = _gf.kabsch
+load_mapped_grasp = _gf.load_mapped_grasp
+open_fingers = _gf.open_fingers
+settle_on_object = _gf.settle_on_object

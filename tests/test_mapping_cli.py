@@ -29,15 +29,17 @@ def test_map_dexmv_with_object_writes_npz_and_json(tmp_path):
     assert r.returncode == 0, r.stderr
     s = json.loads(r.stdout)
     for key in ("frames", "converged_fraction", "mean_keypoint_error_mm", "max_keypoint_error_mm", "ms_per_frame",
-                "mean_max_penetration_mm"):
+                "mean_max_penetration_mm", "mean_target_shift_mm", "mean_capture_error_mm"):
         assert key in s, key
     assert s["frames"] == 6
+    assert s["mean_target_shift_mm"] > 5  # these frames are deep in the bottle: the targets were corrected
     with np.load(out) as o:
         assert o["q"].shape == (6, 20)
         assert o["wrist_pose"].shape == (6, 4, 4)
         assert o["keypoint_error"].shape[0] == 6 and o["converged"].shape == (6,)
         assert str(o["rule"]) == "C" and str(o["hand"]) == "schunk_svh"
         assert len(o["joint_names"]) == 20
+        assert o["target_shift"].shape == o["keypoint_error"].shape == o["capture_error"].shape
 
 
 def test_map_rejects_millimetres_and_mismatched_poses(tmp_path):

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 import trimesh
 
+from _validation_grasp_fit import BOX_HALF, GRIPPER_URDF, Q_CONTACT, gripper_poses  # noqa: F401 (shared)
 from hands.robot import load_urdf
 from retarget.validation.mujoco_checks import (
     DIRECTION_LABELS,
@@ -18,52 +19,11 @@ from retarget.validation.mujoco_checks import (
 )
 from retarget.validation.mujoco_scene import SceneConfig, SceneInputError, build_scene
 
-GRIPPER_URDF = """<?xml version="1.0"?>
-<robot name="test_gripper">
-  <link name="palm">
-    <inertial><mass value="0.2"/><inertia ixx="1e-4" iyy="1e-4" izz="1e-4" ixy="0" ixz="0" iyz="0"/></inertial>
-    <collision><geometry><box size="0.04 0.12 0.02"/></geometry></collision>
-  </link>
-  <link name="left_finger">
-    <inertial><origin xyz="0 0 0.06"/><mass value="0.02"/>
-      <inertia ixx="1e-5" iyy="1e-5" izz="1e-6" ixy="0" ixz="0" iyz="0"/></inertial>
-    <collision><origin xyz="0 0 0.06"/><geometry><box size="0.02 0.01 0.08"/></geometry></collision>
-  </link>
-  <link name="right_finger">
-    <inertial><origin xyz="0 0 0.06"/><mass value="0.02"/>
-      <inertia ixx="1e-5" iyy="1e-5" izz="1e-6" ixy="0" ixz="0" iyz="0"/></inertial>
-    <collision><origin xyz="0 0 0.06"/><geometry><box size="0.02 0.01 0.08"/></geometry></collision>
-  </link>
-  <joint name="left_slide" type="prismatic">
-    <parent link="palm"/><child link="left_finger"/><origin xyz="0 0.05 0"/><axis xyz="0 -1 0"/>
-    <limit lower="0" upper="0.045" effort="20" velocity="1"/>
-  </joint>
-  <joint name="right_slide" type="prismatic">
-    <parent link="palm"/><child link="right_finger"/><origin xyz="0 -0.05 0"/><axis xyz="0 1 0"/>
-    <limit lower="0" upper="0.045" effort="20" velocity="1"/>
-    <mimic joint="left_slide" multiplier="1" offset="0"/>
-  </joint>
-</robot>
-"""
-BOX_HALF = 0.02
-# Inner finger faces at y = ±(0.05 − q − 0.005): touching the box at q = 0.025.
-Q_CONTACT = 0.05 - 0.005 - BOX_HALF
-
 
 def gripper_hand(tmp_path):
     p = tmp_path / "test_gripper.urdf"
     p.write_text(GRIPPER_URDF)
     return load_urdf(p)
-
-
-def gripper_poses():
-    """Fingers pointing down (world −z) from a wrist 0.3 m up; the box centred 7 cm along the fingers."""
-    T_ww = np.eye(4)
-    T_ww[:3, :3] = np.diag([1.0, -1.0, -1.0])
-    T_ww[2, 3] = 0.3
-    T_hand_obj = np.eye(4)
-    T_hand_obj[2, 3] = 0.07
-    return T_ww, T_ww @ T_hand_obj
 
 
 @pytest.fixture(scope="module")
@@ -79,7 +39,9 @@ QUICK = CheckConfig.quick()
 def test_box_mass_and_scene_setup(box_scene):
     hand, scene = box_scene
     assert scene.object_mass == pytest.approx(500.0 * 0.04**3, rel=1e-9)  # density × volume
-    assert scene.model.nu == 1 and scene.model.neq == 2  # one actuator; the mimic equality and the wrist weld
+    # one actuator; the mimic equality, the wrist weld and the (inactive) object hold
+    assert scene.model.nu == 1 and scene.model.neq == 3
+    assert list(scene.model.eq_active0) == [1, 1, 0]
     assert scene.compile_warnings == ()
 
 

@@ -1,6 +1,6 @@
 """MuJoCo checks on real data: the DexMV mustard bottle (its scan, decomposed by CoACD: it ships no V-HACD),
-held by the test gripper, and the DexMV human grasp (frame 80, the bottle in the hand) fitted onto the vendor
-SVH and Shadow URDFs. Numbers are printed (pytest -s) and written to the test's tmp folder as JSON."""
+held by the test gripper. The DexMV human grasps on the vendor SVH and Shadow URDFs are in
+tests/test_mujoco_dexmv.py. Numbers are printed (pytest -s)."""
 from __future__ import annotations
 
 import json
@@ -9,9 +9,8 @@ import numpy as np
 import pytest
 from conftest import shared_path
 from test_mujoco_checks import gripper_hand
-from test_mujoco_fit import DEXMV_FRAME, _hand, dexmv_world, fit_grasp, settle_on_object
-
-from retarget.validation.mujoco_checks import CheckConfig, open_configuration, run_mujoco_checks
+from _validation_grasp_fit import settle_on_object
+from retarget.validation.mujoco_checks import CheckConfig, run_mujoco_checks
 from retarget.validation.mujoco_object import load_object
 from retarget.validation.mujoco_scene import SceneConfig, build_scene
 
@@ -68,29 +67,3 @@ def test_gripper_pinch_on_the_real_bottle(tmp_path, bottle):
     opened = run_mujoco_checks(None, np.zeros(2), T_ww, None, T_wo, scene=scene, config=QUICK)
     print("opened gripper:", json.dumps(_summary(opened)))
     assert _fails_everything(opened)
-
-
-@pytest.mark.parametrize("name", ["svh", "shadow_right"])
-def test_dexmv_grasp_fitted_on_vendor_hand(name, bottle, tmp_path):
-    """The human grasp of frame 80 fitted onto the robot hand, executed and checked; its numbers are the
-    report. A deliberately broken version (the same wrist pose, fingers opened) must fail every check."""
-    hand = _hand(name)
-    scene = build_scene(hand, bottle)
-    kp, T_wo = dexmv_world(DEXMV_FRAME)
-    fit = fit_grasp(hand, scene, kp, T_wo)
-    assert hand.within_limits(fit.q)
-    r = run_mujoco_checks(None, fit.q, fit.T_world_wrist, None, T_wo, scene=scene, config=QUICK,
-                          render_dir=tmp_path, render_prefix=name)
-    s = _summary(r)
-    s["fit_tip_error_mm"] = [round(float(e) * 1000, 1) for e in fit.tip_error_m[:5]]
-    (tmp_path / f"{name}_report.json").write_text(json.dumps(r.to_dict(), indent=1))
-    print(f"DexMV frame {DEXMV_FRAME} on {name}:", json.dumps(s))
-    assert r.stable and r.sim_warnings == {}
-    for v in (r.disturbance.worst_translation_m, r.lift.object_lift_m, r.gravity.displacement_m):
-        assert np.isfinite(v)
-    assert len(r.renders) == 3
-    broken = run_mujoco_checks(None, open_configuration(scene), fit.T_world_wrist, None, T_wo, scene=scene,
-                               config=QUICK)
-    print(f"broken (fingers opened) on {name}:", json.dumps(_summary(broken)))
-    assert _fails_everything(broken)
-    assert broken.gravity.displacement_m > 0.02 and broken.lift.object_lift_m < 0.08

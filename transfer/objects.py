@@ -55,20 +55,11 @@ def _igl():
 
 # ---------------------------------------------------------------------------------------------------- poses
 def check_transform(T, name: str = "T_world_object") -> np.ndarray:
-    """A (4,4) homogeneous transform from a (4,4) or (3,4) [R | t] array; checks finiteness and R ∈ SO(3)."""
-    T = np.asarray(T, dtype=float)
-    if T.shape == (3, 4):
-        T = np.vstack([T, [0.0, 0.0, 0.0, 1.0]])
-    if T.shape != (4, 4):
-        raise ObjectError(f"{name} must be a (4,4) or (3,4) [R | t] transform, got shape {T.shape}")
-    if not np.all(np.isfinite(T)):
-        raise ObjectError(f"{name} contains NaN or inf")
-    R = T[:3, :3]
-    if np.abs(R.T @ R - np.eye(3)).max() > 1e-5 or np.linalg.det(R) < 0:
-        raise ObjectError(f"{name}: the rotation block is not a proper rotation (RᵀR = I, det R = +1)")
-    if np.abs(T[3] - [0, 0, 0, 1]).max() > 1e-12:
-        raise ObjectError(f"{name}: the last row must be [0, 0, 0, 1], got {T[3].tolist()}")
-    return T
+    """A (4,4) homogeneous transform from a (4,4) or (3,4) [R | t] array; checks finiteness and R ∈ SO(3)
+    (:func:`hands.transforms.check_transform`, raising this package's ObjectError)."""
+    from hands.transforms import check_transform as check_rigid
+
+    return check_rigid(T, name, error=ObjectError, allow_3x4=True)
 
 
 MAX_ROTATION_DEVIATION = 0.02

@@ -4,10 +4,13 @@
 // residual groups and J = dr/dx dense (column-major, as CasADi stores it). CasADi's C code generator turns it
 // into a shared library; this kernel dlopen()s it and runs, per frame of a sequence, a projected LM on
 //     F(x) = sum_g w_g * rho_g(||r_g(x, p_t)||)   subject to  lo <= x <= hi,
-// with rho = squared (u^2), smoothed norm (sqrt(u^2 + eps^2) - eps) or Huber. Non-quadratic kernels use the
-// kernel's exact Hessian in r inside a Gauss-Newton model, with LM damping and a descent test on every step.
-// Per-frame work (warm start from the previous converged frame, optional temporal smoothness) stays in C++
-// so that a frame costs a few tens of microseconds, and the GIL is released for the whole sequence.
+// with rho = squared (u^2), smoothed norm (sqrt(u^2 + eps^2) - eps) or Huber. Non-quadratic kernels enter a
+// Gauss-Newton model through their IRLS weight for the first steps of a solve, then through their exact
+// Hessian in r, with LM damping and a descent test on every step. Per-frame work (warm start from the previous converged frame, optional
+// temporal smoothness) stays in C++ so that a frame costs a few tens of microseconds, and the GIL is released
+// for the whole sequence. Where a frame's time goes (Shadow, 30 variables, 36 residuals): the compiled
+// CasADi function costs ~0.6 us per call; the rest is the model and the damped solves, so this file keeps
+// them allocation-free and exploits that J and H are mostly exact zeros (fingers do not couple).
 #include <dlfcn.h>
 #include <nanobind/nanobind.h>
 #include <nanobind/ndarray.h>
@@ -15,6 +18,7 @@
 #include <nanobind/stl/tuple.h>
 
 #include <Eigen/Dense>
+#include <algorithm>
 #include <array>
 #include <chrono>
 #include <cmath>
@@ -102,6 +106,7 @@ struct Options {
     double lambda0 = 1e-4;
     int max_rejects = 12;
     double stall_gtol = 1e-5;
+    int irls_iterations = 0;  // warm-started solves: the first accepted steps use the IRLS model (Solver::objective)
 };
 
 struct Groups {
@@ -148,133 +153,243 @@ inline double kernel_radial(int kernel, double u2, double c) {
     return 0.0;
 }
 
+// Solve A x = b in place (b becomes x) for symmetric positive definite A (n x n, column-major, leading dimension
+// ld, lower triangle read and overwritten by its Cholesky factor L). Left-looking, every inner loop runs down a
+// contiguous column, and columns whose multiplier is exactly zero are skipped: H couples two fingers only
+// through the wrist, so the factor of the free block is mostly structural zeros. At n <= ~40 this is several
+// times faster than Eigen's dynamic-size LLT (whose time there goes into per-column kernel calls). A pivot
+// that is not positive (not PD to rounding) makes x NaN, so the caller's descent test rejects the step.
+inline void cholesky_solve(double* A, int ld, int n, double* b) {
+    for (int j = 0; j < n; ++j) {
+        double* cj = A + static_cast<size_t>(j) * ld;
+        for (int k = 0; k < j; ++k) {
+            const double* ck = A + static_cast<size_t>(k) * ld;
+            const double l = ck[j];
+            if (l == 0.0) continue;  // structural zero: no update (most of them: fingers do not couple)
+            for (int i = j; i < n; ++i) cj[i] -= ck[i] * l;
+        }
+        const double piv = cj[j];
+        const double djj = piv > 0.0 ? std::sqrt(piv) : std::numeric_limits<double>::quiet_NaN();
+        const double inv = 1.0 / djj;
+        cj[j] = djj;
+        for (int i = j + 1; i < n; ++i) cj[i] *= inv;
+    }
+    for (int j = 0; j < n; ++j) {  // L y = b
+        const double* cj = A + static_cast<size_t>(j) * ld;
+        const double y = b[j] / cj[j];
+        b[j] = y;
+        for (int i = j + 1; i < n; ++i) b[i] -= cj[i] * y;
+    }
+    for (int j = n - 1; j >= 0; --j) {  // L^T x = y, by rows of L: independent updates, no serial dot product
+        const double xj = b[j] / A[static_cast<size_t>(j) * ld + j];
+        b[j] = xj;
+        if (xj == 0.0) continue;
+        for (int i = 0; i < j; ++i) b[i] -= A[static_cast<size_t>(i) * ld + j] * xj;
+    }
+}
+
+// All work arrays are sized once per sequence (n variables, m residuals): an iteration allocates nothing.
 class Solver {
   public:
     Solver(CasadiFunction& f, int n, int m, const Groups& g, const Options& o, const double* smooth_w)
-        : f_(f), n_(n), m_(m), g_(g), o_(o), r_(m), J_(m, n), rt_(m), Jt_(m, n), smooth_(n), Jw_(m, n), e_(m),
-          rowtmp_(n) {
+        : f_(f), n_(n), m_(m), g_(g), o_(o), r_(m), J_(m, n), rt_(m), Jt_(m, n), smooth_(n), grad_(n), H_(n, n),
+          A_(n, n), rhs_(n), step_(n), xt_(n), sx_(n), Hs_(n) {
         for (int i = 0; i < n; ++i) smooth_[i] = smooth_w ? smooth_w[i] : 0.0;
+        int gmax = 0;
+        for (int s : g_.size) gmax = std::max(gmax, s);
+        W_.resize(static_cast<size_t>(gmax) * n);
+        cols_.resize(n);
+        degree_.resize(n);
+        order_.resize(n);
+        for (int i = 0; i < n; ++i) order_[i] = i;
+        free_.reserve(n);
+        fr_.reserve(n);
+        keep_.reserve(n);
+        pinned_.reserve(n);
     }
 
-    // Damped Newton step on the free variables; a variable the step would carry past a bound is put on that
-    // bound and the step re-solved for the rest (active-set passes), so the step is not merely clipped.
-    void damped_step(const Eigen::MatrixXd& H, const Eigen::VectorXd& grad, const Eigen::VectorXd& x,
-                     const Eigen::VectorXd& lo, const Eigen::VectorXd& hi, const std::vector<int>& freeidx0,
-                     double lambda, Eigen::VectorXd& step) {
-        std::vector<int> fr = freeidx0;
-        step.setZero(n_);
-        std::vector<char> pinned(n_, 0);
-        for (int pass = 0; pass <= n_; ++pass) {
-            const int nf = static_cast<int>(fr.size());
-            if (nf == 0) break;
-            Eigen::MatrixXd A(nf, nf);
-            Eigen::VectorXd rhs(nf);
-            for (int a = 0; a < nf; ++a) {
-                rhs[a] = -grad[fr[a]];
-                for (int i = 0; i < n_; ++i)
-                    if (pinned[i]) rhs[a] -= H(fr[a], i) * step[i];
-                for (int b = 0; b < nf; ++b) A(a, b) = H(fr[a], fr[b]);
-                A(a, a) += lambda * std::max(H(fr[a], fr[a]), 1e-12) + 1e-12;
+    // A keypoint moves with the wrist and its own finger only: most columns of J_g are exactly zero. Keep the
+    // others (tested per evaluation, so never a structural guess) as W_g's columns in W_ (indices in cols_),
+    // add a J_g^T r_g to grad_, and return their number. SZ > 0: the group size known at compile time (the
+    // 3-row keypoint groups), else sz.
+    template <int SZ>
+    int compact_group(const double* Jd, int s0, const double* rg, double a, double sa, double coef, double inv_u,
+                      int sz = SZ) {
+        if (SZ > 0) sz = SZ;
+        int nk = 0;
+        double* W = W_.data();
+        for (int j = 0; j < n_; ++j) {
+            const double* c = Jd + static_cast<size_t>(j) * m_ + s0;
+            bool nz = false;
+            for (int i = 0; i < sz; ++i) nz |= c[i] != 0.0;
+            if (!nz) continue;
+            double rj = 0.0;
+            for (int i = 0; i < sz; ++i) rj += rg[i] * c[i];
+            grad_[j] += a * rj;
+            double* wj = W + static_cast<size_t>(nk) * sz;
+            if (coef != 0.0) {
+                const double t = coef * rj * inv_u;
+                for (int i = 0; i < sz; ++i) wj[i] = sa * c[i] - t * rg[i];
+            } else {
+                for (int i = 0; i < sz; ++i) wj[i] = sa * c[i];
             }
-            Eigen::VectorXd d = A.llt().solve(rhs);
-            std::vector<int> keep;
+            cols_[nk++] = j;
+        }
+        return nk;
+    }
+
+    // Elimination order of the variables for the factorisation: fewest couplings in H first. The wrist
+    // joints and wrist pose couple with every finger; eliminated last they cause no fill-in, and the factor
+    // of H keeps its block-arrow pattern (fingers do not couple with each other). Only the order changes:
+    // the step is the same up to rounding.
+    void fill_reducing_order() {
+        for (int j = 0; j < n_; ++j) {
+            int c = 0;
+            for (int i = 0; i < n_; ++i) c += H_(i, j) != 0.0;
+            degree_[j] = c;
+        }
+        for (int j = 0; j < n_; ++j) order_[j] = j;
+        std::stable_sort(order_.begin(), order_.end(), [&](int a, int b) { return degree_[a] < degree_[b]; });
+    }
+
+    // Damped Newton step on the free variables (free_); a variable the step would carry past a bound is put on
+    // that bound and the step re-solved for the rest (active-set passes), so the step is not merely clipped.
+    // Reads H_, grad_; writes step_.
+    void damped_step(const Eigen::VectorXd& x, const Eigen::VectorXd& lo, const Eigen::VectorXd& hi,
+                     double lambda) {
+        fr_.assign(free_.begin(), free_.end());
+        pinned_.clear();
+        step_.setZero();
+        for (int pass = 0; pass <= n_; ++pass) {
+            const int nf = static_cast<int>(fr_.size());
+            if (nf == 0) break;
+            // Only the lower triangle: cholesky_solve reads nothing else.
+            for (int b = 0; b < nf; ++b)
+                for (int a = b; a < nf; ++a) A_(a, b) = H_(fr_[a], fr_[b]);
+            for (int a = 0; a < nf; ++a) {
+                const int i = fr_[a];
+                double v = -grad_[i];
+                for (int j : pinned_) v -= H_(i, j) * step_[j];
+                rhs_[a] = v;
+                A_(a, a) += lambda * std::max(H_(i, i), 1e-12) + 1e-12;
+            }
+            cholesky_solve(A_.data(), static_cast<int>(A_.rows()), nf, rhs_.data());
+            auto d = rhs_.head(nf);
+            keep_.clear();
             bool clipped = false;
             for (int a = 0; a < nf; ++a) {
-                int i = fr[a];
-                double v = x[i] + d[a];
+                const int i = fr_[a];
+                const double v = x[i] + d[a];
                 if (v < lo[i] || v > hi[i]) {
-                    step[i] = (v < lo[i] ? lo[i] : hi[i]) - x[i];
-                    pinned[i] = 1;
+                    step_[i] = (v < lo[i] ? lo[i] : hi[i]) - x[i];
+                    pinned_.push_back(i);
                     clipped = true;
                 } else {
-                    step[i] = d[a];
-                    keep.push_back(i);
+                    step_[i] = d[a];
+                    keep_.push_back(i);
                 }
             }
             if (!clipped) break;
-            fr.swap(keep);
+            fr_.swap(keep_);
         }
     }
 
-    // F(x) from residuals (and optionally gradient / IRLS Hessian). Returns false if not finite.
+    // F(x) from residuals and, with need_grad, its gradient grad_ and Gauss-Newton Hessian H_. Returns false if
+    // F is not finite.
     bool objective(const Eigen::VectorXd& r, const Eigen::MatrixXd& J, const Eigen::VectorXd& x,
-                   const Eigen::VectorXd* xprev, double& F, Eigen::VectorXd* grad, Eigen::MatrixXd* H) {
+                   const Eigen::VectorXd* xprev, double& F, bool need_grad, bool exact = true) {
         F = 0.0;
+        if (need_grad) {
+            grad_.setZero();
+            H_.setZero();
+        }
+        const double* Jd = J.data();  // column-major, leading dimension m
         for (size_t k = 0; k < g_.size.size(); ++k) {
             const int s0 = g_.start[k], sz = g_.size[k];
-            auto rg = r.segment(s0, sz);
-            const double u2 = rg.squaredNorm();
+            const double* rg = r.data() + s0;
+            double u2 = 0.0;
+            for (int i = 0; i < sz; ++i) u2 += rg[i] * rg[i];
             double rho, omega;
             kernel_eval(g_.kernel[k], u2, g_.param[k], rho, omega);
             F += g_.weight[k] * rho;
-            if (grad) {
-                // Gauss-Newton with the kernel's exact Hessian in r: H_g = J_g^T M_g J_g with
-                // M_g = a (I - kappa rhat rhat^T), a = w omega, kappa = w b |r|^2 / a in [0, 1]
-                // (d2rho/dr2 = omega I - b r r^T). Its square root scales J_g: Jw_g = sqrt(a) (J_g - gamma
-                // rhat (rhat^T J_g)), gamma = 1 - sqrt(1 - kappa); then H = Jw^T Jw in one rank update.
-                const double a = g_.weight[k] * omega;
-                e_.segment(s0, sz) = a * rg;
-                auto Jg = J.middleRows(s0, sz);
-                auto Wg = Jw_.middleRows(s0, sz);
-                const double b = kernel_radial(g_.kernel[k], u2, g_.param[k]);
-                const double sa = std::sqrt(a);
-                if (b != 0.0 && u2 > 0.0) {
-                    const double kappa = std::min(1.0, std::max(0.0, g_.weight[k] * b * u2 / a));
-                    const double gamma = 1.0 - std::sqrt(1.0 - kappa);
-                    const double inv_u = 1.0 / std::sqrt(u2);
-                    rowtmp_.noalias() = (rg.transpose() * inv_u) * Jg;
-                    Wg.noalias() = sa * Jg - (sa * gamma * inv_u) * (rg * rowtmp_);
-                } else {
-                    Wg = sa * Jg;
+            if (!need_grad) continue;
+            // Gauss-Newton model H_g = J_g^T M_g J_g; the gradient is a J_g^T r_g with a = w omega.
+            // Exact: M_g = w d2rho/dr2 = a (I - kappa rhat rhat^T), kappa = w b |r|^2 / a in [0, 1]
+            // (d2rho/dr2 = omega I - b r r^T). Its square root scales J_g: W_g = sqrt(a) (J_g - gamma
+            // rhat (rhat^T J_g)), gamma = 1 - sqrt(1 - kappa); then H_g = W_g^T W_g.
+            // IRLS (!exact): M_g = a I, the curvature of the quadratic that touches rho at |r_g| and lies above
+            // it (rho is concave in |r|^2 for the norm and Huber kernels). Far from the minimum, with |r| >> the
+            // kernel's parameter, the exact M_g is almost flat along r_g: its undamped step overshoots and LM
+            // rejects and damps for several iterations, where the IRLS model's step is accepted. Near the
+            // minimum the exact model converges much faster (IRLS is only linear: its small steps would pass
+            // the cost test early). Hence IRLS for the first steps of a solve, the exact model to finish.
+            const double a = g_.weight[k] * omega;
+            const double b = exact ? kernel_radial(g_.kernel[k], u2, g_.param[k]) : 0.0;
+            const double sa = std::sqrt(a);
+            double coef = 0.0, inv_u = 0.0;
+            if (b != 0.0 && u2 > 0.0) {
+                const double kappa = std::min(1.0, std::max(0.0, g_.weight[k] * b * u2 / a));
+                const double gamma = 1.0 - std::sqrt(1.0 - kappa);
+                inv_u = 1.0 / std::sqrt(u2);
+                coef = sa * gamma * inv_u;
+            }
+            const int nk = sz == 3 ? compact_group<3>(Jd, s0, rg, a, sa, coef, inv_u)
+                                   : compact_group<0>(Jd, s0, rg, a, sa, coef, inv_u, sz);
+            const double* W = W_.data();
+            for (int q = 0; q < nk; ++q) {
+                const double* wq = W + static_cast<size_t>(q) * sz;
+                for (int p = q; p < nk; ++p) {
+                    const double* wp = W + static_cast<size_t>(p) * sz;
+                    double h = 0.0;
+                    if (sz == 3) {
+                        h = wp[0] * wq[0] + wp[1] * wq[1] + wp[2] * wq[2];
+                    } else {
+                        for (int i = 0; i < sz; ++i) h += wp[i] * wq[i];
+                    }
+                    H_(cols_[p], cols_[q]) += h;  // cols_ ascending: (p >= q) is the lower triangle
                 }
             }
-        }
-        if (grad) {
-            grad->noalias() = J.transpose() * e_;
-            H->setZero(n_, n_);
-            H->selfadjointView<Eigen::Lower>().rankUpdate(Jw_.transpose());
-            *H = H->selfadjointView<Eigen::Lower>();
         }
         if (xprev) {
             for (int i = 0; i < n_; ++i) {
                 double d = x[i] - (*xprev)[i];
                 F += smooth_[i] * d * d;
-                if (grad) {
-                    (*grad)[i] += 2.0 * smooth_[i] * d;
-                    (*H)(i, i) += 2.0 * smooth_[i];
+                if (need_grad) {
+                    grad_[i] += 2.0 * smooth_[i] * d;
+                    H_(i, i) += 2.0 * smooth_[i];
                 }
             }
         }
+        if (need_grad)
+            for (int j = 1; j < n_; ++j)
+                for (int i = 0; i < j; ++i) H_(i, j) = H_(j, i);
         return std::isfinite(F);
     }
 
-    // One frame. x is the warm start in, the solution out.
+    // One frame. x is the warm start in, the solution out. The first irls_left accepted steps use the IRLS model.
     int solve(Eigen::VectorXd& x, const double* p, const Eigen::VectorXd& lo, const Eigen::VectorXd& hi,
-              const Eigen::VectorXd* xprev, double& F, int& iters, Eigen::VectorXd& r_out) {
+              const Eigen::VectorXd* xprev, double& F, int& iters, Eigen::VectorXd& r_out, int irls_left) {
         x = x.cwiseMax(lo).cwiseMin(hi);
-        Eigen::VectorXd grad(n_), step(n_), xt(n_);
-        Eigen::MatrixXd H(n_, n_);
         f_(x.data(), p, r_.data(), J_.data());
-        if (!objective(r_, J_, x, xprev, F, &grad, &H)) {
+        if (!objective(r_, J_, x, xprev, F, true, irls_left == 0)) {
             r_out = r_;
             iters = 0;
             return NONFINITE;
         }
+        fill_reducing_order();
         double lambda = o_.lambda0, nu = 2.0;
         int status = MAX_ITERATIONS;
         iters = 0;
-        std::vector<int> freeidx;
-        freeidx.reserve(n_);
         for (; iters < o_.max_iter; ++iters) {
             // Projected gradient: zero where a bound is active and the gradient pushes outwards.
             double pg = 0.0;
-            freeidx.clear();
-            for (int i = 0; i < n_; ++i) {
-                bool at_lo = x[i] <= lo[i] && grad[i] > 0.0;
-                bool at_hi = x[i] >= hi[i] && grad[i] < 0.0;
+            free_.clear();
+            for (int i : order_) {
+                bool at_lo = x[i] <= lo[i] && grad_[i] > 0.0;
+                bool at_hi = x[i] >= hi[i] && grad_[i] < 0.0;
                 if (!(at_lo || at_hi)) {
-                    freeidx.push_back(i);
-                    pg = std::max(pg, std::abs(grad[i]));
+                    free_.push_back(i);
+                    pg = std::max(pg, std::abs(grad_[i]));
                 }
             }
             if (pg < o_.gtol) {
@@ -284,10 +399,10 @@ class Solver {
             bool accepted = false;
             double Ft = F;
             for (int rej = 0; rej < o_.max_rejects; ++rej) {
-                damped_step(H, grad, x, lo, hi, freeidx, lambda, step);
-                xt = (x + step).cwiseMax(lo).cwiseMin(hi);
-                f_(xt.data(), p, rt_.data(), Jt_.data());
-                if (objective(rt_, Jt_, xt, xprev, Ft, nullptr, nullptr) && Ft < F) {
+                damped_step(x, lo, hi, lambda);
+                xt_ = (x + step_).cwiseMax(lo).cwiseMin(hi);
+                f_(xt_.data(), p, rt_.data(), Jt_.data());
+                if (objective(rt_, Jt_, xt_, xprev, Ft, false) && Ft < F) {
                     accepted = true;
                     break;
                 }
@@ -301,27 +416,30 @@ class Solver {
                 break;
             }
             double dF = F - Ft;
-            Eigen::VectorXd sx = xt - x;
-            double pred = -(grad.dot(sx) + 0.5 * sx.dot(H * sx));
+            sx_ = xt_ - x;
+            Hs_.noalias() = H_ * sx_;
+            double pred = -(grad_.dot(sx_) + 0.5 * sx_.dot(Hs_));
             double rho_gain = pred > 0.0 ? dF / pred : 0.0;
-            double dx = sx.norm();
-            x = xt;
-            std::swap(r_, rt_);
-            std::swap(J_, Jt_);
-            objective(r_, J_, x, xprev, F, &grad, &H);
+            double dx = sx_.norm();
+            x = xt_;
+            r_.swap(rt_);  // the trial point's residual and Jacobian become the current ones: no re-evaluation
+            J_.swap(Jt_);
+            F = Ft;
             double t = 2.0 * rho_gain - 1.0;
             lambda = std::max(lambda * std::max(1.0 / 3.0, 1.0 - t * t * t), 1e-12);
             nu = 2.0;
-            if (dF <= o_.ftol * (F + 1.0)) {
-                status = CONVERGED_COST;
+            const bool small_cost = dF <= o_.ftol * (F + 1.0);
+            const bool small_step = dx <= o_.xtol * (x.norm() + o_.xtol);
+            if (irls_left > 0) {
+                // A small IRLS step says the slow phase has done its work, not that F is minimal: switch.
+                --irls_left;
+                if (small_cost || small_step) irls_left = 0;
+            } else if (small_cost || small_step) {
+                status = small_cost ? CONVERGED_COST : CONVERGED_STEP;
                 ++iters;
                 break;
             }
-            if (dx <= o_.xtol * (x.norm() + o_.xtol)) {
-                status = CONVERGED_STEP;
-                ++iters;
-                break;
-            }
+            objective(r_, J_, x, xprev, F, true, irls_left == 0);
         }
         r_out = r_;
         return status;
@@ -337,9 +455,14 @@ class Solver {
     Eigen::VectorXd rt_;
     Eigen::MatrixXd Jt_;
     Eigen::VectorXd smooth_;
-    Eigen::MatrixXd Jw_;  // square-root-weighted Jacobian of the Gauss-Newton model
-    Eigen::VectorXd e_;   // kernel-weighted residual: gradient = J^T e
-    Eigen::RowVectorXd rowtmp_;
+    Eigen::VectorXd grad_;
+    Eigen::MatrixXd H_;   // Gauss-Newton Hessian (full, symmetric)
+    Eigen::MatrixXd A_;   // damped free block, factorised in place
+    Eigen::VectorXd rhs_, step_, xt_, sx_, Hs_;
+    std::vector<double> W_;  // one group's square-root-weighted Jacobian, nonzero columns only
+    std::vector<int> cols_;  // ... and their indices
+    std::vector<int> free_, fr_, keep_, pinned_;
+    std::vector<int> degree_, order_;  // see fill_reducing_order
 };
 
 using CArr1 = nb::ndarray<const double, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
@@ -355,7 +478,8 @@ nb::ndarray<nb::numpy, T, nb::ndim<D>> owned(std::vector<T>* v, std::array<size_
 nb::tuple lm_solve_sequence(const std::string& lib, const std::string& name, CArr1 x0, CArr2 params, CArr1 lower,
                             CArr1 upper, int n_residuals, IArr1 group_sizes, IArr1 group_kernels, CArr1 group_params,
                             CArr1 group_weights, CArr1 smooth_weights, int max_iter, double gtol, double ftol,
-                            double xtol, double lambda0, bool warm_start, CArr2 starts, int restart) {
+                            double xtol, double lambda0, bool warm_start, CArr2 starts, int restart,
+                            int irls_iterations) {
     const int n = static_cast<int>(x0.shape(0));
     const int T = static_cast<int>(params.shape(0));
     const int P = static_cast<int>(params.shape(1));
@@ -388,6 +512,8 @@ nb::tuple lm_solve_sequence(const std::string& lib, const std::string& name, CAr
     opt.ftol = ftol;
     opt.xtol = xtol;
     opt.lambda0 = lambda0;
+    if (irls_iterations < 0) throw std::invalid_argument("irls_iterations must be >= 0");
+    opt.irls_iterations = irls_iterations;
 
     auto* X = new std::vector<double>(static_cast<size_t>(T) * n, std::numeric_limits<double>::quiet_NaN());
     auto* R = new std::vector<double>(static_cast<size_t>(T) * m, std::numeric_limits<double>::quiet_NaN());
@@ -424,7 +550,10 @@ nb::tuple lm_solve_sequence(const std::string& lib, const std::string& name, CAr
             x = cold ? x0v : warm;
             double F;
             int it;
-            int st = solver.solve(x, p, xlo, xhi, have_prev ? &prev : nullptr, F, it, r);
+            // The IRLS opening only where the start is the previous frame's solution: from a cold start its long
+            // first steps choose a different (on the real sequences often worse) basin than the exact model,
+            // and the basin chosen on a cold frame is carried through the whole sequence.
+            int st = solver.solve(x, p, xlo, xhi, have_prev ? &prev : nullptr, F, it, r, cold ? 0 : opt.irls_iterations);
             // Multi-start: from every row of `starts` too, keeping the lowest objective (restart 1: cold
             // frames only, i.e. the first frame or every frame without warm start; restart 2: every frame).
             if (restart == 2 || (restart == 1 && cold)) {
@@ -433,7 +562,7 @@ nb::tuple lm_solve_sequence(const std::string& lib, const std::string& name, CAr
                     xs = Eigen::Map<const Eigen::VectorXd>(starts.data() + k * n, n);
                     double Fs;
                     int its;
-                    int sts = solver.solve(xs, p, xlo, xhi, have_prev ? &prev : nullptr, Fs, its, rs);
+                    int sts = solver.solve(xs, p, xlo, xhi, have_prev ? &prev : nullptr, Fs, its, rs, 0);
                     it += its;
                     bool better = (sts <= CONVERGED_STEP && (st > CONVERGED_STEP || Fs < F)) ||
                                   (st > CONVERGED_STEP && sts > CONVERGED_STEP && Fs < F);
@@ -473,13 +602,17 @@ void bind_lm_solver(nb::module_& m) {
           nb::arg("group_kernels"), nb::arg("group_params"), nb::arg("group_weights"), nb::arg("smooth_weights"),
           nb::arg("max_iter") = 50, nb::arg("gtol") = 1e-8, nb::arg("ftol") = 1e-10, nb::arg("xtol") = 1e-10,
           nb::arg("lambda0") = 1e-4, nb::arg("warm_start") = true, nb::arg("starts"), nb::arg("restart") = 0,
+          nb::arg("irls_iterations") = 0,
           "Projected robust Levenberg-Marquardt per frame over a compiled CasADi (x, p) -> (r, J) function.\n"
           "Returns (X (T,n), residuals (T,m), cost (T,), iterations (T,), status (T,), seconds (T,)).\n"
           "status: 0 converged (gradient), 1 converged (cost), 2 converged (step), 3 max iterations,\n"
           "4 non-finite residual, 5 no descent step found, 6 skipped (non-finite parameters).\n"
           "starts (S,n): extra initial points tried on cold frames (restart=1: first frame, or all without warm\n"
           "start) or on every frame (restart=2);\n"
-          "the lowest objective among converged runs is kept (iterations add up).");
+          "the lowest objective among converged runs is kept (iterations add up).\n"
+          "irls_iterations: on warm-started solves, the first accepted steps use the robust kernels' IRLS weight\n"
+          "w rho'(u)/u in the Gauss-Newton model, the rest their exact Hessian in r; convergence is only declared\n"
+          "in the exact phase (0, and always on cold starts and restarts: exact throughout).");
     m.attr("LM_STATUS") = nb::make_tuple("converged_gradient", "converged_cost", "converged_step", "max_iterations",
                                          "nonfinite_residual", "no_descent_step", "skipped_nonfinite_input");
 }

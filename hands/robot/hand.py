@@ -27,17 +27,12 @@ def _ro(a: np.ndarray) -> np.ndarray:
 
 
 def check_pose(T: np.ndarray | None, name: str = "T_world_wrist") -> np.ndarray | None:
+    """None, or T checked as a (4,4) rigid transform (:func:`hands.transforms.check_transform`)."""
+    from ..transforms import check_transform
+
     if T is None:
         return None
-    T = np.asarray(T, dtype=float)
-    if T.shape != (4, 4):
-        raise InputError(f"{name} must be a (4,4) homogeneous transform, got shape {T.shape}")
-    if not np.all(np.isfinite(T)):
-        raise InputError(f"{name} contains NaN or inf")
-    R = T[:3, :3]
-    if np.abs(R.T @ R - np.eye(3)).max() > 1e-6 or np.linalg.det(R) < 0:
-        raise InputError(f"{name} rotation block is not a proper rotation (R^T R = I, det R = +1)")
-    return T
+    return check_transform(T, name, error=InputError, allow_3x4=False, tol=1e-6)
 
 
 class Hand:

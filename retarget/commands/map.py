@@ -1,8 +1,9 @@
 """Map human keypoints onto a robot hand (keypoint optimisation with rule A, B or C).
 
 KEYPOINTS is a (21,3) or (T,21,3) array in metres (.npy, .npz with key `keypoints` or --key, .json). With
---object the robot is kept out of the object's convex hull (penalty); --object-pose gives its pose, one (4,4) /
-(3,4) or one per frame. --json prints one summary object; --out writes q (T,n), wrist_pose (T,4,4),
+--object the robot is kept out of the object's convex hull (penalty) and the captured targets are corrected
+first (hand shifted out of the object, fingertips lifted onto its surface; --no-contact-targets leaves them as
+captured); --object-pose gives its pose, one (4,4) / (3,4) or one per frame. --json prints one summary object; --out writes q (T,n), wrist_pose (T,4,4),
 keypoint_error (T,K), converged (T,), rule and hand to an .npz.
 """
 from __future__ import annotations
@@ -29,6 +30,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--smoothness", type=float, default=0.0, help="temporal smoothness weight (sequences)")
     p.add_argument("--self-collision", action="store_true", help="penalise finger-finger collisions")
     p.add_argument("--object", help="object mesh (its convex hull is kept out of the hand)")
+    p.add_argument("--no-contact-targets", action="store_true",
+                   help="with --object: aim at the captured targets even where they are inside the object")
     p.add_argument("--object-pose", help="object pose file [.npy/.npz[:KEY]/.txt/.csv]: (4,4), (3,4) or per frame")
     p.add_argument("--key", default="keypoints", help="array name inside an .npz keypoints file")
     p.add_argument("--order", default="mediapipe", help="keypoint order of the file (mediapipe, openpose, mano)")
@@ -90,7 +93,8 @@ def run(args: argparse.Namespace) -> int:
 
         rt = Retargeter(hand, args.rule, wrist=args.wrist, scale=scale, thumb_pip=args.thumb_pip,
                         kernel=args.kernel, object_parts=parts, self_collision=args.self_collision,
-                        solver=args.solver, solver_options=SolverOptions(smoothness=args.smoothness))
+                        solver=args.solver, solver_options=SolverOptions(smoothness=args.smoothness),
+                        contact_targets=not args.no_contact_targets)
         seq = rt.map_sequence(keypoints, T_world_object)
     if args.out:
         seq.save_npz(args.out)

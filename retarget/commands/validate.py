@@ -4,7 +4,9 @@ GRASP.npz is what `retarget map --out` writes: q (T,n) full joints in the hand's
 the pose of the hand model's root link in the keypoints' (world) frame. --object-pose gives the object's pose in
 that frame (.npy/.npz[:KEY]/.txt: one (4,4)/(3,4) pose, or one per frame); without it the object frame is the
 world. --json prints force_closure, fc_margin, max_penetration_mm, penetration_volume_cm3, self_collision and the
-MuJoCo results (skip them with --no-mujoco). --all-frames validates every frame with a process pool.
+MuJoCo results (skip them with --no-mujoco). --gravity-dir GX GY GZ gives gravity's direction in that frame when
+its z is not up (a camera frame); it is recorded as gravity_dir. --all-frames validates every frame with a
+process pool.
 """
 from __future__ import annotations
 
@@ -32,6 +34,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--contact-threshold", type=float, default=0.005, help="contact distance threshold, m")
     p.add_argument("--voxel", type=float, default=0.001, help="penetration-volume voxel size, m")
     p.add_argument("--no-mujoco", action="store_true", help="skip the MuJoCo checks")
+    p.add_argument("--gravity-dir", type=float, nargs=3, metavar=("GX", "GY", "GZ"),
+                   help="direction of gravity in the grasp's world (keypoint) frame, e.g. a camera frame's down; "
+                        "normalised (default 0 0 -1: z up)")
     p.add_argument("--mujoco-object", help="collision mesh for MuJoCo (default: the object, or its VHACD sibling)")
     p.add_argument("--render-dir", help="write MuJoCo renders (before/grasped/after PNG) here")
     p.add_argument("--json", action="store_true", help="print JSON (one object; a list with --all-frames)")
@@ -57,7 +62,8 @@ def _summary(d: dict) -> str:
             f"  mujoco            passed {mj['passed']}: disturbance {mj['disturbance_passed']} "
             f"(worst {mj['disturbance_worst_displacement_m'] * 1000:.1f} mm, "
             f"{mj['disturbance_worst_rotation_deg']:.1f} deg), lift {mj['lift_passed']}, "
-            f"gravity displacement {mj['gravity_displacement_m'] * 1000:.1f} mm"
+            f"gravity displacement {mj['gravity_displacement_m'] * 1000:.1f} mm "
+            f"(gravity along {', '.join(f'{v:.3f}' for v in d['gravity_dir'])})"
         )
     else:
         lines.append(f"  mujoco            skipped: {d.get('mujoco_skipped', '')}")
@@ -106,7 +112,7 @@ def _run(args: argparse.Namespace) -> int:
     if poses is not None and len(poses) not in (1,) and len(poses) < T:
         raise ValidationInputError(f"{len(poses)} object poses for {T} grasp frames: give one pose or one per frame")
     options = dict(mu=args.mu, k=args.cone_edges, contact_threshold=args.contact_threshold, voxel=args.voxel,
-                   mujoco=not args.no_mujoco)
+                   mujoco=not args.no_mujoco, gravity_dir=args.gravity_dir)
     if not args.no_mujoco:
         kw = {}
         if args.render_dir:

@@ -53,17 +53,25 @@ class Terms:
 
     residuals: list = field(default_factory=list)
     groups: list[ResidualGroup] = field(default_factory=list)
+    jacobians: list = field(default_factory=list)  # per residual: its Jacobian expression, or None (use AD)
 
-    def add(self, name: str, r, kernel: str, param: float, weight: float) -> None:
+    def add(self, name: str, r, kernel: str, param: float, weight: float, jacobian=None) -> None:
         kernel_code(kernel)
         n = int(r.numel())
         if n == 0:
             return
         self.residuals.append(ca.reshape(r, n, 1))
         self.groups.append(ResidualGroup(name, n, kernel, float(param), float(weight)))
+        self.jacobians.append(jacobian)
 
     def stacked(self):
         return ca.vertcat(*self.residuals) if self.residuals else ca.SX(0, 1)
+
+    def stacked_jacobian(self, x):
+        """dr/dx: the given Jacobians where a term supplied one (chain rule through the kinematics' own point
+        Jacobians, much smaller generated code than differentiating the forward kinematics again), AD elsewhere."""
+        blocks = [ca.jacobian(r, x) if J is None else J for r, J in zip(self.residuals, self.jacobians)]
+        return ca.vertcat(*blocks) if blocks else ca.SX(0, x.numel())
 
 
 @dataclass(frozen=True)
@@ -82,13 +90,16 @@ class KeypointCost:
 
 @dataclass(frozen=True)
 class HingeCost:
-    """w · max(0, g)² for scalar expressions g (penetration, self-collision penalties)."""
+    """w · max(0, g)² for scalar expressions g (penetration, self-collision penalties).
+
+    ``dg`` (rows of dg/dx), when given, becomes the Jacobian of the active rows (0 where g ≤ 0)."""
 
     weight: float
 
-    def build(self, terms: Terms, name: str, g) -> None:
+    def build(self, terms: Terms, name: str, g, dg=None) -> None:
         if g.numel():
-            terms.add(name, ca.fmax(g, 0), "squared", 0.0, self.weight)
+            J = None if dg is None else ca.repmat(ca.if_else(g > 0, 1, 0), 1, dg.shape[1]) * dg
+            terms.add(name, ca.fmax(g, 0), "squared", 0.0, self.weight, J)
 
 
 @dataclass(frozen=True)

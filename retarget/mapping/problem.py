@@ -59,6 +59,13 @@ class ConvexParts:
         per = [np.max(p @ n.T - d, axis=-1) for n, d in zip(self.normals, self.offsets)]
         return np.min(np.stack(per, axis=-1), axis=-1)
 
+    def distance_function(self) -> ca.Function:
+        """casadi.Function p (3) -> (sd, ∇sd): the signed distance and its gradient (the attaining face's
+        normal), built once and called per sphere so the generated code does not repeat the planes' algebra."""
+        p = ca.SX.sym("p", 3)
+        sd = self.signed_distance_sx(p)
+        return ca.Function("object_sd", [p], [sd, ca.jacobian(sd, p).T])
+
     def signed_distance_sx(self, p) -> ca.SX:
         vals = []
         for n, d in zip(self.normals, self.offsets):
@@ -237,28 +244,34 @@ def build_problem(
         p_parts.append(T_obj_flat)
         layout["T_object_world"] = (3 * K + 16, 3 * K + 32)
         T_ow = ca.reshape(T_obj_flat, 4, 4).T
-        g = []
+        sdf = object_parts.distance_function()
+        g, dg = [], []
         for j, s in enumerate(spheres):
-            c_world = P[K + j, :].T
-            c_obj = T_ow[:3, :3] @ c_world + T_ow[:3, 3]
-            g.append(options.penetration_margin + s.radius - object_parts.signed_distance_sx(c_obj))
-        HingeCost(options.penetration_weight).build(terms, "penetration", ca.vertcat(*g))
+            c_obj = T_ow[:3, :3] @ P[K + j, :].T + T_ow[:3, 3]
+            sd, grad = sdf(c_obj)
+            g.append(options.penetration_margin + s.radius - sd)
+            # d sd/dx = ∇sd(c_obj)ᵀ R_object_world J_c(x): the kinematics' point Jacobian, not AD through FK
+            dg.append(-grad.T @ T_ow[:3, :3] @ sym.J[3 * (K + j):3 * (K + j) + 3, :])
+        HingeCost(options.penetration_weight).build(terms, "penetration", ca.vertcat(*g), ca.vertcat(*dg))
     if self_collision and spheres:
         pairs = self_collision_pairs(spheres)
-        g = []
+        g, dg = [], []
         for a, b in pairs:
-            d = ca.norm_2(P[K + a, :] - P[K + b, :])
+            diff = P[K + a, :].T - P[K + b, :].T
+            d = ca.sqrt(ca.dot(diff, diff) + 1e-18)
             g.append(spheres[a].radius + spheres[b].radius + options.self_collision_margin - d)
+            Ja = sym.J[3 * (K + a):3 * (K + a) + 3, :]
+            Jb = sym.J[3 * (K + b):3 * (K + b) + 3, :]
+            dg.append(-(diff.T / d) @ (Ja - Jb))
         if g:
-            HingeCost(options.self_collision_weight).build(terms, "self_collision", ca.vertcat(*g))
+            HingeCost(options.self_collision_weight).build(terms, "self_collision", ca.vertcat(*g), ca.vertcat(*dg))
     p = ca.vertcat(*p_parts)
     r = terms.stacked()
     # Keypoint residuals are point positions minus constants: their rows are the kinematics' own Jacobian
     # (geometric joint columns, cheaper than differentiating the expression); the other terms use AD.
-    n_kp = 3 * K
-    J_kp = sym.J[:n_kp, :]
-    J_rest = ca.jacobian(r[n_kp:], x) if r.numel() > n_kp else ca.SX(0, x.numel())
-    J = ca.vertcat(J_kp, J_rest)
+    for i in range(K):
+        terms.jacobians[i] = sym.J[3 * i:3 * i + 3, :]
+    J = terms.stacked_jacobian(x)
     # A name that is the same in every process (str hashes are salted per process), so that the compiled
     # library's cache key, which includes the generated source, hits across runs.
     import hashlib

@@ -79,11 +79,17 @@ class SequenceResult:
     scale: float
     max_penetration: np.ndarray | None = None  # (T,) m
     self_collision: np.ndarray | None = None  # (T,) bool
+    # With an object and contact targets (retarget.mapping.contact): how far each target was moved out of the
+    # object (T, K) m, and the robot keypoints' distance to the uncorrected (captured, scaled) targets (T, K) m.
+    # ``keypoint_error`` is against the corrected targets, the ones the mapping aimed at.
+    target_shift: np.ndarray | None = None
+    capture_error: np.ndarray | None = None
     info: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         for name in ("q", "q_independent", "actuators", "wrist_pose", "keypoint_error", "converged", "status",
-                     "iterations", "cost", "seconds", "max_penetration", "self_collision"):
+                     "iterations", "cost", "seconds", "max_penetration", "self_collision", "target_shift",
+                     "capture_error"):
             v = getattr(self, name)
             if v is not None:
                 object.__setattr__(self, name, _ro(v))
@@ -126,6 +132,9 @@ class SequenceResult:
             out["mean_max_penetration_mm"] = float(np.mean(np.maximum(pen, 0)) * 1e3) if pen.size else None
         if self.self_collision is not None:
             out["self_collision_rate"] = float(np.mean(self.self_collision))
+        if self.target_shift is not None:
+            out["mean_target_shift_mm"] = float(np.mean(self.target_shift[ok]) * 1e3) if ok.any() else None
+            out["mean_capture_error_mm"] = float(np.mean(self.capture_error[ok]) * 1e3) if ok.any() else None
         out.update(self.info)
         return out
 
@@ -141,4 +150,7 @@ class SequenceResult:
             arrays["actuators"] = self.actuators
         if self.max_penetration is not None:
             arrays["max_penetration"] = self.max_penetration
+        if self.target_shift is not None:
+            arrays["target_shift"] = self.target_shift
+            arrays["capture_error"] = self.capture_error
         np.savez(path, **arrays)

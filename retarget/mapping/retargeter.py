@@ -90,7 +90,12 @@ class Retargeter:
     (the scale minimising the keypoint error over a subsample of the sequence, once per sequence);
     ``object_parts``: the object's convex parts (object frame) to penalise penetration; ``self_collision``:
     penalise finger–finger sphere overlaps; ``solver``: "lm" (compiled, fast) or "ipopt" (cold, reference);
-    ``correspondences``: explicit (keypoint, frame, offset, weight) pairs instead of a rule.
+    ``correspondences``: explicit (keypoint, frame, offset, weight) pairs instead of a rule; ``contact_targets``
+    (with an object, default True): correct the captured targets before aiming at them — the hand translated out
+    of the object (its proximal joints a finger radius clear), the robot palm's reference pose out of it, and
+    finger targets closer than the link radius lifted onto the offset surface (:mod:`retarget.mapping.contact`).
+    Results then report ``keypoint_error`` against the corrected targets, ``target_shift`` (how far each moved)
+    and ``capture_error`` (against the targets as captured).
     """
 
     def __init__(
@@ -109,6 +114,8 @@ class Retargeter:
         problem_options: ProblemOptions | None = None,
         sphere_spacing: float = 0.015,
         correspondences=None,
+        contact_targets: bool = True,
+        retry_restarts: int = 24,
     ):
         if solver not in ("lm", "ipopt"):
             raise RetargetError(f"unknown solver {solver!r}; valid solvers: lm, ipopt")
@@ -143,6 +150,20 @@ class Retargeter:
         self.problem = build_problem(hand, self.correspondences, self.problem_options, spheres=spheres,
                                      object_parts=object_parts, self_collision=self_collision)
         self.object_parts = object_parts
+        # Lift targets out of the object only when there is an object (see retarget.mapping.contact).
+        self.contact_targets = bool(contact_targets) and object_parts is not None
+        self.clearances = None
+        if self.contact_targets:
+            from .contact import keypoint_clearances
+
+            self.clearances = keypoint_clearances(hand, self.correspondences, spheres)
+            self.clearances.setflags(write=False)
+            self._palm = self._palm_spheres(spheres)
+            radii = [sp.radius for sp in spheres if sp.finger is not None and sp.radius > 0]
+            self._finger_radius = float(np.median(radii)) if radii else 0.0
+        if retry_restarts < 0:
+            raise RetargetError(f"retry_restarts must be >= 0, got {retry_restarts}")
+        self.retry_restarts = int(retry_restarts)
         self.solver = solver
         self.solver_options = solver_options
         self.scale_mode = scale
@@ -159,6 +180,18 @@ class Retargeter:
                      self._compiled)
 
     # ------------------------------------------------------------------ set-up helpers
+    def _palm_spheres(self, spheres) -> tuple[np.ndarray, np.ndarray]:
+        """Centres (root frame, zero pose) and radii of the spheres on no finger: the palm and what carries it."""
+        hand = self.hand
+        q0 = np.clip(hand.coupling.expand(np.zeros(hand.n_independent)), hand.lower, hand.upper)
+        sel = [s for s in spheres if s.finger is None and s.radius > 0]
+        T_root = {}
+        for s in sel:
+            if s.frame not in T_root:
+                T_root[s.frame] = hand.fk(q0, s.frame)[0]
+        c = np.array([T_root[s.frame][:3, :3] @ np.asarray(s.offset) + T_root[s.frame][:3, 3] for s in sel])
+        return c.reshape(-1, 3), np.array([s.radius for s in sel])
+
     def _robot_length(self) -> float:
         """Wrist keypoint → middle (else index) fingertip distance of the robot at its zero / clipped pose."""
         kf = self.spec.keypoint_frames
@@ -207,10 +240,9 @@ class Retargeter:
         if finite.any():
             T_wh = np.asarray(wrist_frame(k[finite]))
             T_world_root[finite] = T_wh @ self.spec.T_humanwrist_root
-        idx = [c.human_index for c in self.correspondences]
         wrist = k[:, [KEYPOINT_INDEX["wrist"]]]
-        targets = wrist + scale * (k[:, idx] - wrist)
-        parts = [targets.reshape(T, -1), T_world_root.reshape(T, 16)]
+        targets = self.capture_targets(k, scale)
+        T_ow = None
         if self.problem.has_object:
             if T_world_object is None:
                 raise RetargetError("this retargeter was built with an object: give T_world_object (4,4) or (T,4,4)")
@@ -219,8 +251,52 @@ class Retargeter:
             if T_wo.shape != (T, 4, 4):
                 raise RetargetError(f"T_world_object must be (4,4) or ({T},4,4), got {np.shape(T_world_object)}")
             T_ow = np.linalg.inv(T_wo)
+            if self.contact_targets:
+                scaled = wrist + scale * (k - wrist)
+                targets, T_world_root = self._contact_targets(targets, T_world_root, T_wo, T_ow, scaled)
+        parts = [targets.reshape(T, -1), T_world_root.reshape(T, 16)]
+        if T_ow is not None:
             parts.append(T_ow.reshape(T, 16))
         return np.concatenate(parts, axis=1), T_world_root, finite
+
+    def capture_targets(self, keypoints: np.ndarray, scale: float) -> np.ndarray:
+        """(T, K, 3) the human keypoints of the rule, scaled about the human wrist: the targets before any
+        contact correction."""
+        k = self.check_keypoints(keypoints)
+        idx = [c.human_index for c in self.correspondences]
+        wrist = k[:, [KEYPOINT_INDEX["wrist"]]]
+        return wrist + scale * (k[:, idx] - wrist)
+
+    def _contact_targets(self, targets, T_world_root, T_wo, T_ow, keypoints):
+        """Hand out of the object, then the robot palm, then finger targets lifted onto the object's offset
+        surface (see :mod:`retarget.mapping.contact`)."""
+        from .contact import PROXIMAL_KEYPOINTS, lift_targets, palm_shift
+
+        m = self.problem_options.penetration_margin
+        T_root = T_world_root.copy()
+        # 1. the captured hand as a whole: its proximal joints must clear the object by a finger's radius
+        kp_obj = np.einsum("tij,tkj->tki", T_ow[:, :3, :3], keypoints[:, PROXIMAL_KEYPOINTS]) + T_ow[:, None, :3, 3]
+        d_obj = palm_shift(kp_obj, np.full(len(PROXIMAL_KEYPOINTS), self._finger_radius), self.object_parts, m)
+        d_hand = np.einsum("tij,tj->ti", T_wo[:, :3, :3], np.nan_to_num(d_obj))
+        targets = targets + d_hand[:, None, :]
+        T_root[:, :3, 3] += d_hand
+        # 2. the robot palm at the reference pose
+        c_root, r = self._palm
+        if len(r):
+            T_obj_root = T_ow @ T_root
+            c_obj = np.einsum("tij,kj->tki", T_obj_root[:, :3, :3], c_root) + T_obj_root[:, None, :3, 3]
+            d_obj = palm_shift(c_obj, r, self.object_parts, m)
+            d_world = np.einsum("tij,tj->ti", T_wo[:, :3, :3], np.nan_to_num(d_obj))
+            T_root[:, :3, 3] += d_world
+        else:
+            d_world = np.zeros((len(T_root), 3))
+        is_wrist = np.array([c.keypoint == "wrist" for c in self.correspondences])
+        out = targets.copy()
+        out[:, is_wrist] += d_world[:, None, :]
+        p_obj = np.einsum("tij,tkj->tki", T_ow[:, :3, :3], out[:, ~is_wrist]) + T_ow[:, None, :3, 3]
+        lifted = lift_targets(p_obj, self.object_parts, self.clearances[~is_wrist], m)
+        out[:, ~is_wrist] = np.einsum("tij,tkj->tki", T_wo[:, :3, :3], lifted) + T_wo[:, None, :3, 3]
+        return out, T_root
 
     def resolve_scale(self, keypoints: np.ndarray, T_world_object=None) -> float:
         if not isinstance(self.scale_mode, str):
@@ -263,8 +339,31 @@ class Retargeter:
 
     def _solve(self, params):
         if self.solver == "lm":
-            return solve_lm(self.problem, params, self.x0, self.solver_options, self._compiled)
+            raw = solve_lm(self.problem, params, self.x0, self.solver_options, self._compiled)
+            return self._retry_failed(params, raw) if self.retry_restarts else raw
         return self._ipopt.solve(params, self.x0, warm_start=self.solver_options.warm_start)
+
+    def _retry_failed(self, params, raw):
+        """Frames that did not converge (solver test or error tolerance) are solved again from the open hand and
+        ``retry_restarts`` quasi-random starts; the lower-cost solution of the two is kept, its status and the
+        iterations and time of both attempts are reported. A warm start that led into a poor local minimum (e.g.
+        after the contact correction jumps) is recovered; a frame that fails both ways stays failed."""
+        err = np.mean(self._keypoint_errors(raw.residuals), axis=1)
+        with np.errstate(invalid="ignore"):
+            ok = np.isin(raw.status, SOLVER_CONVERGED) & (err <= self.problem_options.error_tolerance)
+        bad = np.flatnonzero(~ok & np.isfinite(params).all(axis=1))
+        if not len(bad):
+            return raw
+        opts = replace(self.solver_options, restarts=self.retry_restarts, restart_every_frame=True, warm_start=False)
+        again = solve_lm(self.problem, params[bad], self.x0, opts, self._compiled)
+        better = again.cost < raw.cost[bad]
+        out = {k: np.array(getattr(raw, k), copy=True) for k in ("x", "residuals", "cost", "iterations", "status",
+                                                                  "seconds")}
+        for k in ("x", "residuals", "cost", "status"):
+            out[k][bad[better]] = getattr(again, k)[better]
+        out["iterations"][bad] += again.iterations
+        out["seconds"][bad] += again.seconds
+        return replace(raw, **out)
 
     def _keypoint_errors(self, residuals: np.ndarray) -> np.ndarray:
         K = len(self.correspondences)
@@ -281,6 +380,13 @@ class Retargeter:
         params, T_world_root, finite = self.frame_params(k, s, T_world_object)
         raw = self._solve(params)
         out = self._assemble(raw, T_world_root, finite, s, k.shape[0])
+        if self.contact_targets:
+            K = len(self.correspondences)
+            used = params[:, :3 * K].reshape(-1, K, 3)
+            capture = self.capture_targets(k, s)
+            robot = used + raw.residuals[:, :3 * K].reshape(-1, K, 3)
+            out = replace(out, target_shift=np.linalg.norm(used - capture, axis=2),
+                          capture_error=np.linalg.norm(robot - capture, axis=2))
         overhead = (time.perf_counter() - tic - float(np.sum(raw.seconds))) / max(k.shape[0], 1)
         seconds = raw.seconds + max(overhead, 0.0)
         return replace(out, seconds=seconds, info={

@@ -37,8 +37,15 @@ class SolverOptions:
     smoothness: float = 0.0  # weight on ‖x_t − x_{t−1}‖² (rad², m²) between consecutive converged frames
     restarts: int = 8  # extra deterministic starting points (mid-range, quasi-random) tried on cold frames
     restart_every_frame: bool = False  # also on warm-started frames (for independent poses)
+    # Warm-started solves: the first accepted steps model the robust kernels by their IRLS weight w·rho'(u)/u
+    # (the quadratic touching rho from above), the rest by their exact Hessian in r; convergence is only
+    # declared in the exact phase. Cold starts and restarts: exact throughout (as with 0). See
+    # cpp_ext/src/lm_solver.cpp, Solver::objective.
+    irls_iterations: int = 0
 
     def __post_init__(self) -> None:
+        if self.irls_iterations < 0:
+            raise RetargetError(f"irls_iterations must be >= 0, got {self.irls_iterations}")
         if self.max_iterations < 1:
             raise RetargetError(f"max_iterations must be >= 1, got {self.max_iterations}")
         if self.smoothness < 0:
@@ -111,6 +118,7 @@ def solve_lm(
             gparams, weights, smooth, options.max_iterations, options.gradient_tolerance, options.cost_tolerance,
             options.step_tolerance, options.initial_damping, options.warm_start,
             start_points(problem, options.restarts), 2 if options.restart_every_frame else 1,
+            options.irls_iterations,
         )
         return RawSolution(X, R, cost, it, st, sec, "compiled")
     return _solve_lm_numpy(problem, params, x0, lo, hi, smooth, options)
@@ -166,7 +174,7 @@ def _solve_lm_numpy(problem, params, x0, lo, hi, smooth, options) -> RawSolution
     status = np.full(T, 6, np.int32)
     secs = np.zeros(T)
 
-    def objective(x, r, J, xprev, need_grad):
+    def objective(x, r, J, xprev, need_grad, exact=True):
         F, g, H = 0.0, np.zeros(n), np.zeros((n, n))
         for s, z, k, c, w in zip(starts, sizes, kernels, gparams, weights):
             rg = r[s:s + z]
@@ -184,7 +192,9 @@ def _solve_lm_numpy(problem, params, x0, lo, hi, smooth, options) -> RawSolution
                 Jg = J[s:s + z]
                 v = Jg.T @ rg
                 g += w * om * v
-                H += w * om * (Jg.T @ Jg) - w * rad * np.outer(v, v)
+                H += w * om * (Jg.T @ Jg)
+                if exact:  # the kernel's radial curvature; the IRLS model leaves it out (see SolverOptions)
+                    H -= w * rad * np.outer(v, v)
         if xprev is not None:
             d = x - xprev
             F += float(np.sum(smooth * d * d))
@@ -196,10 +206,10 @@ def _solve_lm_numpy(problem, params, x0, lo, hi, smooth, options) -> RawSolution
         r, J = fn(x, p)
         return np.asarray(r).ravel(), np.asarray(J)
 
-    def frame(x, p, prev):
+    def frame(x, p, prev, irls_left):
         x = np.clip(x, lo, hi)
         r, J = ev(x, p)
-        F, g, H = objective(x, r, J, prev, True)
+        F, g, H = objective(x, r, J, prev, True, irls_left == 0)
         if not np.isfinite(F):
             return x, r, F, 0, 4
         lam, nu, st, it = options.initial_damping, 2.0, 3, 0
@@ -228,17 +238,18 @@ def _solve_lm_numpy(problem, params, x0, lo, hi, smooth, options) -> RawSolution
             pred = -(g @ sx + 0.5 * sx @ (H @ sx))
             gain = (F - Ft) / pred if pred > 0 else 0.0
             dF, dx = F - Ft, np.linalg.norm(sx)
-            x, r, J = xt, rt, Jt
-            F, g, H = objective(x, r, J, prev, True)
+            x, r, J, F = xt, rt, Jt, Ft
             lam = max(lam * max(1.0 / 3.0, 1.0 - (2.0 * gain - 1.0) ** 3), 1e-12)
             nu = 2.0
             it += 1
-            if dF <= options.cost_tolerance * (F + 1.0):
-                st = 1
+            small_cost = dF <= options.cost_tolerance * (F + 1.0)
+            small_step = dx <= options.step_tolerance * (np.linalg.norm(x) + options.step_tolerance)
+            if irls_left > 0:  # as in the C++ kernel: a small IRLS step ends the IRLS phase, not the solve
+                irls_left = 0 if small_cost or small_step else irls_left - 1
+            elif small_cost or small_step:
+                st = 1 if small_cost else 2
                 break
-            if dx <= options.step_tolerance * (np.linalg.norm(x) + options.step_tolerance):
-                st = 2
-                break
+            F, g, H = objective(x, r, J, prev, True, irls_left == 0)
         return x, r, F, it, st
 
     restart_points = start_points(problem, options.restarts)
@@ -249,10 +260,11 @@ def _solve_lm_numpy(problem, params, x0, lo, hi, smooth, options) -> RawSolution
         if not np.all(np.isfinite(p)):
             continue
         cold = not options.warm_start or prev is None
-        x, r, F, it, st = frame(x0 if cold else warm, p, prev if options.smoothness > 0 else None)
+        x, r, F, it, st = frame(x0 if cold else warm, p, prev if options.smoothness > 0 else None,
+                                0 if cold else options.irls_iterations)  # as in the C++ kernel
         if options.restart_every_frame or cold:
             for xs0 in restart_points:
-                xs, rs, Fs, its, sts = frame(xs0, p, prev if options.smoothness > 0 else None)
+                xs, rs, Fs, its, sts = frame(xs0, p, prev if options.smoothness > 0 else None, 0)
                 it += its
                 better = (sts <= 2 and (st > 2 or Fs < F)) or (st > 2 and sts > 2 and Fs < F)
                 if better:

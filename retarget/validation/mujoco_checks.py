@@ -3,22 +3,34 @@
 Protocol (every time and magnitude is a field of :class:`CheckConfig`; simulated time, timestep from
 :class:`~.mujoco_scene.SceneConfig`, 2 ms by default):
 
-1. Pregrasp: the wrist backed off by ``backoff_m`` (3 cm) along the approach direction (the palm normal if
-   given, else the direction from the hand links near the object to the object's centre of mass); the joints
-   open: q_pre = q + α (q_open − q) with q_open every independent joint at 0 clipped into its limits (coupled
-   joints following) and α the largest of 1, 0.9, ..., 0 whose straight approach touches nothing (fully open,
-   α = 1, whenever the object allows); gravity off.
+1. Pregrasp: the wrist backed off by ``backoff_m`` (3 cm) against the approach direction (given, else the palm
+   normal of a hand with a description, else the direction from the hand links near the object to the
+   object's centre of mass); the joints open: q_pre = q + α (q_open − q) with q_open every independent joint
+   at 0 clipped into its limits (coupled joints following) and α the largest of 1, 0.9, ..., 0 whose straight
+   approach enters the object no deeper than the grasp itself does plus ``pregrasp_depth_m`` (1 mm; touching
+   is allowed). When no approach is free even closed (a wrap grasp's opposing thumb lies beyond the object
+   on every line in), the pregrasp is "in place": the wrist at the grasp pose and each joint opened as far as
+   it can be without entering the object; gravity off.
 2. Approach (0.25 s): the wrist (mocap) moves to T_world_wrist. Close (0.4 s): actuator targets move from open
    to the grasp. Squeeze (0.15 s): targets move δ beyond the grasp along the closing direction
-   (0.1 rad revolute, 5 mm prismatic; per actuator, sign(target_grasp − target_open)). Hold 0.2 s.
-   The state here is the *grasped state*; every check starts from it.
+   (0.1 rad revolute, 5 mm prismatic; per actuator, sign(target_grasp − target_open)). During these three
+   the object is held in place (:meth:`~.mujoco_scene.GraspScene.hold_object`, as a table would: otherwise
+   the first finger to touch pushes the floating object away); then it is released and the hand alone holds
+   it for 0.2 s. The state here is the *grasped state*; every check starts from it. An unbalanced grasp
+   (contacts on one side) loses the object in this hold.
 3. (a) Disturbance: gravity off, a force ``disturbance_force_n`` (default m·g) at the object's centre of mass along
-   +x, −x, +y, −y, +z, −z (world) in turn, 0.5 s each: per direction the displacement and rotation of the
-   object; a direction fails when the object moves more than 2 cm or turns more than 15°.
-   (b) Lift: gravity on, the wrist rises 10 cm in 0.5 s and holds 0.5 s; success when the object rose at least
-   8 cm and still touches the hand. (c) Gravity: gravity on, hand static, 1 s: the displacement of the object's
-   centre of mass (m), the "simulation displacement" of knowledge-infused grasp synthesis (lower is better);
-   it passes under 2 cm.
+   +x, −x, +y, −y, +z, −z of the *gravity-aligned* frame (:func:`~.mujoco_scene.gravity_frame`: z up, against
+   ``SceneConfig.gravity_dir``; x, y horizontal; the world axes themselves for the default gravity −z) in
+   turn, 0.5 s each: per direction the displacement and rotation of the object; a direction fails when the
+   object moves more than 2 cm or turns more than 15°. Gravity-aligned rather than world axes so that the same
+   physical grasp gets the same test whatever frame its data is in (a camera frame): −z is the push of the
+   object's own weight, +z its reverse.
+   (b) Lift: gravity on, the wrist rises 10 cm against gravity in 0.5 s and holds 0.5 s; success when the
+   object rose (along up) at least 8 cm and still touches the hand. (c) Gravity: gravity on, hand static, 1 s:
+   the displacement of the object's centre of mass (m), the "simulation displacement" of knowledge-infused
+   grasp synthesis (lower is better); it passes under 2 cm.
+
+Gravity is ``SceneConfig.gravity_dir`` (world frame, default (0, 0, −1)); nothing here assumes world z is up.
 """
 from __future__ import annotations
 
@@ -44,12 +56,17 @@ from .mujoco_scene import (
     SceneInputError,
     build_scene,
     check_transform,
+    gravity_frame,
     rotation_angle_deg,
 )
 
-DIRECTION_LABELS = ("+x", "-x", "+y", "-y", "+z", "-z")
-DIRECTIONS = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], dtype=float)
-DIRECTIONS.setflags(write=False)
+DIRECTION_LABELS = ("+x", "-x", "+y", "-y", "+z", "-z")  # axes of the gravity-aligned frame, z up
+_SIGNED_AXES = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], dtype=float)
+
+
+def disturbance_directions(gravity_dir=(0.0, 0.0, -1.0)) -> np.ndarray:
+    """(6,3) world unit vectors ±x_g, ±y_g, ±z_g of :func:`gravity_frame` (z_g up), in DIRECTION_LABELS order."""
+    return _ro(_SIGNED_AXES @ gravity_frame(gravity_dir).T)
 
 
 def _ro(a, dtype=float) -> np.ndarray:
@@ -58,11 +75,15 @@ def _ro(a, dtype=float) -> np.ndarray:
     return a
 
 
+DIRECTIONS = disturbance_directions()  # the default gravity's: the world axes
+
+
 @dataclass(frozen=True)
 class CheckConfig:
     """Times (s, simulated), distances (m), angles and magnitudes of the execution and the checks."""
 
     backoff_m: float = 0.03
+    pregrasp_depth_m: float = 0.001  # the approach may touch as deep as the grasp itself does, plus this
     approach_s: float = 0.25
     close_s: float = 0.4
     squeeze_s: float = 0.15
@@ -97,13 +118,17 @@ class CheckConfig:
                    lift_hold_s=0.2, gravity_s=0.4)
 
 
+
 @dataclass(frozen=True)
 class ExecutionResult:
     """What executing the grasp did. ``object_displacement_m``/``object_rotation_deg``: object motion from its
     given pose to the grasped state (closing can push it); ``contacts``: hand-object contacts of the grasped
     state; ``tracking_error``: max |actuator length − grasp target| (rad or m: contact stops fingers short);
     ``pregrasp_penetration_m``: hand-object penetration at the pregrasp; ``open_fraction`` α of the pregrasp
-    q_pre = q + α (q_open − q) (1: fully open; NaN when ``q_pregrasp`` was given)."""
+    q_pre = q + α (q_open − q) (1: fully open; the mean over the joints for an in-place pregrasp; NaN when
+    ``q_pregrasp`` was given); ``pregrasp_mode`` "approach" (wrist backed off ``backoff_m``, straight approach),
+    "in-place" (no free approach: wrist at the grasp pose, joints opened one by one, ``backoff_m`` 0) or
+    "given"."""
 
     q_grasp: np.ndarray
     q_open: np.ndarray
@@ -120,12 +145,14 @@ class ExecutionResult:
     grasp_penetration_m: float
     sim_time_s: float
     stable: bool
+    pregrasp_mode: str = "approach"
 
 
 @dataclass(frozen=True)
 class DisturbanceResult:
-    """Per direction (``labels`` +x..−z, world ``directions`` (6,3)) the object's displacement (m) and rotation
-    (deg) after ``duration_s`` of force ``force_n``; ``passed_each`` (6,) and ``passed`` (all)."""
+    """Per direction (``labels`` +x..−z of the gravity-aligned frame, z up; ``directions`` (6,3) the same as world
+    unit vectors) the object's displacement (m) and rotation (deg) after ``duration_s`` of force ``force_n``;
+    ``passed_each`` (6,) and ``passed`` (all)."""
 
     labels: tuple[str, ...]
     directions: np.ndarray
@@ -155,8 +182,8 @@ class DisturbanceResult:
 
 @dataclass(frozen=True)
 class LiftResult:
-    """Wrist raised ``wrist_lift_m``; the object rose ``object_lift_m`` (centre of mass, world z), moved
-    ``slip_m`` relative to the wrist, and touches the hand at ``contacts_at_end`` points at the end."""
+    """Wrist raised ``wrist_lift_m``; the object rose ``object_lift_m`` (centre of mass, along up = −gravity_dir),
+    moved ``slip_m`` relative to the wrist, and touches the hand at ``contacts_at_end`` points at the end."""
 
     wrist_lift_m: float
     object_lift_m: float
@@ -193,6 +220,7 @@ class MujocoReport:
     friction: float
     timestep_s: float
     kp: float | None
+    gravity_dir: tuple[float, float, float]
     execution: ExecutionResult
     disturbance: DisturbanceResult
     lift: LiftResult
@@ -220,6 +248,7 @@ class MujocoReport:
             "friction": self.friction,
             "timestep_s": self.timestep_s,
             "kp": self.kp,
+            "gravity_dir": list(self.gravity_dir),
             "disturbance_passed": bool(d.passed),
             "disturbance_force_n": d.force_n,
             "disturbance_worst_translation_m": d.worst_translation_m,
@@ -227,6 +256,7 @@ class MujocoReport:
             "disturbance_worst_direction": d.worst_direction,
             "disturbance_translation_m": dict(zip(d.labels, map(float, d.translation_m))),
             "disturbance_rotation_deg": dict(zip(d.labels, map(float, d.rotation_deg))),
+            "disturbance_directions_world": dict(zip(d.labels, d.directions.tolist())),
             "lift_passed": bool(lf.passed),
             "lift_object_m": lf.object_lift_m,
             "lift_slip_m": lf.slip_m,
@@ -242,6 +272,7 @@ class MujocoReport:
             "pregrasp_penetration_m": ex.pregrasp_penetration_m,
             "pregrasp_backoff_m": ex.backoff_m,
             "pregrasp_open_fraction": ex.open_fraction,
+            "pregrasp_mode": ex.pregrasp_mode,
             "grasp_penetration_m": ex.grasp_penetration_m,
             "sim_warnings": dict(self.sim_warnings),
             "renders": list(self.renders),
@@ -273,9 +304,25 @@ def open_configuration(scene: GraspScene) -> np.ndarray:
     return np.clip(0.0, scene.lower, scene.upper)
 
 
+def palm_normal_world(scene: GraspScene, T_world_wrist) -> np.ndarray | None:
+    """The palmar axis (x of the hands.keypoints wrist frame: out of the palm) in the world, for a Hand with a
+    description: x_world = R_world_root R_humanwrist_rootᵀ e_x. None without a description."""
+    d = getattr(scene.hand, "description", None) if scene.hand is not None else None
+    T_hr = getattr(d, "T_humanwrist_root", None)
+    if T_hr is None:
+        return None
+    T_world_humanwrist = np.asarray(T_world_wrist, float) @ np.linalg.inv(np.asarray(T_hr, float))
+    x = T_world_humanwrist[:3, 0]
+    return x / np.linalg.norm(x)
+
+
 def approach_direction(scene: GraspScene, q: np.ndarray, T_world_wrist, T_world_object, radius: float = 0.10) -> np.ndarray:
-    """Unit world direction the hand moves in to reach the grasp: from the mean origin of the hand bodies
-    within ``radius`` of the object's centre of mass (all bodies when none is) to that centre."""
+    """Unit world direction the hand moves in to reach the grasp: the palm normal (:func:`palm_normal_world`)
+    for a Hand with a description; otherwise from the mean origin of the hand bodies within ``radius`` of the
+    object's centre of mass (all bodies when none is) to that centre."""
+    n = palm_normal_world(scene, T_world_wrist)
+    if n is not None:
+        return n
     scene.reset(q, T_world_wrist, T_world_object)
     c = scene.object_com()
     m, d = scene.model, scene.data
@@ -288,7 +335,7 @@ def approach_direction(scene: GraspScene, q: np.ndarray, T_world_wrist, T_world_
     if n < 1e-6:
         v = c - np.asarray(T_world_wrist)[:3, 3]
         n = np.linalg.norm(v)
-    return v / n if n > 1e-9 else np.array([0.0, 0.0, -1.0])
+    return v / n if n > 1e-9 else np.asarray(scene.config.gravity_dir, float)  # degenerate: approach from above
 
 
 def _smooth(s: float) -> float:
@@ -329,11 +376,14 @@ def _bad_count(scene: GraspScene) -> int:
 def pregrasp_opening(
     scene: GraspScene, q: np.ndarray, q_open: np.ndarray, T_pre: np.ndarray, T_grasp: np.ndarray,
     T_world_object: np.ndarray, fractions: Sequence[float] = tuple(np.linspace(1.0, 0.0, 11)), samples: int = 5,
+    allowed_depth_m: float = 0.0,
 ) -> tuple[np.ndarray, float]:
     """The most opened pregrasp q_pre = q + α (q_open − q), α from 1 down in steps of 0.1, whose approach from
-    T_pre to T_grasp (checked at ``samples`` wrist positions, both ends included) touches nothing: straight open
-    fingers would sweep through the object of a wrap grasp on the way in. When none is free, α = 0 (the grasp
-    itself penetrates the object); the penetration is reported."""
+    T_pre to T_grasp (checked at ``samples`` wrist positions, both ends included) penetrates the object by at
+    most ``allowed_depth_m``: straight open fingers would sweep through the object of a wrap grasp on the way
+    in. Touching is allowed (a grasp whose palm rests on the object touches it at the end of every approach;
+    demanding no contact at all would force α = 0, the hand sliding in already closed). When none is free,
+    α = 0; the pregrasp's penetration is reported."""
     for alpha in fractions:
         q_pre = q + alpha * (q_open - q)
         free = True
@@ -341,12 +391,57 @@ def pregrasp_opening(
             T = T_grasp.copy()
             T[:3, 3] = T_pre[:3, 3] + s * (T_grasp[:3, 3] - T_pre[:3, 3])
             scene.reset(q_pre, T, T_world_object)
-            if scene.contacts().count:
+            if scene.penetration_now() > allowed_depth_m:
                 free = False
                 break
         if free:
             return q_pre, float(alpha)
     return q.copy(), 0.0
+
+
+def _path_free(scene, q_pre, T_pre, T_grasp, T_world_object, allowed_depth_m, samples: int = 5) -> bool:
+    for s in np.linspace(0.0, 1.0, samples):
+        T = T_grasp.copy()
+        T[:3, 3] = T_pre[:3, 3] + s * (T_grasp[:3, 3] - T_pre[:3, 3])
+        scene.reset(q_pre, T, T_world_object)
+        if scene.penetration_now() > allowed_depth_m:
+            return False
+    return True
+
+
+def in_place_opening(
+    scene: GraspScene, q: np.ndarray, q_open: np.ndarray, T_grasp: np.ndarray, T_world_object: np.ndarray,
+    fractions: Sequence[float] = tuple(np.linspace(1.0, 0.0, 11)), allowed_depth_m: float = 0.0,
+) -> tuple[np.ndarray, float]:
+    """Pregrasp at the grasp's wrist pose: each independent joint k in turn (the others as already chosen) goes
+    to q_k + α_k (q_open,k − q_k) with α_k the largest of 1, 0.9, ..., 0 at which the hand penetrates the object
+    by at most ``allowed_depth_m``. Returns (q_pre, mean α_k). Independent joints are the Hand's coupling's (a
+    URDF hand: mimic joints follow) or the MJCF's joints."""
+    h = scene.hand
+    if h is not None:
+        x_grasp, x_open = h.coupling.reduce(q)[0], h.coupling.reduce(q_open)[0]
+
+        def full(x):
+            return np.clip(h.coupling.expand(x), h.lower, h.upper)
+    else:
+        x_grasp, x_open = np.array(q, float), np.array(q_open, float)
+
+        def full(x):
+            return np.clip(x, scene.lower, scene.upper)
+    x = x_grasp.copy()
+    alphas = np.zeros(len(x))
+    for k in range(len(x)):
+        if abs(x_open[k] - x_grasp[k]) < 1e-9:
+            alphas[k] = 1.0
+            continue
+        for a in fractions:
+            trial = x.copy()
+            trial[k] = x_grasp[k] + a * (x_open[k] - x_grasp[k])
+            scene.reset(full(trial), T_grasp, T_world_object)
+            if scene.penetration_now() <= allowed_depth_m:
+                x, alphas[k] = trial, float(a)
+                break
+    return full(x), float(alphas.mean())
 
 
 def squeeze_targets(scene: GraspScene, ctrl_open: np.ndarray, ctrl_grasp: np.ndarray, cfg: CheckConfig) -> np.ndarray:
@@ -393,8 +488,18 @@ def execute_grasp(
     grasp_pen = scene.penetration_now()
     T_pre = T_ww.copy()
     T_pre[:3, 3] -= cfg.backoff_m * n
+    mode = "given"
     if q_pregrasp is None:
-        q_pre, alpha = pregrasp_opening(scene, q, q_open, T_pre, T_ww, T_wo)
+        allowed = grasp_pen + cfg.pregrasp_depth_m
+        q_pre, alpha = pregrasp_opening(scene, q, q_open, T_pre, T_ww, T_wo, allowed_depth_m=allowed)
+        mode = "approach"
+        if alpha == 0.0 and not _path_free(scene, q, T_pre, T_ww, T_wo, allowed):
+            # No straight approach: the opposing thumb of a wrap grasp lies beyond the object along any line the
+            # palm comes in on. The hand then starts at the grasp's wrist pose with each joint opened as far as
+            # it can be without entering the object, and only the fingers move (the wrist does not push).
+            T_pre = T_ww.copy()
+            q_pre, alpha = in_place_opening(scene, q, q_open, T_ww, T_wo, allowed_depth_m=allowed)
+            mode = "in-place"
     else:
         q_pre, alpha = q_open, float("nan")
     ctrl_open = scene.actuator_targets(q_pre)
@@ -404,16 +509,19 @@ def execute_grasp(
     com0, R0 = scene.object_com(), scene.object_pose()[:3, :3]
     if on_pregrasp is not None:
         on_pregrasp(scene)
+    scene.hold_object(True)
     ok = _run(scene, cfg.approach_s, pos_from=T_pre[:3, 3], pos_to=T_ww[:3, 3])
     ok &= _run(scene, cfg.close_s, ctrl_from=ctrl_open, ctrl_to=ctrl_grasp)
     ok &= _run(scene, cfg.squeeze_s, ctrl_from=ctrl_grasp, ctrl_to=ctrl_squeeze)
+    scene.hold_object(False)
     ok &= _run(scene, cfg.hold_s)
     mujoco.mj_forward(scene.model, scene.data)
     com1, R1 = scene.object_com(), scene.object_pose()[:3, :3]
     tracking = float(np.abs(scene.data.actuator_length - ctrl_grasp).max(initial=0.0))
     return ExecutionResult(
         q_grasp=_ro(q), q_open=_ro(q_open), T_world_pregrasp=_ro(T_pre), approach_dir_world=_ro(n),
-        backoff_m=float(cfg.backoff_m), q_pregrasp=_ro(q_pre), open_fraction=float(alpha),
+        backoff_m=float(np.linalg.norm(T_ww[:3, 3] - T_pre[:3, 3])), q_pregrasp=_ro(q_pre),
+        open_fraction=float(alpha), pregrasp_mode=mode,
         object_displacement_m=float(np.linalg.norm(com1 - com0)), object_rotation_deg=rotation_angle_deg(R1, R0),
         contacts=scene.contacts(), tracking_error=tracking, pregrasp_penetration_m=pre_pen,
         grasp_penetration_m=grasp_pen, sim_time_s=float(scene.data.time), stable=bool(ok),
@@ -425,12 +533,14 @@ def _pose(scene: GraspScene) -> tuple[np.ndarray, np.ndarray]:
 
 
 def disturbance_test(scene: GraspScene, grasped_state: np.ndarray, cfg: CheckConfig | None = None) -> DisturbanceResult:
-    """(a) From the grasped state, gravity off, force F along ±x, ±y, ±z (world) in turn at the object's centre
-    of mass; per direction the displacement |c_T − c_0| and rotation angle of R_T R_0ᵀ."""
+    """(a) From the grasped state, gravity off, force F along ±x, ±y, ±z of the gravity-aligned frame
+    (:func:`disturbance_directions`) in turn at the object's centre of mass; per direction the displacement
+    |c_T − c_0| and rotation angle of R_T R_0ᵀ."""
     cfg = cfg or CheckConfig()
     F = cfg.disturbance_force_n if cfg.disturbance_force_n is not None else scene.object_mass * scene.config.gravity
+    directions = disturbance_directions(scene.config.gravity_dir)
     trans, rot, ok_all = np.zeros(6), np.zeros(6), True
-    for k, dvec in enumerate(DIRECTIONS):
+    for k, dvec in enumerate(directions):
         scene.restore_state(grasped_state)
         scene.set_gravity(False)
         c0, R0 = _pose(scene)
@@ -444,20 +554,21 @@ def disturbance_test(scene: GraspScene, grasped_state: np.ndarray, cfg: CheckCon
         ok_all &= ok
     passed_each = (trans <= cfg.max_translation_m) & (rot <= cfg.max_rotation_deg)
     return DisturbanceResult(
-        DIRECTION_LABELS, DIRECTIONS, float(F), cfg.disturbance_s, _ro(trans), _ro(rot), _ro(passed_each, bool),
+        DIRECTION_LABELS, directions, float(F), cfg.disturbance_s, _ro(trans), _ro(rot), _ro(passed_each, bool),
         bool(passed_each.all()), cfg.max_translation_m, cfg.max_rotation_deg, bool(ok_all),
     )
 
 
 def lift_test(scene: GraspScene, grasped_state: np.ndarray, cfg: CheckConfig | None = None) -> LiftResult:
-    """(b) From the grasped state, gravity on, raise the wrist ``lift_height_m`` (world +z) and hold."""
+    """(b) From the grasped state, gravity on, raise the wrist ``lift_height_m`` against gravity and hold."""
     cfg = cfg or CheckConfig()
+    up = scene.up
     scene.restore_state(grasped_state)
     scene.set_gravity(True)
     c0, _ = _pose(scene)
     T0 = scene.wrist_pose()
     p0 = scene.wrist_target()[:3, 3].copy()
-    p1 = p0 + np.array([0.0, 0.0, cfg.lift_height_m])
+    p1 = p0 + cfg.lift_height_m * up
     ok = _run(scene, cfg.lift_s, pos_from=p0, pos_to=p1)
     ok &= _run(scene, cfg.lift_hold_s)
     mujoco.mj_forward(scene.model, scene.data)
@@ -466,10 +577,10 @@ def lift_test(scene: GraspScene, grasped_state: np.ndarray, cfg: CheckConfig | N
     # Slip: the object's centre in the wrist frame before and after (the wrist only translates here).
     slip = float(np.linalg.norm(T1[:3, :3].T @ (c1 - T1[:3, 3]) - T0[:3, :3].T @ (c0 - T0[:3, 3])))
     n_contacts = scene.contacts().count
-    lift = float(c1[2] - c0[2]) if ok else -np.inf
+    lift = float((c1 - c0) @ up) if ok else -np.inf
     scene.set_gravity(False)
     return LiftResult(
-        float(T1[2, 3] - T0[2, 3]), lift, slip if ok else np.inf, n_contacts, cfg.lift_success_m,
+        float((T1[:3, 3] - T0[:3, 3]) @ up), lift, slip if ok else np.inf, n_contacts, cfg.lift_success_m,
         bool(ok and lift >= cfg.lift_success_m and n_contacts > 0), bool(ok),
     )
 
@@ -517,7 +628,7 @@ def run_mujoco_checks(
     ``T_world_object`` (4,4) the mesh frame's pose. Pass ``scene`` (from :func:`build_scene`) to reuse a
     compiled scene across grasps (hand and object may then be None). ``render_dir`` writes
     ``<prefix>_before.png`` (pregrasp), ``<prefix>_grasped.png`` and ``<prefix>_after.png`` (after the lift).
-    World z is up (gravity −z).
+    Gravity: ``scene_config.gravity_dir`` (world frame; default (0, 0, −1), world z up).
     """
     t0 = time.perf_counter()
     cfg = config or CheckConfig()
@@ -556,7 +667,7 @@ def run_mujoco_checks(
     return MujocoReport(
         hand=scene.hand_name, object_source=scene.object.source, object_method=scene.object.method,
         object_mass_kg=scene.object_mass, friction=scene.config.friction, timestep_s=scene.config.timestep,
-        kp=scene.kp, execution=ex, disturbance=dist, lift=lift, gravity=grav, passed=passed, stable=stable,
+        kp=scene.kp, gravity_dir=tuple(scene.config.gravity_dir), execution=ex, disturbance=dist, lift=lift, gravity=grav, passed=passed, stable=stable,
         sim_warnings=warns, renders=tuple(renders), sim_time_s=float(sim_time),
         wall_time_s=time.perf_counter() - t0, check_config=cfg, object_warnings=scene.object.warnings,
     )

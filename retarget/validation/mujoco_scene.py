@@ -39,6 +39,7 @@ import mujoco
 import numpy as np
 
 from hands.robot import Hand
+from hands.transforms import check_transform as check_rigid
 from hands.robot.urdf import resolve_mesh_path
 
 from ..errors import RetargetError
@@ -79,6 +80,8 @@ OBJECT_BODY = "grasp_object"
 URDF_WORLD_RENAME = "urdf_world_link"
 WRIST_MOCAP = "wrist_mocap"
 HAND_FREE_JOINT = "hand_root_free"
+OBJECT_HOLD = "object_hold"
+MAX_TRANSLATION_M = 50.0  # a pose farther than this from the origin is in millimetres
 
 
 def kp_for_hand(name: str) -> float:
@@ -100,6 +103,11 @@ class SceneConfig:
     damping 0.05 N·m·s/rad where the URDF gives less (URDFs carry no reflected motor inertia, and without it the
     light finger links ring at kp); actuators are critically damped (dampratio 1). ``kp`` (N·m/rad, revolute
     joints) None takes :data:`KP_PER_HAND`; prismatic joints get ``kp_slide`` 500 N/m (2.5 N at a 5 mm squeeze).
+
+    ``gravity_dir``: the direction gravity pulls in, in the world frame of the grasp (the frame of the keypoints,
+    ``T_world_wrist`` and ``T_world_object``); any non-zero finite 3-vector, stored normalised. Default
+    (0, 0, −1): world z is up. Data in a camera frame (DexMV) gives the camera-frame direction of down here
+    instead of being rotated: the scene simulates in the caller's frame with gravity ``gravity`` m/s² along it.
     """
 
     timestep: float = 0.002
@@ -114,6 +122,7 @@ class SceneConfig:
     joint_damping: float = 0.05
     impratio: float = 10.0
     gravity: float = 9.81
+    gravity_dir: tuple[float, float, float] = (0.0, 0.0, -1.0)
     strict: bool = True
     render_width: int = 640
     render_height: int = 480
@@ -129,6 +138,41 @@ class SceneConfig:
             raise SceneInputError(f"SceneConfig.object_mass must be positive (kg), got {self.object_mass!r}")
         if self.kp is not None and not (np.isfinite(self.kp) and self.kp > 0):
             raise SceneInputError(f"SceneConfig.kp must be positive (N·m/rad), got {self.kp!r}")
+        object.__setattr__(self, "gravity_dir", unit_gravity_dir(self.gravity_dir, "SceneConfig.gravity_dir"))
+
+    @property
+    def up(self) -> np.ndarray:
+        """Unit world vector opposite to gravity."""
+        return -np.asarray(self.gravity_dir)
+
+
+def unit_gravity_dir(g, name: str = "gravity_dir") -> tuple[float, float, float]:
+    """g / |g| as a tuple of floats; raises SceneInputError for a wrong shape, NaN/inf or a (near) zero vector."""
+    try:
+        v = np.asarray(g, dtype=float)
+    except (TypeError, ValueError):
+        raise SceneInputError(f"{name} must be a 3-vector (gx, gy, gz), got {g!r}") from None
+    if v.shape != (3,):
+        raise SceneInputError(f"{name} must be a 3-vector (gx, gy, gz), got shape {v.shape}")
+    if not np.all(np.isfinite(v)):
+        raise SceneInputError(f"{name} contains NaN or inf: {v.tolist()}")
+    n = float(np.linalg.norm(v))
+    if n < 1e-9:
+        raise SceneInputError(f"{name} must be non-zero (the direction gravity pulls in), got {v.tolist()}")
+    return tuple(float(x) for x in v / n)
+
+
+def gravity_frame(gravity_dir) -> np.ndarray:
+    """R_world_g (3,3): columns x_g, y_g, z_g of the gravity-aligned frame, z_g = −gravity_dir (up).
+
+    x_g is the world axis least parallel to z_g (the first of x, y, z on ties) made orthogonal to z_g
+    (Gram–Schmidt), y_g = z_g × x_g. With gravity (0, 0, −1) it is the identity: the world axes.
+    """
+    z = -np.asarray(unit_gravity_dir(gravity_dir))
+    e = np.eye(3)[int(np.argmin(np.abs(z) + 1e-12 * np.arange(3)))]
+    x = e - (e @ z) * z
+    x /= np.linalg.norm(x)
+    return np.column_stack([x, np.cross(z, x), z])
 
 
 @dataclass(frozen=True)
@@ -390,15 +434,22 @@ class GraspScene:
                     g.contype, g.conaffinity = HAND_CONTYPE, HAND_CONAFFINITY
                     g.friction = [cfg.friction, cfg.torsional_friction, cfg.rolling_friction]
         self._add_object(spec, obj, cfg)
+        # Holds the object where it is while the hand closes (inactive until hold_object(True)): see there.
+        spec.add_equality(
+            name=OBJECT_HOLD, type=mujoco.mjtEq.mjEQ_WELD, objtype=mujoco.mjtObj.mjOBJ_BODY, name1=OBJECT_BODY,
+            active=False, solref=[2 * cfg.timestep, 1.0],
+        )
         spec.option.timestep = cfg.timestep
         spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
         spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
         spec.option.impratio = cfg.impratio
-        spec.option.gravity = [0.0, 0.0, -cfg.gravity]
+        spec.option.gravity = (cfg.gravity * np.asarray(cfg.gravity_dir)).tolist()
         spec.visual.global_.offwidth = max(spec.visual.global_.offwidth, cfg.render_width)
         spec.visual.global_.offheight = max(spec.visual.global_.offheight, cfg.render_height)
-        spec.worldbody.add_light(
-            pos=[0, 0, 2.0], dir=[0, 0, -1], type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL, castshadow=False
+        g_dir = np.asarray(cfg.gravity_dir)
+        spec.worldbody.add_light(  # from above: renders are lit the same in any world frame
+            pos=(-2.0 * g_dir).tolist(), dir=g_dir.tolist(), type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL,
+            castshadow=False,
         )
         spec.visual.headlight.ambient = [0.35, 0.35, 0.35]
         spec.visual.headlight.diffuse = [0.6, 0.6, 0.6]
@@ -438,6 +489,7 @@ class GraspScene:
         self._obj_qadr = int(m.jnt_qposadr[self._obj_jid])
         self._obj_dadr = int(m.jnt_dofadr[self._obj_jid])
         self.object_mass = float(m.body_mass[self._obj_bid])
+        self._hold_eq = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_EQUALITY, OBJECT_HOLD)
         hand_bids = {mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, b.name) for b in hand_bodies}
         self._hand_geom = np.array([m.geom_bodyid[g] in hand_bids for g in range(m.ngeom)])
         self._obj_geom = m.geom_bodyid == self._obj_bid
@@ -567,13 +619,39 @@ class GraspScene:
         return s.actuator_length.copy()
 
     def set_gravity(self, on: bool) -> None:
-        self.model.opt.gravity[:] = (0.0, 0.0, -self.config.gravity if on else 0.0)
+        """Gravity ``config.gravity`` m/s² along ``config.gravity_dir`` (world frame) on, or zero."""
+        g = self.config.gravity * np.asarray(self.config.gravity_dir)
+        self.model.opt.gravity[:] = g if on else 0.0
+
+    @property
+    def up(self) -> np.ndarray:
+        """Unit world vector opposite to gravity (``-config.gravity_dir``)."""
+        return self.config.up
 
     def object_pose(self) -> np.ndarray:
         T = np.eye(4)
         T[:3, :3] = self.data.xmat[self._obj_bid].reshape(3, 3)
         T[:3, 3] = self.data.xpos[self._obj_bid]
         return T
+
+    def hold_object(self, on: bool) -> None:
+        """Weld the object to the world at its current pose (on) or release it (off).
+
+        While the hand closes, the object is held as a table and its own inertia hold a real one: a floating
+        object without gravity would otherwise be pushed away by whichever finger touches first, before the
+        opposing fingers arrive. Released, the closed hand alone must hold it (the checks start after release).
+        """
+        if on:
+            mujoco.mj_kinematics(self.model, self.data)
+            R = self.data.xmat[self._obj_bid].reshape(3, 3)
+            p = self.data.xpos[self._obj_bid]
+            quat = self.data.xquat[self._obj_bid].copy()
+            quat[1:] *= -1.0
+            # MuJoCo's weld relpose is the pose of body2 (the world) in body1's frame: T_world_object⁻¹.
+            data = np.zeros(mujoco.mjNEQDATA)
+            data[3:6], data[6:10], data[10] = -R.T @ p, quat, 1.0  # anchor 0, relpos, relquat, torquescale
+            self.model.eq_data[self._hold_eq] = data
+        self.data.eq_active[self._hold_eq] = 1 if on else 0
 
     def object_com(self) -> np.ndarray:
         return self.data.xipos[self._obj_bid].copy()
@@ -667,21 +745,9 @@ def build_scene(
 
 # ---------------------------------------------------------------------------------------------------- poses
 def check_transform(T, name: str) -> np.ndarray:
-    T = np.asarray(T, dtype=float)
-    if T.shape == (3, 4):
-        T = np.vstack([T, [0, 0, 0, 1]])
-    if T.shape != (4, 4):
-        raise SceneInputError(f"{name} must be a (4,4) homogeneous transform (or (3,4) [R|t]), got shape {T.shape}")
-    if not np.all(np.isfinite(T)):
-        raise SceneInputError(f"{name} contains NaN or inf")
-    R = T[:3, :3]
-    if np.abs(R.T @ R - np.eye(3)).max() > 1e-5 or np.linalg.det(R) < 0:
-        raise SceneInputError(f"{name}: rotation block is not a proper rotation (RᵀR = I, det R = +1)")
-    if np.abs(T[:3, 3]).max() > 50.0:
-        raise SceneInputError(
-            f"{name}: translation {T[:3, 3]} is more than 50 m from the origin: millimetres instead of metres?"
-        )
-    return T
+    """(4,4) rigid transform from (4,4) or (3,4) input, translation within 50 m (metres, not millimetres);
+    :func:`hands.transforms.check_transform` raising :class:`SceneInputError`."""
+    return check_rigid(T, name, error=SceneInputError, allow_3x4=True, max_translation_m=MAX_TRANSLATION_M)
 
 
 def quat_wxyz_from_matrix(R: np.ndarray) -> np.ndarray:

@@ -47,6 +47,7 @@ class GraspReport:
     passed: bool
     seconds: float
     max_penetration_m: float = DEFAULT_MAX_PENETRATION
+    gravity_dir: tuple[float, float, float] = (0.0, 0.0, -1.0)
 
     @property
     def is_force_closure(self) -> bool:
@@ -69,6 +70,7 @@ class GraspReport:
             "max_penetration_mm": round(self.penetration.max_depth_mm, 4),
             "penetration_volume_cm3": round(self.penetration.volume_cm3, 5),
             "self_collision": bool(self.self_collision.in_collision),
+            "gravity_dir": [float(v) for v in self.gravity_dir],
         }
         mj = self.mujoco
         if mj is not None:
@@ -145,13 +147,18 @@ def validate_grasp(
     mujoco: bool = False,
     mujoco_object=None,
     mujoco_kwargs: dict | None = None,
+    gravity_dir=None,
 ) -> GraspReport:
     """Run every check on one grasp: ``hand`` (a Hand) at full joints ``q`` with root-link pose ``T_world_wrist``,
     the ToolObject ``obj`` at ``T_world_object`` (None: object frame = world). ``mujoco=True`` also runs the
     MuJoCo checks (``mujoco_kwargs`` are passed to ``run_mujoco_checks``; ``mujoco_object`` overrides the mesh it
-    collides with, e.g. a VHACD file)."""
+    collides with, e.g. a VHACD file). ``gravity_dir``: the direction of gravity in the world frame of the
+    grasp (a 3-vector, normalised; None: (0, 0, −1), or that of ``mujoco_kwargs["scene_config"]``/``["scene"]``),
+    used by the MuJoCo checks and recorded in the report."""
     t0 = time.perf_counter()
     q = check_joint_limits(hand, q)
+    mujoco_kwargs = dict(mujoco_kwargs or {})
+    g_dir = resolve_gravity_dir(gravity_dir, mujoco_kwargs) if mujoco else _unit_or_default(gravity_dir)
     contacts = find_contacts(hand, q, T_world_wrist, obj, T_world_object, threshold=contact_threshold,
                              sample_spacing=sample_spacing)
     fc = None
@@ -164,7 +171,7 @@ def validate_grasp(
     sc = self_collision(hand, q)
     mj, skipped = None, "not requested (pass mujoco=True)"
     if mujoco:
-        mj, skipped = run_mujoco(hand, q, T_world_wrist, obj, T_world_object, mujoco_object, **(mujoco_kwargs or {}))
+        mj, skipped = run_mujoco(hand, q, T_world_wrist, obj, T_world_object, mujoco_object, **mujoco_kwargs)
     passed = bool(
         fc is not None and fc.is_force_closure and pen.max_depth_m <= max_penetration and not sc.in_collision
         and (mj is None or mj.passed)
@@ -172,5 +179,36 @@ def validate_grasp(
     return GraspReport(
         hand=hand.name, object=obj.name, frame=frame, mu=float(mu), contacts=contacts, force_closure=fc,
         penetration=pen, self_collision=sc, mujoco=mj, mujoco_skipped=skipped if mj is None else "", passed=passed,
-        seconds=time.perf_counter() - t0, max_penetration_m=max_penetration,
+        seconds=time.perf_counter() - t0, max_penetration_m=max_penetration, gravity_dir=g_dir,
     )
+
+
+def _unit_or_default(gravity_dir) -> tuple[float, float, float]:
+    if gravity_dir is None:
+        return (0.0, 0.0, -1.0)
+    v = np.asarray(gravity_dir, dtype=float)
+    n = np.linalg.norm(v) if v.shape == (3,) else 0.0
+    if v.shape != (3,) or not np.all(np.isfinite(v)) or not n > 1e-9:
+        raise ValidationInputError(f"gravity_dir must be a finite non-zero 3-vector (gx, gy, gz), got {gravity_dir!r}")
+    return tuple(float(x) for x in v / n)
+
+
+def resolve_gravity_dir(gravity_dir, mujoco_kwargs: dict) -> tuple[float, float, float]:
+    """The gravity direction of the MuJoCo checks; puts it into ``mujoco_kwargs["scene_config"]`` (in place).
+    Raises when ``gravity_dir`` contradicts a given scene or scene_config."""
+    from dataclasses import replace
+
+    from .mujoco_scene import SceneConfig
+
+    scene, cfg = mujoco_kwargs.get("scene"), mujoco_kwargs.get("scene_config")
+    have = scene.config if scene is not None else cfg
+    if gravity_dir is None:
+        return tuple(have.gravity_dir) if have is not None else (0.0, 0.0, -1.0)
+    g = _unit_or_default(gravity_dir)
+    if have is not None and np.abs(np.subtract(have.gravity_dir, g)).max() > 1e-9:
+        raise ValidationInputError(
+            f"gravity_dir {list(g)} differs from the MuJoCo scene's {list(have.gravity_dir)}: give one of them"
+        )
+    if scene is None:
+        mujoco_kwargs["scene_config"] = replace(cfg or SceneConfig(), gravity_dir=g)
+    return g

@@ -1,0 +1,368 @@
+"""Robot grasps fitted onto the captured DexMV mustard grasp, for tests and benchmarks of the validation (the
+project's mapping, ``retarget map --out``, is the real source of grasps; :func:`load_mapped_grasp` reads its
+output so the same checks run on it).
+
+Not library code: a stand-in that turns one frame of a human grasp into a robot grasp that touches the bottle.
+
+1. Rigid start: Kabsch alignment of the robot's keypoint links (dex-retargeting's offline config: 5 tips and 5
+   middle links, human keypoints 4, 8, 12, 16, 20 and 2, 6, 10, 14, 18) at the mid-range pose to the human ones.
+2. Damped least squares over the independent joints and the wrist twist (Hand.jacobians, independent=True,
+   wrist=True), joints clipped to their limits.
+3. Open each finger's own joints (those moving its tip and no other tip) to their rest value (0, clipped),
+   translate the wrist out of the object (the capture has fingers inside the bottle) until the open hand is
+   1 mm clear, then close each finger until its closest collision sample is within 2 mm of the surface
+   (bisection along two straight closing paths; the touching configuration nearest the fitted pose wins).
+
+Gravity of the DexMV data (:func:`dexmv_gravity_dir`): the data is in the camera frame, whose −z is not down.
+The bottle stands upright on the table in frames 0–39 (before the hand reaches it), so its mesh's long axis
+(mesh z, 191 mm; the cap, 23 mm wide, is at +z, the 97 × 67 mm base at −z) is the table normal: up =
+normalise(Σ_f R_f e_z) over those frames (the mean damps the ~5° frame-to-frame noise of the pose estimate),
+gravity = −up. Check against the motion: the hand lifts the bottle by ~12 cm along this up between frames 70
+and 85 and sets it down again by frame 115 (tests/test_mujoco_fit.py asserts the lift).
+
+:func:`settle_on_object` (MuJoCo collision, kinematic) closes a simple gripper onto an object: the pinch tests.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pinocchio as pin
+
+from retarget.validation.hand_geometry import hand_geometry
+
+# A two-finger test gripper (prismatic fingers, the right one mimics the left) for synthetic cases whose outcome
+# is known: closed on a 4 cm box it holds, opened it drops it.
+GRIPPER_URDF = """<?xml version="1.0"?>
+<robot name="test_gripper">
+  <link name="palm">
+    <inertial><mass value="0.2"/><inertia ixx="1e-4" iyy="1e-4" izz="1e-4" ixy="0" ixz="0" iyz="0"/></inertial>
+    <collision><geometry><box size="0.04 0.12 0.02"/></geometry></collision>
+  </link>
+  <link name="left_finger">
+    <inertial><origin xyz="0 0 0.06"/><mass value="0.02"/>
+      <inertia ixx="1e-5" iyy="1e-5" izz="1e-6" ixy="0" ixz="0" iyz="0"/></inertial>
+    <collision><origin xyz="0 0 0.06"/><geometry><box size="0.02 0.01 0.08"/></geometry></collision>
+  </link>
+  <link name="right_finger">
+    <inertial><origin xyz="0 0 0.06"/><mass value="0.02"/>
+      <inertia ixx="1e-5" iyy="1e-5" izz="1e-6" ixy="0" ixz="0" iyz="0"/></inertial>
+    <collision><origin xyz="0 0 0.06"/><geometry><box size="0.02 0.01 0.08"/></geometry></collision>
+  </link>
+  <joint name="left_slide" type="prismatic">
+    <parent link="palm"/><child link="left_finger"/><origin xyz="0 0.05 0"/><axis xyz="0 -1 0"/>
+    <limit lower="0" upper="0.045" effort="20" velocity="1"/>
+  </joint>
+  <joint name="right_slide" type="prismatic">
+    <parent link="palm"/><child link="right_finger"/><origin xyz="0 -0.05 0"/><axis xyz="0 1 0"/>
+    <limit lower="0" upper="0.045" effort="20" velocity="1"/>
+    <mimic joint="left_slide" multiplier="1" offset="0"/>
+  </joint>
+</robot>
+"""
+BOX_HALF = 0.02
+# Inner finger faces at y = ±(0.05 − q − 0.005): touching the box at q = 0.025.
+Q_CONTACT = 0.05 - 0.005 - BOX_HALF
+
+
+def gripper_poses():
+    """Fingers pointing down (world −z) from a wrist 0.3 m up; the box centred 7 cm along the fingers."""
+    T_ww = np.eye(4)
+    T_ww[:3, :3] = np.diag([1.0, -1.0, -1.0])
+    T_ww[2, 3] = 0.3
+    T_hand_obj = np.eye(4)
+    T_hand_obj[2, 3] = 0.07
+    return T_ww, T_ww @ T_hand_obj
+
+
+DEXMV_STANDING_FRAMES = range(0, 40)  # the bottle on the table, untouched
+DEXMV_LIFT_FRAMES = (70, 85)  # the bottle before and at the top of the lift
+
+
+def dexmv_object_poses(npz: Path) -> np.ndarray:
+    """T_cam_object (123,4,4) of the DexMV bottle, rotations projected onto SO(3)."""
+    from transfer.objects import read_poses
+
+    return read_poses(npz, "mustard_pose_cam")
+
+
+def dexmv_gravity_dir(npz: Path) -> np.ndarray:
+    """Gravity's unit direction in the DexMV camera frame: g = −normalise(Σ_{f in 0..39} R_f e_z) (module doc)."""
+    T = dexmv_object_poses(npz)
+    up = T[list(DEXMV_STANDING_FRAMES), :3, 2].sum(0)
+    return -up / np.linalg.norm(up)
+
+
+def load_mapped_grasp(path: Path, frame: int):
+    """(q, T_world_wrist) of one frame of a ``retarget map --out`` GRASP.npz (the mapping's output)."""
+    from retarget.validation.batch import load_grasp_file
+
+    g = load_grasp_file(path)
+    return g["q"][frame], g["wrist_pose"][frame]
+
+
+HUMAN_INDICES = (4, 8, 12, 16, 20, 2, 6, 10, 14, 18)
+FIT_SPACING = 0.004  # m: coarser collision samples than the validation's 2 mm, the fit only needs the gaps
+
+
+def config_links(yml: Path) -> list[str]:
+    """target_link_names of a dex-retargeting YAML (read without a YAML dependency)."""
+    text = yml.read_text()
+    start = text.index("target_link_names:")
+    block = text[start: text.index("]", start)]
+    return [s.strip().strip("'\"") for s in block.split("[", 1)[1].replace("\n", " ").split(",") if s.strip()]
+
+
+def kabsch(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
+    """T (4,4) minimising Σ‖T src_i − dst_i‖² (rotation + translation)."""
+    cs, cd = src.mean(0), dst.mean(0)
+    H = (src - cs).T @ (dst - cd)
+    U, _, Vt = np.linalg.svd(H)
+    D = np.diag([1, 1, np.sign(np.linalg.det(Vt.T @ U.T))])
+    R = Vt.T @ D @ U.T
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, cd - R @ cs
+    return T
+
+
+def fit_keypoints(hand, links, targets, iters: int = 150, damping: float = 0.01, weights=None):
+    """(q, T_world_wrist, rms error m) of the DLS fit of ``links`` onto ``targets`` (k,3)."""
+    w = np.ones(len(links)) if weights is None else np.asarray(weights, float)
+    q_ind = 0.5 * (hand.lower_independent + hand.upper_independent)
+    q = np.clip(hand.coupling.expand(q_ind), hand.lower, hand.upper)
+    T = kabsch(hand.positions(q, links), targets)
+    n = hand.n_independent
+    for _ in range(iters):
+        r = (hand.positions(q, links, T) - targets) * w[:, None]
+        J = hand.jacobians(q, links, T, independent=True, wrist=True)[:, :3, :] * w[:, None, None]
+        J = J.reshape(-1, n + 6)
+        dx = -np.linalg.solve(J.T @ J + damping**2 * np.eye(n + 6), J.T @ r.reshape(-1))
+        q_ind = np.clip(q_ind + dx[:n], hand.lower_independent, hand.upper_independent)
+        q = np.clip(hand.coupling.expand(q_ind), hand.lower, hand.upper)
+        T = pin.exp6(pin.Motion(dx[n:n + 3], dx[n + 3:])).homogeneous @ T
+    err = np.linalg.norm(hand.positions(q, links, T) - targets, axis=1)
+    return q, q_ind, T, float(np.sqrt(np.mean(err**2)))
+
+
+def finger_joints(hand, q, tips) -> dict[str, np.ndarray]:
+    """Independent joint columns of each tip that move it and no other tip (its "own" joints)."""
+    J = hand.jacobians(q, tips, independent=True)
+    moves = np.linalg.norm(J, axis=1) > 1e-9  # (tips, n_ind)
+    return {t: np.flatnonzero(moves[i] & (moves.sum(0) == 1)) for i, t in enumerate(tips)}
+
+
+def open_fingers(hand, q_ind, own) -> np.ndarray:
+    """q_ind with every finger's own joints at their rest value (0 clipped into the limits: the open hand)."""
+    q_open = np.array(q_ind, dtype=float)
+    for cols in own.values():
+        q_open[cols] = np.clip(0.0, hand.lower_independent[cols], hand.upper_independent[cols])
+    return q_open
+
+
+def _expand(hand, q_ind):
+    return np.clip(hand.coupling.expand(q_ind), hand.lower, hand.upper)
+
+
+def _min_sd(geo, hand, q_ind, T, obj, T_world_object, which):
+    pts, _ = geo.surface_points(geo.poses(_expand(hand, q_ind), T), which)
+    sd, grad = obj.signed_distance_and_gradient(pts, T_world_object)
+    return sd, grad
+
+
+def back_off(hand, q_ind, T, obj, T_world_object, gap=0.001, step_max=0.01, iters=60):
+    """Translate the wrist out of the object until every collision sample is at least ``gap`` outside."""
+    from retarget.validation.hand_geometry import object_box_world
+
+    geo = hand_geometry(hand, FIT_SPACING)
+    T = np.array(T, dtype=float)
+    lo, hi = object_box_world(obj, T_world_object)
+    for _ in range(iters):
+        which = geo.near(geo.poses(_expand(hand, q_ind), T), lo, hi, 0.0)
+        if not which:
+            break
+        sd, grad = _min_sd(geo, hand, q_ind, T, obj, T_world_object, which)
+        bad = sd < gap
+        if not bad.any():
+            break
+        d = (grad[bad] * (gap - sd[bad])[:, None]).sum(0)  # outward, weighted by the violation
+        T[:3, 3] += d / (np.linalg.norm(d) + 1e-12) * min(float(gap - sd.min()) + 1e-4, step_max)
+    return T
+
+
+def close_fingers(hand, q_open, q_fit, T, obj, T_world_object, tips, contact=0.002):
+    """Close each finger's own joints from ``q_open`` until the finger's closest collision sample is within
+    ``contact`` of the object. Two straight closing paths per finger: along the fitted pose's direction until a
+    joint limit, and to the limits on the fitted pose's side; along each the first touching configuration is
+    found (20 steps, then 8 bisections) and the one nearest the fitted pose (range-normalised) is kept. A finger
+    that reaches nothing keeps its closest approach. Returns (q_ind, per-tip gap m)."""
+    geo = hand_geometry(hand, FIT_SPACING)
+    q_ind = q_open.copy()
+    own = finger_joints(hand, _expand(hand, q_fit), tips)
+    links = sorted({s.link for s in geo.shapes})
+    Jl = hand.jacobians(_expand(hand, q_fit), links, independent=True)
+    gaps = {}
+    for tip in tips:
+        cols = own[tip]
+        moved = {l for l, J in zip(links, Jl) if np.linalg.norm(J[:, cols]) > 1e-9}
+        which = [sh.index for sh in geo.shapes if sh.link in moved]
+        lo, hi, x0, xf = (hand.lower_independent[cols], hand.upper_independent[cols], q_open[cols], q_fit[cols])
+        d = xf - x0
+        with np.errstate(divide="ignore", invalid="ignore"):
+            room = np.where(d > 0, (hi - x0) / d, np.where(d < 0, (lo - x0) / d, np.inf))
+        ends = [np.where(xf >= x0, hi, lo)]
+        if np.isfinite(room.min()) and room.min() > 0:
+            ends.insert(0, x0 + room.min() * d)
+
+        def gap_of(x):
+            qq = q_ind.copy()
+            qq[cols] = x
+            return float(_min_sd(geo, hand, qq, T, obj, T_world_object, which)[0].min())
+
+        found, closest = [], (np.inf, x0)
+        for end in ends:
+            a, b = 0.0, None
+            for t in np.linspace(0.05, 1.0, 20):
+                g = gap_of(x0 + t * (end - x0))
+                if 0 <= g < closest[0]:
+                    closest = (g, x0 + t * (end - x0))
+                if g <= contact:
+                    b = t
+                    break
+                a = t
+            if b is None:
+                continue
+            for _ in range(8):
+                m = 0.5 * (a + b)
+                a, b = (m, b) if gap_of(x0 + m * (end - x0)) > contact else (a, m)
+            x = x0 + b * (end - x0)
+            found.append((float(np.linalg.norm((x - xf) / (hi - lo + 1e-9))), x))
+        x = min(found, key=lambda c: c[0])[1] if found else closest[1]
+        q_ind[cols] = x
+        gaps[tip] = gap_of(x)
+    return q_ind, gaps
+
+
+def _affected_geoms(scene, hand) -> np.ndarray:
+    """(n_independent, ngeom) bool: geoms moved by each independent joint (through its coupled joints)."""
+    m = scene.model
+    out = np.zeros((hand.n_independent, m.ngeom), bool)
+    parent = m.body_parentid
+    for k in range(hand.n_independent):
+        bodies = set()
+        for j in np.flatnonzero(np.abs(hand.coupling.A[:, k]) > 1e-12):
+            bodies.add(int(m.jnt_bodyid[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, hand.joint_names[j])]))
+        for g in range(m.ngeom):
+            b = int(m.geom_bodyid[g])
+            while b > 0:
+                if b in bodies:
+                    out[k, g] = True
+                    break
+                b = int(parent[b])
+    return out
+
+
+def _touching_geoms(scene) -> set[int]:
+    d = scene.data
+    hits = set()
+    for i in range(d.ncon):
+        c = d.contact[i]
+        for g, other in ((c.geom1, c.geom2), (c.geom2, c.geom1)):
+            if scene._hand_geom[g] and scene._obj_geom[other] and c.dist < 0:
+                hits.add(int(g))
+    return hits
+
+
+def closing_directions(hand) -> np.ndarray:
+    """+1 / −1 per independent joint that closes towards its far limit (the joint range lies mostly on one
+    side of the open value 0: flexion), 0 for joints open in mid-range (abduction, thumb rotation)."""
+    lo, hi = hand.lower_independent, hand.upper_independent
+    return np.where(hi > 3 * np.maximum(-lo, 0), 1.0, np.where(-lo > 3 * np.maximum(hi, 0), -1.0, 0.0))
+
+
+def settle_on_object(scene, hand, q, T_world_wrist, T_world_object, step=0.01, max_steps=300, frozen=(),
+                     wrist_out_m=0.06):
+    """Make the fitted pose touch the object instead of passing through it, then close the fingers onto it.
+
+    1. Out: the wrist moves the palm out of the object along the palm's mean contact normal, 2 mm at a time,
+       up to ``wrist_out_m``; then flexion joints whose geoms still penetrate open (towards 0 clipped into the
+       limits), and where that is not enough the wrist moves out again, until nothing touches.
+    2. In: every flexion joint (closing_directions) closes until a geom it moves touches the object (it then
+       keeps half a step more: just in contact) or it reaches a limit.
+    Returns (q, T_world_wrist, names of the joints that closed)."""
+    aff = _affected_geoms(scene, hand)
+    q_ind = hand.coupling.reduce(q)[0]
+    lo, hi = hand.lower_independent, hand.upper_independent
+    q_open = np.clip(0.0, lo, hi)
+    movable = np.array([n not in frozen for n in hand.independent_names])
+    flex = closing_directions(hand)
+    T = T_world_wrist.copy()
+
+    def set_q(qi):
+        qf = np.clip(hand.coupling.expand(qi), hand.lower, hand.upper)
+        scene.reset(qf, T, T_world_object)
+        return qf
+
+    rigid = scene._hand_geom & ~aff.any(0)  # geoms no joint moves: the palm (and a forearm)
+    rigid_links = {scene.model.body(int(scene.model.geom_bodyid[g])).name for g in np.flatnonzero(rigid)}
+    for _ in range(int(wrist_out_m / 0.002)):
+        # The palm out first, along its own contact normals: that keeps the fitted finger shape and, for a
+        # pinch, slides the fingertips along the faces they are on rather than off them.
+        set_q(q_ind)
+        c = scene.contacts()
+        sel = [i for i, link in enumerate(c.links) if link in rigid_links]
+        if not sel:
+            break
+        n = c.normals[sel].mean(0)
+        T[:3, 3] -= 0.002 * n / max(np.linalg.norm(n), 1e-9)
+    for _ in range(60):
+        for _ in range(max_steps):
+            set_q(q_ind)
+            hits = _touching_geoms(scene)
+            movers = (aff[:, sorted(hits)].any(1) if hits else np.zeros(len(q_ind), bool)) & movable
+            # Only flexion joints open (against their closing direction, never past the open value): turning
+            # a thumb's rotation joint to 0 would undo the opposition that makes the grasp.
+            towards = np.clip(q_open - q_ind, -step, step) * movers * (flex != 0)
+            if not np.abs(towards).max(initial=0.0) > 1e-12:
+                break
+            q_ind = q_ind + towards
+        set_q(q_ind)
+        c = scene.contacts()
+        if c.count == 0:
+            break
+        n = c.normals.mean(0)
+        T[:3, 3] -= 0.002 * n / max(np.linalg.norm(n), 1e-9)
+
+    closing = flex * movable
+    active = closing != 0
+    for _ in range(max_steps):
+        if not active.any():
+            break
+        trial = np.clip(q_ind + step * closing * active, lo, hi)
+        set_q(trial)
+        hits = _touching_geoms(scene)
+        stop = aff[:, sorted(hits)].any(1) if hits else np.zeros(len(q_ind), bool)
+        at_limit = np.isclose(trial, lo) | np.isclose(trial, hi)
+        q_ind = np.where(active & ~stop, trial, np.where(active & stop, q_ind + 0.5 * step * closing, q_ind))
+        active &= ~stop & ~at_limit
+    closed = tuple(n for n, c_ in zip(hand.independent_names, closing) if c_ != 0)
+    q_out = np.clip(hand.coupling.expand(np.clip(q_ind, lo, hi)), hand.lower, hand.upper)
+    return q_out, T, closed
+
+
+def fit_dexmv_grasp(hand, yml: Path, npz: Path, obj, frame: int):
+    """The grasp of ``frame`` of the DexMV sequence on ``hand``: (q, T_world_wrist, T_world_object, info)."""
+    from transfer.objects import read_poses
+
+    keypoints = np.load(npz)["keypoints_cam"][frame]
+    T_world_object = read_poses(npz, "mustard_pose_cam")[frame]
+    links = config_links(yml)
+    targets = keypoints[list(HUMAN_INDICES)]
+    q, q_ind, T, rms = fit_keypoints(hand, links, targets, weights=[1.0] * 5 + [0.5] * 5)
+    tips = links[:5]
+    # open the fingers' own joints (rest), back the open hand out of the object, close each finger until it touches
+    own = finger_joints(hand, q, tips)
+    q_open = open_fingers(hand, q_ind, own)
+    T = back_off(hand, q_open, T, obj, T_world_object)
+    q_ind, gaps = close_fingers(hand, q_open, q_ind, T, obj, T_world_object, tips)
+    return _expand(hand, q_ind), T, T_world_object, {"fit_rms_m": rms, "gaps_m": gaps, "tips": tips}

@@ -1,0 +1,159 @@
+"""Contact-aware keypoint targets: human keypoints lifted out of the object before the mapping aims at them.
+
+Captured hands and tracked objects disagree by centimetres (the DexMV mustard capture has keypoints up to 30 mm
+inside the bottle), and a robot link is thicker than the point that stands for it. Aiming a robot keypoint at a
+target inside the object pits the keypoint cost against the penetration term, and the solver settles in
+between: in the object, far from the target, or both. Instead, each target v̂_i closer to the object than the
+robot's clearance c_i at that keypoint (the radius of the link around it) is moved along the object normal to
+the offset surface {p : sd(p) = c_i + m}:
+
+    v̂'_i = v̂_i + (c_i + m − sd(v̂_i)) n(v̂_i)    while sd(v̂_i) < c_i + m,
+
+with sd the signed distance of the object's convex parts (the same model the penetration term uses: exact
+inside, a lower bound outside, so the lifted target is at least c_i + m from the true surface) and n the normal
+of the face that attains it. Targets farther than c_i + m are untouched, so the hand is not pushed away from the
+object: a finger that touched the object in the capture touches it after mapping, on the surface instead of in it.
+The mapping reports its keypoint error against these targets and, separately, how far each target was moved.
+"""
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from ..errors import RetargetError
+from .problem import ConvexParts, Sphere
+
+# wrist, thumb CMC and MCP, the finger MCPs and PIPs (MediaPipe indices): the joints that carry the fingers. A
+# capture with these inside the object is misregistered as a whole; it is translated out before any finger is lifted.
+PROXIMAL_KEYPOINTS = (0, 1, 2, 5, 6, 9, 10, 13, 14, 17, 18)
+
+
+def keypoint_clearances(hand, correspondences, spheres: Sequence[Sphere], slack: float = 2e-3) -> np.ndarray:
+    """c_i (K,): radius of the robot's collision spheres around each correspondence point, metres.
+
+    At the hand's zero pose (clipped to its limits), the largest radius among the spheres whose centre lies within
+    their radius + ``slack`` of the keypoint point; 0 where no sphere surrounds it (e.g. a mesh-only link, whose
+    samples have radius 0, or a frame beyond the geometry).
+    """
+    q0 = np.clip(hand.coupling.expand(np.zeros(hand.n_independent)), hand.lower, hand.upper)
+    frames = sorted({c.frame for c in correspondences} | {s.frame for s in spheres})
+    T = {f: hand.fk(q0, f)[0] for f in frames}
+
+    def world(frame, offset):
+        return T[frame][:3, :3] @ np.asarray(offset, float) + T[frame][:3, 3]
+
+    centres = np.array([world(s.frame, s.offset) for s in spheres]).reshape(-1, 3)
+    radii = np.array([s.radius for s in spheres])
+    out = np.zeros(len(correspondences))
+    for i, c in enumerate(correspondences):
+        if not len(spheres):
+            break
+        d = np.linalg.norm(centres - world(c.frame, c.offset), axis=1)
+        inside = (d <= radii + slack) & (radii > 0)
+        out[i] = float(radii[inside].max()) if inside.any() else 0.0
+    return out
+
+
+def lift_targets(
+    targets_object: np.ndarray, parts: ConvexParts, clearance: np.ndarray, margin: float = 5e-4,
+    iterations: int = 8,
+) -> np.ndarray:
+    """Move targets (..., K, 3), in the object frame, out to sd ≥ clearance + margin (see the module doc).
+
+    Returns the lifted targets (same shape). Non-finite rows are returned unchanged (NaN stays NaN).
+    """
+    p = np.array(targets_object, dtype=float)
+    if p.shape[-1] != 3 or p.ndim < 2 or p.shape[-2] != len(clearance):
+        raise RetargetError(f"targets must be (..., {len(clearance)}, 3), got {p.shape}")
+    want = np.asarray(clearance, float) + margin
+    flat = p.reshape(-1, len(clearance), 3)
+    goal = np.broadcast_to(want, flat.shape[:2])
+    ok = np.isfinite(flat).all(axis=-1)
+    for _ in range(iterations):
+        sd, n = _distance_and_normal(parts, flat)
+        lift = np.where(ok, goal - sd, 0.0)
+        move = lift > 1e-7
+        if not move.any():
+            break
+        # + 1e-6 m: the corner of two faces needs the step to clear both planes, not land on them
+        flat = np.where(move[..., None], flat + (lift + 1e-6)[..., None] * n, flat)
+    return flat.reshape(p.shape)
+
+
+def _distance_and_normal(parts: ConvexParts, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """sd (…,) = min over parts of max over faces (n_f·p − d_f), and the unit normal of the attaining face."""
+    best_sd = np.full(p.shape[:-1], np.inf)
+    best_n = np.zeros(p.shape)
+    for n, d in zip(parts.normals, parts.offsets):
+        s = p @ n.T - d  # (..., F)
+        k = np.argmax(s, axis=-1)
+        sd = np.take_along_axis(s, k[..., None], axis=-1)[..., 0]
+        better = sd < best_sd
+        best_sd = np.where(better, sd, best_sd)
+        best_n = np.where(better[..., None], n[k], best_n)
+    return best_sd, best_n
+
+
+def _fibonacci_directions(n: int) -> np.ndarray:
+    i = np.arange(n) + 0.5
+    z = 1 - 2 * i / n
+    phi = np.pi * (1 + 5 ** 0.5) * i
+    rho = np.sqrt(1 - z * z)
+    return np.column_stack([rho * np.cos(phi), rho * np.sin(phi), z])
+
+
+def palm_shift(
+    centres_object: np.ndarray, radii: np.ndarray, parts: ConvexParts, margin: float = 5e-4,
+    directions: int = 256,
+) -> np.ndarray:
+    """δ (T, 3), object frame: the shortest translation that takes spheres (T, N, 3) with radii (N,) out of the
+    object, i.e. sd(c_j + δ) ≥ r_j + m for every sphere (0 when they already clear; NaN for non-finite rows).
+
+    For a convex part sd is a max of planes, so along a direction u the smallest α with
+    sd(c + α u) ≥ ρ is closed form: α = max(0, min_{f: n_f·u > 0} (ρ − (n_f·c − d_f)) / (n_f·u)); for several
+    spheres and parts α(u) is the max of those. δ = α(u*) u* for the best of ``directions`` near-uniform unit
+    vectors plus the parts' face normals, refined locally around the best (the search is over directions only;
+    α is exact for each).
+    """
+    c = np.asarray(centres_object, float)
+    goal = np.asarray(radii, float) + margin  # (N,)
+    U = np.vstack([_fibonacci_directions(directions), *parts.normals])  # (D, 3)
+    delta = np.full((c.shape[0], 3), np.nan)
+    for t in range(c.shape[0]):
+        if not np.isfinite(c[t]).all():
+            continue
+        sd, _ = _distance_and_normal(parts, c[t])
+        # spheres already clear are not followed (a push could bring them in; the penetration term sees that)
+        inside = sd < goal
+        if not inside.any():
+            delta[t] = 0.0
+            continue
+        ci, gi = c[t][inside], goal[inside]
+        alpha = _shift_lengths(ci, gi, parts, U)
+        k = int(np.argmin(alpha))
+        u, a = U[k], alpha[k]
+        # refine around the best direction (the first grid is ~13° apart): two rounds of local candidates
+        for spread in (0.12, 0.04):
+            V = u + spread * _fibonacci_directions(48)
+            V /= np.linalg.norm(V, axis=1, keepdims=True)
+            av = _shift_lengths(ci, gi, parts, V)
+            j = int(np.argmin(av))
+            if av[j] < a:
+                u, a = V[j], av[j]
+        delta[t] = a * u
+    return delta
+
+
+def _shift_lengths(c: np.ndarray, goal: np.ndarray, parts: ConvexParts, U: np.ndarray) -> np.ndarray:
+    """α(u) (D,) for spheres c (N,3) that must reach sd ≥ goal (N,): the closed form of :func:`palm_shift`."""
+    alpha = np.zeros(len(U))
+    for n, d in zip(parts.normals, parts.offsets):
+        s = c @ n.T - d  # (N, F)
+        nu = (U @ n.T).T  # (F, D)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            need = np.where(nu[None] > 1e-9, (goal[:, None, None] - s[:, :, None]) / nu[None], np.inf)
+        a = np.maximum(need.min(axis=1), 0.0)  # (N, D)
+        a[(s >= goal[:, None]).any(axis=1)] = 0.0  # this part is already cleared
+        alpha = np.maximum(alpha, a.max(axis=0))
+    return alpha

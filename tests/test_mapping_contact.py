@@ -1,0 +1,141 @@
+"""Object-aware mapping: contact targets (lift, shortest shift), the analytic penalty Jacobians, real DexMV data."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+
+from conftest import shared_path
+from hands.robot import load_hand
+from retarget.mapping import ConvexParts, ProblemOptions, Retargeter, build_problem, resolve_rule
+from retarget.mapping.contact import keypoint_clearances, lift_targets, palm_shift
+from retarget.mapping.geometry import hand_spheres
+from retarget.mapping.retargeter import mapping_spec
+
+
+@pytest.fixture(scope="module")
+def box_parts():
+    return ConvexParts.from_meshes([trimesh.creation.box((0.10, 0.06, 0.20))])  # half sides 50, 30, 100 mm
+
+
+def test_lift_targets_moves_only_points_closer_than_the_clearance(box_parts):
+    pts = np.array([[[0.0, 0.0, 0.0],  # centre: nearest face is y = ±0.03 → lifted to y = ±(0.03 + c + m)
+                     [0.045, 0.0, 0.0],  # 5 mm inside the +x face
+                     [0.0, 0.05, 0.0],  # 20 mm outside +y: farther than the clearance, untouched
+                     [np.nan, 0, 0]]])
+    c = np.array([0.01, 0.008, 0.01, 0.01])
+    out = lift_targets(pts, box_parts, c, margin=5e-4)
+    sd = box_parts.signed_distance(out[0, :3])
+    np.testing.assert_allclose(sd, [0.0105, 0.0085, 0.02], atol=2e-6)
+    np.testing.assert_allclose(out[0, 1], [0.05 + 0.0085, 0, 0], atol=2e-6)  # straight out along the face normal
+    np.testing.assert_array_equal(out[0, 2], pts[0, 2])
+    np.testing.assert_array_equal(out[0, 3], pts[0, 3])  # non-finite rows come back unchanged (NaN stays NaN)
+
+
+def _brute_force_shift(c, goal, parts, n_dir=2500):
+    """Smallest α·u over many directions, α by bisection on the NumPy signed distance (reference for palm_shift)."""
+    i = np.arange(n_dir) + 0.5
+    z = 1 - 2 * i / n_dir
+    phi = np.pi * (1 + 5 ** 0.5) * i
+    U = np.column_stack([np.sqrt(1 - z * z) * np.cos(phi), np.sqrt(1 - z * z) * np.sin(phi), z])
+    best = np.inf
+    for u in U:
+        lo, hi = 0.0, 0.5
+        if not (parts.signed_distance(c + hi * u) >= goal).all():
+            continue
+        for _ in range(30):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (lo, mid) if (parts.signed_distance(c + mid * u) >= goal).all() else (mid, hi)
+        best = min(best, hi)
+    return best
+
+
+def test_palm_shift_is_the_shortest_clearing_translation(box_parts):
+    rng = np.random.default_rng(4)
+    for _ in range(3):
+        c = rng.uniform([-0.04, -0.02, -0.08], [0.04, 0.02, 0.08], (4, 3))
+        r = rng.uniform(0.005, 0.015, 4)
+        d = palm_shift(c[None], r, box_parts, margin=0.0)[0]
+        assert (box_parts.signed_distance(c + d) >= r - 1e-9).all()  # every sphere clears
+        ref = _brute_force_shift(c, r, box_parts)
+        # 256 directions + the face normals: within 3 % of a 2500-direction bisection search
+        assert 0.97 * ref <= np.linalg.norm(d) <= 1.03 * ref
+    clear = np.array([[[0.2, 0, 0], [0, 0.2, 0]]])
+    np.testing.assert_array_equal(palm_shift(clear, np.array([0.01, 0.01]), box_parts), np.zeros((1, 3)))
+    assert np.isnan(palm_shift(np.full((1, 2, 3), np.nan), np.array([0.01, 0.01]), box_parts)).all()
+
+
+@pytest.mark.parametrize("name", ["inspire", "shadow"])
+def test_penetration_and_self_collision_jacobians_match_finite_differences(box_parts, name):
+    hand = load_hand(name)
+    spec = mapping_spec(hand)
+    _, corr = resolve_rule("C", spec.keypoint_frames, list(spec.fingers))
+    spheres = hand_spheres(hand, spec.fingers)
+    prob = build_problem(hand, corr, ProblemOptions(wrist="free"), spheres=spheres, object_parts=box_parts,
+                         self_collision=name == "inspire")  # Shadow's ~5000 pairs are slow to build symbolically
+    rng = np.random.default_rng(1)
+    K = len(corr)
+    active = 0
+    for _ in range(2):
+        x = np.concatenate([hand.coupling.reduce(hand.random_q(rng, margin=0.1))[0], rng.normal(0, 0.02, 6)])
+        T_ow = np.eye(4)
+        T_ow[:3, 3] = rng.normal(0, 0.03, 3) + [0, 0, -0.08]
+        p = np.concatenate([rng.normal(0, 0.1, 3 * K), np.eye(4).ravel(), T_ow.ravel()])
+        r, J = (np.asarray(v) for v in prob.residual_jacobian_fn(x, p))
+        h = 1e-7
+        Jfd = np.column_stack([
+            (np.asarray(prob.residual_fn(x + h * e, p)).ravel() - np.asarray(prob.residual_fn(x - h * e, p)).ravel())
+            / (2 * h) for e in np.eye(len(x))
+        ])
+        np.testing.assert_allclose(J, Jfd, atol=1e-7)
+        active += int((r[3 * K:] > 0).sum())
+    assert active > 5  # the penalty rows were exercised, not only the keypoints
+
+
+def test_clearances_come_from_the_link_geometry():
+    hand = load_hand("shadow")
+    spec = mapping_spec(hand)
+    _, corr = resolve_rule("C", spec.keypoint_frames, list(spec.fingers))
+    c = keypoint_clearances(hand, corr, hand_spheres(hand, spec.fingers))
+    tips = [i for i, k in enumerate(corr) if k.keypoint.endswith("_tip")]
+    # fingertip spheres of the built-in Shadow have 7–12 mm radius (distal capsules)
+    assert np.all((c[tips] > 0.006) & (c[tips] < 0.015)), c
+
+
+@pytest.fixture(scope="module")
+def dexmv():
+    from transfer.objects import load_object, nearest_rotation
+
+    z = np.load(shared_path("data", "human", "dexmv_relocate_mustard.npz"))
+    frames = slice(40, 80, 3)
+    k = z["keypoints_cam"][frames]
+    T_wo = np.tile(np.eye(4), (len(k), 1, 1))
+    T_wo[:, :3, :] = z["mustard_pose_cam"][frames]
+    T_wo[:, :3, :3] = [nearest_rotation(R, "DexMV bottle pose") for R in T_wo[:, :3, :3]]
+    bottle = load_object(shared_path("data", "human", "dexmv_mustard_bottle_centered.obj"))
+    return k, T_wo, bottle
+
+
+def test_dexmv_shadow_grasp_stays_out_of_the_bottle(dexmv):
+    """Real capture (hand up to 30 mm inside the bottle): the corrected mapping keeps every link out."""
+    from retarget.validation.penetration import penetration
+    from transfer.objects import object_from_mesh
+
+    k, T_wo, bottle = dexmv
+    hand = load_hand("shadow")
+    parts = ConvexParts.from_meshes([bottle.mesh])
+    seq = Retargeter(hand, "C", wrist="free", object_parts=parts).map_sequence(k, T_wo)
+    hull = object_from_mesh(bottle.mesh.convex_hull, name="mustard_hull")
+    pen = [penetration(hand, seq.q[t], seq.wrist_pose[t], hull, T_wo[t], voxel=0.004).max_depth_m
+           for t in range(len(k))]
+    assert np.mean(seq.converged) == 1.0, seq.reasons
+    assert np.max(pen) < 1e-3, pen  # exact depth of the robot's collision geometry into the bottle's hull
+    assert np.mean(seq.keypoint_error) < 0.010  # against the corrected targets
+    # the capture is deep in the bottle: the correction is real (centimetres) and reported, not hidden
+    assert 0.01 < np.mean(seq.target_shift) < 0.06
+    s = seq.summary()
+    assert s["mean_target_shift_mm"] > 10 and s["mean_capture_error_mm"] >= s["mean_keypoint_error_mm"]
+    without = Retargeter(hand, "C", wrist="free", contact_targets=False, object_parts=parts).map_sequence(k, T_wo)
+    assert without.target_shift is None
+    # the plain penalty (targets left inside) backs the hand away: far larger error against the same capture
+    assert np.mean(without.keypoint_error) > 2 * np.mean(seq.keypoint_error)
