@@ -73,6 +73,7 @@ def main() -> None:
             k = frames(data)
             runs = [rt.map_sequence(k) for _ in range(max(args.repeats, 1))]
             ours = runs[0]
+            assert all(np.array_equal(r.q, ours.q, equal_nan=True) for r in runs), "repeated runs must agree"
             ours_ms = [float(np.median(r.seconds) * 1e3) for r in runs]
             peer_ms = []
             with tempfile.TemporaryDirectory() as d:

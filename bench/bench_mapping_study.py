@@ -83,12 +83,21 @@ def main() -> None:
                        object_max_penetration_mm=float(np.nanmax(pen) * 1e3),
                        object_penetration_mm=float(np.nanmean(pen) * 1e3),
                        object_ms_per_frame=float(np.median(seq.seconds) * 1e3), object_build_s=build_s)
+            seq1 = rt.map_sequence(dk, T_wo, scale=1.0)  # the same problem at the capture's own size
+            pen1 = hull_penetration(hand, seq1, hull, T_wo)
+            row.update(object_scale1_converged=float(np.mean(seq1.converged)),
+                       object_scale1_error_mm=float(np.nanmean(seq1.keypoint_error) * 1e3),
+                       object_scale1_capture_error_mm=float(np.nanmean(seq1.capture_error) * 1e3),
+                       object_scale1_penetration_mm=float(np.nanmean(pen1) * 1e3),
+                       object_scale1_max_penetration_mm=float(np.nanmax(pen1) * 1e3), scale_auto=float(seq.scale))
             rows.append(row)
             print(f"{name:>10} {rule:>4} | {row['mediapipe_converged']:7.3f} {row['mediapipe_error_mm']:6.2f} "
                   f"{row['mediapipe_ms_per_frame']:6.3f} | {row['dexmv_converged']:10.3f} {row['dexmv_error_mm']:6.2f} "
                   f"{row['dexmv_penetration_mm']:6.2f} | {row['object_converged']:12.3f} {row['object_error_mm']:6.2f} "
                   f"{row['object_capture_error_mm']:7.2f} {row['object_target_shift_mm']:6.2f} "
-                  f"{row['object_penetration_mm']:6.2f} {row['object_ms_per_frame']:6.2f}", flush=True)
+                  f"{row['object_penetration_mm']:6.2f} {row['object_ms_per_frame']:6.2f} | scale 1: "
+                  f"{row['object_scale1_converged']:5.3f} {row['object_scale1_error_mm']:6.2f} "
+                  f"{row['object_scale1_penetration_mm']:5.2f}", flush=True)
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(rows, indent=1))
 

@@ -9,7 +9,7 @@ names match), on the vendor URDF's. Per frame it prints contacts, force-closure 
 collision, the MuJoCo numbers, the hand links within 3 mm of the bottle and the human capture's distances that
 explain them (thumb tip, finger tips).
 
-    .venv/bin/python bench/bench_mujoco_mapped.py [--every 5] [--rule C]
+    .venv/bin/python bench/bench_mujoco_mapped.py [--every 5] [--rule C] [--frames 40 80] [--hands shadow ...]
 """
 from __future__ import annotations
 
@@ -64,6 +64,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--every", type=int, default=5)
     ap.add_argument("--rule", default="C")
+    ap.add_argument("--frames", type=int, nargs=2, default=FRAMES, metavar=("START", "STOP"))
+    ap.add_argument("--hands", nargs="*", default=list(HANDS))
     args = ap.parse_args()
     from retarget.mapping import ConvexParts, Retargeter
     from transfer.objects import load_object
@@ -73,8 +75,8 @@ def main() -> None:
     g = gf.dexmv_gravity_dir(NPZ)
     bottle = load_object(OBJ)
     parts = ConvexParts.from_meshes([bottle.mesh])
-    a, b = FRAMES
-    for name in HANDS:
+    a, b = args.frames
+    for name in args.hands:
         hand = load_hand(name)
         vendor = load_hand(name, model="vendor", vendor_dir=SHARED / "hands")
         same = tuple(vendor.joint_names) == tuple(hand.joint_names)

@@ -4,13 +4,16 @@ Self-collision rate = fraction of frames where some pair of robot links intersec
 (retarget.validation.SelfCollisionChecker, Coal on the hand's collision geometry; adjacent pairs, pairs touching
 at rest and same-chain joint-stop pairs are excluded, see its module docstring). The "old rule" column is the
 checker before the joint-stop exclusion and the depth tolerance (both set to 0), on the same frames.
-MediaPipe sequence (every 3rd frame), rule C, free wrist, built-in hands.
+MediaPipe sequence (every 3rd frame), rule C, free wrist, built-in hands. "pairs" = sphere pairs / link pairs
+the term penalises (retarget.mapping.self_collision.self_collision_pairs); "compile s" = gcc time of the
+problem with the term ("cached" when the library was already built).
 
     .venv/bin/python bench/bench_self_collision_mapping.py [--hands ...]
 """
 from __future__ import annotations
 
 import argparse
+import time
 from collections import Counter
 from pathlib import Path
 
@@ -43,14 +46,22 @@ def main() -> None:
     k = np.load(SHARED / "human" / "mediapipe_right_621.npz")["keypoints"][::3]
     print(f"{len(k)} frames")
     print(f"{'hand':>10} | {'old rule':>8} | {'rate':>5} {'p95 mm':>6} {'err mm':>6} {'ms':>6} {'top pair':<28} | "
-          f"{'with term':>9} {'p95 mm':>6} {'err mm':>6} {'ms':>6} {'top pair':<28} | excluded joint stops")
+          f"{'with term':>9} {'p95 mm':>6} {'err mm':>6} {'ms':>6} {'top pair':<28} | term | excluded joint stops")
     for name in args.hands:
         hand = load_hand(name)
         checker = SelfCollisionChecker(hand)
         old = SelfCollisionChecker(hand, depth_tolerance_m=0.0, stop_depth_max_m=0.0)
         cells = []
         for term in (False, True):
-            seq = Retargeter(hand, "C", wrist="free", self_collision=term).map_sequence(k)
+            t0 = time.perf_counter()
+            rt = Retargeter(hand, "C", wrist="free", self_collision=term)
+            build = time.perf_counter() - t0
+            seq = rt.map_sequence(k)
+            if term:
+                lib = rt._compiled.library
+                comp = "numpy" if lib is None else (f"{lib.compile_seconds:.0f}" if lib.compiled_now else "cached")
+                n_link = sum(g.size for g in rt.problem.groups if g.name == "self_collision")
+                extra = f"{len(rt.problem.self_pairs)}/{n_link} pairs, build {build:.0f} s, compile {comp}"
             s = seq.summary()
             if not term:
                 cells.append(f"{rate_and_top(old, seq.q)[0]:8.3f}")
@@ -59,7 +70,7 @@ def main() -> None:
                          f"{top:<28}")
         stops = ", ".join(f"{a}–{b} ({st.joint} {st.limit})" for st in checker.excluded_joint_stops
                           for a, b in [st.links])
-        print(f"{name:>10} | " + " | ".join(cells) + f" | {stops or '-'}", flush=True)
+        print(f"{name:>10} | " + " | ".join(cells) + f" | {extra} | {stops or '-'}", flush=True)
 
 
 if __name__ == "__main__":

@@ -17,14 +17,23 @@ def peer(rows):
 
 
 def study(rows):
-    out = ["| hand | rule | MediaPipe conv | err mm | ms/frame | DexMV 40–79 conv | err mm | hull pen. mm | + object term: conv | err mm | hull pen. mm | ms/frame |",
-           "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    """Two tables: without an object (MediaPipe; DexMV ignoring the bottle) and with the bottle."""
+    a = ["| hand | rule | MediaPipe conv | err mm | ms/frame | DexMV 40–79, no object: conv | err mm | hull pen. mm |",
+         "|---|---|---|---|---|---|---|---|"]
+    b = ["| hand | rule | scale | conv | err mm | capture err mm | target shift mm | hull pen. mean / max mm | ms/frame "
+         "| scale 1: conv | err mm | hull pen. mean / max mm |",
+         "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
-        out.append(f"| {r['hand']} | {r['rule']} | {r['mediapipe_converged']:.3f} | {r['mediapipe_error_mm']:.2f} | "
-                   f"{r['mediapipe_ms_per_frame']:.3f} | {r['dexmv_converged']:.3f} | {r['dexmv_error_mm']:.2f} | "
-                   f"{r['dexmv_penetration_mm']:.2f} | {r['object_converged']:.3f} | {r['object_error_mm']:.2f} | "
-                   f"{r['object_penetration_mm']:.2f} | {r['object_ms_per_frame']:.2f} |")
-    return "\n".join(out)
+        a.append(f"| {r['hand']} | {r['rule']} | {r['mediapipe_converged']:.3f} | {r['mediapipe_error_mm']:.2f} | "
+                 f"{r['mediapipe_ms_per_frame']:.3f} | {r['dexmv_converged']:.3f} | {r['dexmv_error_mm']:.2f} | "
+                 f"{r['dexmv_penetration_mm']:.2f} |")
+        b.append(f"| {r['hand']} | {r['rule']} | {r.get('scale_auto', float('nan')):.2f} | {r['object_converged']:.3f} | "
+                 f"{r['object_error_mm']:.2f} | {r['object_capture_error_mm']:.1f} | {r['object_target_shift_mm']:.1f} | "
+                 f"{r['object_penetration_mm']:.2f} / {r['object_max_penetration_mm']:.2f} | "
+                 f"{r['object_ms_per_frame']:.2f} | {r['object_scale1_converged']:.3f} | "
+                 f"{r['object_scale1_error_mm']:.2f} | {r['object_scale1_penetration_mm']:.2f} / "
+                 f"{r['object_scale1_max_penetration_mm']:.2f} |")
+    return "\n".join(a) + "\n\n" + "\n".join(b)
 
 
 if __name__ == "__main__":

@@ -213,3 +213,16 @@ def test_ipopt_reference_agrees_with_the_compiled_lm(hands_by_name, mediapipe):
     # the LM reaches IPOPT's objective within 5 % on every frame (both are local solvers; IPOPT solves tighter)
     assert np.all(lm.cost <= ip.cost * 1.05 + 1e-9), np.c_[lm.cost, ip.cost]
     assert abs(lm.summary()["mean_keypoint_error_mm"] - ip.summary()["mean_keypoint_error_mm"]) < 0.5
+
+
+def test_map_accepts_loaded_human_keypoints(hands_by_name):
+    from conftest import shared_path
+
+    from hands.human import load_keypoints
+
+    hk = load_keypoints(shared_path("data", "human", "mediapipe_right_621.npz"))
+    rt = Retargeter(hands_by_name["schunk_svh"], "A", wrist="free")
+    a = rt.map_sequence(hk.positions, scale=1.0)
+    b = rt.map_sequence(hk, scale=1.0)  # the loader's dataclass directly
+    np.testing.assert_array_equal(a.q, b.q)
+    assert len(b) == 621

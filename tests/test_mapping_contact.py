@@ -139,3 +139,61 @@ def test_dexmv_shadow_grasp_stays_out_of_the_bottle(dexmv):
     assert without.target_shift is None
     # the plain penalty (targets left inside) backs the hand away: far larger error against the same capture
     assert np.mean(without.keypoint_error) > 2 * np.mean(seq.keypoint_error)
+
+
+def test_signed_penetration_rows_are_the_hinge_before_clipping(box_parts):
+    from retarget.errors import RetargetError
+    from retarget.mapping.solvers import IpoptSolver
+
+    hand = load_hand("inspire")
+    spec = mapping_spec(hand)
+    _, corr = resolve_rule("A", spec.keypoint_frames, list(spec.fingers))
+    spheres = hand_spheres(hand, spec.fingers)
+    prob = build_problem(hand, corr, ProblemOptions(wrist="free"), spheres=spheres, object_parts=box_parts)
+    rng = np.random.default_rng(2)
+    x = np.concatenate([hand.coupling.reduce(hand.random_q(rng, margin=0.1))[0], np.zeros(6)])
+    T_ow = np.eye(4)
+    T_ow[:3, 3] = [0, 0, -0.08]
+    p = np.concatenate([np.zeros(3 * len(corr)), np.eye(4).ravel(), T_ow.ravel()])
+    g = np.asarray(prob.penetration_fn(x, p)).ravel()
+    names = [grp.name for grp in prob.groups]
+    start = sum(grp.size for grp in prob.groups[:names.index("penetration")])
+    r = np.asarray(prob.residual_fn(x, p)).ravel()[start:start + len(g)]
+    np.testing.assert_allclose(r, np.maximum(g, 0), atol=1e-15)
+    assert (g > 0).any() and (g < 0).any()
+    plain = build_problem(hand, corr, ProblemOptions(wrist="free"))
+    with pytest.raises(RetargetError, match="object"):
+        IpoptSolver(plain, penetration_constraint=True)
+
+
+@pytest.mark.parametrize("name", ["inspire", "schunk_svh", "leap"])
+def test_palm_model_covers_the_real_palm_surface(name):
+    """Every point of a palm primitive's surface is inside a model sphere (1 mm slack) or within 20 mm of a model
+    point: the sphere grid alone left 12–19 mm holes at the Inspire palm's rim."""
+    import coal
+    import trimesh
+
+    from retarget.mapping.geometry import _primitive_mesh
+
+    hand = load_hand(name)
+    spec = mapping_spec(hand)
+    spheres = [s for s in hand_spheres(hand, spec.fingers) if s.finger is None]
+    model = hand.model
+    worst = 0.0
+    for g in hand.collision_model.geometryObjects:
+        frame = model.frames[g.parentFrame]
+        mine = [s for s in spheres if s.link == frame.name]
+        mesh = _primitive_mesh(g.geometry)
+        if not mine or mesh is None or isinstance(g.geometry, coal.Sphere):
+            continue
+        M = frame.placement.inverse() * g.placement
+        pts, _ = trimesh.sample.sample_surface(mesh, 400, seed=1)
+        pts = np.asarray(pts) @ M.rotation.T + M.translation
+        c = np.array([s.offset for s in mine])
+        r = np.array([s.radius for s in mine])
+        d = np.linalg.norm(pts[:, None] - c[None], axis=2)
+        in_sphere = ((d - r) <= 1e-3) & (r > 0)
+        near_point = (d <= 0.020) & (r == 0)  # 15 mm apart + the 8 mm sampling of the model
+        covered = (in_sphere | near_point).any(axis=1)
+        worst = max(worst, float(np.mean(~covered)))
+    assert worst <= 0.01, worst  # at most 1 % of samples (between the thinned points) uncovered

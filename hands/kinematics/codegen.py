@@ -142,6 +142,22 @@ def compile_library(
         return CompiledLibrary(lib, c_file, key, names, cc, False, 0.0)
     try:
         d.mkdir(parents=True, exist_ok=True)
+        lock = open(d / f".{name}_{key}.lock", "w")
+    except OSError as exc:
+        raise CodegenError(f"cannot write to the compile cache {d}: {exc} (set RETARGET_CACHE_DIR)") from None
+    with lock:
+        # One compiler per library: a second process (a test worker, a pool) waits here for the first one's
+        # result instead of compiling the same source again (the big object problems take minutes).
+        import fcntl
+
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if lib.is_file():
+            return CompiledLibrary(lib, c_file, key, names, cc, False, 0.0)
+        return _compile(src, name, key, d, lib, c_file, names, cc)
+
+
+def _compile(src, name, key, d, lib, c_file, names, cc) -> CompiledLibrary:
+    try:
         fd, tmp_c = tempfile.mkstemp(prefix=f".{name}_", suffix=".c", dir=d)
         with os.fdopen(fd, "w") as fh:
             fh.write(src)

@@ -81,6 +81,24 @@ def lift_targets(
     return flat.reshape(p.shape)
 
 
+def snap_to_surface(
+    points_object: np.ndarray, parts: ConvexParts, clearance: np.ndarray, margin: float = 5e-4, iterations: int = 8,
+) -> np.ndarray:
+    """Move points (..., K, 3), object frame, onto the offset surface sd = clearance + margin from either side
+    (inside: out along the deepest face's normal; outside: in along the face that attains sd)."""
+    p = np.array(points_object, dtype=float)
+    want = np.asarray(clearance, float) + margin
+    flat = p.reshape(-1, len(clearance), 3)
+    ok = np.isfinite(flat).all(axis=-1)
+    for _ in range(iterations):
+        sd, n = _distance_and_normal(parts, flat)
+        step = np.where(ok, want - sd, 0.0)
+        if np.all(np.abs(step) < 1e-7):
+            break
+        flat = flat + step[..., None] * n
+    return flat.reshape(p.shape)
+
+
 def _distance_and_normal(parts: ConvexParts, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """sd (…,) = min over parts of max over faces (n_f·p − d_f), and the unit normal of the attaining face."""
     best_sd = np.full(p.shape[:-1], np.inf)

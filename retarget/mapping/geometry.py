@@ -61,6 +61,7 @@ def hand_spheres(
     link_finger = finger_of_links(hand, fingers or {})
     out: list[Sphere] = []
     cover: dict[str, list[np.ndarray]] = {}  # link -> points bounding its geometry (frame coordinates)
+    surface: dict[str, list[np.ndarray]] = {}  # link -> points on its primitives' surfaces (frame coordinates)
     for g in hand.collision_model.geometryObjects:
         frame = model.frames[g.parentFrame]
         if frame.name in exclude_links:
@@ -103,12 +104,16 @@ def hand_spheres(
         elif local:
             pts = np.vstack([c + r * _COVER_DIRS for c, r in local])
             cover.setdefault(frame.name, []).append(pts @ R.T + t)
+        prim = _primitive_mesh(geom) if link_finger.get(frame.name) is None else None  # palms only
+        if prim is not None:
+            surface.setdefault(frame.name, []).append(_surface_grid(prim, 0.008) @ R.T + t)
         for c, r in local:
             off = R @ c + t
             out.append(Sphere(frame.name, tuple(float(v) for v in off), float(r), link_finger.get(frame.name),
                               frame.name))
     if merge_finger_links:
-        out = _merge_finger_links(out, spacing, max_per_axis, {k: np.vstack(v) for k, v in cover.items()})
+        out = _merge_finger_links(out, spacing, max_per_axis, {k: np.vstack(v) for k, v in cover.items()},
+                                  {k: np.vstack(v) for k, v in surface.items()})
     return tuple(out)
 
 
@@ -118,7 +123,8 @@ _COVER_DIRS = np.vstack([np.eye(3), -np.eye(3),
 
 
 def _box_grid(sps: list[Sphere], per_side: int) -> list[Sphere]:
-    """Spheres on the mid-plane of the oriented bounding box of a link's spheres (radius: half its thickness)."""
+    """Spheres on the mid-plane of the oriented bounding box of a link's spheres (radius: half its thickness), at
+    least ``per_side`` per side and at most 0.7 r apart."""
     import trimesh
 
     dirs = np.vstack([np.eye(3), -np.eye(3)])
@@ -130,7 +136,13 @@ def _box_grid(sps: list[Sphere], per_side: int) -> list[Sphere]:
     thin = int(np.argmin(ext))
     r = 0.5 * float(ext[thin])
     axes = [a for a in range(3) if a != thin]
-    grids = [np.linspace(-max(ext[a] / 2 - r, 0), max(ext[a] / 2 - r, 0), per_side) for a in axes]
+    # centres at most 0.7 r apart (the faces then dip at most ~0.13 r between spheres), at most 8 per side; a
+    # fixed count left 19 mm holes in the Inspire palm (measured against its exact geometry)
+    grids = []
+    for a in axes:
+        span = max(ext[a] - 2 * r, 0.0)
+        n = min(8, max(per_side if span > 0 else 1, int(np.ceil(span / (0.7 * r))) + 1)) if r > 0 else per_side
+        grids.append(np.linspace(-span / 2, span / 2, n))
     out = []
     for u in grids[0]:
         for v in grids[1]:
@@ -142,7 +154,7 @@ def _box_grid(sps: list[Sphere], per_side: int) -> list[Sphere]:
 
 
 def _merge_finger_links(spheres: list[Sphere], spacing: float, max_per_axis: int,
-                        cover: dict[str, np.ndarray]) -> list[Sphere]:
+                        cover: dict[str, np.ndarray], surface: dict[str, np.ndarray] | None = None) -> list[Sphere]:
     """Replace the spheres of each finger link by a chain along the link's smallest enclosing capsule.
 
     Finger links are long and round, so one capsule per link covers them with few spheres (the compiled
@@ -159,7 +171,8 @@ def _merge_finger_links(spheres: list[Sphere], spacing: float, max_per_axis: int
     for sp in spheres:
         (palm if sp.finger is None else by_link).setdefault(sp.link, []).append(sp)
     for link, sps in palm.items():
-        out += _box_grid(sps, max_per_axis + 1)
+        grid = _box_grid(sps, max_per_axis + 1)
+        out += grid + _uncovered_points(grid, (surface or {}).get(link))
     for link, sps in by_link.items():
         pts = np.vstack([np.asarray(sp.offset) + sp.radius * dirs for sp in sps])
         if link in cover:
@@ -172,6 +185,57 @@ def _merge_finger_links(spheres: list[Sphere], spacing: float, max_per_axis: int
             c = a + u * (b - a)
             out.append(Sphere(sps[0].frame, tuple(float(v) for v in c), r, sps[0].finger, link))
     return out
+
+
+def _uncovered_points(spheres: list[Sphere], points: np.ndarray | None, slack: float = 1e-3,
+                      min_gap: float = 0.015, max_points: int = 200) -> list[Sphere]:
+    """Surface samples of a link's real primitives that its spheres miss by more than ``slack``, thinned to
+    ``min_gap`` apart (farthest first, at most ``max_points``), as points (r = 0). A palm is a union of boxes and
+    cylinders that one sphere grid cannot follow (the Inspire palm's grid missed 12–19 mm at its rim, measured
+    against the exact geometry); these points close the gaps where they are. 15 mm apart, a convex object of
+    radius R can reach between points at most (7.5 mm)²/(2R) deep (0.8 mm for the 35 mm mustard bottle)."""
+    if points is None or not len(spheres):
+        return []
+    c = np.array([sp.offset for sp in spheres])
+    r = np.array([sp.radius for sp in spheres])
+    gap = (np.linalg.norm(points[:, None, :] - c[None], axis=2) - r[None]).min(axis=1)
+    miss = points[gap > slack]
+    if not len(miss):
+        return []
+    order = np.argsort(-gap[gap > slack])  # the deepest misses first
+    chosen: list[np.ndarray] = []
+    for p in miss[order]:
+        if len(chosen) >= max_points:
+            break
+        if not chosen or np.min(np.linalg.norm(np.array(chosen) - p, axis=1)) >= min_gap:
+            chosen.append(p)
+    s0 = spheres[0]
+    return [Sphere(s0.frame, tuple(float(v) for v in p), 0.0, None, s0.link) for p in chosen]
+
+
+def _primitive_mesh(geom):
+    """A trimesh of a Coal primitive (box, cylinder, capsule, sphere) in its own frame; None for meshes."""
+    import trimesh
+
+    if isinstance(geom, coal.Box):
+        return trimesh.creation.box(extents=2 * np.asarray(geom.halfSide, float))
+    if isinstance(geom, coal.Cylinder):
+        return trimesh.creation.cylinder(radius=float(geom.radius), height=2 * float(geom.halfLength), sections=24)
+    if isinstance(geom, coal.Capsule):
+        return trimesh.creation.capsule(height=2 * float(geom.halfLength), radius=float(geom.radius), count=[12, 12])
+    if isinstance(geom, coal.Sphere):
+        return trimesh.creation.icosphere(subdivisions=2, radius=float(geom.radius))
+    return None
+
+
+def _surface_grid(mesh, spacing: float) -> np.ndarray:
+    """Deterministic surface samples, one per ``spacing``² of area (area-weighted, fixed seed), plus the vertices
+    (a box's corners are where sphere grids miss most)."""
+    import trimesh
+
+    n = max(8, int(np.ceil(mesh.area / spacing ** 2)))
+    pts, _ = trimesh.sample.sample_surface(mesh, n, seed=0)
+    return np.vstack([np.asarray(pts, float), np.asarray(mesh.vertices, float)])
 
 
 def _mesh_vertices(geom) -> np.ndarray | None:

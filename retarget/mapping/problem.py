@@ -1,7 +1,7 @@
 """The keypoint-mapping problem, written once in CasADi and inspectable before it is solved.
 
     min_x  Σ_i w_i ρ(‖v_R,i(x) − v̂_H,i‖) + Σ_j w_pen max(0, m_pen − sd_obj(c_j(x)) + r_j)²
-                                        + Σ_(a,b) w_self max(0, r_a + r_b + m_self − ‖c_a(x) − c_b(x)‖)²
+                                        + Σ_(l,l') w_self max(0, max_(a∈l,b∈l') r_a + r_b + m_self − ‖c_a(x) − c_b(x)‖)²
                                         + w_wrist ‖δ_wrist‖²
     s.t.   q_lower ≤ q ≤ q_upper           (independent joints; coupled joints follow q_full = A q + b)
 
@@ -151,6 +151,7 @@ class MappingProblem:
     self_pairs: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), int))
     has_object: bool = False
     n_independent: int = 0
+    penetration_fn: ca.Function | None = None  # (x, p) -> g, g_j = m + r_j − sd(c_j) per sphere (≤ 0: clear)
 
     @property
     def n_var(self) -> int:
@@ -237,6 +238,7 @@ def build_problem(
     if options.wrist == "free":
         RegularisationCost(options.wrist_regularisation).build(terms, "wrist_regularisation", x[n_ind:], 0)
     pairs = np.zeros((0, 2), int)
+    g_penetration = None
     if object_parts is not None:
         if not spheres:
             raise RetargetError("an object penetration term needs the hand's collision spheres (spheres=...)")
@@ -253,18 +255,17 @@ def build_problem(
             # d sd/dx = ∇sd(c_obj)ᵀ R_object_world J_c(x): the kinematics' point Jacobian, not AD through FK
             dg.append(-grad.T @ T_ow[:3, :3] @ sym.J[3 * (K + j):3 * (K + j) + 3, :])
         HingeCost(options.penetration_weight).build(terms, "penetration", ca.vertcat(*g), ca.vertcat(*dg))
+        g_penetration = ca.vertcat(*g)
     if self_collision and spheres:
-        pairs = self_collision_pairs(spheres)
-        g, dg = [], []
-        for a, b in pairs:
-            diff = P[K + a, :].T - P[K + b, :].T
-            d = ca.sqrt(ca.dot(diff, diff) + 1e-18)
-            g.append(spheres[a].radius + spheres[b].radius + options.self_collision_margin - d)
-            Ja = sym.J[3 * (K + a):3 * (K + a) + 3, :]
-            Jb = sym.J[3 * (K + b):3 * (K + b) + 3, :]
-            dg.append(-(diff.T / d) @ (Ja - Jb))
-        if g:
-            HingeCost(options.self_collision_weight).build(terms, "self_collision", ca.vertcat(*g), ca.vertcat(*dg))
+        # only pairs that can collide where the validation looks, and that are clear at rest; one residual per
+        # link pair, its deepest sphere overlap (rule, numbers and why in retarget.mapping.self_collision)
+        from .self_collision import link_pair_overlap, self_collision_pairs
+
+        selection = self_collision_pairs(hand, spheres, margin=options.self_collision_margin)
+        pairs = np.asarray(selection.pairs)
+        g, dg, _ = link_pair_overlap(spheres, selection, P[K:, :], sym.J[3 * K:, :])
+        if g.numel():
+            HingeCost(options.self_collision_weight).build(terms, "self_collision", g, dg)
     p = ca.vertcat(*p_parts)
     r = terms.stacked()
     # Keypoint residuals are point positions minus constants: their rows are the kinematics' own Jacobian
@@ -280,6 +281,8 @@ def build_problem(
     tag = "map_" + hashlib.sha1(ident.encode()).hexdigest()[:10]
     residual_fn = ca.Function(f"{tag}_r", [x, p], [ca.densify(r)], ["x", "p"], ["r"])
     rj_fn = ca.Function(f"{tag}_rJ", [x, p], [ca.densify(r), ca.densify(J)], ["x", "p"], ["r", "J"])
+    # the penetration rows before the hinge, g_j = m + r_j − sd(c_j) (≤ 0: clear), for constraint solvers
+    pen_fn = None if g_penetration is None else ca.Function(f"{tag}_g", [x, p], [g_penetration], ["x", "p"], ["g"])
     q_lo, q_hi = independent_bounds(hand)
     lower = np.concatenate([q_lo, np.full(x.numel() - n_ind, -np.inf)])
     upper = np.concatenate([q_hi, np.full(x.numel() - n_ind, np.inf)])
@@ -288,7 +291,7 @@ def build_problem(
         lower=_ro(lower), upper=_ro(upper), n_params=int(p.numel()), param_layout=layout,
         groups=tuple(terms.groups), residual_fn=residual_fn, residual_jacobian_fn=rj_fn,
         spheres=spheres if use_spheres else (), self_pairs=pairs, has_object=object_parts is not None,
-        n_independent=n_ind,
+        n_independent=n_ind, penetration_fn=pen_fn,
     )
 
 
@@ -316,17 +319,6 @@ def independent_bounds(hand) -> tuple[np.ndarray, np.ndarray]:
         bad = [hand.independent_names[i] for i in np.flatnonzero(lo > hi + 1e-12)]
         raise RetargetError(f"{hand.name}: coupled joint limits leave no feasible range for {bad}")
     return lo, np.maximum(hi, lo)
-
-
-def self_collision_pairs(spheres: Sequence[Sphere]) -> np.ndarray:
-    """Sphere pairs on different fingers (finger–finger self-collision); palm and wrist spheres are left out."""
-    out = []
-    for a in range(len(spheres)):
-        for b in range(a + 1, len(spheres)):
-            fa, fb = spheres[a].finger, spheres[b].finger
-            if fa and fb and fa != fb:
-                out.append((a, b))
-    return np.array(out, dtype=int).reshape(-1, 2)
 
 
 def _ro(a: np.ndarray) -> np.ndarray:

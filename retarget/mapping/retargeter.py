@@ -19,6 +19,7 @@ import numpy as np
 from hands.keypoints import FINGERS, KEYPOINT_INDEX
 
 from ..errors import RetargetError
+from .contact import _distance_and_normal as _sd
 from .problem import ConvexParts, ProblemOptions, build_problem
 from .result import SOLVER_CONVERGED, STATUS_NAMES, MappingResult, SequenceResult
 from .rules import PIP_KEYPOINTS, Rule, resolve_rule
@@ -116,6 +117,7 @@ class Retargeter:
         correspondences=None,
         contact_targets: bool = True,
         retry_restarts: int = 24,
+        contact_distance: float = 0.015,
     ):
         if solver not in ("lm", "ipopt"):
             raise RetargetError(f"unknown solver {solver!r}; valid solvers: lm, ipopt")
@@ -164,6 +166,9 @@ class Retargeter:
         if retry_restarts < 0:
             raise RetargetError(f"retry_restarts must be >= 0, got {retry_restarts}")
         self.retry_restarts = int(retry_restarts)
+        if not (np.isfinite(contact_distance) and contact_distance >= 0):
+            raise RetargetError(f"contact_distance must be >= 0 (m), got {contact_distance}")
+        self.contact_distance = float(contact_distance)
         self.solver = solver
         self.solver_options = solver_options
         self.scale_mode = scale
@@ -184,7 +189,7 @@ class Retargeter:
         """Centres (root frame, zero pose) and radii of the spheres on no finger: the palm and what carries it."""
         hand = self.hand
         q0 = np.clip(hand.coupling.expand(np.zeros(hand.n_independent)), hand.lower, hand.upper)
-        sel = [s for s in spheres if s.finger is None and s.radius > 0]
+        sel = [s for s in spheres if s.finger is None]
         T_root = {}
         for s in sel:
             if s.frame not in T_root:
@@ -214,6 +219,9 @@ class Retargeter:
         return np.concatenate([q, np.zeros(self.problem.n_var - n_q)])
 
     def check_keypoints(self, keypoints) -> np.ndarray:
+        """(T, 21, 3) metres from an array or a :class:`hands.human.HumanKeypoints` (its ``positions``)."""
+        if hasattr(keypoints, "positions") and hasattr(keypoints, "valid"):
+            keypoints = keypoints.positions
         k = np.asarray(keypoints, dtype=float)
         if k.ndim == 2:
             k = k[None]
@@ -252,8 +260,7 @@ class Retargeter:
                 raise RetargetError(f"T_world_object must be (4,4) or ({T},4,4), got {np.shape(T_world_object)}")
             T_ow = np.linalg.inv(T_wo)
             if self.contact_targets:
-                scaled = wrist + scale * (k - wrist)
-                targets, T_world_root = self._contact_targets(targets, T_world_root, T_wo, T_ow, scaled)
+                targets, T_world_root = self._contact_targets(k, scale, T_world_root, T_wo, T_ow)
         parts = [targets.reshape(T, -1), T_world_root.reshape(T, 16)]
         if T_ow is not None:
             parts.append(T_ow.reshape(T, 16))
@@ -267,35 +274,47 @@ class Retargeter:
         wrist = k[:, [KEYPOINT_INDEX["wrist"]]]
         return wrist + scale * (k[:, idx] - wrist)
 
-    def _contact_targets(self, targets, T_world_root, T_wo, T_ow, keypoints):
-        """Hand out of the object, then the robot palm, then finger targets lifted onto the object's offset
-        surface (see :mod:`retarget.mapping.contact`)."""
-        from .contact import PROXIMAL_KEYPOINTS, lift_targets, palm_shift
+    def _contact_targets(self, keypoints, scale, T_world_root, T_wo, T_ow):
+        """Corrected targets (T, K, 3) and root reference poses (see :mod:`retarget.mapping.contact`)."""
+        from .contact import PROXIMAL_KEYPOINTS, lift_targets, palm_shift, snap_to_surface
 
         m = self.problem_options.penetration_margin
         T_root = T_world_root.copy()
+
+        def to_obj(p):
+            return np.einsum("tij,tkj->tki", T_ow[:, :3, :3], p) + T_ow[:, None, :3, 3]
+
+        def to_world(p):
+            return np.einsum("tij,tkj->tki", T_wo[:, :3, :3], p) + T_wo[:, None, :3, 3]
+
         # 1. the captured hand as a whole: its proximal joints must clear the object by a finger's radius
-        kp_obj = np.einsum("tij,tkj->tki", T_ow[:, :3, :3], keypoints[:, PROXIMAL_KEYPOINTS]) + T_ow[:, None, :3, 3]
-        d_obj = palm_shift(kp_obj, np.full(len(PROXIMAL_KEYPOINTS), self._finger_radius), self.object_parts, m)
+        d_obj = palm_shift(to_obj(keypoints[:, PROXIMAL_KEYPOINTS]), np.full(len(PROXIMAL_KEYPOINTS),
+                           self._finger_radius), self.object_parts, m)
         d_hand = np.einsum("tij,tj->ti", T_wo[:, :3, :3], np.nan_to_num(d_obj))
-        targets = targets + d_hand[:, None, :]
+        k = keypoints + d_hand[:, None, :]
         T_root[:, :3, 3] += d_hand
+        out = self.capture_targets(k, scale)
         # 2. the robot palm at the reference pose
         c_root, r = self._palm
+        d_palm = np.zeros((len(T_root), 3))
         if len(r):
             T_obj_root = T_ow @ T_root
             c_obj = np.einsum("tij,kj->tki", T_obj_root[:, :3, :3], c_root) + T_obj_root[:, None, :3, 3]
-            d_obj = palm_shift(c_obj, r, self.object_parts, m)
-            d_world = np.einsum("tij,tj->ti", T_wo[:, :3, :3], np.nan_to_num(d_obj))
-            T_root[:, :3, 3] += d_world
-        else:
-            d_world = np.zeros((len(T_root), 3))
+            d_palm = np.einsum("tij,tj->ti", T_wo[:, :3, :3], np.nan_to_num(palm_shift(c_obj, r, self.object_parts, m)))
+            T_root[:, :3, 3] += d_palm
         is_wrist = np.array([c.keypoint == "wrist" for c in self.correspondences])
-        out = targets.copy()
-        out[:, is_wrist] += d_world[:, None, :]
-        p_obj = np.einsum("tij,tkj->tki", T_ow[:, :3, :3], out[:, ~is_wrist]) + T_ow[:, None, :3, 3]
-        lifted = lift_targets(p_obj, self.object_parts, self.clearances[~is_wrist], m)
-        out[:, ~is_wrist] = np.einsum("tij,tkj->tki", T_wo[:, :3, :3], lifted) + T_wo[:, None, :3, 3]
+        out[:, is_wrist] += d_palm[:, None, :]
+        # 3. keypoints touching in the capture keep touching: the robot point goes to where the human one touched,
+        #    at the robot's clearance; the others keep their scaled place, lifted out if inside
+        fingers = ~is_wrist
+        idx = np.array([c.human_index for c in self.correspondences])[fingers]
+        clear = self.clearances[fingers]
+        human_obj = to_obj(k[:, idx])
+        sd_h, _ = _sd(self.object_parts, human_obj)
+        touching = sd_h < self.contact_distance
+        snapped = snap_to_surface(human_obj, self.object_parts, clear, m)
+        lifted = lift_targets(to_obj(out[:, fingers]), self.object_parts, clear, m)
+        out[:, fingers] = to_world(np.where(touching[..., None], snapped, lifted))
         return out, T_root
 
     def resolve_scale(self, keypoints: np.ndarray, T_world_object=None) -> float:

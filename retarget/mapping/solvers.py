@@ -5,9 +5,12 @@
   (``hands._core.lm_solve_sequence``) with warm start and an optional temporal smoothness term. Without a C
   compiler the same algorithm runs in NumPy over the CasADi SX function (slower; reported in ``backend``).
 - ``"ipopt"``: the same objective, cold-started per frame through CasADi's nlpsol (IPOPT), for offline data and
-  as a reference. ``IpoptSolver(penetration_constraint=True)`` turns the penetration residuals into hard
-  constraints; it is experimental (on DexMV frames it reaches IPOPT's iteration limit) and not exposed by the
-  Retargeter.
+  as a reference. ``IpoptSolver(penetration_constraint=True)`` turns the signed penetration rows
+  m + r_j − sd(c_j) ≤ 0 into hard constraints and accepts one start per frame (e.g. the penalty solution). It is
+  experimental and not exposed by the Retargeter: on DexMV frames 40–79 (Shadow, rule C, started from the LM
+  penalty solution) 15 of 40 frames reached IPOPT's optimality test within 200 iterations, at 1.4 s per frame,
+  and the error rose from 6.9 to 27 mm; the penalty (weight 1e4) already holds the sphere model's penetration
+  to 0.4 mm.
 """
 from __future__ import annotations
 
@@ -37,10 +40,11 @@ class SolverOptions:
     smoothness: float = 0.0  # weight on ‖x_t − x_{t−1}‖² (rad², m²) between consecutive converged frames
     restarts: int = 8  # extra deterministic starting points (mid-range, quasi-random) tried on cold frames
     restart_every_frame: bool = False  # also on warm-started frames (for independent poses)
-    # Warm-started solves: the first accepted steps model the robust kernels by their IRLS weight w·rho'(u)/u
-    # (the quadratic touching rho from above), the rest by their exact Hessian in r; convergence is only
-    # declared in the exact phase. Cold starts and restarts: exact throughout (as with 0). See
-    # cpp_ext/src/lm_solver.cpp, Solver::objective.
+    # 0: the robust kernels enter the Gauss-Newton model by their exact Hessian in r. k > 0: on warm-started
+    # frames the first k accepted steps use their IRLS weight w·rho'(u)/u instead (the quadratic touching rho
+    # from above: far fewer rejected steps, ~2x faster on the real sequences, bench/RESULTS.md), convergence
+    # being declared only in the exact phase; cold starts and restarts stay exact (an IRLS start from far away
+    # picks other basins). See cpp_ext/src/lm_solver.cpp, Solver::objective.
     irls_iterations: int = 0
 
     def __post_init__(self) -> None:
@@ -309,11 +313,12 @@ class IpoptSolver:
         p = ca.SX.sym("p", problem.n_params)
         r = problem.residual_fn(x, p)
         f, k, g = 0, 0, []
+        if penetration_constraint and problem.penetration_fn is None:
+            raise RetargetError("penetration_constraint needs a problem built with an object")
         for grp in problem.groups:
             rg = r[k:k + grp.size]
             if penetration_constraint and grp.name == "penetration":
-                # rg = max(0, margin + r_j − sd); as a constraint: margin + r_j − sd ≤ 0 is rg == 0
-                g.append(rg)
+                g.append(problem.penetration_fn(x, p))  # m + r_j − sd(c_j) ≤ 0, the signed rows, not the hinge
             else:
                 f = f + grp.weight * kernel_value(grp.kernel, ca.dot(rg, rg), grp.param)
             k += grp.size
@@ -334,11 +339,15 @@ class IpoptSolver:
         secs = np.zeros(T)
         lbx = np.where(np.isfinite(pr.lower), pr.lower, -1e20)
         ubx = np.where(np.isfinite(pr.upper), pr.upper, 1e20)
-        guess = np.asarray(x0, float)
+        x0 = np.asarray(x0, float)
+        per_frame = x0.ndim == 2  # (T, n_var): one start per frame (e.g. a penalty solution to polish)
+        guess = x0[0] if per_frame else x0
         for t in range(T):
             tic = time.perf_counter()
             p = params[t]
-            if not np.all(np.isfinite(p)):
+            if per_frame:
+                guess = x0[t]
+            if not np.all(np.isfinite(p)) or not np.all(np.isfinite(guess)):
                 continue
             sol = self.solver(x0=guess, p=p, lbx=lbx, ubx=ubx, lbg=-1e20 if self.n_g else [],
                               ubg=1e-9 if self.n_g else [])

@@ -124,7 +124,8 @@ def mass_properties_per_density(parts: Sequence[tuple[np.ndarray, np.ndarray]]) 
 
 
 def _cache_dir() -> Path:
-    base = os.environ.get("RETARGET_CACHE") or os.path.join(
+    # the same root as the compiled kernels (hands.kinematics.codegen): $RETARGET_CACHE_DIR or ~/.cache/retarget
+    base = os.environ.get("RETARGET_CACHE_DIR") or os.path.join(
         os.environ.get("XDG_CACHE_HOME", os.path.expanduser("~/.cache")), "retarget"
     )
     return Path(base) / "coacd"

@@ -1,0 +1,368 @@
+"""Build the notebooks of this folder from the cell sources below (the .ipynb files are generated, never edited).
+
+    .venv/bin/python notebooks/_build.py           # (re)write the .ipynb files, without outputs
+    .venv/bin/python notebooks/_build.py --check   # exit 1 when a file differs from what this script builds
+
+Cell ids are fixed (nbformat would draw random ones) so that rebuilding an unchanged notebook changes no byte.
+tests/test_notebooks.py executes the notebooks and checks that the committed files are this script's output.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import nbformat
+from nbformat.v4 import new_code_cell, new_markdown_cell, new_notebook
+
+HERE = Path(__file__).resolve().parent
+
+# Shared by both notebooks: where the repository and the real data are, whichever folder Jupyter starts in.
+SETUP = '''\
+import os
+import warnings
+from pathlib import Path
+
+# tqdm.auto wants ipywidgets for notebook bars; without them its text bars are fine
+warnings.filterwarnings("ignore", message="IProgress not found")
+os.environ.setdefault("MUJOCO_GL", "osmesa")  # offscreen CPU rendering; must precede the first mujoco import
+
+ROOT = next(p for p in [Path.cwd(), *Path.cwd().parents] if (p / "pyproject.toml").exists())
+SHARED = Path(os.environ.get("RETARGET_SHARED", ROOT.parent / "shared"))
+if not (SHARED / "data").is_dir():
+    raise FileNotFoundError(f"the real data folder {SHARED} is missing: these notebooks read ../shared beside "
+                            "the checkout (or set RETARGET_SHARED to it)")
+HUMAN = SHARED / "data" / "human"'''
+
+
+def _cells(items) -> list:
+    cells = []
+    for i, (kind, text) in enumerate(items):
+        cell = new_markdown_cell(text) if kind == "md" else new_code_cell(text)
+        cell["id"] = f"c{i:02d}"
+        cells.append(cell)
+    return cells
+
+
+def _notebook(items) -> nbformat.NotebookNode:
+    nb = new_notebook(cells=_cells(items))
+    nb.metadata = {
+        "kernelspec": {"display_name": "Python 3 (ipykernel)", "language": "python", "name": "python3"},
+        "language_info": {"name": "python"},
+    }
+    return nb
+
+
+def keypoint_mapping() -> nbformat.NotebookNode:
+    return _notebook([
+        ("md", """\
+# Keypoint mapping on real captures
+
+Human hand keypoints (21 per frame, metres) in, robot joint angles out, with `retarget.mapping`:
+
+1. the MediaPipe capture (621 frames of free motion) on the built-in Schunk SVH with the three keypoint
+   rules A, B and C of the knowledge-infused grasp-synthesis paper;
+2. the DexMV capture of a hand grasping the YCB mustard bottle (frames 40–79, where the hand holds it) on the
+   built-in Shadow hand, with the bottle as an object the hand must stay out of.
+
+Every frame reports whether the solver converged and why; nothing is hidden behind an average.
+The first run on a new machine compiles each mapping problem once (1–2 min each; cached in
+`~/.cache/retarget`)."""),
+        ("code", SETUP + '''
+
+import numpy as np
+import matplotlib.pyplot as plt
+from IPython.display import Markdown, display
+
+from hands.human import load_keypoints
+from hands.robot import load_hand
+from retarget.mapping import ConvexParts, Retargeter'''),
+        ("md", """\
+## 1. MediaPipe sequence, rules A / B / C
+
+`load_keypoints` validates the file (shape, NaN, units, handedness) and returns the positions in the
+canonical MediaPipe order. A free wrist lets the solver place the robot's root as well as its joints; the
+human hand is scaled to the robot's size (`scale="auto"`)."""),
+        ("code", '''\
+human = load_keypoints(HUMAN / "mediapipe_right_621.npz")
+print(human.n_frames, "frames,", human.side, "hand, units", human.units, "- source", Path(human.source).name)
+
+svh = load_hand("schunk_svh")
+print(svh)
+
+runs = {}
+for rule in "ABC":
+    rt = Retargeter(svh, rule, wrist="free")  # builds (or loads) the compiled problem once
+    runs[rule] = rt.map_sequence(human.positions)
+    print(f"rule {rule}: {len(rt.correspondences)} keypoint pairs:",
+          ", ".join(c.keypoint for c in rt.correspondences))'''),
+        ("code", '''\
+rows = ["| rule | frames | converged | mean error (mm) | max error (mm) | ms / frame | failed frames |",
+        "|---|---|---|---|---|---|---|"]
+for rule, seq in runs.items():
+    s = seq.summary()
+    rows.append(f"| {rule} | {s['frames']} | {s['converged_fraction']:.3f} | {s['mean_keypoint_error_mm']:.2f} "
+                f"| {s['max_keypoint_error_mm']:.1f} | {s['ms_per_frame']:.3f} | {s['failed_frames'][:10]} |")
+display(Markdown("\\n".join(rows)))
+
+# why the failed frames failed: the per-frame status is part of the result
+for rule, seq in runs.items():
+    bad = np.flatnonzero(~seq.converged)
+    print(rule, {int(t): seq.reasons[t] for t in bad[:5]})
+assert all(seq.summary()["converged_fraction"] > 0.95 for seq in runs.values())'''),
+        ("code", '''\
+fig, ax = plt.subplots(figsize=(9, 3))
+for rule, seq in runs.items():
+    ax.plot(seq.keypoint_error.mean(axis=1) * 1e3, lw=0.8, label=f"rule {rule}")
+ax.axhline(20, color="k", ls=":", lw=0.8, label="error tolerance (20 mm)")
+ax.set(xlabel="frame", ylabel="mean keypoint error (mm)", title="Schunk SVH, MediaPipe sequence, free wrist")
+ax.legend(ncol=4)
+plt.show()'''),
+        ("md", """\
+## 2. DexMV: grasping the mustard bottle
+
+The DexMV keypoints and bottle poses are in the camera frame; the pose `[R | t]` is for the mesh re-centred
+at its bounding-box centre (`dexmv_mustard_bottle_centered.obj`). `read_poses` turns the (T, 3, 4) poses
+into `T_world_object` (T, 4, 4), projecting the slightly non-orthogonal rotations onto SO(3).
+
+The capture puts fingers up to 30 mm *inside* the bottle (tracking error). With `object_parts` the mapping
+first corrects the targets (the hand translated out, fingertip targets lifted onto the surface) and then
+penalises the penetration of the robot's collision spheres. `target_shift` says how far each target moved,
+`capture_error` how far the robot ends from the keypoints as captured."""),
+        ("code", '''\
+from transfer.objects import load_object, object_from_mesh, read_poses
+
+frames = slice(40, 80)
+dexmv = HUMAN / "dexmv_relocate_mustard.npz"
+k_cam = np.load(dexmv)["keypoints_cam"][frames]
+T_world_object = read_poses(dexmv, "mustard_pose_cam")[frames]
+bottle = load_object(HUMAN / "dexmv_mustard_bottle_centered.obj")
+print(k_cam.shape, T_world_object.shape, bottle)
+
+shadow = load_hand("shadow")
+rt = Retargeter(shadow, "C", wrist="free", object_parts=ConvexParts.from_meshes([bottle.mesh]))
+seq = rt.map_sequence(k_cam, T_world_object)
+seq.summary()'''),
+        ("md", """\
+The mapping's `max_penetration` (m, 0 when outside) comes from its own sphere model of the hand. The exact check,
+`retarget.validation.penetration.penetration`, measures the depth of the robot's real collision geometry
+into the bottle; here into the bottle's convex hull, which is what the mapping was asked to avoid
+(`ConvexParts.from_meshes` of one mesh is its hull)."""),
+        ("code", '''\
+from tqdm import tqdm
+
+from retarget.validation.penetration import penetration
+
+hull = object_from_mesh(bottle.mesh.convex_hull, name="mustard_hull")
+exact = np.array([
+    penetration(shadow, seq.q[t], seq.wrist_pose[t], hull, T_world_object[t], voxel=0.004).max_depth_m
+    for t in tqdm(range(len(seq)), desc="exact penetration", mininterval=5)
+])
+# how deep the keypoints as captured are inside the same hull: what the target correction had to undo
+captured_depth = np.array([-hull.signed_distance(k_cam[t], T_world_object[t]).min() for t in range(len(seq))])
+print(f"captured keypoints: up to {captured_depth.max() * 1e3:.1f} mm inside the hull; mapped hand: exact "
+      f"penetration max {exact.max() * 1e3:.2f} mm, frames deeper than 1 mm: {(exact > 1e-3).sum()}")
+
+t_axis = np.arange(frames.start, frames.stop)
+fig, axes = plt.subplots(3, 1, figsize=(9, 7), sharex=True)
+axes[0].plot(t_axis, seq.target_shift.mean(1) * 1e3, label="mean over keypoints")
+axes[0].plot(t_axis, seq.target_shift.max(1) * 1e3, label="max over keypoints")
+axes[0].set_ylabel("target_shift (mm)")
+axes[1].plot(t_axis, seq.capture_error.mean(1) * 1e3, label="capture_error (vs. captured keypoints)")
+axes[1].plot(t_axis, seq.keypoint_error.mean(1) * 1e3, label="keypoint_error (vs. corrected targets)")
+axes[1].set_ylabel("mean error (mm)")
+axes[2].plot(t_axis, np.maximum(captured_depth, 0) * 1e3, "k--", lw=0.8, label="captured keypoints (deepest)")
+axes[2].plot(t_axis, seq.max_penetration * 1e3, label="mapped hand, the mapping's spheres")
+axes[2].plot(t_axis, exact * 1e3, "o", ms=3, label="mapped hand, exact (collision geometry)")
+axes[2].axhline(0, color="k", lw=0.6)
+axes[2].set(ylabel="depth inside the hull (mm)", xlabel="DexMV frame")
+for ax in axes:
+    ax.legend(fontsize=8)
+axes[0].set_title("Shadow hand, rule C, free wrist, mustard bottle as object")
+plt.tight_layout()
+plt.show()
+
+assert seq.converged.all(), seq.reasons
+assert exact.max() < 1e-3  # every link of the mapped hand stays out of the bottle'''),
+    ])
+
+
+def grasp_validation() -> nbformat.NotebookNode:
+    return _notebook([
+        ("md", """\
+# Grasp validation: force closure and MuJoCo
+
+1. `retarget.force_closure` on contacts whose answer is known by hand;
+2. a Schunk SVH grasp (vendor URDF) of the DexMV mustard bottle at frame 80, checked by `validate_grasp`:
+   contacts, force-closure margin, penetration, self-collision and the MuJoCo checks (disturbance, lift,
+   gravity), with renders before and after;
+3. the same wrist pose with the fingers opened, which must fail."""),
+        ("code", SETUP + '''
+
+import json
+import sys
+
+import numpy as np
+import matplotlib.pyplot as plt
+from PIL import Image
+
+from retarget import force_closure'''),
+        ("md", """\
+## 1. Force closure on analytic contacts
+
+Contacts are points on the object with unit normals pointing *into* it, and a Coulomb friction coefficient
+μ. Each friction cone is approximated by k edges; the grasp is force closure when the origin lies strictly
+inside the convex hull of the contact wrenches. The margin is then the radius of the largest ball about the
+origin inside that hull (a Ferrari–Canny-style quality, unit forces; torques scaled by the contacts'
+radius); when the origin is outside, the margin is minus its distance to the hull.
+
+On a sphere of radius 3 cm:
+- four contacts at the vertices of a regular tetrahedron with friction: closure;
+- the same four contacts without friction: the normals all pass through the centre, so no contact force
+  makes a torque: the wrenches span 3 of 6 dimensions;
+- an antipodal pinch (two contacts): nothing resists a rotation about the line through them;
+- three contacts 120° apart on the equator, with friction: closure."""),
+        ("code", '''\
+R = 0.03
+tetra = np.array([[1, 1, 1], [1, -1, -1], [-1, 1, -1], [-1, -1, 1]]) / np.sqrt(3)
+pinch = np.array([[1.0, 0, 0], [-1.0, 0, 0]])
+a = np.radians([0, 120, 240])
+ring = np.column_stack([np.cos(a), np.sin(a), np.zeros(3)])
+cases = {  # name: (outward unit directions of the contact points, mu)
+    "tetrahedron, mu 0.5": (tetra, 0.5),
+    "tetrahedron, mu 0": (tetra, 0.0),
+    "antipodal pinch, mu 0.5": (pinch, 0.5),
+    "three on the equator, mu 0.5": (ring, 0.5),
+}
+results = {}
+for name, (u, mu) in cases.items():
+    r = force_closure(R * u, -u, mu)  # points on the sphere, normals pointing into it
+    results[name] = r
+    print(f"{name:30s} closure={r.is_force_closure!s:5s} verdict={r.verdict:15s} margin={r.margin:+.4f} "
+          f"rank={r.rank}")
+assert [r.is_force_closure for r in results.values()] == [True, False, False, True]'''),
+        ("code", '''\
+mus = np.linspace(0.05, 1.0, 20)
+margins = [force_closure(R * tetra, -tetra, m).margin for m in mus]
+fig, ax = plt.subplots(figsize=(6, 3))
+ax.plot(mus, margins, "o-", ms=3)
+ax.set(xlabel="friction coefficient mu", ylabel="force-closure margin", title="tetrahedral grasp of a sphere")
+plt.show()
+assert np.all(np.diff(margins) > -1e-9)  # more friction never makes the grasp worse'''),
+        ("md", """\
+## 2. A Schunk SVH grasp of the DexMV bottle, frame 80
+
+The grasp is fitted to the captured keypoints by `bench/_grasp_fit.py` (the helper the tests and the
+benchmarks share): keypoints matched with damped least squares to the link list of dex-retargeting's SVH
+configuration, fingers opened, the wrist backed out of the bottle, each finger closed until it is 2 mm
+from the surface.
+
+Everything happens in the DexMV camera frame. Gravity there is not −z: `dexmv_gravity_dir` takes it from the
+data, as minus the mean axis of the standing bottle over frames 0–39. Friction μ = 1 is the MuJoCo scene's,
+used for the geometric force closure as well."""),
+        ("code", '''\
+sys.path.insert(0, str(ROOT / "bench"))  # bench/ is a folder of scripts, not a package
+import _grasp_fit
+
+from hands.robot import load_hand
+from retarget.validation import validate_grasp
+from retarget.validation.mujoco_checks import CheckConfig
+from transfer.objects import load_object
+
+FRAME, MU = 80, 1.0
+dexmv = HUMAN / "dexmv_relocate_mustard.npz"
+bottle = load_object(HUMAN / "dexmv_mustard_bottle_centered.obj")
+svh = load_hand("schunk_svh", model="vendor", vendor_dir=SHARED / "data" / "hands")
+config = SHARED / "data" / "reference" / "dex_retargeting_configs" / "offline" / "schunk_svh_hand_right.yml"
+q, T_world_wrist, T_world_object, info = _grasp_fit.fit_dexmv_grasp(svh, config, dexmv, bottle, FRAME)
+gravity_dir = _grasp_fit.dexmv_gravity_dir(dexmv)
+print(f"keypoint fit rms {info['fit_rms_m'] * 1e3:.1f} mm; finger gaps after closing (mm):",
+      {tip: round(g * 1e3, 2) for tip, g in info["gaps_m"].items()})
+print("gravity in the camera frame:", np.round(gravity_dir, 3))'''),
+        ("code", '''\
+import tempfile
+
+render_dir = Path(tempfile.mkdtemp(prefix="retarget_nb_"))
+report = validate_grasp(svh, q, T_world_wrist, bottle, T_world_object, frame=FRAME, mu=MU, mujoco=True,
+                        gravity_dir=gravity_dir,
+                        mujoco_kwargs={"config": CheckConfig(), "render_dir": render_dir, "render_prefix": "held"})
+print(json.dumps(report.to_dict(), indent=1))'''),
+        ("code", '''\
+def show_renders(paths, title):
+    fig, axes = plt.subplots(1, len(paths), figsize=(4 * len(paths), 3.2))
+    for ax, p in zip(axes, paths):
+        ax.imshow(Image.open(p))
+        ax.set_title(Path(p).stem.split("_", 1)[1])
+        ax.axis("off")
+    fig.suptitle(title)
+    plt.tight_layout()
+    plt.show()
+
+
+show_renders(report.mujoco.renders, "SVH, DexMV frame 80: before the grasp, grasped, after the 10 cm lift")
+mj = report.mujoco
+print(f"passed {report.passed}: force closure {report.is_force_closure} (margin {report.fc_margin:.3f}), "
+      f"max penetration {report.penetration.max_depth_mm:.2f} mm, MuJoCo {mj.passed} (lift "
+      f"{mj.lift.object_lift_m * 100:.1f} cm, worst disturbance {mj.disturbance.worst_translation_m * 1e3:.1f} mm, "
+      f"gravity {mj.gravity.displacement_m * 1e3:.1f} mm)")
+assert report.passed and mj.passed'''),
+        ("md", """\
+## 3. The same wrist with the fingers opened
+
+Every independent joint at 0 (clipped into its limits), the coupled joints following: the hand no longer
+wraps the bottle, and the checks must say so."""),
+        ("code", '''\
+q_open = np.clip(svh.coupling.expand(np.clip(0.0, svh.lower_independent, svh.upper_independent)),
+                 svh.lower, svh.upper)
+opened = validate_grasp(svh, q_open, T_world_wrist, bottle, T_world_object, frame=FRAME, mu=MU, mujoco=True,
+                        gravity_dir=gravity_dir,
+                        mujoco_kwargs={"config": CheckConfig(), "render_dir": render_dir,
+                                       "render_prefix": "opened"})
+d = opened.to_dict()
+print(json.dumps({k: d[k] for k in ("passed", "force_closure", "fc_margin", "fc_verdict", "n_contacts")}
+                 | {f"mujoco_{k}": d["mujoco"][k] for k in ("passed", "disturbance_passed", "lift_passed",
+                                                          "gravity_displacement_m")}
+                 | {"lift_object_m": d["mujoco"]["details"]["lift_object_m"]}, indent=1))
+show_renders(opened.mujoco.renders, "fingers opened: the bottle is not held")
+mo = opened.mujoco
+assert not (opened.passed or mo.passed or mo.lift.passed or mo.disturbance.passed or mo.gravity.passed)'''),
+    ])
+
+
+NOTEBOOKS = {
+    "01_keypoint_mapping.ipynb": keypoint_mapping,
+    "02_grasp_validation.ipynb": grasp_validation,
+}
+
+
+def build() -> dict[str, str]:
+    """File name -> the notebook's JSON text as this script writes it."""
+    out = {}
+    for name, make in NOTEBOOKS.items():
+        nb = make()
+        nbformat.validate(nb)
+        out[name] = nbformat.writes(nb) + "\n"
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--check", action="store_true", help="only compare, write nothing")
+    args = ap.parse_args(argv)
+    stale = []
+    for name, text in build().items():
+        path = HERE / name
+        if args.check:
+            if not path.exists() or path.read_text() != text:
+                stale.append(name)
+        else:
+            path.write_text(text)
+            print("wrote", path)
+    if stale:
+        print("out of date (run notebooks/_build.py):", ", ".join(stale), file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
