@@ -38,6 +38,7 @@ def main() -> None:
     from hands.robot import load_hand
     from hands.robot.builtin import BUILTIN_NAMES
     from retarget.mapping import ConvexParts, Retargeter
+    from retarget.mapping.retargeter import human_hand_length
     from transfer.objects import load_object, nearest_rotation, object_from_mesh
 
     ap = argparse.ArgumentParser(description=__doc__)
@@ -74,7 +75,9 @@ def main() -> None:
             tic = time.perf_counter()
             rt = Retargeter(hand, rule, wrist="free", object_parts=parts)
             build_s = time.perf_counter() - tic
-            seq = rt.map_sequence(dk, T_wo)
+            # scale = robot / human hand length (what scale="auto" gives), then 1 (the capture's own size)
+            s_len = rt.robot_length / human_hand_length(dk)
+            seq = rt.map_sequence(dk, T_wo, scale=s_len)
             pen = hull_penetration(hand, seq, hull, T_wo)
             row.update(object_converged=float(np.mean(seq.converged)),
                        object_error_mm=float(np.nanmean(seq.keypoint_error) * 1e3),
@@ -83,7 +86,7 @@ def main() -> None:
                        object_max_penetration_mm=float(np.nanmax(pen) * 1e3),
                        object_penetration_mm=float(np.nanmean(pen) * 1e3),
                        object_ms_per_frame=float(np.median(seq.seconds) * 1e3), object_build_s=build_s)
-            seq1 = rt.map_sequence(dk, T_wo, scale=1.0)  # the same problem at the capture's own size
+            seq1 = rt.map_sequence(dk, T_wo, scale=1.0)
             pen1 = hull_penetration(hand, seq1, hull, T_wo)
             row.update(object_scale1_converged=float(np.mean(seq1.converged)),
                        object_scale1_error_mm=float(np.nanmean(seq1.keypoint_error) * 1e3),

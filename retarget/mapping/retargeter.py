@@ -87,7 +87,8 @@ class Retargeter:
     """Keypoint mapping of one hand with one rule. Build once; map many frames.
 
     Parameters: ``rule`` "A" | "B" | "C" | a user rule name from the description | a Rule; ``wrist`` "fixed" |
-    "free"; ``scale`` a number, "auto" (robot length / human length, measured per sequence) or "optimise"
+    "free"; ``scale`` a number, "auto" (robot length / human length, measured per sequence; with an object, 1 is
+    often better: see bench/RESULTS.md, mapping study) or "optimise"
     (the scale minimising the keypoint error over a subsample of the sequence, once per sequence);
     ``object_parts``: the object's convex parts (object frame) to penalise penetration; ``self_collision``:
     penalise finger–finger sphere overlaps; ``solver``: "lm" (compiled, fast) or "ipopt" (cold, reference);
