@@ -249,7 +249,6 @@ class Retargeter:
         if finite.any():
             T_wh = np.asarray(wrist_frame(k[finite]))
             T_world_root[finite] = T_wh @ self.spec.T_humanwrist_root
-        wrist = k[:, [KEYPOINT_INDEX["wrist"]]]
         targets = self.capture_targets(k, scale)
         T_ow = None
         if self.problem.has_object:
