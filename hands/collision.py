@@ -143,17 +143,9 @@ def capsule_cross_distances(
     radii_a (Ma,), radii_b (Mb,), metres. Pair k = i * Mb + j; ``pairs`` lists (i, j). ``gradient`` and
     ``points`` as in :func:`capsule_pair_distances`.
     """
-    sa, ba = _check_segments(segments_a, "segments_a")
-    sb, bb = _check_segments(segments_b, "segments_b")
-    if sa.shape[0] != sb.shape[0] and 1 not in (sa.shape[0], sb.shape[0]):
-        raise InputError(
-            f"segments_a has {sa.shape[0]} configurations and segments_b {sb.shape[0]}: they must be equal, "
-            "or one set must have a single configuration (shared by all)"
-        )
-    ra = _check_radii(radii_a, sa.shape[1], "radii_a")
-    rb = _check_radii(radii_b, sb.shape[1], "radii_b")
+    sa, ra, sb, rb, batched = _check_cross(segments_a, radii_a, segments_b, radii_b)
     out = _core.capsule_cross_distances(sa, ra, sb, rb, bool(gradient), bool(points))
-    return _result(_cross_pairs(sa.shape[1], sb.shape[1]), out, ba or bb)
+    return _result(_cross_pairs(sa.shape[1], sb.shape[1]), out, batched)
 
 
 def non_adjacent_pairs(
@@ -218,17 +210,14 @@ def reference_capsule_cross_distances(
     points: bool = True,
 ) -> CapsuleDistances:
     """Vectorised NumPy version of :func:`capsule_cross_distances`."""
-    sa, ba = _check_segments(segments_a, "segments_a")
-    sb, bb = _check_segments(segments_b, "segments_b")
-    ra = _check_radii(radii_a, sa.shape[1], "radii_a")
-    rb = _check_radii(radii_b, sb.shape[1], "radii_b")
+    sa, ra, sb, rb, batched = _check_cross(segments_a, radii_a, segments_b, radii_b)
     pr = _cross_pairs(sa.shape[1], sb.shape[1])
     T = max(sa.shape[0], sb.shape[0])
     i, j = pr[:, 0], pr[:, 1]
     Xa = np.broadcast_to(sa[:, i], (T, len(i), 2, 3))
     Xb = np.broadcast_to(sb[:, j], (T, len(j), 2, 3))
     out = _reference_outputs(Xa[:, :, 0], Xa[:, :, 1], ra[i], Xb[:, :, 0], Xb[:, :, 1], rb[j], gradient, points)
-    return _result(pr, out, ba or bb)
+    return _result(pr, out, batched)
 
 
 def _dot(x: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -385,6 +374,20 @@ def _result(pairs: np.ndarray, out: tuple, batched: bool) -> CapsuleDistances:
         flags=fix(np.asarray(flags, dtype=np.uint8)),
         gradient=fix(grad),
     )
+
+
+def _check_cross(segments_a, radii_a, segments_b, radii_b) -> tuple:
+    """(segments_a, radii_a, segments_b, radii_b, batched) checked for a cross-distance query."""
+    sa, ba = _check_segments(segments_a, "segments_a")
+    sb, bb = _check_segments(segments_b, "segments_b")
+    if sa.shape[0] != sb.shape[0] and 1 not in (sa.shape[0], sb.shape[0]):
+        raise InputError(
+            f"segments_a has {sa.shape[0]} configurations and segments_b {sb.shape[0]}: they must be equal, "
+            "or one set must have a single configuration (shared by all)"
+        )
+    ra = _check_radii(radii_a, sa.shape[1], "radii_a")
+    rb = _check_radii(radii_b, sb.shape[1], "radii_b")
+    return sa, ra, sb, rb, ba or bb
 
 
 def _cross_pairs(ma: int, mb: int) -> np.ndarray:

@@ -3,17 +3,16 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from _mapping_support import fk_targets, rule_problem, solver_bounds
 
 from hands.keypoints import KEYPOINT_INDEX
 from hands.robot import load_hand
 from hands.robot.builtin import BUILTIN_NAMES
 from retarget.errors import RetargetError
 from retarget.mapping import (
-    ProblemOptions,
     Retargeter,
     RuleError,
     SolverOptions,
-    build_problem,
     builtin_rule,
     custom_rule,
     resolve_rule,
@@ -49,28 +48,18 @@ def test_rule_errors_name_the_choices(hands_by_name):
         resolve_rule(custom_rule("mine", ["wrist", "pinky_tip"]), spec.keypoint_frames, list(spec.fingers))
 
 
-def _fk_targets(hand, corr, q, T_world_root):
-    pts = []
-    for c in corr:
-        T = hand.fk(q, c.frame, T_world_root)[0]
-        pts.append(T[:3, :3] @ np.asarray(c.offset) + T[:3, 3])
-    return np.ravel(pts)
-
-
 @pytest.mark.parametrize("name", BUILTIN_NAMES)
 @pytest.mark.parametrize("wrist", ["fixed", "free"])
 def test_round_trip_recovers_robot_keypoints(hands_by_name, name, wrist):
     """random q -> FK keypoints -> map recovers them (acceptance: mean error < 0.5 mm, 100 % converged)."""
     hand = hands_by_name[name]
-    spec = mapping_spec(hand)
-    _, corr = resolve_rule("B", spec.keypoint_frames, list(spec.fingers))
-    prob = build_problem(hand, corr, ProblemOptions(wrist=wrist))
+    corr, prob = rule_problem(hand, "B", wrist=wrist)
     rng = np.random.default_rng(7)
     n = 40
     q = hand.random_q(rng, n, margin=0.05)
     T_world_root = np.eye(4)
     T_world_root[:3, 3] = [0.1, -0.2, 0.5]
-    params = np.array([np.concatenate([_fk_targets(hand, corr, qt, T_world_root), T_world_root.ravel()]) for qt in q])
+    params = np.array([np.concatenate([fk_targets(hand, corr, qt, T_world_root), T_world_root.ravel()]) for qt in q])
     if wrist == "free":
         # the reference pose is off by a few cm / degrees: the free wrist must find the true one
         T_ref = T_world_root.copy()
@@ -92,18 +81,15 @@ def test_round_trip_recovers_robot_keypoints(hands_by_name, name, wrist):
 
 def test_compiled_solver_equals_numpy_reference(hands_by_name):
     hand = hands_by_name["schunk_svh"]
-    spec = mapping_spec(hand)
-    _, corr = resolve_rule("C", spec.keypoint_frames, list(spec.fingers))
-    prob = build_problem(hand, corr, ProblemOptions(wrist="free"))
+    corr, prob = rule_problem(hand, "C", wrist="free")
     rng = np.random.default_rng(3)
     q = hand.random_q(rng, 5, margin=0.1)
-    params = np.array([np.concatenate([_fk_targets(hand, corr, qt, np.eye(4)) + rng.normal(0, 0.005, 3 * len(corr)),
+    params = np.array([np.concatenate([fk_targets(hand, corr, qt, np.eye(4)) + rng.normal(0, 0.005, 3 * len(corr)),
                                        np.eye(4).ravel()]) for qt in q])
     x0 = np.concatenate([np.full(hand.n_independent, 0.1), np.zeros(6)])
     opts = SolverOptions(smoothness=1e-4)
     fast = solve_lm(prob, params, x0, opts, CompiledProblem(prob))
-    lo = np.where(np.isfinite(prob.lower), prob.lower, -1e30)
-    hi = np.where(np.isfinite(prob.upper), prob.upper, 1e30)
+    lo, hi = solver_bounds(prob)
     ref = _solve_lm_numpy(prob, params, x0, lo, hi, np.full(prob.n_var, 1e-4), opts)
     np.testing.assert_array_equal(fast.status, ref.status)
     np.testing.assert_allclose(fast.x, ref.x, atol=1e-8)
@@ -112,9 +98,7 @@ def test_compiled_solver_equals_numpy_reference(hands_by_name):
 
 def test_problem_jacobian_matches_finite_differences(hands_by_name):
     hand = hands_by_name["shadow"]
-    spec = mapping_spec(hand)
-    _, corr = resolve_rule("C", spec.keypoint_frames, list(spec.fingers))
-    prob = build_problem(hand, corr, ProblemOptions(wrist="free"))
+    corr, prob = rule_problem(hand, "C", wrist="free")
     rng = np.random.default_rng(0)
     x = np.concatenate([hand.coupling.reduce(hand.random_q(rng, margin=0.1))[0], rng.normal(0, 0.05, 6)])
     p = np.concatenate([rng.normal(0, 0.1, 3 * len(corr)), np.eye(4).ravel()])

@@ -61,3 +61,26 @@ def test_map_rejects_millimetres_and_mismatched_poses(tmp_path):
     assert r.returncode == 1 and "5 poses for 4 keypoint frames" in r.stderr
     r = _run(str(tmp_path / "kp.npz"), "--hand", "robotiq")
     assert r.returncode == 1 and "schunk_svh" in r.stderr  # lists the valid hands
+
+
+def test_map_object_mesh_that_is_open_or_flat(tmp_path):
+    """An open scan maps through its convex hull (the model the penetration term uses); a flat one is refused."""
+    import trimesh
+
+    from retarget.mapping import ConvexParts
+
+    box = trimesh.creation.box((0.08, 0.06, 0.2))
+    top = np.flatnonzero(box.face_normals[:, 2] > 0.9)
+    open_box = trimesh.Trimesh(box.vertices, np.delete(box.faces, top, axis=0), process=False)
+    assert not open_box.is_watertight
+    a, b = ConvexParts.from_meshes([open_box]), ConvexParts.from_meshes([box])
+    p = np.random.default_rng(0).uniform(-0.15, 0.15, (500, 3))
+    np.testing.assert_allclose(a.signed_distance(p), b.signed_distance(p), atol=1e-12)
+    flat = trimesh.Trimesh([[0, 0, 0], [0.1, 0, 0], [0, 0.1, 0], [0.1, 0.1, 0]], [[0, 1, 2], [1, 3, 2]])
+    flat.export(tmp_path / "flat.obj")
+    k = np.load(shared_path("data", "human", "dexmv_relocate_mustard.npz"))["keypoints_cam"][:2]
+    np.save(tmp_path / "kp.npy", k)
+    np.save(tmp_path / "pose.npy", np.eye(4))
+    r = _run(str(tmp_path / "kp.npy"), "--hand", "allegro", "--object", str(tmp_path / "flat.obj"),
+             "--object-pose", str(tmp_path / "pose.npy"))
+    assert r.returncode == 1 and "no volume" in r.stderr, r.stderr

@@ -8,42 +8,27 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from _mapping_support import fk_targets, rule_correspondences, solver_bounds
 
 from hands.robot import load_hand
 from retarget.errors import RetargetError
-from retarget.mapping import ProblemOptions, Retargeter, SolverOptions, build_problem, resolve_rule
+from retarget.mapping import ProblemOptions, Retargeter, SolverOptions, build_problem
 from retarget.mapping.costs import KeypointCost
-from retarget.mapping.retargeter import mapping_spec
 from retarget.mapping.solvers import CompiledProblem, _solve_lm_numpy, solve_lm
-
-
-def _fk_targets(hand, corr, q, T_world_root):
-    pts = []
-    for c in corr:
-        T = hand.fk(q, c.frame, T_world_root)[0]
-        pts.append(T[:3, :3] @ np.asarray(c.offset) + T[:3, 3])
-    return np.ravel(pts)
 
 
 def _sequence(hand, corr, T, rng, noise, margin):
     """A smooth joint path (so frames after the first are warm-started) with noisy FK targets."""
     q0, q1 = hand.random_q(rng, 2, margin=margin)
     qs = [q0 + (q1 - q0) * t / max(T - 1, 1) for t in range(T)]
-    return np.array([np.concatenate([_fk_targets(hand, corr, q, np.eye(4)) + rng.normal(0, noise, 3 * len(corr)),
+    return np.array([np.concatenate([fk_targets(hand, corr, q, np.eye(4)) + rng.normal(0, noise, 3 * len(corr)),
                                      np.eye(4).ravel()]) for q in qs])
-
-
-def _bounds(prob):
-    lo = np.where(np.isfinite(prob.lower), prob.lower, -1e30)
-    hi = np.where(np.isfinite(prob.upper), prob.upper, 1e30)
-    return lo, hi
 
 
 @pytest.fixture(scope="module")
 def shadow_problems():
     hand = load_hand("shadow")
-    spec = mapping_spec(hand)
-    _, corr = resolve_rule("B", spec.keypoint_frames, list(spec.fingers))
+    corr = rule_correspondences(hand, "B")
     probs = {k: build_problem(hand, corr, ProblemOptions(wrist="free", keypoint_cost=KeypointCost(kernel=k)))
              for k in ("norm", "huber", "squared")}
     return hand, corr, probs
@@ -62,7 +47,7 @@ def test_compiled_kernel_equals_numpy_twin(shadow_problems, kernel, irls):
     opts = SolverOptions(irls_iterations=irls, smoothness=1e-5, restarts=2)
     fast = solve_lm(prob, params, x0, opts, CompiledProblem(prob))
     assert fast.backend == "compiled"
-    lo, hi = _bounds(prob)
+    lo, hi = solver_bounds(prob)
     ref = _solve_lm_numpy(prob, params, x0, lo, hi, np.full(prob.n_var, 1e-5), opts)
     np.testing.assert_array_equal(fast.status, ref.status)
     np.testing.assert_array_equal(fast.iterations, ref.iterations)

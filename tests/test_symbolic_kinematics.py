@@ -8,6 +8,7 @@ import casadi as ca
 import numpy as np
 import pinocchio as pin
 import pytest
+from _robot_support import VENDOR_URDFS
 from conftest import SHARED, shared_path
 
 from hands.errors import CouplingError, HandsError, InputError, ModelError, UnknownNameError
@@ -62,14 +63,6 @@ SYNTH_URDF = """<?xml version="1.0"?>
     <limit lower="-1" upper="1" effort="1" velocity="1"/></joint>
 </robot>
 """
-
-VENDOR_URDFS = {
-    "schunk_svh": "schunk_svh/schunk_svh_hand_right.urdf",
-    "shadow": "shadow/shadow_hand_right.urdf",
-    "inspire": "inspire/inspire_hand_right.urdf",
-    "allegro": "allegro/allegro_hand_right.urdf",
-    "leap": "leap/leap_hand_right.urdf",
-}
 
 
 def _builtin_names() -> tuple[list[str], str]:

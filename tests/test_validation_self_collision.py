@@ -8,6 +8,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from conftest import shared_path
+from test_validation_checks import PROBE_URDF
 
 from hands.robot import load_urdf
 from retarget.validation.errors import ValidationInputError
@@ -60,14 +61,8 @@ STOP_URDF = f"""<robot name="stops">
   {_rev("c2", "c_mid", "c_tip", (0, 0, L), "0 1 0", 0.0, 1.0)}
 </robot>"""
 
-SIBLING_URDF = f"""<robot name="siblings">
-  <link name="base"><collision><geometry><box size="0.02 0.02 0.02"/></geometry></collision></link>
-  <link name="tip">{_sphere((0, 0, 0))}</link><link name="tip2">{_sphere((0, 0, 0))}</link>
-  <joint name="lift" type="prismatic"><parent link="base"/><child link="tip"/><origin xyz="0 0 0.05"/>
-    <axis xyz="0 0 1"/><limit lower="-0.02" upper="0.04" effort="1" velocity="1"/></joint>
-  <joint name="slide" type="prismatic"><parent link="base"/><child link="tip2"/><origin xyz="0.05 0 0.05"/>
-    <axis xyz="-1 0 0"/><limit lower="0" upper="0.06" effort="1" velocity="1"/></joint>
-</robot>"""
+# the sibling hand is test_validation_checks' probe: tip and tip2 (radius R_TIP = R) are siblings on base
+SIBLING_URDF = PROBE_URDF
 
 
 @pytest.fixture(scope="module")
@@ -136,7 +131,7 @@ def test_collision_needing_two_joints_is_not_a_stop(stops):
 def test_siblings_colliding_at_a_limit_are_not_a_stop(siblings):
     chk = SelfCollisionChecker(siblings)
     assert chk.excluded_joint_stops == () and chk.n_pairs == 1
-    assert chk.check(_q(siblings, slide=0.06)).pairs == (("tip", "tip2"),)  # 30 mm deep, at the slide limit
+    assert chk.check(_q(siblings, slide=0.06)).pairs == (("tip", "tip2"),)  # 10 mm deep, at the slide limit
 
 
 def test_overlap_within_the_depth_tolerance_is_touching_not_colliding(siblings):

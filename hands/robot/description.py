@@ -509,9 +509,7 @@ def parse_description(data: Mapping[str, Any], source: Path | None = None) -> Ha
     def fail(msg: str) -> DescriptionError:
         return DescriptionError(f"{where}: {msg}")
 
-    unknown = [k for k in data if k not in TOP_KEYS]
-    if unknown:
-        raise UnknownNameError("top-level key", unknown[0], TOP_KEYS, where)
+    _reject_unknown_keys(data, "top-level key", TOP_KEYS, where)
     name = data.get("name")
     if not isinstance(name, str) or not name:
         raise fail("needs name = \"...\" (a non-empty string)")
@@ -524,9 +522,7 @@ def parse_description(data: Mapping[str, Any], source: Path | None = None) -> Ha
     wrist = data.get("wrist")
     if not isinstance(wrist, Mapping) or "frame" not in wrist:
         raise fail("needs a [wrist] table with frame = \"<robot frame at the human wrist keypoint>\"")
-    bad = [k for k in wrist if k not in WRIST_KEYS]
-    if bad:
-        raise UnknownNameError("[wrist] key", bad[0], WRIST_KEYS, where)
+    _reject_unknown_keys(wrist, "[wrist] key", WRIST_KEYS, where)
     wrist_frame = _str(wrist["frame"], "[wrist] frame", fail)
     wrist_offset = _vec(wrist.get("offset", [0, 0, 0]), 3, "[wrist] offset", fail, MAX_OFFSET_M)
     R = _parse_rotation(wrist, fail)
@@ -687,9 +683,7 @@ def _parse_rotation(wrist, fail) -> np.ndarray | None:
 def _parse_coupling(c, i, fail) -> MimicRelation:
     if not isinstance(c, Mapping) or "joint" not in c or "source" not in c:
         raise fail(f"[[coupling]] #{i + 1} needs joint, source (and optional multiplier, offset), got {c!r}")
-    extra = [k for k in c if k not in ("joint", "source", "multiplier", "offset")]
-    if extra:
-        raise UnknownNameError("[[coupling]] key", extra[0], ("joint", "source", "multiplier", "offset"))
+    _reject_unknown_keys(c, "[[coupling]] key", ("joint", "source", "multiplier", "offset"))
     m, o = c.get("multiplier", 1.0), c.get("offset", 0.0)
     if not all(isinstance(x, (int, float)) and math.isfinite(x) for x in (m, o)):
         raise fail(f"[[coupling]] of joint {c['joint']!r}: multiplier and offset must be finite numbers")
@@ -703,9 +697,7 @@ def _parse_coupling(c, i, fail) -> MimicRelation:
 def _parse_actuator(a, i, fail) -> Actuator:
     if not isinstance(a, Mapping) or "name" not in a or "joints" not in a:
         raise fail(f"[[actuators]] #{i + 1} needs name and joints (optional coefficients, range), got {a!r}")
-    extra = [k for k in a if k not in ("name", "joints", "coefficients", "range")]
-    if extra:
-        raise UnknownNameError("[[actuators]] key", extra[0], ("name", "joints", "coefficients", "range"))
+    _reject_unknown_keys(a, "[[actuators]] key", ("name", "joints", "coefficients", "range"))
     name = _str(a["name"], "actuator name", fail)
     joints = tuple(_str_list(a["joints"], f"actuator {name!r} joints", fail))
     coef = _vec(a.get("coefficients", [1.0] * len(joints)), len(joints), f"actuator {name!r} coefficients", fail, None)
@@ -723,9 +715,7 @@ def _parse_actuator(a, i, fail) -> Actuator:
 def _parse_rule(rname, r, kps, fail, where) -> CorrespondenceRule:
     if not isinstance(r, Mapping) or "keypoints" not in r:
         raise fail(f"[rules.{rname}] needs keypoints = [...] (and optional weights = [...])")
-    extra = [k for k in r if k not in ("keypoints", "weights")]
-    if extra:
-        raise UnknownNameError(f"[rules.{rname}] key", extra[0], ("keypoints", "weights"))
+    _reject_unknown_keys(r, f"[rules.{rname}] key", ("keypoints", "weights"))
     ks = tuple(_str_list(r["keypoints"], f"[rules.{rname}] keypoints", fail))
     for k in ks:
         if k not in KEYPOINT_NAMES:
@@ -743,6 +733,13 @@ def _table_list(data, key, fail) -> list:
     if isinstance(v, Mapping) or not isinstance(v, list):
         raise fail(f"{key} must be an array of tables: [[{key}]]")
     return v
+
+
+def _reject_unknown_keys(table: Mapping, kind: str, allowed: Sequence[str], where: str = "") -> None:
+    # A misspelt key would otherwise be ignored silently and its default used.
+    unknown = [k for k in table if k not in allowed]
+    if unknown:
+        raise UnknownNameError(kind, unknown[0], allowed, where)
 
 
 def _str(v, what, fail) -> str:

@@ -1,19 +1,24 @@
-"""Contact-aware keypoint targets: human keypoints lifted out of the object before the mapping aims at them.
+"""Contact-aware keypoint targets: the capture corrected against the object before the mapping aims at it.
 
 Captured hands and tracked objects disagree by centimetres (the DexMV mustard capture has keypoints up to 30 mm
 inside the bottle), and a robot link is thicker than the point that stands for it. Aiming a robot keypoint at a
 target inside the object pits the keypoint cost against the penetration term, and the solver settles in
-between: in the object, far from the target, or both. Instead, each target v̂_i closer to the object than the
-robot's clearance c_i at that keypoint (the radius of the link around it) is moved along the object normal to
-the offset surface {p : sd(p) = c_i + m}:
+between: in the object, far from the target, or both. The retargeter therefore corrects each frame in three steps:
 
-    v̂'_i = v̂_i + (c_i + m − sd(v̂_i)) n(v̂_i)    while sd(v̂_i) < c_i + m,
+1. :func:`palm_shift` of the captured hand: the shortest translation that puts its proximal joints
+   (:data:`PROXIMAL_KEYPOINTS`) a finger radius clear of the object; the whole hand and the robot's reference
+   pose move with it (a capture with these inside is misregistered as a whole);
+2. the same for the robot palm's spheres at the reference pose (root reference and wrist target move);
+3. finger targets: a keypoint that touches in the capture (within the retargeter's ``contact_distance``) goes to
+   where it touched, on the offset surface {p : sd(p) = c_i + m} (:func:`snap_to_surface`, c_i the robot link's
+   radius there, :func:`keypoint_clearances`); any other target closer than c_i + m is moved out to it
+   (:func:`lift_targets`), v̂'_i = v̂_i + (c_i + m − sd(v̂_i)) n(v̂_i); farther ones are untouched.
 
-with sd the signed distance of the object's convex parts (the same model the penetration term uses: exact
-inside, a lower bound outside, so the lifted target is at least c_i + m from the true surface) and n the normal
-of the face that attains it. Targets farther than c_i + m are untouched, so the hand is not pushed away from the
-object: a finger that touched the object in the capture touches it after mapping, on the surface instead of in it.
-The mapping reports its keypoint error against these targets and, separately, how far each target was moved.
+sd is the signed distance of the object's convex parts (the model the penetration term uses: exact inside, a
+lower bound outside, so a corrected target is at least c_i + m from the true surface) and n the normal of the
+face attaining it. The hand is not pushed away from the object: a finger that touched it in the capture touches
+it after mapping, on the surface instead of in it. The mapping reports its keypoint error against the corrected
+targets and, separately, how far each target moved and its error against the capture.
 """
 from __future__ import annotations
 
@@ -23,6 +28,7 @@ import numpy as np
 
 from ..errors import RetargetError
 from .problem import ConvexParts, Sphere
+from .self_collision import sphere_centres
 
 # wrist, thumb CMC and MCP, the finger MCPs and PIPs (MediaPipe indices): the joints that carry the fingers. A
 # capture with these inside the object is misregistered as a whole; it is translated out before any finger is lifted.
@@ -37,19 +43,14 @@ def keypoint_clearances(hand, correspondences, spheres: Sequence[Sphere], slack:
     samples have radius 0, or a frame beyond the geometry).
     """
     q0 = np.clip(hand.coupling.expand(np.zeros(hand.n_independent)), hand.lower, hand.upper)
-    frames = sorted({c.frame for c in correspondences} | {s.frame for s in spheres})
-    T = {f: hand.fk(q0, f)[0] for f in frames}
-
-    def world(frame, offset):
-        return T[frame][:3, :3] @ np.asarray(offset, float) + T[frame][:3, 3]
-
-    centres = np.array([world(s.frame, s.offset) for s in spheres]).reshape(-1, 3)
-    radii = np.array([s.radius for s in spheres])
     out = np.zeros(len(correspondences))
-    for i, c in enumerate(correspondences):
-        if not len(spheres):
-            break
-        d = np.linalg.norm(centres - world(c.frame, c.offset), axis=1)
+    if not len(spheres):
+        return out
+    centres = sphere_centres(hand, spheres, q0)
+    points = sphere_centres(hand, [Sphere(c.frame, c.offset, 0.0) for c in correspondences], q0)
+    radii = np.array([s.radius for s in spheres])
+    for i in range(len(correspondences)):
+        d = np.linalg.norm(centres - points[i], axis=1)
         inside = (d <= radii + slack) & (radii > 0)
         out[i] = float(radii[inside].max()) if inside.any() else 0.0
     return out
@@ -63,22 +64,7 @@ def lift_targets(
 
     Returns the lifted targets (same shape). Non-finite rows are returned unchanged (NaN stays NaN).
     """
-    p = np.array(targets_object, dtype=float)
-    if p.shape[-1] != 3 or p.ndim < 2 or p.shape[-2] != len(clearance):
-        raise RetargetError(f"targets must be (..., {len(clearance)}, 3), got {p.shape}")
-    want = np.asarray(clearance, float) + margin
-    flat = p.reshape(-1, len(clearance), 3)
-    goal = np.broadcast_to(want, flat.shape[:2])
-    ok = np.isfinite(flat).all(axis=-1)
-    for _ in range(iterations):
-        sd, n = _distance_and_normal(parts, flat)
-        lift = np.where(ok, goal - sd, 0.0)
-        move = lift > 1e-7
-        if not move.any():
-            break
-        # + 1e-6 m: the corner of two faces needs the step to clear both planes, not land on them
-        flat = np.where(move[..., None], flat + (lift + 1e-6)[..., None] * n, flat)
-    return flat.reshape(p.shape)
+    return _to_offset_surface(targets_object, parts, clearance, margin, iterations, outward_only=True)
 
 
 def snap_to_surface(
@@ -86,31 +72,26 @@ def snap_to_surface(
 ) -> np.ndarray:
     """Move points (..., K, 3), object frame, onto the offset surface sd = clearance + margin from either side
     (inside: out along the deepest face's normal; outside: in along the face that attains sd)."""
-    p = np.array(points_object, dtype=float)
-    want = np.asarray(clearance, float) + margin
+    return _to_offset_surface(points_object, parts, clearance, margin, iterations, outward_only=False)
+
+
+def _to_offset_surface(points, parts: ConvexParts, clearance, margin: float, iterations: int,
+                       outward_only: bool) -> np.ndarray:
+    p = np.array(points, dtype=float)
+    if p.shape[-1] != 3 or p.ndim < 2 or p.shape[-2] != len(clearance):
+        raise RetargetError(f"targets must be (..., {len(clearance)}, 3), got {p.shape}")
+    goal = np.asarray(clearance, float) + margin
     flat = p.reshape(-1, len(clearance), 3)
     ok = np.isfinite(flat).all(axis=-1)
     for _ in range(iterations):
-        sd, n = _distance_and_normal(parts, flat)
-        step = np.where(ok, want - sd, 0.0)
+        sd, n = parts.distance_and_normal(flat)
+        step = np.where(ok, goal - sd, 0.0)
+        if outward_only:
+            step = np.where(step > 1e-7, step + 1e-6, 0.0)  # + 1 µm: at a corner, clear both planes, not land on them
         if np.all(np.abs(step) < 1e-7):
             break
         flat = flat + step[..., None] * n
     return flat.reshape(p.shape)
-
-
-def _distance_and_normal(parts: ConvexParts, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """sd (…,) = min over parts of max over faces (n_f·p − d_f), and the unit normal of the attaining face."""
-    best_sd = np.full(p.shape[:-1], np.inf)
-    best_n = np.zeros(p.shape)
-    for n, d in zip(parts.normals, parts.offsets):
-        s = p @ n.T - d  # (..., F)
-        k = np.argmax(s, axis=-1)
-        sd = np.take_along_axis(s, k[..., None], axis=-1)[..., 0]
-        better = sd < best_sd
-        best_sd = np.where(better, sd, best_sd)
-        best_n = np.where(better[..., None], n[k], best_n)
-    return best_sd, best_n
 
 
 def _fibonacci_directions(n: int) -> np.ndarray:
@@ -137,11 +118,12 @@ def palm_shift(
     c = np.asarray(centres_object, float)
     goal = np.asarray(radii, float) + margin  # (N,)
     U = np.vstack([_fibonacci_directions(directions), *parts.normals])  # (D, 3)
+    local = _fibonacci_directions(48)
     delta = np.full((c.shape[0], 3), np.nan)
     for t in range(c.shape[0]):
         if not np.isfinite(c[t]).all():
             continue
-        sd, _ = _distance_and_normal(parts, c[t])
+        sd, _ = parts.distance_and_normal(c[t])
         # spheres already clear are not followed (a push could bring them in; the penetration term sees that)
         inside = sd < goal
         if not inside.any():
@@ -153,7 +135,7 @@ def palm_shift(
         u, a = U[k], alpha[k]
         # refine around the best direction (the first grid is ~13° apart): two rounds of local candidates
         for spread in (0.12, 0.04):
-            V = u + spread * _fibonacci_directions(48)
+            V = u + spread * local
             V /= np.linalg.norm(V, axis=1, keepdims=True)
             av = _shift_lengths(ci, gi, parts, V)
             j = int(np.argmin(av))

@@ -104,7 +104,8 @@ def hand_spheres(
         elif local:
             pts = np.vstack([c + r * _COVER_DIRS for c, r in local])
             cover.setdefault(frame.name, []).append(pts @ R.T + t)
-        prim = _primitive_mesh(geom) if link_finger.get(frame.name) is None else None  # palms only
+        # palms only, and only where they are regridded (merge_finger_links)
+        prim = _primitive_mesh(geom) if merge_finger_links and link_finger.get(frame.name) is None else None
         if prim is not None:
             surface.setdefault(frame.name, []).append(_surface_grid(prim, 0.008) @ R.T + t)
         for c, r in local:

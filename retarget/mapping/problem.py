@@ -55,9 +55,21 @@ class ConvexParts:
 
     def signed_distance(self, p: np.ndarray) -> np.ndarray:
         """NumPy version of the symbolic expression (exact inside, a lower bound outside)."""
+        return self.distance_and_normal(p)[0]
+
+    def distance_and_normal(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """sd (…,) = min over parts of max over faces (n_f·p − d_f), and the unit normal of the attaining face."""
         p = np.asarray(p, float)
-        per = [np.max(p @ n.T - d, axis=-1) for n, d in zip(self.normals, self.offsets)]
-        return np.min(np.stack(per, axis=-1), axis=-1)
+        best_sd = np.full(p.shape[:-1], np.inf)
+        best_n = np.zeros(p.shape)
+        for n, d in zip(self.normals, self.offsets):
+            s = p @ n.T - d  # (..., F)
+            k = np.argmax(s, axis=-1)
+            sd = np.take_along_axis(s, k[..., None], axis=-1)[..., 0]
+            better = sd < best_sd
+            best_sd = np.where(better, sd, best_sd)
+            best_n = np.where(better[..., None], n[k], best_n)
+        return best_sd, best_n
 
     def distance_function(self) -> ca.Function:
         """casadi.Function p (3) -> (sd, ∇sd): the signed distance and its gradient (the attaining face's

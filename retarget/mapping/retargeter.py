@@ -19,7 +19,6 @@ import numpy as np
 from hands.keypoints import FINGERS, KEYPOINT_INDEX
 
 from ..errors import RetargetError
-from .contact import _distance_and_normal as _sd
 from .problem import ConvexParts, ProblemOptions, build_problem
 from .result import SOLVER_CONVERGED, STATUS_NAMES, MappingResult, SequenceResult
 from .rules import PIP_KEYPOINTS, Rule, resolve_rule
@@ -190,13 +189,12 @@ class Retargeter:
         """Centres (root frame, zero pose) and radii of the spheres on no finger: the palm and what carries it."""
         hand = self.hand
         q0 = np.clip(hand.coupling.expand(np.zeros(hand.n_independent)), hand.lower, hand.upper)
+        from .self_collision import sphere_centres
+
         sel = [s for s in spheres if s.finger is None]
-        T_root = {}
-        for s in sel:
-            if s.frame not in T_root:
-                T_root[s.frame] = hand.fk(q0, s.frame)[0]
-        c = np.array([T_root[s.frame][:3, :3] @ np.asarray(s.offset) + T_root[s.frame][:3, 3] for s in sel])
-        return c.reshape(-1, 3), np.array([s.radius for s in sel])
+        if not sel:
+            return np.zeros((0, 3)), np.zeros(0)
+        return sphere_centres(hand, sel, q0), np.array([s.radius for s in sel])
 
     def _robot_length(self) -> float:
         """Wrist keypoint → middle (else index) fingertip distance of the robot at its zero / clipped pose."""
@@ -249,7 +247,7 @@ class Retargeter:
         if finite.any():
             T_wh = np.asarray(wrist_frame(k[finite]))
             T_world_root[finite] = T_wh @ self.spec.T_humanwrist_root
-        targets = self.capture_targets(k, scale)
+        targets = self._scaled_targets(k, scale)
         T_ow = None
         if self.problem.has_object:
             if T_world_object is None:
@@ -269,7 +267,9 @@ class Retargeter:
     def capture_targets(self, keypoints: np.ndarray, scale: float) -> np.ndarray:
         """(T, K, 3) the human keypoints of the rule, scaled about the human wrist: the targets before any
         contact correction."""
-        k = self.check_keypoints(keypoints)
+        return self._scaled_targets(self.check_keypoints(keypoints), scale)
+
+    def _scaled_targets(self, k: np.ndarray, scale: float) -> np.ndarray:
         idx = [c.human_index for c in self.correspondences]
         wrist = k[:, [KEYPOINT_INDEX["wrist"]]]
         return wrist + scale * (k[:, idx] - wrist)
@@ -293,7 +293,7 @@ class Retargeter:
         d_hand = np.einsum("tij,tj->ti", T_wo[:, :3, :3], np.nan_to_num(d_obj))
         k = keypoints + d_hand[:, None, :]
         T_root[:, :3, 3] += d_hand
-        out = self.capture_targets(k, scale)
+        out = self._scaled_targets(k, scale)
         # 2. the robot palm at the reference pose
         c_root, r = self._palm
         d_palm = np.zeros((len(T_root), 3))
@@ -310,7 +310,7 @@ class Retargeter:
         idx = np.array([c.human_index for c in self.correspondences])[fingers]
         clear = self.clearances[fingers]
         human_obj = to_obj(k[:, idx])
-        sd_h, _ = _sd(self.object_parts, human_obj)
+        sd_h, _ = self.object_parts.distance_and_normal(human_obj)
         touching = sd_h < self.contact_distance
         snapped = snap_to_surface(human_obj, self.object_parts, clear, m)
         lifted = lift_targets(to_obj(out[:, fingers]), self.object_parts, clear, m)
@@ -402,7 +402,7 @@ class Retargeter:
         if self.contact_targets:
             K = len(self.correspondences)
             used = params[:, :3 * K].reshape(-1, K, 3)
-            capture = self.capture_targets(k, s)
+            capture = self._scaled_targets(k, s)
             robot = used + raw.residuals[:, :3 * K].reshape(-1, K, 3)
             out = replace(out, target_shift=np.linalg.norm(used - capture, axis=2),
                           capture_error=np.linalg.norm(robot - capture, axis=2))

@@ -13,16 +13,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ._arrays import read_only
 from .errors import ValidationInputError
 from .hand_geometry import DEFAULT_SAMPLE_SPACING, hand_geometry, object_box_world
 
 DEFAULT_CONTACT_THRESHOLD = 0.005  # m
-
-
-def _ro(a, dtype=float) -> np.ndarray:
-    a = np.array(a, dtype=dtype, copy=True)
-    a.setflags(write=False)
-    return a
 
 
 @dataclass(frozen=True)
@@ -46,7 +41,7 @@ class ContactSet:
 
     def __post_init__(self) -> None:
         for name in ("points", "normals", "distances", "hand_points"):
-            object.__setattr__(self, name, _ro(getattr(self, name)))
+            object.__setattr__(self, name, read_only(getattr(self, name)))
 
     def __len__(self) -> int:
         return len(self.links)

@@ -35,17 +35,12 @@ from functools import lru_cache
 
 import numpy as np
 
+from ._arrays import read_only
 from .errors import SolverError, ValidationInputError
 
 DEFAULT_K = 6
 DEFAULT_TOL = 1e-9
 N_STARTS = 8
-
-
-def _ro(a) -> np.ndarray:
-    a = np.array(a, copy=True)
-    a.setflags(write=False)
-    return a
 
 
 # ------------------------------------------------------------------------------------------------ inputs
@@ -216,7 +211,7 @@ def search_directions() -> np.ndarray:
     rng = np.random.default_rng(20250806)
     u = rng.normal(size=(256, 6))
     u /= np.linalg.norm(u, axis=1, keepdims=True)
-    return _ro(np.vstack([np.eye(6), -np.eye(6), u]))
+    return read_only(np.vstack([np.eye(6), -np.eye(6), u]), dtype=None)
 
 
 def _core():
@@ -299,7 +294,7 @@ class ForceClosureResult:
 
     def __post_init__(self) -> None:
         for name in ("center", "wrenches", "weights"):
-            object.__setattr__(self, name, _ro(getattr(self, name)))
+            object.__setattr__(self, name, read_only(getattr(self, name), dtype=None))
 
     def to_dict(self) -> dict:
         return {
@@ -376,7 +371,7 @@ class ForceClosureBatch:
 
     def __post_init__(self) -> None:
         for name in ("is_force_closure", "margin", "distance", "inner_radius", "rank", "iterations"):
-            object.__setattr__(self, name, _ro(getattr(self, name)))
+            object.__setattr__(self, name, read_only(getattr(self, name), dtype=None))
 
     def __len__(self) -> int:
         return len(self.margin)

@@ -48,6 +48,7 @@ import numpy as np
 
 from hands.robot import Hand
 
+from ._arrays import read_only
 from .mujoco_object import ObjectGeometry
 from .mujoco_scene import (
     GraspScene,
@@ -66,13 +67,7 @@ _SIGNED_AXES = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1]
 
 def disturbance_directions(gravity_dir=(0.0, 0.0, -1.0)) -> np.ndarray:
     """(6,3) world unit vectors ±x_g, ±y_g, ±z_g of :func:`gravity_frame` (z_g up), in DIRECTION_LABELS order."""
-    return _ro(_SIGNED_AXES @ gravity_frame(gravity_dir).T)
-
-
-def _ro(a, dtype=float) -> np.ndarray:
-    a = np.array(a, dtype=dtype)
-    a.setflags(write=False)
-    return a
+    return read_only(_SIGNED_AXES @ gravity_frame(gravity_dir).T)
 
 
 DIRECTIONS = disturbance_directions()  # the default gravity's: the world axes
@@ -519,8 +514,9 @@ def execute_grasp(
     com1, R1 = scene.object_com(), scene.object_pose()[:3, :3]
     tracking = float(np.abs(scene.data.actuator_length - ctrl_grasp).max(initial=0.0))
     return ExecutionResult(
-        q_grasp=_ro(q), q_open=_ro(q_open), T_world_pregrasp=_ro(T_pre), approach_dir_world=_ro(n),
-        backoff_m=float(np.linalg.norm(T_ww[:3, 3] - T_pre[:3, 3])), q_pregrasp=_ro(q_pre),
+        q_grasp=read_only(q), q_open=read_only(q_open), T_world_pregrasp=read_only(T_pre),
+        approach_dir_world=read_only(n),
+        backoff_m=float(np.linalg.norm(T_ww[:3, 3] - T_pre[:3, 3])), q_pregrasp=read_only(q_pre),
         open_fraction=float(alpha), pregrasp_mode=mode,
         object_displacement_m=float(np.linalg.norm(com1 - com0)), object_rotation_deg=rotation_angle_deg(R1, R0),
         contacts=scene.contacts(), tracking_error=tracking, pregrasp_penetration_m=pre_pen,
@@ -554,8 +550,9 @@ def disturbance_test(scene: GraspScene, grasped_state: np.ndarray, cfg: CheckCon
         ok_all &= ok
     passed_each = (trans <= cfg.max_translation_m) & (rot <= cfg.max_rotation_deg)
     return DisturbanceResult(
-        DIRECTION_LABELS, directions, float(F), cfg.disturbance_s, _ro(trans), _ro(rot), _ro(passed_each, bool),
-        bool(passed_each.all()), cfg.max_translation_m, cfg.max_rotation_deg, bool(ok_all),
+        DIRECTION_LABELS, directions, float(F), cfg.disturbance_s, read_only(trans), read_only(rot),
+        read_only(passed_each, bool), bool(passed_each.all()), cfg.max_translation_m, cfg.max_rotation_deg,
+        bool(ok_all),
     )
 
 

@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import RetargetError
+from ._arrays import read_only
 
 VHACD_SIBLING = "collision_vhacd.stl"
 COACD_THRESHOLD = 0.05
@@ -58,12 +59,6 @@ class ObjectGeometry:
     def extent_m(self) -> float:
         V = np.vstack([p[0] for p in self.parts])
         return float(np.linalg.norm(V.max(0) - V.min(0)))
-
-
-def _ro(a, dtype=float) -> np.ndarray:
-    a = np.array(a, dtype=dtype)
-    a.setflags(write=False)
-    return a
 
 
 def _load_trimesh(path: Path):
@@ -241,9 +236,9 @@ def load_object(
     _check_units(np.vstack([p[0] for p in raw_parts]), source)
     hulls = [_hull_part(V) for V, _ in raw_parts]
     vol, com, inertia = mass_properties_per_density(hulls)
-    parts = tuple((_ro(V), _ro(F, np.int32)) for V, F in hulls)
-    vis = None if visual is None else (_ro(visual[0]), _ro(visual[1], np.int32))
-    return ObjectGeometry(parts, method, source, vol, _ro(com), _ro(inertia), vis, tuple(warns))
+    parts = tuple((read_only(V), read_only(F, np.int32)) for V, F in hulls)
+    vis = None if visual is None else (read_only(visual[0]), read_only(visual[1], np.int32))
+    return ObjectGeometry(parts, method, source, vol, read_only(com), read_only(inertia), vis, tuple(warns))
 
 
 def _check_units(V: np.ndarray, source: str) -> None:

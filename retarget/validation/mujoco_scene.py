@@ -43,6 +43,7 @@ from hands.transforms import check_transform as check_rigid
 from hands.robot.urdf import resolve_mesh_path
 
 from ..errors import RetargetError
+from ._arrays import read_only
 from .mujoco_object import ObjectGeometry, load_object
 
 
@@ -197,12 +198,6 @@ class MujocoContacts:
     @property
     def touching_links(self) -> tuple[str, ...]:
         return tuple(sorted(set(self.links)))
-
-
-def _ro(a) -> np.ndarray:
-    a = np.array(a, dtype=float)
-    a.setflags(write=False)
-    return a
 
 
 @contextlib.contextmanager
@@ -474,12 +469,12 @@ class GraspScene:
         self._dadr = m.jnt_dofadr[self._jid].copy()
         self._is_slide = m.jnt_type[self._jid] == mujoco.mjtJoint.mjJNT_SLIDE
         if hand is not None:
-            self.lower, self.upper = _ro(hand.lower), _ro(hand.upper)
+            self.lower, self.upper = read_only(hand.lower), read_only(hand.upper)
         else:
             rng = m.jnt_range[self._jid]
             lim = m.jnt_limited[self._jid].astype(bool)
-            self.lower = _ro(np.where(lim, rng[:, 0], -np.inf))
-            self.upper = _ro(np.where(lim, rng[:, 1], np.inf))
+            self.lower = read_only(np.where(lim, rng[:, 0], -np.inf))
+            self.upper = read_only(np.where(lim, rng[:, 1], np.inf))
         self._root_bid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, part.root_body)
         self._mocap = int(m.body_mocapid[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, WRIST_MOCAP)])
         fj = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, HAND_FREE_JOINT)
@@ -698,7 +693,8 @@ class GraspScene:
             body = m.body(int(m.geom_bodyid[hg])).name
             links.append(self._link_of_body.get(body, body))
         return MujocoContacts(
-            _ro(np.reshape(pts, (-1, 3))), _ro(np.reshape(nrm, (-1, 3))), _ro(dep), _ro(fn), tuple(links)
+            read_only(np.reshape(pts, (-1, 3))), read_only(np.reshape(nrm, (-1, 3))), read_only(dep), read_only(fn),
+            tuple(links),
         )
 
     def penetration_now(self) -> float:
