@@ -36,6 +36,7 @@ import numpy as np
 from ..errors import HandsError, InputError
 
 CFLAGS: tuple[str, ...] = ("-O3", "-shared", "-fPIC")
+COMPILE_TIMEOUT_S = 900.0
 _CG_OPTIONS = {"with_header": False, "casadi_int": "long long int", "casadi_real": "double"}
 
 
@@ -138,22 +139,51 @@ def compile_library(
     lib = d / f"{name}_{key}.so"
     c_file = d / f"{name}_{key}.c"
     names = tuple(f.name() for f in functions)
-    if lib.is_file():
+    if lib.is_file() and _loads(lib, names):
         return CompiledLibrary(lib, c_file, key, names, cc, False, 0.0)
+    lock_path = d / f".{name}_{key}.lock"
     try:
         d.mkdir(parents=True, exist_ok=True)
-        lock = open(d / f".{name}_{key}.lock", "w")
+        lock = open(lock_path, "w")
     except OSError as exc:
         raise CodegenError(f"cannot write to the compile cache {d}: {exc} (set RETARGET_CACHE_DIR)") from None
     with lock:
         # One compiler per library: a second process (a test worker, a pool) waits here for the first one's
-        # result instead of compiling the same source again (the big object problems take minutes).
+        # result instead of compiling the same source again.
         import fcntl
 
         fcntl.flock(lock, fcntl.LOCK_EX)
-        if lib.is_file():
-            return CompiledLibrary(lib, c_file, key, names, cc, False, 0.0)
-        return _compile(src, name, key, d, lib, c_file, names, cc)
+        try:
+            if lib.is_file():
+                if _loads(lib, names):
+                    return CompiledLibrary(lib, c_file, key, names, cc, False, 0.0)
+                # a truncated or foreign file under the key's name (a crash, a full disk): rebuilt once, said
+                warnings.warn(f"cached library {lib} is corrupt (it does not load or lacks {', '.join(names)}); "
+                              "rebuilding it", RuntimeWarning, stacklevel=2)
+                lib.unlink()
+            out = _compile(src, name, key, d, lib, c_file, names, cc)
+            if not _loads(lib, names):
+                raise CodegenError(f"{cc} built {lib} but it does not load or lacks {', '.join(names)}")
+            return out
+        finally:
+            # No lock file left behind. A process still waiting on this (unlinked) file's lock finds the
+            # library when it gets the lock; if the build failed it compiles itself (rename keeps that safe).
+            try:
+                lock_path.unlink()
+            except OSError:
+                pass
+
+
+def _loads(lib: Path, names: Sequence[str]) -> bool:
+    """The library is a loadable shared object exporting every function (a cheap integrity check)."""
+    try:
+        with open(lib, "rb") as fh:
+            if fh.read(4) != b"\x7fELF":  # (dlopen alone would return a copy this process already has mapped)
+                return False
+        handle = ctypes.CDLL(str(lib))
+        return all(hasattr(handle, n) for n in names)
+    except OSError:
+        return False
 
 
 def _compile(src, name, key, d, lib, c_file, names, cc) -> CompiledLibrary:
@@ -167,13 +197,13 @@ def _compile(src, name, key, d, lib, c_file, names, cc) -> CompiledLibrary:
     t0 = time.perf_counter()
     try:
         proc = subprocess.run([cc, *CFLAGS, "-o", tmp_so, tmp_c, "-lm"], capture_output=True, text=True,
-                              timeout=900)
+                              timeout=COMPILE_TIMEOUT_S)
         if proc.returncode != 0:
             raise CodegenError(f"{cc} failed on {name}.c (exit {proc.returncode}):\n{proc.stderr[-2000:]}")
         os.replace(tmp_so, lib)
         os.replace(tmp_c, c_file)
     except subprocess.TimeoutExpired:
-        raise CodegenError(f"{cc} took longer than 900 s on {name}.c") from None
+        raise CodegenError(f"{cc} took longer than {COMPILE_TIMEOUT_S:g} s on {name}.c (not compiled)") from None
     finally:
         for t in (tmp_c, tmp_so):
             if os.path.exists(t):
