@@ -16,6 +16,7 @@
 #include <nanobind/ndarray.h>
 #include <nanobind/stl/string.h>
 #include <nanobind/stl/tuple.h>
+#include <nanobind/stl/vector.h>
 
 #include <Eigen/Dense>
 #include <algorithm>
@@ -64,9 +65,10 @@ class CasadiFunction {
             dlclose(handle_);
             throw std::runtime_error("library " + lib + " does not export CasADi function '" + name + "'");
         }
-        if (n_in() != 2 || n_out() != 2) {
+        if (n_in() != 2 || n_out() != 4) {
             dlclose(handle_);
-            throw std::runtime_error("CasADi function '" + name + "' must have inputs (x, p) and outputs (r, J)");
+            throw std::runtime_error("CasADi function '" + name +
+                                     "' must have inputs (x, p) and outputs (r, J, frames, frame_jacobian)");
         }
         casadi_int sz_arg, sz_res, sz_iw, sz_w;
         work(&sz_arg, &sz_res, &sz_iw, &sz_w);
@@ -81,11 +83,13 @@ class CasadiFunction {
     CasadiFunction(const CasadiFunction&) = delete;
     CasadiFunction& operator=(const CasadiFunction&) = delete;
 
-    int operator()(const double* x, const double* p, double* r, double* J) {
+    int operator()(const double* x, const double* p, double* r, double* J, double* frames, double* frame_jac) {
         arg_[0] = x;
         arg_[1] = p;
         res_[0] = r;
         res_[1] = J;
+        res_[2] = frames;
+        res_[3] = frame_jac;
         return eval_(arg_.data(), res_.data(), iw_.data(), w_.data(), 0);
     }
 
@@ -96,6 +100,225 @@ class CasadiFunction {
     std::vector<double*> res_;
     std::vector<casadi_int> iw_;
     std::vector<double> w_;
+};
+
+
+// Everything about a problem that is not per frame: bounds, residual groups, restarts and the run-time terms.
+// The run-time rows (penetration of the hand's spheres into the object's convex parts, self-collision of
+// chosen sphere pairs) are computed here from the link poses and Jacobians the compiled function returns, so
+// the compiled code depends on the hand and rule only (retarget/mapping/runtime_terms.py has the formulas and
+// is this code's NumPy twin).
+struct LMProblem {
+    int n_var = 0;
+    int n_generated = 0;  // rows of the compiled function's r (they come first)
+    int n_residuals = 0;  // n_generated + penetration rows + self-collision groups
+    std::vector<double> lower, upper, smooth;
+    std::vector<int> group_sizes, group_kernels;
+    std::vector<double> group_params, group_weights;
+    std::vector<double> starts;  // restart points, row-major (n_starts, n_var)
+    int n_links = 0;
+    std::vector<int> sphere_link;
+    std::vector<double> sphere_offset, sphere_radius;  // (S, 3) row-major, (S,)
+    int penetration_rows = 0;  // S with an object, else 0
+    double penetration_margin = 0.0;
+    int object_param = -1;  // offset of T_object_world (16, row-major) in p
+    std::vector<double> plane_normal, plane_offset;  // (F, 3) row-major, (F,): the object frame's planes
+    std::vector<int> part_start;  // (n_parts + 1)
+    std::vector<int> pair_a, pair_b, pair_group;  // grouped sphere pairs
+    int n_pair_groups = 0;
+    double self_margin = 0.0;
+
+    void check() const {
+        auto need = [](bool ok, const std::string& what) {
+            if (!ok) throw std::invalid_argument("LMProblem: " + what);
+        };
+        const size_t n = static_cast<size_t>(n_var), S = sphere_radius.size();
+        need(n_var > 0, "n_var must be > 0");
+        need(lower.size() == n && upper.size() == n && smooth.size() == n, "lower, upper, smooth need n_var entries");
+        const size_t G = group_sizes.size();
+        need(group_kernels.size() == G && group_params.size() == G && group_weights.size() == G,
+             "group_sizes, group_kernels, group_params, group_weights must have one length");
+        int total = 0;
+        for (size_t k = 0; k < G; ++k) {
+            need(group_kernels[k] >= 0 && group_kernels[k] <= 2, "group kernel must be 0 (squared), 1 (norm) or 2 (huber)");
+            need(group_sizes[k] > 0, "group sizes must be > 0");
+            total += group_sizes[k];
+        }
+        need(total == n_residuals, "group sizes must add up to n_residuals");
+        need(n_residuals == n_generated + penetration_rows + n_pair_groups,
+             "n_residuals must be n_generated + penetration_rows + n_pair_groups");
+        need(starts.size() % n == 0, "starts must hold whole rows of n_var");
+        need(sphere_link.size() == S && sphere_offset.size() == 3 * S, "sphere_link, sphere_offset (S,3), sphere_radius (S)");
+        for (int l : sphere_link) need(l >= 0 && l < n_links, "sphere_link out of range");
+        need(penetration_rows == 0 || penetration_rows == static_cast<int>(S), "penetration_rows must be 0 or one per sphere");
+        if (penetration_rows) {
+            need(object_param >= 0, "an object needs object_param (offset of T_object_world in p)");
+            need(plane_normal.size() == 3 * plane_offset.size(), "plane_normal must be (F, 3) for F offsets");
+            need(part_start.size() >= 2 && part_start.front() == 0 &&
+                     part_start.back() == static_cast<int>(plane_offset.size()),
+                 "part_start must run from 0 to the number of planes");
+            for (size_t k = 0; k + 1 < part_start.size(); ++k)
+                need(part_start[k + 1] > part_start[k], "every convex part needs at least one plane");
+        }
+        need(pair_a.size() == pair_b.size() && pair_a.size() == pair_group.size(), "pair_a, pair_b, pair_group: one length");
+        for (size_t i = 0; i < pair_a.size(); ++i) {
+            need(pair_a[i] >= 0 && pair_a[i] < static_cast<int>(S) && pair_b[i] >= 0 && pair_b[i] < static_cast<int>(S),
+                 "sphere pair index out of range");
+            need(pair_group[i] >= 0 && pair_group[i] < n_pair_groups && (i == 0 || pair_group[i] >= pair_group[i - 1]),
+                 "pair_group must be non-decreasing in [0, n_pair_groups)");
+        }
+    }
+};
+
+struct LMSettings {
+    int max_iter = 50;
+    double gtol = 1e-8;
+    double ftol = 1e-10;
+    double xtol = 1e-10;
+    double lambda0 = 1e-4;
+    bool warm_start = true;
+    int restart = 0;  // 0 never, 1 cold frames, 2 every frame
+    int irls_iterations = 0;
+};
+
+// r(x, p) and J(x, p) of the whole problem: the compiled rows, then the run-time rows.
+class Model {
+  public:
+    Model(CasadiFunction& f, const LMProblem& pr)
+        : f_(f), pr_(pr), n_(pr.n_var), m0_(pr.n_generated), r0_(pr.n_generated),
+          J0_(static_cast<size_t>(pr.n_generated) * pr.n_var), frames_(12 * static_cast<size_t>(pr.n_links)),
+          fjac_(6 * static_cast<size_t>(pr.n_links) * pr.n_var), c_(3 * pr.sphere_radius.size()),
+          a_(3 * pr.sphere_radius.size()) {}
+
+    // r (m) and J (m x n, column-major, leading dimension m) at x.
+    int operator()(const double* x, const double* p, double* r, double* J) {
+        const int m = pr_.n_residuals;
+        const int rc = f_(x, p, r0_.data(), J0_.data(), frames_.data(), fjac_.data());
+        for (int i = 0; i < m0_; ++i) r[i] = r0_[i];
+        for (int j = 0; j < n_; ++j) {
+            const double* src = J0_.data() + static_cast<size_t>(j) * m0_;
+            double* dst = J + static_cast<size_t>(j) * m;
+            for (int i = 0; i < m0_; ++i) dst[i] = src[i];
+            for (int i = m0_; i < m; ++i) dst[i] = 0.0;
+        }
+        for (int i = m0_; i < m; ++i) r[i] = 0.0;
+        if (m == m0_) return rc;
+        centres();
+        if (pr_.penetration_rows) penetration(p, r, J, m);
+        if (pr_.n_pair_groups) self_collision(r, J, m);
+        return rc;
+    }
+
+  private:
+    // c_j = t_l + R_l o_j and the lever a_j = R_l o_j (frames_: per link t (3), R column-major (9))
+    void centres() {
+        const size_t S = pr_.sphere_radius.size();
+        for (size_t j = 0; j < S; ++j) {
+            const double* F = frames_.data() + 12 * static_cast<size_t>(pr_.sphere_link[j]);
+            const double* o = pr_.sphere_offset.data() + 3 * j;
+            for (int i = 0; i < 3; ++i) {
+                const double ai = F[3 + i] * o[0] + F[6 + i] * o[1] + F[9 + i] * o[2];
+                a_[3 * j + i] = ai;
+                c_[3 * j + i] = F[i] + ai;
+            }
+        }
+    }
+
+    // J[row, :] += s * u^T J_j = s * (u^T Jv_l + (a_j x u)^T Jw_l)   (J_j = Jv_l - [a_j]x Jw_l, u^T [a]x = (u x a)^T)
+    void add_direction_row(size_t j, const double* u, double s, double* J, int m, int row) const {
+        const double* a = a_.data() + 3 * j;
+        const double w[3] = {a[1] * u[2] - a[2] * u[1], a[2] * u[0] - a[0] * u[2], a[0] * u[1] - a[1] * u[0]};
+        const size_t ld = 6 * static_cast<size_t>(pr_.n_links);
+        const double* base = fjac_.data() + 6 * static_cast<size_t>(pr_.sphere_link[j]);
+        for (int c = 0; c < n_; ++c) {
+            const double* col = base + static_cast<size_t>(c) * ld;
+            const double v = u[0] * col[0] + u[1] * col[1] + u[2] * col[2] + (w[0] * col[3] + w[1] * col[4] + w[2] * col[5]);
+            J[static_cast<size_t>(c) * m + row] += s * v;
+        }
+    }
+
+    // sd = min over parts of max over faces (n_f . y - d_f), y = R_ow c + t_ow: exact inside a part, a lower
+    // bound of the distance outside (so the penalty is conservative). Row g = m + r - sd where positive.
+    void penetration(const double* p, double* r, double* J, int m) const {
+        const double* T = p + pr_.object_param;  // row-major 4x4
+        const size_t S = pr_.sphere_radius.size();
+        const size_t nparts = pr_.part_start.size() - 1;
+        const double* N = pr_.plane_normal.data();
+        const double* D = pr_.plane_offset.data();
+        for (size_t j = 0; j < S; ++j) {
+            const double* c = c_.data() + 3 * j;
+            double y[3];
+            for (int i = 0; i < 3; ++i) y[i] = T[4 * i] * c[0] + T[4 * i + 1] * c[1] + T[4 * i + 2] * c[2] + T[4 * i + 3];
+            double best = std::numeric_limits<double>::infinity();
+            int best_f = 0;
+            const double tau = pr_.penetration_margin + pr_.sphere_radius[j];  // the row is active iff sd < tau
+            for (size_t k = 0; k < nparts; ++k) {
+                double mx = -std::numeric_limits<double>::infinity();
+                int fk = pr_.part_start[k];
+                // a part's value is a max: once a partial max reaches min(best, tau) the part can neither be the
+                // minimum nor make the row active, so the rest of its planes is skipped (exactly the same row;
+                // a part's first planes are its bounding box, ConvexParts.from_meshes)
+                const double cutoff = std::min(best, tau);
+                for (int f = pr_.part_start[k]; f < pr_.part_start[k + 1]; ++f) {
+                    const double v = N[3 * f] * y[0] + N[3 * f + 1] * y[1] + N[3 * f + 2] * y[2] - D[f];
+                    if (v > mx) {
+                        mx = v;
+                        fk = f;
+                        if (mx >= cutoff) break;
+                    }
+                }
+                if (mx < best) {
+                    best = mx;
+                    best_f = fk;
+                }
+            }
+            const double g = pr_.penetration_margin + pr_.sphere_radius[j] - best;
+            if (!(g > 0.0)) continue;
+            const int row = m0_ + static_cast<int>(j);
+            r[row] = g;
+            // d sd/dx = n*^T R_ow J_j: the world direction u = R_ow^T n*
+            const double* nf = N + 3 * best_f;
+            double u[3];
+            for (int i = 0; i < 3; ++i) u[i] = T[i] * nf[0] + T[4 + i] * nf[1] + T[8 + i] * nf[2];
+            add_direction_row(j, u, -1.0, J, m, row);
+        }
+    }
+
+    // One row per group: its deepest pair's overlap r_a + r_b + m - |c_a - c_b| (first maximum on ties).
+    void self_collision(double* r, double* J, int m) const {
+        const size_t P = pr_.pair_a.size();
+        size_t i = 0;
+        while (i < P) {
+            const int grp = pr_.pair_group[i];
+            double best = -std::numeric_limits<double>::infinity();
+            size_t bi = i;
+            double bd[3] = {0, 0, 0};
+            for (; i < P && pr_.pair_group[i] == grp; ++i) {
+                const size_t a = pr_.pair_a[i], b = pr_.pair_b[i];
+                double d[3];
+                for (int k = 0; k < 3; ++k) d[k] = c_[3 * a + k] - c_[3 * b + k];
+                const double dist = std::sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2] + 1e-18);
+                const double g = pr_.sphere_radius[a] + pr_.sphere_radius[b] + pr_.self_margin - dist;
+                if (g > best) {
+                    best = g;
+                    bi = i;
+                    for (int k = 0; k < 3; ++k) bd[k] = d[k];
+                }
+            }
+            if (!(best > 0.0)) continue;
+            const int row = m0_ + pr_.penetration_rows + grp;
+            r[row] = best;
+            const double inv = 1.0 / std::sqrt(bd[0] * bd[0] + bd[1] * bd[1] + bd[2] * bd[2] + 1e-18);
+            const double u[3] = {bd[0] * inv, bd[1] * inv, bd[2] * inv};
+            add_direction_row(pr_.pair_a[bi], u, -1.0, J, m, row);
+            add_direction_row(pr_.pair_b[bi], u, 1.0, J, m, row);
+        }
+    }
+
+    CasadiFunction& f_;
+    const LMProblem& pr_;
+    int n_, m0_;
+    std::vector<double> r0_, J0_, frames_, fjac_, c_, a_;
 };
 
 struct Options {
@@ -191,7 +414,7 @@ inline void cholesky_solve(double* A, int ld, int n, double* b) {
 // All work arrays are sized once per sequence (n variables, m residuals): an iteration allocates nothing.
 class Solver {
   public:
-    Solver(CasadiFunction& f, int n, int m, const Groups& g, const Options& o, const double* smooth_w)
+    Solver(Model& f, int n, int m, const Groups& g, const Options& o, const double* smooth_w)
         : f_(f), n_(n), m_(m), g_(g), o_(o), r_(m), J_(m, n), rt_(m), Jt_(m, n), smooth_(n), grad_(n), H_(n, n),
           A_(n, n), rhs_(n), step_(n), xt_(n), sx_(n), Hs_(n) {
         for (int i = 0; i < n; ++i) smooth_[i] = smooth_w ? smooth_w[i] : 0.0;
@@ -236,6 +459,27 @@ class Solver {
             cols_[nk++] = j;
         }
         return nk;
+    }
+
+    // The squared kernel over many mostly-zero rows: rows with r_i = 0 and no nonzero entry add nothing.
+    void hinge_rows(const double* Jd, int s0, const double* rg, double a, int sz) {
+        double* W = W_.data();
+        for (int i = 0; i < sz; ++i) {
+            int nk = 0;
+            for (int j = 0; j < n_; ++j) {
+                const double v = Jd[static_cast<size_t>(j) * m_ + s0 + i];
+                if (v == 0.0) continue;
+                W[nk] = v;
+                cols_[nk++] = j;
+            }
+            if (nk == 0) continue;
+            const double ri = rg[i];
+            for (int q = 0; q < nk; ++q) {
+                grad_[cols_[q]] += a * ri * W[q];
+                const double wq = a * W[q];
+                for (int p = q; p < nk; ++p) H_(cols_[p], cols_[q]) += wq * W[p];
+            }
+        }
     }
 
     // Elimination order of the variables for the factorisation: fewest couplings in H first. The wrist
@@ -324,6 +568,12 @@ class Solver {
             // minimum the exact model converges much faster (IRLS is only linear: its small steps would pass
             // the cost test early). Hence IRLS for the first steps of a solve, the exact model to finish.
             const double a = g_.weight[k] * omega;
+            if (g_.kernel[k] == 0 && sz > 3) {
+                // A hinge group (penetration, self-collision): one row per sphere or link pair, nearly all of
+                // them inactive (r = 0 and a zero Jacobian row). H_g = a sum_i J_i^T J_i over the active rows.
+                hinge_rows(Jd, s0, rg, a, sz);
+                continue;
+            }
             const double b = exact ? kernel_radial(g_.kernel[k], u2, g_.param[k]) : 0.0;
             const double sa = std::sqrt(a);
             double coef = 0.0, inv_u = 0.0;
@@ -446,7 +696,7 @@ class Solver {
     }
 
   private:
-    CasadiFunction& f_;
+    Model& f_;
     int n_, m_;
     const Groups& g_;
     const Options& o_;
@@ -467,7 +717,6 @@ class Solver {
 
 using CArr1 = nb::ndarray<const double, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
 using CArr2 = nb::ndarray<const double, nb::ndim<2>, nb::c_contig, nb::device::cpu>;
-using IArr1 = nb::ndarray<const int32_t, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
 
 template <typename T, size_t D>
 nb::ndarray<nb::numpy, T, nb::ndim<D>> owned(std::vector<T>* v, std::array<size_t, D> shape) {
@@ -475,45 +724,40 @@ nb::ndarray<nb::numpy, T, nb::ndim<D>> owned(std::vector<T>* v, std::array<size_
     return nb::ndarray<nb::numpy, T, nb::ndim<D>>(v->data(), D, shape.data(), owner);
 }
 
-nb::tuple lm_solve_sequence(const std::string& lib, const std::string& name, CArr1 x0, CArr2 params, CArr1 lower,
-                            CArr1 upper, int n_residuals, IArr1 group_sizes, IArr1 group_kernels, CArr1 group_params,
-                            CArr1 group_weights, CArr1 smooth_weights, int max_iter, double gtol, double ftol,
-                            double xtol, double lambda0, bool warm_start, CArr2 starts, int restart,
-                            int irls_iterations) {
+nb::tuple lm_solve_sequence(const std::string& lib, const std::string& name, const LMProblem& pr,
+                            const LMSettings& settings, CArr1 x0, CArr2 params) {
+    pr.check();
     const int n = static_cast<int>(x0.shape(0));
     const int T = static_cast<int>(params.shape(0));
     const int P = static_cast<int>(params.shape(1));
-    const int m = n_residuals;
-    if (lower.shape(0) != static_cast<size_t>(n) || upper.shape(0) != static_cast<size_t>(n) ||
-        smooth_weights.shape(0) != static_cast<size_t>(n))
-        throw std::invalid_argument("lower, upper and smooth_weights must have the length of x0");
-    const size_t G = group_sizes.shape(0);
-    if (group_kernels.shape(0) != G || group_params.shape(0) != G || group_weights.shape(0) != G)
-        throw std::invalid_argument("group_sizes, group_kernels, group_params, group_weights must have one length");
+    const int m = pr.n_residuals;
+    if (n != pr.n_var) throw std::invalid_argument("x0 must have n_var entries");
+    if (pr.penetration_rows && pr.object_param + 16 > P)
+        throw std::invalid_argument("params are too short for T_object_world at object_param");
+    if (settings.restart < 0 || settings.restart > 2)
+        throw std::invalid_argument("restart must be 0 (never), 1 (cold frames), 2 (every frame)");
+    if (settings.irls_iterations < 0) throw std::invalid_argument("irls_iterations must be >= 0");
+    if (settings.max_iter < 1) throw std::invalid_argument("max_iter must be >= 1");
     Groups groups;
     int start = 0;
-    for (size_t k = 0; k < G; ++k) {
+    for (size_t k = 0; k < pr.group_sizes.size(); ++k) {
         groups.start.push_back(start);
-        groups.size.push_back(group_sizes(k));
-        groups.kernel.push_back(group_kernels(k));
-        groups.param.push_back(group_params(k));
-        groups.weight.push_back(group_weights(k));
-        if (group_kernels(k) < 0 || group_kernels(k) > 2)
-            throw std::invalid_argument("group kernel must be 0 (squared), 1 (norm) or 2 (huber)");
-        start += group_sizes(k);
+        groups.size.push_back(pr.group_sizes[k]);
+        groups.kernel.push_back(pr.group_kernels[k]);
+        groups.param.push_back(pr.group_params[k]);
+        groups.weight.push_back(pr.group_weights[k]);
+        start += pr.group_sizes[k];
     }
-    if (start != m) throw std::invalid_argument("group sizes must add up to n_residuals");
-    if (starts.shape(0) > 0 && starts.shape(1) != static_cast<size_t>(n))
-        throw std::invalid_argument("starts must be (S, n) with n the length of x0");
-    if (restart < 0 || restart > 2) throw std::invalid_argument("restart must be 0 (never), 1 (cold frames), 2 (every frame)");
     Options opt;
-    opt.max_iter = max_iter;
-    opt.gtol = gtol;
-    opt.ftol = ftol;
-    opt.xtol = xtol;
-    opt.lambda0 = lambda0;
-    if (irls_iterations < 0) throw std::invalid_argument("irls_iterations must be >= 0");
-    opt.irls_iterations = irls_iterations;
+    opt.max_iter = settings.max_iter;
+    opt.gtol = settings.gtol;
+    opt.ftol = settings.ftol;
+    opt.xtol = settings.xtol;
+    opt.lambda0 = settings.lambda0;
+    opt.irls_iterations = settings.irls_iterations;
+    const bool warm_start = settings.warm_start;
+    const int restart = settings.restart;
+    const size_t n_starts = pr.starts.size() / static_cast<size_t>(n);
 
     auto* X = new std::vector<double>(static_cast<size_t>(T) * n, std::numeric_limits<double>::quiet_NaN());
     auto* R = new std::vector<double>(static_cast<size_t>(T) * m, std::numeric_limits<double>::quiet_NaN());
@@ -531,9 +775,10 @@ nb::tuple lm_solve_sequence(const std::string& lib, const std::string& name, CAr
             throw;
         }
         nb::gil_scoped_release release;
-        Eigen::Map<const Eigen::VectorXd> lo(lower.data(), n), hi(upper.data(), n);
+        Eigen::Map<const Eigen::VectorXd> lo(pr.lower.data(), n), hi(pr.upper.data(), n);
         Eigen::VectorXd xlo = lo, xhi = hi;
-        Solver solver(*f, n, m, groups, opt, smooth_weights.data());
+        Model model(*f, pr);
+        Solver solver(model, n, m, groups, opt, pr.smooth.data());
         Eigen::VectorXd x0v = Eigen::Map<const Eigen::VectorXd>(x0.data(), n);
         Eigen::VectorXd warm = x0v, x(n), r(m), prev(n);
         bool have_prev = false;
@@ -558,8 +803,8 @@ nb::tuple lm_solve_sequence(const std::string& lib, const std::string& name, CAr
             // frames only, i.e. the first frame or every frame without warm start; restart 2: every frame).
             if (restart == 2 || (restart == 1 && cold)) {
                 Eigen::VectorXd xs(n), rs(m);
-                for (size_t k = 0; k < starts.shape(0); ++k) {
-                    xs = Eigen::Map<const Eigen::VectorXd>(starts.data() + k * n, n);
+                for (size_t k = 0; k < n_starts; ++k) {
+                    xs = Eigen::Map<const Eigen::VectorXd>(pr.starts.data() + k * n, n);
                     double Fs;
                     int its;
                     int sts = solver.solve(xs, p, xlo, xhi, have_prev ? &prev : nullptr, Fs, its, rs, 0);
@@ -597,22 +842,60 @@ nb::tuple lm_solve_sequence(const std::string& lib, const std::string& name, CAr
 }  // namespace
 
 void bind_lm_solver(nb::module_& m) {
-    m.def("lm_solve_sequence", &lm_solve_sequence, nb::arg("lib"), nb::arg("name"), nb::arg("x0"),
-          nb::arg("params"), nb::arg("lower"), nb::arg("upper"), nb::arg("n_residuals"), nb::arg("group_sizes"),
-          nb::arg("group_kernels"), nb::arg("group_params"), nb::arg("group_weights"), nb::arg("smooth_weights"),
-          nb::arg("max_iter") = 50, nb::arg("gtol") = 1e-8, nb::arg("ftol") = 1e-10, nb::arg("xtol") = 1e-10,
-          nb::arg("lambda0") = 1e-4, nb::arg("warm_start") = true, nb::arg("starts"), nb::arg("restart") = 0,
-          nb::arg("irls_iterations") = 0,
-          "Projected robust Levenberg-Marquardt per frame over a compiled CasADi (x, p) -> (r, J) function.\n"
+    nb::class_<LMProblem>(m, "LMProblem",
+                          "What the LM kernel needs of a mapping problem besides its compiled function: bounds,\n"
+                          "residual groups, restart points and the run-time penetration / self-collision data\n"
+                          "(retarget/mapping/runtime_terms.py). Set the fields, then pass it to lm_solve_sequence.")
+        .def(nb::init<>())
+        .def_rw("n_var", &LMProblem::n_var)
+        .def_rw("n_generated", &LMProblem::n_generated)
+        .def_rw("n_residuals", &LMProblem::n_residuals)
+        .def_rw("lower", &LMProblem::lower)
+        .def_rw("upper", &LMProblem::upper)
+        .def_rw("smooth", &LMProblem::smooth)
+        .def_rw("group_sizes", &LMProblem::group_sizes)
+        .def_rw("group_kernels", &LMProblem::group_kernels)
+        .def_rw("group_params", &LMProblem::group_params)
+        .def_rw("group_weights", &LMProblem::group_weights)
+        .def_rw("starts", &LMProblem::starts)
+        .def_rw("n_links", &LMProblem::n_links)
+        .def_rw("sphere_link", &LMProblem::sphere_link)
+        .def_rw("sphere_offset", &LMProblem::sphere_offset)
+        .def_rw("sphere_radius", &LMProblem::sphere_radius)
+        .def_rw("penetration_rows", &LMProblem::penetration_rows)
+        .def_rw("penetration_margin", &LMProblem::penetration_margin)
+        .def_rw("object_param", &LMProblem::object_param)
+        .def_rw("plane_normal", &LMProblem::plane_normal)
+        .def_rw("plane_offset", &LMProblem::plane_offset)
+        .def_rw("part_start", &LMProblem::part_start)
+        .def_rw("pair_a", &LMProblem::pair_a)
+        .def_rw("pair_b", &LMProblem::pair_b)
+        .def_rw("pair_group", &LMProblem::pair_group)
+        .def_rw("n_pair_groups", &LMProblem::n_pair_groups)
+        .def_rw("self_margin", &LMProblem::self_margin)
+        .def("check", &LMProblem::check, "Raise ValueError naming the first inconsistent field.");
+    nb::class_<LMSettings>(m, "LMSettings", "Solver settings of lm_solve_sequence.")
+        .def(nb::init<>())
+        .def_rw("max_iter", &LMSettings::max_iter)
+        .def_rw("gtol", &LMSettings::gtol)
+        .def_rw("ftol", &LMSettings::ftol)
+        .def_rw("xtol", &LMSettings::xtol)
+        .def_rw("lambda0", &LMSettings::lambda0)
+        .def_rw("warm_start", &LMSettings::warm_start)
+        .def_rw("restart", &LMSettings::restart)
+        .def_rw("irls_iterations", &LMSettings::irls_iterations);
+    m.def("lm_solve_sequence", &lm_solve_sequence, nb::arg("lib"), nb::arg("name"), nb::arg("problem"),
+          nb::arg("settings"), nb::arg("x0"), nb::arg("params"),
+          "Projected robust Levenberg-Marquardt per frame over a compiled CasADi function\n"
+          "(x, p) -> (r, J, frames, frame_jacobian) plus the problem's run-time rows (LMProblem).\n"
           "Returns (X (T,n), residuals (T,m), cost (T,), iterations (T,), status (T,), seconds (T,)).\n"
           "status: 0 converged (gradient), 1 converged (cost), 2 converged (step), 3 max iterations,\n"
           "4 non-finite residual, 5 no descent step found, 6 skipped (non-finite parameters).\n"
-          "starts (S,n): extra initial points tried on cold frames (restart=1: first frame, or all without warm\n"
-          "start) or on every frame (restart=2);\n"
-          "the lowest objective among converged runs is kept (iterations add up).\n"
-          "irls_iterations: on warm-started solves, the first accepted steps use the robust kernels' IRLS weight\n"
-          "w rho'(u)/u in the Gauss-Newton model, the rest their exact Hessian in r; convergence is only declared\n"
-          "in the exact phase (0, and always on cold starts and restarts: exact throughout).");
+          "problem.starts (S,n): extra initial points tried on cold frames (settings.restart=1: first frame, or\n"
+          "all without warm start) or on every frame (restart=2); the lowest objective among converged runs is\n"
+          "kept (iterations add up). settings.irls_iterations: on warm-started solves, the first accepted steps\n"
+          "use the robust kernels' IRLS weight w rho'(u)/u in the Gauss-Newton model, the rest their exact\n"
+          "Hessian in r; convergence is only declared in the exact phase.");
     m.attr("LM_STATUS") = nb::make_tuple("converged_gradient", "converged_cost", "converged_step", "max_iterations",
                                          "nonfinite_residual", "no_descent_step", "skipped_nonfinite_input");
 }

@@ -17,8 +17,9 @@ bound of the distance, so the penalty is conservative.
 """
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import casadi as ca
 import numpy as np
@@ -27,7 +28,7 @@ from hands.kinematics import symbolic_fk
 from hands.kinematics.symbolic import FramePoint
 
 from ..errors import RetargetError
-from .costs import HingeCost, KeypointCost, RegularisationCost, Terms, kernel_code
+from .costs import HingeCost, KeypointCost, RegularisationCost, ResidualGroup, Terms, kernel_code
 from .rules import Correspondence
 
 WRIST_MODES = ("fixed", "free")
@@ -39,19 +40,55 @@ class ConvexParts:
 
     normals: tuple[np.ndarray, ...]  # each (F_k, 3)
     offsets: tuple[np.ndarray, ...]  # each (F_k,)
+    method: str = "given"  # where the parts came from ("convex-hull", "sibling-vhacd", "coacd", ...)
 
     @classmethod
     def from_meshes(cls, meshes, max_faces: int = 32) -> "ConvexParts":
-        """Planes of the convex hull of each trimesh part, merged to at most ``max_faces`` distinct planes."""
+        """Planes of the convex hull of each trimesh part, merged to at most ``max_faces`` distinct planes, after
+        the six planes of the part's axis-aligned bounding box.
+
+        The box's half-spaces contain the hull, so they change nothing inside it (the depth stays exact) and only
+        tighten the lower bound outside; and as a part's first six planes they bound its value from below after
+        six products, so the run-time kernel skips parts that are far away (cpp_ext/src/lm_solver.cpp)."""
         normals, offsets = [], []
         for m in meshes:
             hull = m.convex_hull
             n = np.asarray(hull.face_normals, float)
             d = np.einsum("ij,ij->i", n, hull.vertices[hull.faces[:, 0]])
             n, d = _merge_planes(n, d, max_faces, hull.vertices)
-            normals.append(n)
-            offsets.append(d)
+            lo, hi = hull.vertices.min(axis=0), hull.vertices.max(axis=0)
+            box_n = np.vstack([np.eye(3), -np.eye(3)])
+            normals.append(np.vstack([box_n, n]))
+            offsets.append(np.concatenate([hi, -lo, d]))
         return cls(tuple(normals), tuple(offsets))
+
+    @classmethod
+    def from_parts(cls, parts, max_faces: int = 32) -> "ConvexParts":
+        """From convex pieces given as (vertices (k,3), faces) pairs, e.g. ``ObjectGeometry.parts``."""
+        import trimesh
+
+        return cls.from_meshes([trimesh.Trimesh(np.asarray(v, float), np.asarray(f), process=False)
+                                for v, f in parts], max_faces=max_faces)
+
+    @classmethod
+    def load(cls, mesh, *, collision=None, decompose: str = "auto", max_faces: int = 32) -> "ConvexParts":
+        """The object's real shape for the mapping: its convex decomposition, found as the validation finds it
+        (:func:`retarget.validation.mujoco_object.load_object`: a given collision file, a
+        ``collision_vhacd.stl`` beside the mesh, a mesh that is already convex pieces, CoACD, else the hull
+        with a warning). A single hull fills every concavity: a finger could not enter a mug's handle."""
+        import warnings
+
+        from ..validation.mujoco_object import load_object
+
+        geom = load_object(mesh, collision=collision, decompose=decompose)
+        for w in geom.warnings:
+            warnings.warn(w, RuntimeWarning, stacklevel=2)
+        out = cls.from_parts(geom.parts, max_faces=max_faces)
+        return cls(out.normals, out.offsets, geom.method)
+
+    @property
+    def n_parts(self) -> int:
+        return len(self.normals)
 
     def signed_distance(self, p: np.ndarray) -> np.ndarray:
         """NumPy version of the symbolic expression (exact inside, a lower bound outside)."""
@@ -157,13 +194,34 @@ class MappingProblem:
     n_params: int
     param_layout: dict
     groups: tuple
-    residual_fn: ca.Function  # (x, p) -> r
-    residual_jacobian_fn: ca.Function  # (x, p) -> (r, J)
     spheres: tuple[Sphere, ...] = ()
     self_pairs: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), int))
     has_object: bool = False
     n_independent: int = 0
-    penetration_fn: ca.Function | None = None  # (x, p) -> g, g_j = m + r_j − sd(c_j) per sphere (≤ 0: clear)
+    # what the LM solvers run: the compiled hand-only part (x, p) -> (r0, J0, link poses, link Jacobians) ...
+    kernel_fn: ca.Function | None = None
+    # ... and the rows computed from it at run time (penetration, self-collision), with their data
+    runtime: "RuntimeTerms | None" = None
+    symbolic: "Callable | None" = field(default=None, repr=False)  # -> (residual_fn, residual_jacobian_fn, penetration_fn)
+
+    @cached_property
+    def _symbolic_fns(self):
+        return self.symbolic()
+
+    @property
+    def residual_fn(self) -> ca.Function:
+        """(x, p) -> r: the whole objective's residuals in CasADi SX (never compiled; IPOPT, tests)."""
+        return self._symbolic_fns[0]
+
+    @property
+    def residual_jacobian_fn(self) -> ca.Function:
+        """(x, p) -> (r, J) in CasADi SX, the same rows as the LM solvers' (compiled kernel + run-time rows)."""
+        return self._symbolic_fns[1]
+
+    @property
+    def penetration_fn(self) -> ca.Function | None:
+        """(x, p) -> g, g_j = m + r_j − sd(c_j) per sphere (≤ 0: clear); None without an object."""
+        return self._symbolic_fns[2]
 
     @property
     def n_var(self) -> int:
@@ -226,16 +284,30 @@ def build_problem(
     object_parts: ConvexParts | None = None,
     self_collision: bool = False,
 ) -> MappingProblem:
-    """Compose the keypoint cost, penetration and self-collision penalties and the limits into a problem."""
+    """Compose the keypoint cost, penetration and self-collision penalties and the limits into a problem.
+
+    Two views of the same objective are built. ``kernel_fn`` is what gets compiled: keypoint residuals, wrist
+    regularisation and the poses and geometric Jacobians of the links that carry collision spheres — hand and
+    rule only, small C code (about a second of gcc). The penetration and self-collision rows are evaluated at
+    run time from those link poses (C++ kernel, or :mod:`retarget.mapping.runtime_terms` in NumPy) with the
+    object's planes as data, so a new object, margin or weight compiles nothing. ``residual_fn`` /
+    ``residual_jacobian_fn`` are the whole objective in CasADi SX (IPOPT, tests, finite differences); they are
+    never compiled.
+    """
     corr = tuple(correspondences)
     if not corr:
         raise RetargetError("a mapping problem needs at least one keypoint correspondence")
     points = [FramePoint(c.frame, c.offset) for c in corr]
     spheres = tuple(spheres)
     use_spheres = bool(spheres) and (object_parts is not None or self_collision)
-    if use_spheres:
-        points += [FramePoint(s.frame, s.offset) for s in spheres]
-    sym = symbolic_fk(hand, points, independent=True, wrist=options.wrist, name=f"map_{hand.name}")
+    if object_parts is not None and not spheres:
+        raise RetargetError("an object penetration term needs the hand's collision spheres (spheres=...)")
+    # links carrying spheres: their origins are extra FK points and their rotations orientation frames; a
+    # sphere centre is c_j = t_l + R_l o_j and its point Jacobian J_j = Jv_l − [R_l o_j]× Jω_l (chain rule)
+    links = tuple(sorted({s.frame for s in spheres})) if use_spheres else ()
+    points += [FramePoint(f, (0.0, 0.0, 0.0)) for f in links]
+    sym = symbolic_fk(hand, points, orientation_frames=links, independent=True, wrist=options.wrist,
+                      name=f"map_{hand.name}")
     x, T_flat = sym.x, sym.T_flat
     K = len(corr)
     targets = ca.SX.sym("targets", 3 * K)
@@ -249,62 +321,119 @@ def build_problem(
     n_ind = hand.n_independent
     if options.wrist == "free":
         RegularisationCost(options.wrist_regularisation).build(terms, "wrist_regularisation", x[n_ind:], 0)
-    pairs = np.zeros((0, 2), int)
-    g_penetration = None
-    if object_parts is not None:
-        if not spheres:
-            raise RetargetError("an object penetration term needs the hand's collision spheres (spheres=...)")
-        T_obj_flat = ca.SX.sym("T_object_world", 16)
-        p_parts.append(T_obj_flat)
-        layout["T_object_world"] = (3 * K + 16, 3 * K + 32)
-        T_ow = ca.reshape(T_obj_flat, 4, 4).T
-        sdf = object_parts.distance_function()
-        g, dg = [], []
-        for j, s in enumerate(spheres):
-            c_obj = T_ow[:3, :3] @ P[K + j, :].T + T_ow[:3, 3]
-            sd, grad = sdf(c_obj)
-            g.append(options.penetration_margin + s.radius - sd)
-            # d sd/dx = ∇sd(c_obj)ᵀ R_object_world J_c(x): the kinematics' point Jacobian, not AD through FK
-            dg.append(-grad.T @ T_ow[:3, :3] @ sym.J[3 * (K + j):3 * (K + j) + 3, :])
-        HingeCost(options.penetration_weight).build(terms, "penetration", ca.vertcat(*g), ca.vertcat(*dg))
-        g_penetration = ca.vertcat(*g)
-    if self_collision and spheres:
-        # only pairs that can collide where the validation looks, and that are clear at rest; one residual per
-        # link pair, its deepest sphere overlap (rule, numbers and why in retarget.mapping.self_collision)
-        from .self_collision import link_pair_overlap, self_collision_pairs
-
-        selection = self_collision_pairs(hand, spheres, margin=options.self_collision_margin)
-        pairs = np.asarray(selection.pairs)
-        g, dg, _ = link_pair_overlap(spheres, selection, P[K:, :], sym.J[3 * K:, :])
-        if g.numel():
-            HingeCost(options.self_collision_weight).build(terms, "self_collision", g, dg)
-    p = ca.vertcat(*p_parts)
-    r = terms.stacked()
     # Keypoint residuals are point positions minus constants: their rows are the kinematics' own Jacobian
     # (geometric joint columns, cheaper than differentiating the expression); the other terms use AD.
     for i in range(K):
         terms.jacobians[i] = sym.J[3 * i:3 * i + 3, :]
-    J = terms.stacked_jacobian(x)
-    # A name that is the same in every process (str hashes are salted per process), so that the compiled
-    # library's cache key, which includes the generated source, hits across runs.
+    n_generated = sum(g.size for g in terms.groups)
+    r0, J0 = terms.stacked(), terms.stacked_jacobian(x)
+    L = len(links)
+    frames_out = ca.vertcat(*[ca.vertcat(P[K + l, :].T, ca.vec(sym.R[3 * l:3 * l + 3, :])) for l in range(L)]) \
+        if L else ca.SX(0, 1)
+    frame_jac = ca.vertcat(*[ca.vertcat(sym.J[3 * (K + l):3 * (K + l) + 3, :], sym.J_w[3 * l:3 * l + 3, :])
+                             for l in range(L)]) if L else ca.SX(0, x.numel())
+    selection = None
+    if self_collision and spheres:
+        # only pairs that can collide where the validation looks, and that are clear at rest; one residual per
+        # link pair, its deepest sphere overlap (rule, numbers and why in retarget.mapping.self_collision)
+        from .self_collision import self_collision_pairs
+
+        selection = self_collision_pairs(hand, spheres, margin=options.self_collision_margin)
+    pairs = np.asarray(selection.pairs) if selection is not None else np.zeros((0, 2), int)
+    from .runtime_terms import RuntimeTerms
+
+    obj_at = 3 * K + 16
+    runtime = RuntimeTerms.build(
+        spheres if use_spheres else (), links, n_generated, len(spheres) if object_parts is not None else 0,
+        object_parts, options.penetration_margin, obj_at if object_parts is not None else -1, selection,
+        options.self_collision_margin,
+    )
+    groups = list(terms.groups)
+    if runtime.penetration_rows:
+        groups.append(ResidualGroup("penetration", runtime.penetration_rows, "squared", 0.0,
+                                    float(options.penetration_weight)))
+    if runtime.n_pair_groups:
+        groups.append(ResidualGroup("self_collision", runtime.n_pair_groups, "squared", 0.0,
+                                    float(options.self_collision_weight)))
+    if object_parts is not None:
+        p_parts.append(ca.SX.sym("T_object_world", 16))
+        layout["T_object_world"] = (obj_at, obj_at + 16)
+    p = ca.vertcat(*p_parts)
+    # Names that are the same in every process (str hashes are salted per process), so that the compiled
+    # library's cache key, which includes the generated source, hits across runs. The kernel's name depends on
+    # the hand, the rule, the wrist mode, the keypoint cost and which links carry spheres: nothing else.
     import hashlib
 
-    ident = repr((hand.name, hand.joint_names, corr, options, len(spheres), len(pairs), object_parts is not None))
-    tag = "map_" + hashlib.sha1(ident.encode()).hexdigest()[:10]
-    residual_fn = ca.Function(f"{tag}_r", [x, p], [ca.densify(r)], ["x", "p"], ["r"])
-    rj_fn = ca.Function(f"{tag}_rJ", [x, p], [ca.densify(r), ca.densify(J)], ["x", "p"], ["r", "J"])
-    # the penetration rows before the hinge, g_j = m + r_j − sd(c_j) (≤ 0: clear), for constraint solvers
-    pen_fn = None if g_penetration is None else ca.Function(f"{tag}_g", [x, p], [g_penetration], ["x", "p"], ["g"])
+    kernel_ident = repr((hand.name, hand.joint_names, corr, options.wrist, options.keypoint_cost,
+                         options.wrist_regularisation, links))
+    ktag = "mapk_" + hashlib.sha1(kernel_ident.encode()).hexdigest()[:10]
+    # its parameter is p without T_object_world (which comes last): the same function with and without an object
+    kernel_fn = ca.Function(ktag, [x, ca.vertcat(targets, T_flat)],
+                            [ca.densify(r0), ca.densify(J0), ca.densify(frames_out), ca.densify(frame_jac)],
+                            ["x", "p"], ["r", "J", "frames", "frame_jacobian"])
+
+    def symbolic():
+        """The whole objective in SX (built on first use: large for many spheres, parts and pairs)."""
+        full = Terms(list(terms.residuals), list(terms.groups), list(terms.jacobians))
+        centres, centre_jac = _sphere_centres_sx(spheres if use_spheres else (), links, frames_out, frame_jac)
+        g_pen = None
+        if object_parts is not None:
+            T_ow = ca.reshape(p_parts[-1], 4, 4).T
+            sdf = object_parts.distance_function()
+            g, dg = [], []
+            for j, sp in enumerate(spheres):
+                c_obj = T_ow[:3, :3] @ centres[j, :].T + T_ow[:3, 3]
+                sd, grad = sdf(c_obj)
+                g.append(options.penetration_margin + sp.radius - sd)
+                # d sd/dx = ∇sd(c_obj)ᵀ R_object_world J_c(x): the kinematics' point Jacobian, not AD through FK
+                dg.append(-grad.T @ T_ow[:3, :3] @ centre_jac[3 * j:3 * j + 3, :])
+            HingeCost(options.penetration_weight).build(full, "penetration", ca.vertcat(*g), ca.vertcat(*dg))
+            g_pen = ca.vertcat(*g)
+        if selection is not None:
+            from .self_collision import link_pair_overlap
+
+            g, dg, _ = link_pair_overlap(spheres, selection, centres, centre_jac)
+            if g.numel():
+                HingeCost(options.self_collision_weight).build(full, "self_collision", g, dg)
+        if [(q.name, q.size) for q in full.groups] != [(q.name, q.size) for q in groups]:
+            raise RetargetError("internal: the symbolic objective's groups differ from the run-time layout")
+        ident = repr((hand.name, hand.joint_names, corr, options, len(spheres), len(pairs), object_parts is not None))
+        tag = "map_" + hashlib.sha1(ident.encode()).hexdigest()[:10]
+        r, J = full.stacked(), full.stacked_jacobian(x)
+        residual_fn = ca.Function(f"{tag}_r", [x, p], [ca.densify(r)], ["x", "p"], ["r"])
+        rj_fn = ca.Function(f"{tag}_rJ", [x, p], [ca.densify(r), ca.densify(J)], ["x", "p"], ["r", "J"])
+        # the penetration rows before the hinge, g_j = m + r_j − sd(c_j) (≤ 0: clear), for constraint solvers
+        pen_fn = None if g_pen is None else ca.Function(f"{tag}_g", [x, p], [g_pen], ["x", "p"], ["g"])
+        return residual_fn, rj_fn, pen_fn
+
     q_lo, q_hi = independent_bounds(hand)
     lower = np.concatenate([q_lo, np.full(x.numel() - n_ind, -np.inf)])
     upper = np.concatenate([q_hi, np.full(x.numel() - n_ind, np.inf)])
     return MappingProblem(
         hand_name=hand.name, correspondences=corr, options=options, variable_names=sym.variable_names,
         lower=_ro(lower), upper=_ro(upper), n_params=int(p.numel()), param_layout=layout,
-        groups=tuple(terms.groups), residual_fn=residual_fn, residual_jacobian_fn=rj_fn,
-        spheres=spheres if use_spheres else (), self_pairs=pairs, has_object=object_parts is not None,
-        n_independent=n_ind, penetration_fn=pen_fn,
+        groups=tuple(groups), spheres=spheres if use_spheres else (), self_pairs=pairs,
+        has_object=object_parts is not None, n_independent=n_ind, kernel_fn=kernel_fn, runtime=runtime,
+        symbolic=symbolic,
     )
+
+
+def _sphere_centres_sx(spheres, links, frames_out, frame_jac):
+    """Sphere centres (S, 3) and point Jacobians (3S, n) in SX from the link poses the kernel outputs:
+    c = t_l + R_l o, J = Jv_l − [R_l o]× Jω_l (the same algebra as the C++ kernel and the NumPy twin)."""
+    from hands.kinematics.symbolic import skew_sx
+
+    if not spheres:
+        return ca.SX(0, 3), ca.SX(0, frame_jac.shape[1])
+    rows, jrows = [], []
+    for s in spheres:
+        l = links.index(s.frame)
+        t = frames_out[12 * l:12 * l + 3]
+        R = ca.reshape(frames_out[12 * l + 3:12 * l + 12], 3, 3)
+        a = R @ ca.DM(s.offset)
+        rows.append((t + a).T)
+        jrows.append(frame_jac[6 * l:6 * l + 3, :] - skew_sx(a) @ frame_jac[6 * l + 3:6 * l + 6, :])
+    return ca.vertcat(*rows), ca.vertcat(*jrows)
 
 
 def independent_bounds(hand) -> tuple[np.ndarray, np.ndarray]:

@@ -410,6 +410,7 @@ class Retargeter:
         seconds = raw.seconds + max(overhead, 0.0)
         return replace(out, seconds=seconds, info={
             **out.info, "scale_seconds": t_scale, "backend": raw.backend,
+            "fallback_reason": getattr(self._compiled, "fallback_reason", ""),
             "python_overhead_ms_per_frame": max(overhead, 0.0) * 1e3,
         })
 

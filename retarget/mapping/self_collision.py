@@ -196,6 +196,18 @@ def affine_basis(offsets: np.ndarray, tol: float = 1e-7) -> tuple[np.ndarray, np
     return np.array(basis), np.linalg.solve(A, np.vstack([O.T, np.ones(len(O))])).T
 
 
+def link_pair_groups(spheres: Sequence[Sphere], pairs) -> dict[tuple[str, str], list[tuple[int, int]]]:
+    """The chosen sphere pairs grouped by frame pair (f_a <= f_b, a on f_a), in order of first appearance: one
+    residual per group, the order the SX term and the run-time kernels share."""
+    groups: dict[tuple[str, str], list[tuple[int, int]]] = {}
+    for a, b in np.asarray(pairs, int).reshape(-1, 2):
+        key = (spheres[a].frame, spheres[b].frame)
+        if key[0] > key[1]:
+            key, a, b = key[::-1], b, a
+        groups.setdefault(key, []).append((int(a), int(b)))
+    return groups
+
+
 def link_pair_overlap(spheres: Sequence[Sphere], selection: SelfCollisionPairs, centres, jacobians):
     """Self-collision residuals, one per link pair (l, l') with chosen sphere pairs, and their Jacobian rows.
 
@@ -216,12 +228,7 @@ def link_pair_overlap(spheres: Sequence[Sphere], selection: SelfCollisionPairs, 
         b, l = affine_basis(np.array([spheres[j].offset for j in idx]))
         basis[f] = [idx[k] for k in b]
         lam.update({j: l[i] for i, j in enumerate(idx)})
-    groups: dict[tuple[str, str], list[tuple[int, int]]] = {}
-    for a, b in pairs:
-        key = (spheres[a].frame, spheres[b].frame)
-        if key[0] > key[1]:
-            key, a, b = key[::-1], b, a
-        groups.setdefault(key, []).append((int(a), int(b)))
+    groups = link_pair_groups(spheres, pairs)
     g_out, dg_out, names = [], [], []
     n = jacobians.shape[1]
     for (fa, fb), members in groups.items():

@@ -70,13 +70,19 @@ class RawSolution:
 
 
 class CompiledProblem:
-    """A problem's residual/Jacobian function compiled to a shared library (cached on disk)."""
+    """A problem's hand-only kernel (``problem.kernel_fn``) compiled to a shared library (cached on disk).
+
+    The library depends on the hand, the rule and the wrist mode only: objects, margins, weights and
+    self-collision pairs are run-time data (``problem.runtime``), so a new object compiles nothing. Without a
+    compiler (or when gcc fails) the mapping runs the NumPy twin; that is said once per problem as a
+    RuntimeWarning and in every result's ``backend`` / ``fallback_reason``.
+    """
 
     def __init__(self, problem: MappingProblem, *, compiler: str | None = None):
         from hands.kinematics.codegen import CodegenError, compile_library
 
         self.problem = problem
-        fn = problem.residual_jacobian_fn
+        fn = problem.kernel_fn
         self.name = fn.name()
         try:
             self.library = compile_library([fn], self.name, compiler=compiler)
@@ -91,7 +97,33 @@ class CompiledProblem:
             self.library = None
             self.backend = "numpy"
             self.fallback_reason = str(exc)
-            warnings.warn(f"mapping runs without compiled code (slower): {exc}", RuntimeWarning, stacklevel=2)
+            warnings.warn(f"{problem.hand_name}: mapping runs without compiled code (slower): {exc}",
+                          RuntimeWarning, stacklevel=2)
+        self._core_problem = None
+
+    def core_problem(self, lo, hi, smooth, starts):
+        """The C++ kernel's LMProblem (bounds, groups, run-time terms), built once per problem."""
+        from hands import _core
+
+        pr, rt = self.problem, self.problem.runtime
+        sizes, kernels, gparams, weights = pr.group_arrays()
+        c = _core.LMProblem()
+        c.n_var, c.n_generated, c.n_residuals = pr.n_var, rt.n_generated, pr.n_residuals
+        c.lower, c.upper, c.smooth = lo.tolist(), hi.tolist(), smooth.tolist()
+        c.group_sizes, c.group_kernels = sizes.tolist(), kernels.tolist()
+        c.group_params, c.group_weights = gparams.tolist(), weights.tolist()
+        c.starts = np.asarray(starts, float).ravel().tolist()
+        c.n_links = len(rt.links)
+        c.sphere_link, c.sphere_offset = rt.sphere_link.tolist(), rt.sphere_offset.ravel().tolist()
+        c.sphere_radius = rt.sphere_radius.tolist()
+        c.penetration_rows, c.penetration_margin = rt.penetration_rows, rt.penetration_margin
+        c.object_param = rt.object_param
+        c.plane_normal, c.plane_offset = rt.plane_normal.ravel().tolist(), rt.plane_offset.tolist()
+        c.part_start = rt.part_start.tolist()
+        c.pair_a, c.pair_b, c.pair_group = rt.pair_a.tolist(), rt.pair_b.tolist(), rt.pair_group.tolist()
+        c.n_pair_groups, c.self_margin = rt.n_pair_groups, rt.self_margin
+        c.check()
+        return c
 
 
 def solve_lm(
@@ -108,7 +140,6 @@ def solve_lm(
     x0 = np.ascontiguousarray(x0, dtype=float)
     if x0.shape != (problem.n_var,):
         raise RetargetError(f"x0 must be ({problem.n_var},), got {x0.shape}")
-    sizes, kernels, gparams, weights = problem.group_arrays()
     smooth = np.full(problem.n_var, float(options.smoothness))
     lo = np.ascontiguousarray(np.where(np.isfinite(problem.lower), problem.lower, -1e30))
     hi = np.ascontiguousarray(np.where(np.isfinite(problem.upper), problem.upper, 1e30))
@@ -117,15 +148,27 @@ def solve_lm(
     if compiled.library is not None:
         from hands import _core
 
-        X, R, cost, it, st, sec = _core.lm_solve_sequence(
-            str(compiled.library.path), compiled.name, x0, params, lo, hi, problem.n_residuals, sizes, kernels,
-            gparams, weights, smooth, options.max_iterations, options.gradient_tolerance, options.cost_tolerance,
-            options.step_tolerance, options.initial_damping, options.warm_start,
-            start_points(problem, options.restarts), 2 if options.restart_every_frame else 1,
-            options.irls_iterations,
-        )
-        return RawSolution(X, R, cost, it, st, sec, "compiled")
+        key = (options.smoothness, options.restarts)
+        if compiled._core_problem is None or compiled._core_problem[0] != key:
+            compiled._core_problem = (key, compiled.core_problem(lo, hi, smooth, start_points(problem, options.restarts)))
+        st = _core.LMSettings()
+        st.max_iter, st.gtol, st.ftol = options.max_iterations, options.gradient_tolerance, options.cost_tolerance
+        st.xtol, st.lambda0, st.warm_start = options.step_tolerance, options.initial_damping, options.warm_start
+        st.restart = 2 if options.restart_every_frame else 1
+        st.irls_iterations = options.irls_iterations
+        X, R, cost, it, status, sec = _core.lm_solve_sequence(
+            str(compiled.library.path), compiled.name, compiled._core_problem[1], st, x0, params)
+        return RawSolution(X, R, cost, it, status, sec, "compiled")
     return _solve_lm_numpy(problem, params, x0, lo, hi, smooth, options)
+
+
+def evaluate_problem(problem: MappingProblem, x: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """r (m,) and J (m, n) as the LM solvers see them: the kernel's rows, then the run-time rows (NumPy)."""
+    from .runtime_terms import evaluate
+
+    r0, J0, frames, fjac = problem.kernel_fn(x, p[:problem.kernel_fn.nnz_in(1)])
+    r1, J1 = evaluate(problem.runtime, p, np.asarray(frames).ravel(), np.asarray(fjac))
+    return np.concatenate([np.asarray(r0).ravel(), r1]), np.vstack([np.asarray(J0).reshape(-1, problem.n_var), J1])
 
 
 _PRIMES = (2, 3, 5, 7, 11, 13, 17, 19, 23, 29, 31, 37, 41, 43, 47, 53, 59, 61, 67, 71, 73, 79, 83, 89, 97, 101,
@@ -167,7 +210,6 @@ def start_points(problem: MappingProblem, k: int) -> np.ndarray:
 
 def _solve_lm_numpy(problem, params, x0, lo, hi, smooth, options) -> RawSolution:
     """The C++ kernel's algorithm in NumPy (reference and no-compiler fallback); see cpp_ext/src/lm_solver.cpp."""
-    fn = problem.residual_jacobian_fn
     sizes, kernels, gparams, weights = problem.group_arrays()
     starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
     T, n = params.shape[0], problem.n_var
@@ -207,8 +249,7 @@ def _solve_lm_numpy(problem, params, x0, lo, hi, smooth, options) -> RawSolution
         return F, g, H
 
     def ev(x, p):
-        r, J = fn(x, p)
-        return np.asarray(r).ravel(), np.asarray(J)
+        return evaluate_problem(problem, x, p)
 
     def frame(x, p, prev, irls_left):
         x = np.clip(x, lo, hi)
