@@ -192,3 +192,32 @@ def test_irls_opening_on_real_sequence_is_faster_at_the_same_error():
     e_fast, e_exact = np.mean(fast.keypoint_error), np.mean(exact.keypoint_error)
     assert abs(e_fast - e_exact) < 0.05 * e_exact, (e_fast * 1e3, e_exact * 1e3)
     assert np.mean(fast.cost) <= 1.01 * np.mean(exact.cost)
+
+
+def test_shift_lengths_in_the_core_equal_numpy():
+    """The contact correction's closed-form shift lengths (C++ core) against the NumPy reference, on a union of
+    parts with spheres inside, outside and between them."""
+    import trimesh
+
+    from retarget.mapping import ConvexParts
+    from hands import _core
+    from retarget.mapping.contact import _fibonacci_directions, _shift_lengths, _shift_lengths_numpy
+
+    a = trimesh.creation.box((0.04, 0.04, 0.1))
+    b = trimesh.creation.icosphere(radius=0.03)
+    b.apply_translation([0.05, 0, 0])
+    parts = ConvexParts.from_meshes([a, b])
+    rng = np.random.default_rng(0)
+    U = _fibonacci_directions(300)
+    for _ in range(5):
+        c = rng.uniform(-0.06, 0.08, (12, 3))
+        goal = rng.uniform(0.0, 0.012, 12)
+        ref = _shift_lengths_numpy(c, goal, parts, U)
+        n, d, starts = parts.stacked_planes()
+        exact = _core.shift_lengths(c, goal, n, d, starts, U, prune=False)
+        assert np.isfinite(ref).any() and (ref > 0).any()
+        np.testing.assert_allclose(exact, ref, rtol=1e-12, atol=1e-15)
+        pruned = _shift_lengths(c, goal, parts, U)  # what palm_shift uses: the same argmin and minimum
+        assert np.argmin(pruned) == np.argmin(ref)
+        assert pruned.min() == pytest.approx(ref.min(), rel=1e-12, abs=1e-15)
+        assert np.all(pruned <= ref + 1e-15)

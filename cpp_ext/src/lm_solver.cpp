@@ -199,10 +199,10 @@ class Model {
             const double* src = J0_.data() + static_cast<size_t>(j) * m0_;
             double* dst = J + static_cast<size_t>(j) * m;
             for (int i = 0; i < m0_; ++i) dst[i] = src[i];
-            for (int i = m0_; i < m; ++i) dst[i] = 0.0;
         }
         for (int i = m0_; i < m; ++i) r[i] = 0.0;
         if (m == m0_) return rc;
+        clear_rows(J, m);
         centres();
         if (pr_.penetration_rows) penetration(p, r, J, m);
         if (pr_.n_pair_groups) self_collision(r, J, m);
@@ -210,6 +210,26 @@ class Model {
     }
 
   private:
+    // The run-time rows of J are zero except the active ones: per output buffer (the solver alternates two),
+    // remember which rows were written and clear only those (the whole block the first time it is seen).
+    void clear_rows(double* J, int m) {
+        Dirty* d = nullptr;
+        for (auto& e : dirty_)
+            if (e.buffer == J) d = &e;
+        if (!d) {
+            dirty_.reserve(4);
+            dirty_.push_back({J, {}});
+            d = &dirty_.back();
+            for (int j = 0; j < n_; ++j)
+                for (int i = m0_; i < m; ++i) J[static_cast<size_t>(j) * m + i] = 0.0;
+        } else {
+            for (int row : d->rows)
+                for (int j = 0; j < n_; ++j) J[static_cast<size_t>(j) * m + row] = 0.0;
+        }
+        d->rows.clear();
+        current_ = &d->rows;
+    }
+
     // c_j = t_l + R_l o_j and the lever a_j = R_l o_j (frames_: per link t (3), R column-major (9))
     void centres() {
         const size_t S = pr_.sphere_radius.size();
@@ -225,9 +245,10 @@ class Model {
     }
 
     // J[row, :] += s * u^T J_j = s * (u^T Jv_l + (a_j x u)^T Jw_l)   (J_j = Jv_l - [a_j]x Jw_l, u^T [a]x = (u x a)^T)
-    void add_direction_row(size_t j, const double* u, double s, double* J, int m, int row) const {
+    void add_direction_row(size_t j, const double* u, double s, double* J, int m, int row) {
         const double* a = a_.data() + 3 * j;
         const double w[3] = {a[1] * u[2] - a[2] * u[1], a[2] * u[0] - a[0] * u[2], a[0] * u[1] - a[1] * u[0]};
+        if (current_->empty() || current_->back() != row) current_->push_back(row);
         const size_t ld = 6 * static_cast<size_t>(pr_.n_links);
         const double* base = fjac_.data() + 6 * static_cast<size_t>(pr_.sphere_link[j]);
         for (int c = 0; c < n_; ++c) {
@@ -239,7 +260,7 @@ class Model {
 
     // sd = min over parts of max over faces (n_f . y - d_f), y = R_ow c + t_ow: exact inside a part, a lower
     // bound of the distance outside (so the penalty is conservative). Row g = m + r - sd where positive.
-    void penetration(const double* p, double* r, double* J, int m) const {
+    void penetration(const double* p, double* r, double* J, int m) {
         const double* T = p + pr_.object_param;  // row-major 4x4
         const size_t S = pr_.sphere_radius.size();
         const size_t nparts = pr_.part_start.size() - 1;
@@ -285,7 +306,7 @@ class Model {
     }
 
     // One row per group: its deepest pair's overlap r_a + r_b + m - |c_a - c_b| (first maximum on ties).
-    void self_collision(double* r, double* J, int m) const {
+    void self_collision(double* r, double* J, int m) {
         const size_t P = pr_.pair_a.size();
         size_t i = 0;
         while (i < P) {
@@ -315,10 +336,16 @@ class Model {
         }
     }
 
+    struct Dirty {
+        double* buffer;
+        std::vector<int> rows;
+    };
     CasadiFunction& f_;
     const LMProblem& pr_;
     int n_, m0_;
     std::vector<double> r0_, J0_, frames_, fjac_, c_, a_;
+    std::vector<Dirty> dirty_;
+    std::vector<int>* current_ = nullptr;
 };
 
 struct Options {
@@ -334,6 +361,7 @@ struct Options {
 
 struct Groups {
     std::vector<int> start, size, kernel;
+    std::vector<char> hinge;  // a run-time hinge group: a row with r_i = 0 has a zero Jacobian row (Model)
     std::vector<double> param, weight;
 };
 
@@ -461,10 +489,12 @@ class Solver {
         return nk;
     }
 
-    // The squared kernel over many mostly-zero rows: rows with r_i = 0 and no nonzero entry add nothing.
+    // The squared kernel over run-time hinge rows: a row with r_i = 0 has a zero Jacobian row and adds nothing
+    // (not even a look at its strided Jacobian row, which cost more than the rest of the model).
     void hinge_rows(const double* Jd, int s0, const double* rg, double a, int sz) {
         double* W = W_.data();
         for (int i = 0; i < sz; ++i) {
+            if (rg[i] == 0.0) continue;
             int nk = 0;
             for (int j = 0; j < n_; ++j) {
                 const double v = Jd[static_cast<size_t>(j) * m_ + s0 + i];
@@ -568,7 +598,7 @@ class Solver {
             // minimum the exact model converges much faster (IRLS is only linear: its small steps would pass
             // the cost test early). Hence IRLS for the first steps of a solve, the exact model to finish.
             const double a = g_.weight[k] * omega;
-            if (g_.kernel[k] == 0 && sz > 3) {
+            if (g_.hinge[k]) {
                 // A hinge group (penetration, self-collision): one row per sphere or link pair, nearly all of
                 // them inactive (r = 0 and a zero Jacobian row). H_g = a sum_i J_i^T J_i over the active rows.
                 hinge_rows(Jd, s0, rg, a, sz);
@@ -746,6 +776,7 @@ nb::tuple lm_solve_sequence(const std::string& lib, const std::string& name, con
         groups.kernel.push_back(pr.group_kernels[k]);
         groups.param.push_back(pr.group_params[k]);
         groups.weight.push_back(pr.group_weights[k]);
+        groups.hinge.push_back(start >= pr.n_generated && pr.group_kernels[k] == 0);
         start += pr.group_sizes[k];
     }
     Options opt;

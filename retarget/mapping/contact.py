@@ -120,6 +120,7 @@ def palm_shift(
     U = np.vstack([_fibonacci_directions(directions), *parts.normals])  # (D, 3)
     local = _fibonacci_directions(48)
     delta = np.full((c.shape[0], 3), np.nan)
+    u_prev = None
     for t in range(c.shape[0]):
         if not np.isfinite(c[t]).all():
             continue
@@ -130,9 +131,12 @@ def palm_shift(
             delta[t] = 0.0
             continue
         ci, gi = c[t][inside], goal[inside]
-        alpha = _shift_lengths(ci, gi, parts, U)
+        # the previous frame's direction is tried first: consecutive frames shift alike, and its length bounds
+        # (prunes) the search over the grid; an extra candidate can only shorten the shift
+        cand = U if u_prev is None else np.vstack([u_prev, U])
+        alpha = _shift_lengths(ci, gi, parts, cand)
         k = int(np.argmin(alpha))
-        u, a = U[k], alpha[k]
+        u, a = cand[k], alpha[k]
         # refine around the best direction (the first grid is ~13° apart): two rounds of local candidates
         for spread in (0.12, 0.04):
             V = u + spread * local
@@ -142,10 +146,23 @@ def palm_shift(
             if av[j] < a:
                 u, a = V[j], av[j]
         delta[t] = a * u
+        u_prev = u if np.isfinite(a) else None
     return delta
 
 
 def _shift_lengths(c: np.ndarray, goal: np.ndarray, parts: ConvexParts, U: np.ndarray) -> np.ndarray:
+    """α(u) (D,) for spheres c (N,3) that must reach sd ≥ goal (N,), exact at its minimum (entries above it may
+    be lower bounds): the closed form of :func:`palm_shift`, in the C++ core (``hands._core.shift_lengths``, which skips the parts every sphere clears; it was 95 % of the
+    mapping's per-frame time with an object in NumPy). :func:`_shift_lengths_numpy` is its reference."""
+    from hands import _core
+
+    n, d, starts = parts.stacked_planes()
+    # prune: palm_shift only takes the argmin, and a direction stops once it cannot beat the best before it
+    return _core.shift_lengths(np.ascontiguousarray(c, float), np.ascontiguousarray(goal, float), n, d, starts,
+                               np.ascontiguousarray(U, float), prune=True)
+
+
+def _shift_lengths_numpy(c: np.ndarray, goal: np.ndarray, parts: ConvexParts, U: np.ndarray) -> np.ndarray:
     """α(u) (D,) for spheres c (N,3) that must reach sd ≥ goal (N,): the closed form of :func:`palm_shift`."""
     alpha = np.zeros(len(U))
     for n, d in zip(parts.normals, parts.offsets):

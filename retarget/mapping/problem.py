@@ -90,6 +90,20 @@ class ConvexParts:
     def n_parts(self) -> int:
         return len(self.normals)
 
+    def stacked_planes(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """All parts' planes as arrays for the C++ core: normals (F, 3), offsets (F,), part_start (n_parts + 1,)
+        int32 (part k is rows part_start[k]:part_start[k+1]). Computed once, read-only."""
+        cached = self.__dict__.get("_stacked")
+        if cached is None:
+            n = np.ascontiguousarray(np.vstack([np.asarray(a, float).reshape(-1, 3) for a in self.normals]))
+            d = np.ascontiguousarray(np.concatenate([np.asarray(a, float).ravel() for a in self.offsets]))
+            s = np.concatenate([[0], np.cumsum([len(a) for a in self.offsets])]).astype(np.int32)
+            for a in (n, d, s):
+                a.setflags(write=False)
+            cached = (n, d, s)
+            object.__setattr__(self, "_stacked", cached)  # a cache of derived arrays, not a change of state
+        return cached
+
     def signed_distance(self, p: np.ndarray) -> np.ndarray:
         """NumPy version of the symbolic expression (exact inside, a lower bound outside)."""
         return self.distance_and_normal(p)[0]

@@ -55,9 +55,7 @@ class RuntimeTerms:
         spheres = tuple(spheres)
         link = [links.index(s.frame) for s in spheres]
         if parts is not None:
-            normals = np.vstack([np.asarray(n, float).reshape(-1, 3) for n in parts.normals])
-            offsets = np.concatenate([np.asarray(d, float).ravel() for d in parts.offsets])
-            starts = np.concatenate([[0], np.cumsum([len(d) for d in parts.offsets])])
+            normals, offsets, starts = parts.stacked_planes()
         else:
             normals, offsets, starts = np.zeros((0, 3)), np.zeros(0), np.zeros(1, int)
         a, b, grp = [], [], []
