@@ -65,8 +65,8 @@ def run(args: argparse.Namespace) -> int:
         from retarget.mapping.problem import ConvexParts
         from transfer.objects import load_object
 
-        obj = load_object(args.object)
-        parts = ConvexParts.from_meshes([obj.mesh])
+        load_object(args.object)  # the mesh's own checks (units, faces), with their messages
+        parts = ConvexParts.load(args.object)  # the real shape: its convex decomposition (issue 11)
         if not args.object_pose:
             raise RetargetError("--object needs --object-pose (the object's pose in the keypoints' frame)")
     if args.object_pose:

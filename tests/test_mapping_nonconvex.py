@@ -1,0 +1,134 @@
+"""The mapping against an object's real shape (its convex decomposition), not its convex hull.
+
+The YCB mug (025_mug) ships a V-HACD decomposition (65 parts); its handle's opening has room for a sphere of
+9.5 mm radius about 15 mm inside the convex hull. A robot fingertip aimed there reaches it with the
+decomposition and cannot with the hull. Penetration is measured on the real shape: the hand's collision
+surface samples (retarget.validation.hand_geometry) against every part's exact planes (depth = max over the
+parts containing a sample of its depth in that part).
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from _mapping_support import fk_targets, rule_correspondences
+from conftest import shared_path
+
+from hands.robot import load_hand
+from retarget.mapping import ConvexParts, ProblemOptions, SolverOptions, build_problem
+from retarget.mapping.geometry import hand_spheres
+from retarget.mapping.retargeter import mapping_spec
+from retarget.mapping.solvers import CompiledProblem, solve_lm
+
+
+def _parts(name):
+    from retarget.validation.mujoco_object import load_object
+
+    geom = load_object(shared_path("data", "objects", "ycb", name, "textured.obj"))
+    assert geom.method == "sibling-vhacd"
+    return geom.parts
+
+
+def real_depth(hand, q_full, T_world_root, exact, T_world_object) -> float:
+    """Deepest hand surface sample inside the object's parts (m; 0 when clear)."""
+    from retarget.validation.hand_geometry import hand_geometry
+
+    geo = hand_geometry(hand, 0.002)
+    pts, _ = geo.surface_points(geo.poses(q_full, T_world_root))
+    T_ow = np.linalg.inv(T_world_object)
+    y = pts @ T_ow[:3, :3].T + T_ow[:3, 3]
+    lo, hi = exact.box
+    y = y[np.all((y >= lo - 1e-9) & (y <= hi + 1e-9), axis=1)]  # only samples in the object's box can be inside
+    return float(max(0.0, -np.min(exact.parts.signed_distance(y), initial=0.0)))
+
+
+class Exact:
+    """A decomposition with every plane of every part (exact depth inside) and its bounding box."""
+
+    def __init__(self, parts):
+        V = np.vstack([v for v, _ in parts])
+        self.box = (V.min(axis=0), V.max(axis=0))
+        self.parts = ConvexParts.from_parts(parts, max_faces=100_000)
+
+    def signed_distance(self, p):
+        return self.parts.signed_distance(p)
+
+
+def _rot(axis_from, axis_to, spin):
+    """A rotation taking unit axis_from to axis_to, then spun by ``spin`` about axis_to."""
+    from scipy.spatial.transform import Rotation
+
+    a, b = axis_from / np.linalg.norm(axis_from), axis_to / np.linalg.norm(axis_to)
+    v, c = np.cross(a, b), float(a @ b)
+    R0 = Rotation.from_rotvec(v / np.linalg.norm(v) * np.arccos(np.clip(c, -1, 1))) if np.linalg.norm(v) > 1e-9 \
+        else Rotation.identity()
+    return (Rotation.from_rotvec(b * spin) * R0).as_matrix()
+
+
+@pytest.fixture(scope="module")
+def mug_case():
+    """Inspire with the index straight through the mug handle's opening, the other fingers curled: a pose whose
+    fingertip target is in the opening and which is clear of the real shape (searched over placements)."""
+    import trimesh
+
+    hand = load_hand("inspire")
+    parts = _parts("025_mug")
+    dec = ConvexParts.from_parts(parts)
+    exact = Exact(parts)
+    hull = ConvexParts.from_meshes([trimesh.util.concatenate([trimesh.Trimesh(v, f) for v, f in parts])])
+    # the opening: the point of the handle's mid-plane farthest from every part that is inside the hull
+    xs, zs = np.meshgrid(np.linspace(0.02, 0.045, 26), np.linspace(0.02, 0.06, 41), indexing="ij")
+    P = np.column_stack([xs.ravel(), np.full(xs.size, 0.014), zs.ravel()])
+    score = np.where(hull.signed_distance(P) < 0, dec.signed_distance(P), -1)
+    centre = P[int(np.argmax(score))]
+    assert exact.signed_distance(centre[None])[0] > 0.009 and hull.signed_distance(centre[None])[0] < -0.012
+    corr = rule_correspondences(hand, "C")
+    names = [c.keypoint for c in corr]
+    tip, dip = names.index("index_tip"), names.index("index_pip")
+    lo, hi = np.asarray(hand.lower), np.asarray(hand.upper)
+    q = lo + 0.8 * (hi - lo)  # curled ...
+    for j, n in enumerate(hand.joint_names):
+        if "index" in n:
+            q[j] = np.clip(0.0, lo[j], hi[j])  # ... except the index, straight
+    q = hand.coupling.expand(hand.coupling.reduce(q)[0])
+    tgt = fk_targets(hand, corr, q, np.eye(4)).reshape(-1, 3)
+    axis = tgt[tip] - tgt[dip]
+    best = None
+    for sign in (1.0, -1.0):
+        for spin in np.linspace(0, 2 * np.pi, 12, endpoint=False):
+            T_wo = np.eye(4)
+            T_wo[:3, :3] = _rot(np.array([0, sign, 0]), axis, spin)
+            T_wo[:3, 3] = tgt[tip] - T_wo[:3, :3] @ centre
+            d = real_depth(hand, q, np.eye(4), exact, T_wo)
+            if best is None or d < best[0]:
+                best = (d, T_wo)
+    assert best[0] < 1e-4, f"no clear placement of the pose through the handle (deepest {best[0] * 1e3:.1f} mm)"
+    return hand, corr, q, tgt, best[1], dec, hull, exact, tip
+
+
+@pytest.mark.parametrize("shape", ["decomposition", "hull"])
+def test_fingertip_enters_the_mug_handle_with_the_real_shape(mug_case, shape):
+    hand, corr, q, tgt, T_wo, dec, hull, exact, tip = mug_case
+    spheres = hand_spheres(hand, mapping_spec(hand).fingers)
+    parts = dec if shape == "decomposition" else hull
+    prob = build_problem(hand, corr, ProblemOptions(wrist="free"), spheres=spheres, object_parts=parts,
+                         self_collision=True)
+    params = np.concatenate([tgt.ravel(), np.eye(4).ravel(), np.linalg.inv(T_wo).ravel()])[None]
+    sol = solve_lm(prob, params, np.zeros(prob.n_var), SolverOptions(restarts=16), CompiledProblem(prob))
+    assert sol.backend == "compiled"
+    K = len(corr)
+    err = np.linalg.norm(sol.residuals[0, :3 * K].reshape(K, 3), axis=1)
+    n_ind = hand.n_independent
+    q_full = hand.coupling.expand(sol.x[0, :n_ind])
+    from hands.kinematics import compose_wrist_pose
+
+    T_root = compose_wrist_pose(np.eye(4), sol.x[0, n_ind:])
+    depth = real_depth(hand, q_full, T_root, exact, T_wo)
+    tip_obj = np.linalg.inv(T_wo) @ np.append(tgt[tip] + sol.residuals[0, 3 * tip:3 * tip + 3], 1.0)
+    if shape == "decomposition":
+        assert sol.status[0] <= 2
+        assert err[tip] < 2e-3, err[tip]  # the fingertip gets into the opening ...
+        assert hull.signed_distance(tip_obj[None, :3])[0] < -0.01  # ... which is deep inside the hull
+        assert depth <= 1e-3, depth  # without entering the real shape
+    else:
+        # the hull fills the opening: the fingertip is held out of it, centimetres from its target
+        assert err[tip] > 0.01, err[tip]
