@@ -428,11 +428,15 @@ class SymbolicFK:
         J_q = ca.vertcat(*J_rows) if J_rows else ca.SX(0, nq)
         Jw_q = ca.vertcat(*Jw_rows) if Jw_rows else ca.SX(0, nq)
         if wrist == "free":
-            # wrist columns by AD: the rotation columns carry SO(3)'s left Jacobian at δθ ≠ 0
+            # wrist columns: ω = J_l δθ̇ with J_l the angular Jacobian of Exp(δθ) (SO(3)'s left Jacobian, one
+            # 3x3 for every point and frame: R_ref and the hand's own rotations are constant in δθ), and a point
+            # moves by ṗ = δṫ + ω × (p − t_wrist). The same values as differentiating each point and frame
+            # through Exp, in a fraction of the operations (the generated kernels shrank ~2x).
             dtheta = self.x[nq + 3:nq + 6]
-            J_q = ca.horzcat(J_q, ca.jacobian(self.p, self.x[nq:nq + 6]))
-            Jw_q = ca.horzcat(Jw_q, ca.SX(Jw_q.size1(), 3),
-                              ca.vertcat(*[angular_jacobian_sx(Ri, dtheta) for Ri in Rs]) if Rs else ca.SX(0, 3))
+            Jl = angular_jacobian_sx(so3_exp_sx(dtheta), dtheta)
+            wcols = [ca.horzcat(ca.SX.eye(3), -skew_sx(pi - t_ww) @ Jl) for pi in ps]
+            J_q = ca.horzcat(J_q, ca.vertcat(*wcols) if wcols else ca.SX(0, 6))
+            Jw_q = ca.horzcat(Jw_q, ca.SX(Jw_q.size1(), 3), ca.vertcat(*[Jl] * len(Rs)) if Rs else ca.SX(0, 3))
         self.J = J_q
         self.J_w = Jw_q
 

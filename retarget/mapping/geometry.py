@@ -10,6 +10,8 @@ self-collision term uses to pair spheres of different fingers only.
 """
 from __future__ import annotations
 
+import weakref
+
 from collections.abc import Mapping, Sequence
 
 import coal
@@ -56,7 +58,22 @@ def hand_spheres(
     exclude_links: Sequence[str] = (),
     merge_finger_links: bool = True,
 ) -> tuple[Sphere, ...]:
-    """Spheres covering the hand's collision geometry (see the module doc)."""
+    """Spheres covering the hand's collision geometry (see the module doc). Cached per hand and arguments: the
+    capsule fits of merged finger links take seconds, and a new object on the same hand must not redo them."""
+    key = (tuple((f, tuple(j)) for f, j in (fingers or {}).items()), float(spacing), int(mesh_points),
+           int(max_per_axis), tuple(exclude_links), bool(merge_finger_links))
+    per_hand = _SPHERES.setdefault(hand, {})
+    if key not in per_hand:
+        per_hand[key] = _hand_spheres(hand, fingers, spacing=spacing, mesh_points=mesh_points,
+                                      max_per_axis=max_per_axis, exclude_links=exclude_links,
+                                      merge_finger_links=merge_finger_links)
+    return per_hand[key]
+
+
+_SPHERES: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+
+
+def _hand_spheres(hand, fingers, *, spacing, mesh_points, max_per_axis, exclude_links, merge_finger_links):
     model = hand.model
     link_finger = finger_of_links(hand, fingers or {})
     out: list[Sphere] = []

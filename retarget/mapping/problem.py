@@ -43,7 +43,7 @@ class ConvexParts:
     method: str = "given"  # where the parts came from ("convex-hull", "sibling-vhacd", "coacd", ...)
 
     @classmethod
-    def from_meshes(cls, meshes, max_faces: int = 32) -> "ConvexParts":
+    def from_meshes(cls, meshes, max_faces: int = 32, *, convex: bool = False) -> "ConvexParts":
         """Planes of the convex hull of each trimesh part, merged to at most ``max_faces`` distinct planes, after
         the six planes of the part's axis-aligned bounding box.
 
@@ -52,7 +52,7 @@ class ConvexParts:
         six products, so the run-time kernel skips parts that are far away (cpp_ext/src/lm_solver.cpp)."""
         normals, offsets = [], []
         for m in meshes:
-            hull = m.convex_hull
+            hull = m if convex else m.convex_hull  # convex: the meshes are hulls already (ObjectGeometry.parts)
             n = np.asarray(hull.face_normals, float)
             d = np.einsum("ij,ij->i", n, hull.vertices[hull.faces[:, 0]])
             n, d = _merge_planes(n, d, max_faces, hull.vertices)
@@ -63,12 +63,13 @@ class ConvexParts:
         return cls(tuple(normals), tuple(offsets))
 
     @classmethod
-    def from_parts(cls, parts, max_faces: int = 32) -> "ConvexParts":
-        """From convex pieces given as (vertices (k,3), faces) pairs, e.g. ``ObjectGeometry.parts``."""
+    def from_parts(cls, parts, max_faces: int = 32, *, convex: bool = False) -> "ConvexParts":
+        """From pieces given as (vertices (k,3), faces) pairs, e.g. ``ObjectGeometry.parts``; each piece's
+        convex hull is taken unless ``convex`` says they are hulls already."""
         import trimesh
 
-        return cls.from_meshes([trimesh.Trimesh(np.asarray(v, float), np.asarray(f), process=False)
-                                for v, f in parts], max_faces=max_faces)
+        meshes = [trimesh.Trimesh(np.asarray(v, float), np.asarray(f), process=False) for v, f in parts]
+        return cls.from_meshes(meshes, max_faces=max_faces, convex=convex)
 
     @classmethod
     def load(cls, mesh, *, collision=None, decompose: str = "auto", max_faces: int = 32) -> "ConvexParts":
@@ -77,14 +78,29 @@ class ConvexParts:
         ``collision_vhacd.stl`` beside the mesh, a mesh that is already convex pieces, CoACD, else the hull
         with a warning). A single hull fills every concavity: a finger could not enter a mug's handle."""
         import warnings
+        from pathlib import Path
 
         from ..validation.mujoco_object import load_object
 
-        geom = load_object(mesh, collision=collision, decompose=decompose)
+        # one decomposition per file and arguments in a process (a dataset maps many grasps of one object)
+        key = tuple((str(Path(f).resolve()), Path(f).stat().st_mtime_ns) if isinstance(f, (str, Path)) and
+                    Path(f).is_file() else repr(f) for f in (mesh, collision)) + (decompose, max_faces)
+        if key in _LOADED:
+            return _LOADED[key]
+        from ..validation.mujoco_object import VHACD_SIBLING
+
+        sibling = Path(mesh).with_name(VHACD_SIBLING) if collision is None and isinstance(mesh, (str, Path)) else None
+        if sibling is not None and sibling.is_file() and sibling.resolve() != Path(mesh).resolve():
+            # the shipped decomposition alone: the scan itself (16k faces) is not needed for the mapping
+            geom, method = load_object(collision=sibling, decompose=decompose), "sibling-vhacd"
+        else:
+            geom = load_object(mesh, collision=collision, decompose=decompose)
+            method = geom.method
         for w in geom.warnings:
             warnings.warn(w, RuntimeWarning, stacklevel=2)
-        out = cls.from_parts(geom.parts, max_faces=max_faces)
-        return cls(out.normals, out.offsets, geom.method)
+        out = cls.from_parts(geom.parts, max_faces=max_faces, convex=True)  # load_object's parts are hulls
+        _LOADED[key] = cls(out.normals, out.offsets, method)
+        return _LOADED[key]
 
     @property
     def n_parts(self) -> int:
@@ -138,6 +154,9 @@ class ConvexParts:
         for v in vals[1:]:
             out = ca.fmin(out, v)
         return out
+
+
+_LOADED: dict = {}
 
 
 def _merge_planes(n: np.ndarray, d: np.ndarray, max_faces: int, vertices: np.ndarray):
@@ -384,7 +403,8 @@ def build_problem(
     # its parameter is p without T_object_world (which comes last): the same function with and without an object
     kernel_fn = ca.Function(ktag, [x, ca.vertcat(targets, T_flat)],
                             [ca.densify(r0), ca.densify(J0), ca.densify(frames_out), ca.densify(frame_jac)],
-                            ["x", "p"], ["r", "J", "frames", "frame_jacobian"])
+                            ["x", "p"], ["r", "J", "frames", "frame_jacobian"],
+                            {"cse": True})  # shared subexpressions once: ~20 % fewer operations, smaller C
 
     def symbolic():
         """The whole objective in SX (built on first use: large for many spheres, parts and pairs)."""
