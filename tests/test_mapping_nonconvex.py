@@ -30,6 +30,12 @@ def _parts(name):
 
 def real_depth(hand, q_full, T_world_root, exact, T_world_object) -> float:
     """Deepest hand surface sample inside the object's parts (m; 0 when clear)."""
+    return max(0.0, -min_signed_distance(hand, q_full, T_world_root, exact, T_world_object))
+
+
+def min_signed_distance(hand, q_full, T_world_root, exact, T_world_object) -> float:
+    """Smallest signed distance of a hand surface sample to the parts (exact inside, a lower bound outside;
+    +inf when no sample is in the object's bounding box)."""
     from retarget.validation.hand_geometry import hand_geometry
 
     geo = hand_geometry(hand, 0.002)
@@ -38,7 +44,7 @@ def real_depth(hand, q_full, T_world_root, exact, T_world_object) -> float:
     y = pts @ T_ow[:3, :3].T + T_ow[:3, 3]
     lo, hi = exact.box
     y = y[np.all((y >= lo - 1e-9) & (y <= hi + 1e-9), axis=1)]  # only samples in the object's box can be inside
-    return float(max(0.0, -np.min(exact.parts.signed_distance(y), initial=0.0)))
+    return float(np.min(exact.parts.signed_distance(y), initial=np.inf))
 
 
 class Exact:
@@ -132,3 +138,82 @@ def test_fingertip_enters_the_mug_handle_with_the_real_shape(mug_case, shape):
     else:
         # the hull fills the opening: the fingertip is held out of it, centimetres from its target
         assert err[tip] > 0.01, err[tip]
+
+
+@pytest.fixture(scope="module")
+def hammer_case():
+    """Shadow holding the YCB hammer (048_hammer) by its handle: a partly closed hand (10 frames of small finger
+    motion) with the handle across the palm, placed (searched over spins and offsets) clear of the real shape and
+    within 4 mm of it (the closest such placement)."""
+    hand = load_hand("shadow")
+    parts = _parts("048_hammer")
+    dec, exact = ConvexParts.from_parts(parts), Exact(parts)
+    V = np.vstack([v for v, _ in parts if v[:, 1].max() < 0.05])  # the handle's parts (the head is at y > 0.05)
+    c = V.mean(axis=0)
+    axis = np.linalg.svd(V - c, full_matrices=False)[2][0]
+    corr = rule_correspondences(hand, "C")
+    lo, hi = np.asarray(hand.lower), np.asarray(hand.upper)
+    best = None
+    for alpha in (0.45, 0.35, 0.25):
+        q = hand.coupling.expand(hand.coupling.reduce(lo + alpha * (hi - lo))[0])
+        tgt = fk_targets(hand, corr, q, np.eye(4)).reshape(-1, 3)
+        kf = mapping_spec(hand).keypoint_frames
+
+        def at(name):
+            frame, off = kf[name]
+            T = hand.fk(q, frame)[0]
+            return T[:3, :3] @ np.asarray(off) + T[:3, 3]
+
+        lateral = at("index_mcp") - at("pinky_mcp")
+        centre = 0.5 * (at("index_mcp") + at("pinky_mcp"))
+        along = centre - at("wrist")
+        normal = np.cross(lateral, along)
+        normal /= np.linalg.norm(normal)
+        for sign in (1.0, -1.0):
+            for spin in np.linspace(0, 2 * np.pi, 8, endpoint=False):
+                for off in (0.020, 0.026, 0.032):
+                    T_wo = np.eye(4)
+                    T_wo[:3, :3] = _rot(axis, lateral, spin)
+                    T_wo[:3, 3] = centre + sign * off * normal - 0.3 * along - T_wo[:3, :3] @ c
+                    gap = min_signed_distance(hand, q, np.eye(4), exact, T_wo)
+                    if 0 <= gap and (best is None or gap < best[0]):  # clear, and the closest to touching
+                        best = (gap, q, T_wo)
+        if best is not None and best[0] < 0.004:
+            break
+    assert best is not None and best[0] < 0.004, f"no clear handle placement within 4 mm ({best and best[0]})"
+    _, q, T_wo = best
+    # 10 frames: the fingers move a little about the grasp (warm-started sequence)
+    n_ind = hand.n_independent
+    qi = hand.coupling.reduce(q)[0]
+    lo_i, hi_i = np.asarray(hand.lower_independent), np.asarray(hand.upper_independent)
+    frames = []
+    for t in range(10):
+        qt = np.clip(qi + 0.04 * np.sin(0.6 * t + np.arange(n_ind)), lo_i, hi_i)
+        frames.append(fk_targets(hand, corr, hand.coupling.expand(qt), np.eye(4)))
+    return hand, corr, np.array(frames), T_wo, dec, exact
+
+
+def test_hammer_handle_grasp_maps_as_without_the_object(hammer_case):
+    """With the real shape the mapping of a hand on the handle is within 5 mm of its object-free error, >= 95 %
+    converged, <= 1 mm into the real shape (the issue's acceptance)."""
+    from hands.kinematics import compose_wrist_pose
+
+    hand, corr, frames, T_wo, dec, exact = hammer_case
+    spheres = hand_spheres(hand, mapping_spec(hand).fingers)
+    K, n_ind = len(corr), hand.n_independent
+    base = np.hstack([frames, np.tile(np.eye(4).ravel(), (len(frames), 1))])
+    with_obj = np.hstack([base, np.tile(np.linalg.inv(T_wo).ravel(), (len(frames), 1))])
+    out = {}
+    for shape, parts in (("free", None), ("decomposition", dec)):
+        prob = build_problem(hand, corr, ProblemOptions(wrist="free"), spheres=spheres if parts else (),
+                             object_parts=parts)
+        sol = solve_lm(prob, with_obj if parts else base, np.zeros(prob.n_var), SolverOptions(),
+                       CompiledProblem(prob))
+        err = np.linalg.norm(sol.residuals[:, :3 * K].reshape(len(frames), K, 3), axis=2).mean(axis=1)
+        depth = [real_depth(hand, hand.coupling.expand(x[:n_ind]), compose_wrist_pose(np.eye(4), x[n_ind:]), exact,
+                            T_wo) for x in sol.x]
+        out[shape] = (np.mean(sol.status <= 2), float(np.mean(err)), float(np.max(depth)))
+    conv, err, depth = out["decomposition"]
+    assert conv >= 0.95, out
+    assert err <= out["free"][1] + 0.005, out
+    assert depth <= 1e-3, out
