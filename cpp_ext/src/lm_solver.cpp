@@ -1,8 +1,10 @@
-// Box-constrained robust Levenberg–Marquardt over a CasADi-generated residual function.
+// Box-constrained robust Levenberg–Marquardt over a CasADi-generated kernel plus run-time collision rows.
 //
-// The problem is written once in CasADi (retarget/mapping): a function f(x, p) -> (r, J) with r the stacked
-// residual groups and J = dr/dx dense (column-major, as CasADi stores it). CasADi's C code generator turns it
-// into a shared library; this kernel dlopen()s it and runs, per frame of a sequence, a projected LM on
+// The problem is written once in CasADi (retarget/mapping): a hand-only function f(x, p) -> (r0, J0, link poses,
+// link Jacobians) with r0 the keypoint (and wrist regularisation) groups. CasADi's C code generator turns it into
+// a shared library; Model adds the penetration and self-collision rows from the link poses with the object's
+// planes and the sphere pairs as data (LMProblem), so no object, margin or pair set is ever compiled. This
+// kernel dlopen()s the library and runs, per frame of a sequence, a projected LM on
 //     F(x) = sum_g w_g * rho_g(||r_g(x, p_t)||)   subject to  lo <= x <= hi,
 // with rho = squared (u^2), smoothed norm (sqrt(u^2 + eps^2) - eps) or Huber. Non-quadratic kernels enter a
 // Gauss-Newton model through their IRLS weight for the first steps of a solve, then through their exact
@@ -170,16 +172,6 @@ struct LMProblem {
     }
 };
 
-struct LMSettings {
-    int max_iter = 50;
-    double gtol = 1e-8;
-    double ftol = 1e-10;
-    double xtol = 1e-10;
-    double lambda0 = 1e-4;
-    bool warm_start = true;
-    int restart = 0;  // 0 never, 1 cold frames, 2 every frame
-    int irls_iterations = 0;
-};
 
 // r(x, p) and J(x, p) of the whole problem: the compiled rows, then the run-time rows.
 class Model {
@@ -357,6 +349,12 @@ struct Options {
     int max_rejects = 12;
     double stall_gtol = 1e-5;
     int irls_iterations = 0;  // warm-started solves: the first accepted steps use the IRLS model (Solver::objective)
+};
+
+// lm_solve_sequence's settings: the per-solve options and how frames start.
+struct LMSettings : Options {
+    bool warm_start = true;
+    int restart = 0;  // 0 never, 1 cold frames, 2 every frame
 };
 
 struct Groups {
@@ -779,13 +777,7 @@ nb::tuple lm_solve_sequence(const std::string& lib, const std::string& name, con
         groups.hinge.push_back(start >= pr.n_generated && pr.group_kernels[k] == 0);
         start += pr.group_sizes[k];
     }
-    Options opt;
-    opt.max_iter = settings.max_iter;
-    opt.gtol = settings.gtol;
-    opt.ftol = settings.ftol;
-    opt.xtol = settings.xtol;
-    opt.lambda0 = settings.lambda0;
-    opt.irls_iterations = settings.irls_iterations;
+    const Options opt = settings;
     const bool warm_start = settings.warm_start;
     const int restart = settings.restart;
     const size_t n_starts = pr.starts.size() / static_cast<size_t>(n);

@@ -1,9 +1,11 @@
 """Solvers for a built :class:`~retarget.mapping.problem.MappingProblem`. They only read the problem.
 
 - ``"lm"`` (default, the fast path): box-constrained robust Levenberg–Marquardt over the problem's
-  residual/Jacobian, compiled to C by CasADi's code generator and run frame after frame in the C++ core
-  (``hands._core.lm_solve_sequence``) with warm start and an optional temporal smoothness term. Without a C
-  compiler the same algorithm runs in NumPy over the CasADi SX function (slower; reported in ``backend``).
+  residual/Jacobian: the hand-only kernel (``problem.kernel_fn``, compiled to C by CasADi's code generator, one
+  library per hand, rule and wrist mode) and the penetration / self-collision rows computed at run time from
+  it (``problem.runtime``), run frame after frame in the C++ core (``hands._core.lm_solve_sequence``) with
+  warm start and an optional temporal smoothness term. Without a C compiler the same algorithm and rows run
+  in NumPy (:func:`evaluate_problem`; slower; reported in ``backend`` and ``fallback_reason``).
 - ``"ipopt"``: the same objective, cold-started per frame through CasADi's nlpsol (IPOPT), for offline data and
   as a reference. ``IpoptSolver(penetration_constraint=True)`` turns the signed penetration rows
   m + r_j − sd(c_j) ≤ 0 into hard constraints and accepts one start per frame (e.g. the penalty solution). It is
