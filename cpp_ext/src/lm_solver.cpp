@@ -270,7 +270,7 @@ class Model {
                 int fk = pr_.part_start[k];
                 // a part's value is a max: once a partial max reaches min(best, tau) the part can neither be the
                 // minimum nor make the row active, so the rest of its planes is skipped (exactly the same row;
-                // a part's first planes are its bounding box, ConvexParts.from_meshes)
+                // decompositions put each part's bounding box first, ConvexParts.from_meshes(box_planes=True))
                 const double cutoff = std::min(best, tau);
                 for (int f = pr_.part_start[k]; f < pr_.part_start[k + 1]; ++f) {
                     const double v = N[3 * f] * y[0] + N[3 * f + 1] * y[1] + N[3 * f + 2] * y[2] - D[f];

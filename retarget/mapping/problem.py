@@ -43,33 +43,38 @@ class ConvexParts:
     method: str = "given"  # where the parts came from ("convex-hull", "sibling-vhacd", "coacd", ...)
 
     @classmethod
-    def from_meshes(cls, meshes, max_faces: int = 32, *, convex: bool = False) -> "ConvexParts":
-        """Planes of the convex hull of each trimesh part, merged to at most ``max_faces`` distinct planes, after
-        the six planes of the part's axis-aligned bounding box.
+    def from_meshes(cls, meshes, max_faces: int = 32, *, convex: bool = False,
+                    box_planes: bool = False) -> "ConvexParts":
+        """Planes of the convex hull of each trimesh part, merged to at most ``max_faces`` distinct planes
+        (with ``box_planes``, after the six planes of the part's axis-aligned bounding box).
 
         The box's half-spaces contain the hull, so they change nothing inside it (the depth stays exact) and only
-        tighten the lower bound outside; and as a part's first six planes they bound its value from below after
-        six products, so the run-time kernel skips parts that are far away (cpp_ext/src/lm_solver.cpp)."""
+        tighten the lower bound outside; as a part's first six planes they let the run-time kernel drop far parts
+        after six products (cpp_ext/src/lm_solver.cpp), which matters for decompositions of many parts. Off by
+        default: on one hull the tighter bound changes which frames converge (DexMV 40–79, rule C: Inspire 0.925 →
+        0.825, LEAP 0.875 → 0.900, bench/RESULTS.md), so a single hull keeps the model of before."""
         normals, offsets = [], []
         for m in meshes:
             hull = m if convex else m.convex_hull  # convex: the meshes are hulls already (ObjectGeometry.parts)
             n = np.asarray(hull.face_normals, float)
             d = np.einsum("ij,ij->i", n, hull.vertices[hull.faces[:, 0]])
             n, d = _merge_planes(n, d, max_faces, hull.vertices)
-            lo, hi = hull.vertices.min(axis=0), hull.vertices.max(axis=0)
-            box_n = np.vstack([np.eye(3), -np.eye(3)])
-            normals.append(np.vstack([box_n, n]))
-            offsets.append(np.concatenate([hi, -lo, d]))
+            if box_planes:
+                lo, hi = hull.vertices.min(axis=0), hull.vertices.max(axis=0)
+                n, d = np.vstack([np.eye(3), -np.eye(3), n]), np.concatenate([hi, -lo, d])
+            normals.append(n)
+            offsets.append(d)
         return cls(tuple(normals), tuple(offsets))
 
     @classmethod
-    def from_parts(cls, parts, max_faces: int = 32, *, convex: bool = False) -> "ConvexParts":
-        """From pieces given as (vertices (k,3), faces) pairs, e.g. ``ObjectGeometry.parts``; each piece's
-        convex hull is taken unless ``convex`` says they are hulls already."""
+    def from_parts(cls, parts, max_faces: int = 32, *, convex: bool = False, box_planes: bool = True) -> "ConvexParts":
+        """From pieces given as (vertices (k,3), faces) pairs, e.g. ``ObjectGeometry.parts`` (a decomposition:
+        with bounding-box planes, see :meth:`from_meshes`); each piece's convex hull is taken unless ``convex``
+        says they are hulls already."""
         import trimesh
 
         meshes = [trimesh.Trimesh(np.asarray(v, float), np.asarray(f), process=False) for v, f in parts]
-        return cls.from_meshes(meshes, max_faces=max_faces, convex=convex)
+        return cls.from_meshes(meshes, max_faces=max_faces, convex=convex, box_planes=box_planes)
 
     @classmethod
     def load(cls, mesh, *, collision=None, decompose: str = "auto", max_faces: int = 32) -> "ConvexParts":
