@@ -327,10 +327,16 @@ def test_extract_reproduces_the_committed_table():
         for pf, pc in zip(lf.collision, lc.collision):
             if pc.note == "vendor":
                 assert pf == pc
-            else:  # a fit: same result up to the optimiser's tolerance
+            else:
+                # A fit is a Nelder-Mead minimum of the enclosing volume. The fitted fingertip is nearly a sphere
+                # (a 1 mm segment, 14 mm radius), so its axis direction is almost free: across CPUs the simplex
+                # stops at another point of that flat valley (26 µm apart on an AMD EPYC): bit-level agreement
+                # cannot hold. What the table is for is collision geometry: the surface must agree to 0.1 mm
+                # (1/140 of the radius, 1/10 of the default 1 mm penetration voxel, 1/50 of the 5 mm contact
+                # threshold), with every mesh vertex enclosed (covered_inside above).
                 pts = np.random.default_rng(6).normal(size=(300, 3)) * 0.02 + np.asarray(
                     pc.p0 if isinstance(pc, Capsule) else pc.center)
-                assert np.abs(pf.signed_distance(pts) - pc.signed_distance(pts)).max() < 1e-5
+                assert np.abs(pf.signed_distance(pts) - pc.signed_distance(pts)).max() < 1e-4
 
 
 @pytest.mark.parametrize("name", BUILTIN_NAMES)

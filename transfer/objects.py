@@ -70,10 +70,13 @@ def nearest_rotation(R, name: str = "rotation", max_deviation: float = MAX_ROTAT
     orthonormal (DexMV's object poses: max |RᵀR − I| = 7e-3). Raises when |RᵀR − I| > ``max_deviation``."""
     R = np.asarray(R, dtype=float)
     dev = float(np.abs(R.T @ R - np.eye(3)).max())
-    if not np.isfinite(dev) or dev > max_deviation or np.linalg.det(R) <= 0:
-        raise ObjectError(
-            f"{name}: not a rotation (max |RᵀR − I| = {dev:.3g} > {max_deviation} or det R <= 0)"
-        )
+    if not np.isfinite(dev):
+        raise ObjectError(f"{name}: the rotation contains NaN or inf")
+    if dev > max_deviation:
+        raise ObjectError(f"{name}: not a rotation (max |RᵀR − I| = {dev:.3g} > {max_deviation})")
+    if np.linalg.det(R) <= 0:
+        raise ObjectError(f"{name}: a reflection (det R = {np.linalg.det(R):.3g}), not a rotation; a mirrored "
+                          "pose needs its handedness fixed (flip one axis of R)")
     U, _, Vt = np.linalg.svd(R)
     return U @ Vt
 
@@ -96,6 +99,8 @@ def to_object_frame(points_world, T_world_object=None) -> np.ndarray:
 
 
 def _stack_poses(a: np.ndarray, source: str, project: bool = True) -> np.ndarray:
+    if np.asarray(a).dtype.kind not in "fiu":
+        raise ObjectError(f"{source}: poses must be numbers, got dtype {np.asarray(a).dtype}")
     a = np.asarray(a, dtype=float)
     if a.ndim == 2 and a.shape[1] in (12, 16) and a.shape not in ((3, 4), (4, 4)):
         a = a.reshape(len(a), -1, 4)  # one pose per row (12 or 16 numbers)
@@ -107,6 +112,8 @@ def _stack_poses(a: np.ndarray, source: str, project: bool = True) -> np.ndarray
         raise ObjectError(
             f"{source}: poses must be (4,4), (3,4), (T,4,4), (T,3,4) or rows of 12/16 numbers, got shape {a.shape}"
         )
+    if len(a) == 0:
+        raise ObjectError(f"{source}: holds no poses (shape {a.shape}); give one (4,4)/(3,4) pose or one per frame")
     out = []
     for i, T in enumerate(a):
         T = np.vstack([T, [0.0, 0.0, 0.0, 1.0]]) if T.shape == (3, 4) else np.array(T)
@@ -122,29 +129,33 @@ def read_poses(path, key: str | None = None, project: bool = True) -> np.ndarray
 
     ``project``: replace each rotation block by the nearest rotation when it is off by at most
     :data:`MAX_ROTATION_DEVIATION` (estimated poses); otherwise every block must be a rotation to 1e-5."""
+    from hands.fileio import check_input_file, read_npy, read_npz, reading
+
     path = Path(path)
-    if not path.is_file():
-        raise ObjectError(f"pose file not found: {path}")
+    check_input_file(path, "pose file", ObjectError)
     suffix = path.suffix.lower()
     if suffix == ".npy":
-        a = np.load(path)
+        a = read_npy(path, error=ObjectError)
     elif suffix == ".npz":
-        with np.load(path) as z:
-            names = list(z.keys())
-            if key is not None:
-                if key not in names:
-                    raise ObjectError(f"{path}: no array {key!r}; arrays: {', '.join(names)}")
-                a = z[key]
-            else:
-                shaped = [n for n in names if z[n].shape[-2:] in ((4, 4), (3, 4))]
-                if not shaped:
-                    raise ObjectError(f"{path}: no array of poses (…,4,4) or (…,3,4); arrays: {', '.join(names)}")
-                a = z[shaped[0]]
+        z = read_npz(path, error=ObjectError)
+        names = list(z)
+        if key is not None:
+            if key not in names:
+                raise ObjectError(f"{path}: no array {key!r}; arrays: {', '.join(names)}")
+            a = z[key]
+        else:
+            shaped = [n for n in names if z[n].shape[-2:] in ((4, 4), (3, 4))]
+            if not shaped:
+                raise ObjectError(f"{path}: no array of poses (…,4,4) or (…,3,4); arrays: {', '.join(names)}")
+            a = z[shaped[0]]
     elif suffix in (".txt", ".csv", ".dat"):
-        try:
+        import warnings
+
+        with reading(path, "a table of numbers", ObjectError), warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # numpy warns on an empty file; the size check below says it
             a = np.loadtxt(path, delimiter="," if suffix == ".csv" else None, ndmin=2)
-        except ValueError as exc:
-            raise ObjectError(f"{path}: not a table of numbers ({exc})") from None
+        if a.size == 0:
+            raise ObjectError(f"{path}: the pose file is empty; it needs a 4x4 or 3x4 block, or rows of 12/16 numbers")
     else:
         raise ObjectError(f"{path}: unknown pose file type {suffix!r}; use .npy, .npz, .txt or .csv")
     return _ro(_stack_poses(a, str(path), project))
@@ -383,8 +394,11 @@ def object_from_mesh(mesh, *, units: str = "m", name: str = "mesh", source: str 
         raise ObjectError(f"{name}: expected a trimesh.Trimesh or (vertices, faces), got {type(mesh).__name__}")
     else:
         mesh = mesh.copy()
-    if len(mesh.faces) == 0 or len(mesh.vertices) < 4:
+    if len(mesh.faces) == 0:
         raise ObjectError(f"{name}: the mesh has no faces (an empty or point/line file): nothing to grasp")
+    if len(mesh.vertices) < 4:
+        raise ObjectError(f"{name}: the mesh has {len(mesh.faces)} face(s) on {len(mesh.vertices)} vertices: "
+                          "no volume to grasp (a solid needs at least 4 vertices)")
     if not np.all(np.isfinite(mesh.vertices)):
         raise ObjectError(f"{name}: mesh vertices contain NaN or inf")
     if scale != 1.0:
@@ -395,7 +409,8 @@ def object_from_mesh(mesh, *, units: str = "m", name: str = "mesh", source: str 
         hint = min(UNITS, key=lambda u: abs(np.log(ext / scale * UNITS[u] / 0.15)))
         raise ObjectError(
             f"{name}: the object is {ext:.4g} m across with units={units!r}: far too large for a hand-held "
-            f"object; the file is probably in {'millimetres' if hint == 'mm' else hint} (pass units={hint!r})"
+            f"object; the file is probably in {'millimetres' if hint == 'mm' else hint} (pass units={hint!r}; "
+            f"command line: --object-units {hint})"
         )
     if ext < MIN_EXTENT_M:
         raise ObjectError(
@@ -435,9 +450,10 @@ def load_object(path, *, units: str = "m", name: str | None = None) -> ToolObjec
     """
     import trimesh
 
+    from hands.fileio import check_input_file
+
     path = Path(path)
-    if not path.is_file():
-        raise ObjectError(f"object mesh not found: {path}")
+    check_input_file(path, "object mesh", ObjectError)
     _unit_scale(units)
     try:
         mesh = trimesh.load(str(path), force="mesh", process=True, skip_materials=True)

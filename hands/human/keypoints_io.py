@@ -19,6 +19,14 @@ the input frame (p_right = S p_input) and records S; :meth:`HumanKeypoints.to_in
 :meth:`HumanKeypoints.pose_to_input` map right-hand results back. A hand whose chirality contradicts
 ``side`` (the thumb's base behind the palm's plane instead of in front of it, judged on the median
 frame) is an InputError, since mirrored data passed as a right hand would otherwise be silently wrong.
+
+Outliers: a keypoint farther from its frame's wrist than OUTLIER_FACTOR times the hand's size (the median
+wrist-to-MCP distance of the sequence; a fingertip is about 2.3 times that) is a tracking glitch, not a hand.
+``outliers="raise"`` (default) refuses them naming the frames; ``outliers="drop"`` marks them missing (NaN, so
+those frames are skipped and reported per frame) and records them in ``HumanKeypoints.outliers``.
+
+Bad files (empty, truncated, not a zip, object arrays, malformed or deeply nested JSON, headers that promise
+more data than the file holds) raise InputError naming the file; no reader error escapes as another type.
 """
 from __future__ import annotations
 
@@ -41,6 +49,8 @@ JOINT_ORDERS: dict[str, tuple[int, ...]] = {
 UNITS: dict[str, float] = {"m": 1.0, "cm": 1e-2, "mm": 1e-3}
 SIDES: tuple[str, ...] = ("right", "left")
 MISSING: tuple[str, ...] = ("raise", "keep")
+OUTLIERS: tuple[str, ...] = ("raise", "drop")
+OUTLIER_FACTOR = 4.0  # x the median wrist-to-MCP distance (a fingertip is ~2.3x)
 MIRROR: np.ndarray = np.diag([-1.0, 1.0, 1.0])
 MIRROR.setflags(write=False)
 HAND_SIZE_RANGE_M: tuple[float, float] = (0.04, 0.20)  # median wrist-to-MCP distance of a human hand
@@ -70,6 +80,7 @@ class HumanKeypoints:
     units: str = "m"
     single: bool = False
     source: str = "array"
+    outliers: np.ndarray | None = None  # (T, 21) True where an outlier was dropped (outliers="drop")
 
     names = KEYPOINT_NAMES
 
@@ -131,32 +142,31 @@ def _json_to_array(obj):
 
 
 def _read(path: Path, key: str) -> np.ndarray:
+    from hands.fileio import check_input_file, reading, npz_names, read_npy, read_npz
+
     ext = path.suffix.lower()
     if ext not in _FILE_FORMATS:
         raise UnknownNameError("keypoint file format", ext or path.name, _FILE_FORMATS, where=str(path))
-    if not path.is_file():
-        raise InputError(f"keypoint file not found: {path}")
+    check_input_file(path, "keypoint file", InputError)
     if ext == ".npy":
-        return np.load(path, allow_pickle=False)
+        return read_npy(path)
     if ext == ".npz":
-        with np.load(path, allow_pickle=False) as z:
-            if key not in z.files:
-                raise UnknownNameError("array", key, z.files, where=str(path))
-            return z[key]
-    with open(path, encoding="utf-8") as f:
+        names = npz_names(path)
+        if key not in names:
+            raise UnknownNameError("array", key, names, where=str(path))
+        return read_npz(path, [key])[key]
+    with reading(path, "JSON", InputError), open(path, encoding="utf-8") as f:
         data = json.load(f)
     if isinstance(data, dict):
         if key not in data:
             raise UnknownNameError("key", key, list(data), where=str(path))
         data = data[key]
-    try:
+    with reading(path, "a rectangular numeric array", InputError):
         return np.asarray(_json_to_array(data), dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise InputError(f"{path}: the keypoints are not a rectangular numeric array ({exc})") from None
 
 
 def _check_shape(a: np.ndarray) -> np.ndarray:
-    if a.dtype.kind not in "fiu":
+    if a.dtype.kind not in "fiub":
         raise InputError(f"keypoints must be numeric, got dtype {a.dtype}")
     if a.ndim == 2 and a.shape == (21, 3):
         return a[None]
@@ -173,6 +183,11 @@ def _check_shape(a: np.ndarray) -> np.ndarray:
 
 
 def _check_missing(pos: np.ndarray, missing: str) -> np.ndarray:
+    if np.isinf(pos).any():  # NaN marks a missing keypoint; an infinity is a broken value, never "missing"
+        t, k, _ = np.argwhere(np.isinf(pos))[0]
+        n = int(np.isinf(pos).any(axis=-1).any(axis=-1).sum())
+        raise InputError(f"keypoints contain inf in {n} frame(s) (first: frame {t}, {KEYPOINT_NAMES[k]!r}); "
+                         "only NaN marks a missing keypoint: fix the data or write NaN there")
     finite = np.isfinite(pos)
     partial = np.any(finite, axis=-1) & ~np.all(finite, axis=-1)
     if np.any(partial):
@@ -185,7 +200,8 @@ def _check_missing(pos: np.ndarray, missing: str) -> np.ndarray:
         bad_t = np.flatnonzero(~np.all(valid, axis=1))
         names = ", ".join(KEYPOINT_NAMES[k] for k in bad_k[:6]) + (" ..." if bad_k.size > 6 else "")
         raise InputError(f"keypoints contain NaN (missing joints) in {bad_t.size} frame(s) (first: "
-                         f"{bad_t[:5].tolist()}), joints: {names}; pass missing='keep' to keep them as missing")
+                         f"{bad_t[:5].tolist()}), joints: {names}; pass missing='keep' (command line: --missing keep) to map "
+                         "the other frames and report these as skipped")
     if not np.any(valid):
         raise InputError("every keypoint is NaN")
     return valid
@@ -211,7 +227,8 @@ def _check_units(pos: np.ndarray, valid: np.ndarray, units: str) -> None:
     if guesses:
         raise InputError(
             f"the hand is {size:.4g} m from wrist to MCPs with units={units!r}, not a human hand (expected "
-            f"{lo}-{hi} m); the numbers look like {guesses[0]!r}: pass units={guesses[0]!r}")
+            f"{lo}-{hi} m); the numbers look like {guesses[0]!r}: pass units={guesses[0]!r} (command line: "
+            f"--units {guesses[0]})")
     raise InputError(f"the hand is {size:.4g} m from wrist to MCPs with units={units!r}, not a human hand "
                      f"(expected {lo}-{hi} m) in any of the units {tuple(UNITS)}; check the data")
 
@@ -220,18 +237,51 @@ def _chirality(pos: np.ndarray, valid: np.ndarray) -> float:
     """Median palmar offset (m) of the thumb CMC from the wrist-index-pinky plane, along the right-hand
     palmar normal x = (index - wrist) x (pinky - wrist): a pseudo-scalar, > 0 for a right hand (the
     thumb's base sits in front of the palm, 16 mm in both captured sequences), < 0 for a left one."""
-    ok = valid[:, [0, 1, 5, 17]].all(axis=1)
-    if not ok.any():
+    ok = np.flatnonzero(valid[:, [0, 1, 5, 17]].all(axis=1))
+    if not ok.size:
         return float("nan")
-    p = pos[ok]
+    p = pos[ok[np.linspace(0, ok.size - 1, min(ok.size, 4096)).astype(int)]]  # a median: 4096 frames suffice
     w = p[:, 0]
     x = np.cross(p[:, 5] - w, p[:, 17] - w)
     x /= np.linalg.norm(x, axis=-1, keepdims=True)
     return float(np.median(np.sum((p[:, 1] - w) * x, axis=-1)))
 
 
+def find_outliers(pos: np.ndarray, valid: np.ndarray, factor: float = OUTLIER_FACTOR) -> np.ndarray:
+    """(T, 21) True for keypoints farther than ``factor`` x the hand size from their frame's wrist (and, in a
+    frame whose wrist is the glitch, for the wrist: every other keypoint of that frame is then far from it)."""
+    size = _hand_size(pos, valid)
+    far = np.zeros(valid.shape, bool)
+    if not np.isfinite(size):
+        return far
+    for a in range(0, len(pos), 8192):  # in blocks: no full-size temporaries on long sequences
+        p = pos[a:a + 8192]
+        with np.errstate(invalid="ignore"):
+            far[a:a + 8192] = np.linalg.norm(p - p[:, :1], axis=-1) > factor * size
+    far &= valid & valid[:, :1]
+    wrist_bad = far[:, 1:].sum(axis=1) > 10  # most of the hand "far" from the wrist: the wrist is the outlier
+    far[wrist_bad] = False
+    far[wrist_bad, 0] = True
+    return far
+
+
+def _check_outliers(pos: np.ndarray, valid: np.ndarray, outliers: str, source: str) -> np.ndarray:
+    far = find_outliers(pos, valid)
+    if outliers == "raise" and far.any():
+        frames = np.flatnonzero(far.any(axis=1))
+        t, k = np.argwhere(far)[0]
+        d = float(np.linalg.norm(pos[t, k] - pos[t, 0])) if k else float("nan")
+        what = f"{KEYPOINT_NAMES[k]!r} {d:.3g} m from the wrist" if k else "the wrist, far from the rest of the hand"
+        raise InputError(
+            f"{source}: outlier keypoints in {frames.size} frame(s) (first: frame {t}, {what}; more than "
+            f"{OUTLIER_FACTOR:g}x the hand's size); pass outliers='drop' (command line: --outliers drop) to treat "
+            "them as missing and skip those frames, or fix the data")
+    return far
+
+
 def as_keypoints(array, order: str = "mediapipe", side: str = "right", units: str = "m",
-                 missing: str = "raise", check_side: bool = True, source: str = "array") -> HumanKeypoints:
+                 missing: str = "raise", check_side: bool = True, source: str = "array",
+                 outliers: str = "raise") -> HumanKeypoints:
     """Validate an in-memory (21, 3) / (T, 21, 3) array into :class:`HumanKeypoints` (module docstring)."""
     if order not in JOINT_ORDERS:
         raise UnknownNameError("joint order", order, JOINT_ORDERS)
@@ -241,28 +291,41 @@ def as_keypoints(array, order: str = "mediapipe", side: str = "right", units: st
         raise UnknownNameError("unit", units, UNITS)
     if missing not in MISSING:
         raise UnknownNameError("missing-keypoint policy", missing, MISSING)
+    if outliers not in OUTLIERS:
+        raise UnknownNameError("outlier policy", outliers, OUTLIERS)
     raw = np.asarray(array)
     single = raw.ndim == 2
-    pos = _check_shape(raw).astype(float)
-    pos = pos[:, list(JOINT_ORDERS[order])] * UNITS[units]
+    pos = _check_shape(raw).astype(float)  # the one copy (the caller's array is never modified)
+    # each step below copies only when it changes something: long sequences are hundreds of MB
+    if JOINT_ORDERS[order] != tuple(range(21)):
+        pos = pos[:, list(JOINT_ORDERS[order])]
+    if UNITS[units] != 1.0:
+        pos *= UNITS[units]
     valid = _check_missing(pos, missing)
     _check_units(pos, valid, units)
+    far = _check_outliers(pos, valid, outliers, source)
+    # outliers="drop" (asked for explicitly, so not refused by missing="raise"): they become missing keypoints
+    valid = valid & ~far
     mirror = MIRROR if side == "left" else np.eye(3)
-    pos = pos @ mirror.T
+    if side == "left":
+        pos = pos @ mirror.T
     if check_side:
         c = _chirality(pos, valid)
         if np.isfinite(c) and c < -0.003:  # within 3 mm of the plane the cue is too weak to judge
             other = "left" if side == "right" else "right"
             raise InputError(f"side={side!r} but the keypoints are a {other} hand (the thumb's base is "
                              f"{-c * 1e3:.0f} mm behind the palm's plane instead of in front of it); pass "
-                             f"side={other!r} (or check_side=False)")
-    pos = np.where(valid[..., None], pos, np.nan)
+                             f"side={other!r} (command line: --input-side {other})")
+    if not valid.all():
+        pos[~valid] = np.nan
     m = np.array(mirror)
-    return HumanKeypoints(_ro(pos), _ro(valid), side, _ro(m), order, units, single, source)
+    return HumanKeypoints(_ro(pos), _ro(valid), side, _ro(m), order, units, single, source,
+                          _ro(far) if far.any() else None)
 
 
 def load_keypoints(path, order: str = "mediapipe", key: str = "keypoints", side: str = "right",
-                   units: str = "m", missing: str = "raise", check_side: bool = True) -> HumanKeypoints:
+                   units: str = "m", missing: str = "raise", check_side: bool = True,
+                   outliers: str = "raise") -> HumanKeypoints:
     """Read keypoints from .npy / .npz / .json and validate them (module docstring).
 
     Raises UnknownNameError for an unknown order, side, unit, file format or key (listing the valid
@@ -271,4 +334,4 @@ def load_keypoints(path, order: str = "mediapipe", key: str = "keypoints", side:
     if order not in JOINT_ORDERS:  # before reading: the error is about the call, not the file
         raise UnknownNameError("joint order", order, JOINT_ORDERS)
     p = Path(path)
-    return as_keypoints(_read(p, key), order, side, units, missing, check_side, source=str(p))
+    return as_keypoints(_read(p, key), order, side, units, missing, check_side, source=str(p), outliers=outliers)

@@ -24,7 +24,6 @@ T_left = S_h T_right S_r: its rotation S_h R S_r = R is unchanged and its transl
 from __future__ import annotations
 
 import math
-import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -493,12 +492,9 @@ def load_description(path_or_name: str | Path) -> HandDescription:
     p = Path(path_or_name)
     if isinstance(path_or_name, str) and p.suffix != ".toml" and "/" not in path_or_name:
         p = description_path(path_or_name)
-    if not p.is_file():
-        raise DescriptionError(f"hand description file not found: {p}")
-    try:
-        data = tomllib.loads(p.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise DescriptionError(f"{p}: not valid TOML: {exc}") from None
+    from hands.fileio import read_toml
+
+    data = read_toml(p, DescriptionError, "hand description")  # missing, binary, huge, nested: one error
     return parse_description(data, source=p.resolve())
 
 

@@ -51,9 +51,18 @@ def read_urdf_source(path, xml) -> tuple[str, Path, "Path | None"]:
     if path is None:
         return xml, Path.cwd(), None
     path = Path(path)
+    if path.is_dir():
+        raise ModelError(f"URDF {path} is a folder, not a file")
     if not path.is_file():
         raise ModelError(f"URDF file not found: {path}")
-    return path.read_text(), path.parent, path
+    try:  # parsed here too so that an XML error names the file (parse_urdf only sees the text)
+        text = path.read_text(encoding="utf-8")
+        ET.fromstring(text)
+    except UnicodeDecodeError:
+        raise ModelError(f"URDF {path} is not a text (XML) file; check the path") from None
+    except ET.ParseError as exc:
+        raise ModelError(f"URDF {path} is not valid XML: {exc}") from None
+    return text, path.parent, path
 
 
 def parse_urdf(xml: str, urdf_dir: Path, package_dirs: Sequence[Path] = ()) -> UrdfInfo:

@@ -11,11 +11,14 @@ import argparse
 import json
 from pathlib import Path
 
+from retarget.commands._args import number
+
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true", help="print machine-readable output")
     p.add_argument("--out", default="out/demo", help="folder for the results (default out/demo)")
-    p.add_argument("--frames", type=int, default=60, help="length of the synthetic grasp motion")
+    p.add_argument("--frames", type=number(2, 10**5, integer=True), default=60,
+                   help="length of the synthetic grasp motion")
 
 
 def synthetic_grasp(frames: int):
@@ -38,6 +41,7 @@ def synthetic_grasp(frames: int):
 
 
 def run(args: argparse.Namespace) -> int:
+    from hands.fileio import write_json
     from hands.robot import load_hand
     from hands.robot.builtin import BUILTIN_NAMES
     from retarget.commands import hands as hands_cmd
@@ -58,7 +62,7 @@ def run(args: argparse.Namespace) -> int:
             s = seq.summary()
             rows.append({k: s[k] for k in ("hand", "rule", "frames", "converged_fraction", "mean_keypoint_error_mm",
                                            "max_keypoint_error_mm", "ms_per_frame", "scale")})
-    (out / "summary.json").write_text(json.dumps(rows, indent=1))
+    write_json(out / "summary.json", rows, indent=1)
     if args.json:
         print(json.dumps(rows))
         return 0

@@ -7,6 +7,11 @@ world. --json prints force_closure, fc_margin, max_penetration_mm, penetration_v
 MuJoCo results (skip them with --no-mujoco). --gravity-dir GX GY GZ gives gravity's direction in that frame when
 its z is not up (a camera frame); it is recorded as gravity_dir. --all-frames validates every frame with a
 process pool.
+
+The grasp file's hand name and joint_names are checked against --hand: a grasp of another hand is refused; the
+same joints in another order are mapped by name. Frames whose q or wrist_pose hold NaN (failed mappings) are
+refused one by one: --frame on a good frame works, --all-frames reports them as errors. --out writes the JSON
+to exactly that path (.json), atomically, and is checked before the work starts.
 """
 from __future__ import annotations
 
@@ -14,7 +19,9 @@ import argparse
 import json
 import sys
 
-from retarget.commands._args import read_pose_arg
+import numpy as np
+
+from retarget.commands._args import number, out_path, pose_file, read_pose_arg
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -23,24 +30,30 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--model", help="for a registered name: 'builtin' (default when there is one) or 'vendor'")
     p.add_argument("--vendor-dir", help="folder of the vendor model files (with --model vendor)")
     p.add_argument("--object", required=True, help="object mesh (.obj/.stl/.ply); open scans are fine")
-    p.add_argument("--units", default="m", choices=["m", "cm", "mm"], help="length unit of the object mesh")
+    p.add_argument("--units", "--object-units", dest="units", default="m", choices=["m", "cm", "mm"],
+                   help="length unit of the object mesh")
     p.add_argument("--object-pose", help="object pose file [.npy/.npz[:KEY]/.txt]: (4,4), (3,4) or one per frame")
     g = p.add_mutually_exclusive_group()
-    g.add_argument("--frame", type=int, help="frame of the grasp file to validate (needed when it has several)")
+    g.add_argument("--frame", type=number(0, None, integer=True), help="frame of the grasp file to validate (needed when it has several)")
     g.add_argument("--all-frames", action="store_true", help="validate every frame (progress bar, process pool)")
-    p.add_argument("--workers", type=int, default=1, help="processes for --all-frames (default 1)")
-    p.add_argument("--mu", type=float, default=0.5, help="friction coefficient of the force-closure check")
-    p.add_argument("--cone-edges", type=int, default=6, help="friction cone edges k (default 6)")
-    p.add_argument("--contact-threshold", type=float, default=0.005, help="contact distance threshold, m")
-    p.add_argument("--voxel", type=float, default=0.001, help="penetration-volume voxel size, m")
+    p.add_argument("--workers", type=number(1, 256, integer=True), default=1,
+                   help="processes for --all-frames (default 1)")
+    p.add_argument("--mu", type=number(0.0, 5.0, lo_open=True), default=0.5,
+                   help="friction coefficient of the force-closure check, (0, 5]")
+    p.add_argument("--cone-edges", type=number(3, 64, integer=True), default=6,
+                   help="friction cone edges k, 3..64 (default 6)")
+    p.add_argument("--contact-threshold", type=number(0.0, 0.1, lo_open=True), default=0.005,
+                   help="contact distance threshold, m, (0, 0.1]")
+    p.add_argument("--voxel", type=number(1e-4, 0.01), default=0.001,
+                   help="penetration-volume voxel size, m, 0.0001..0.01")
     p.add_argument("--no-mujoco", action="store_true", help="skip the MuJoCo checks")
-    p.add_argument("--gravity-dir", type=float, nargs=3, metavar=("GX", "GY", "GZ"),
+    p.add_argument("--gravity-dir", type=number(), nargs=3, metavar=("GX", "GY", "GZ"),
                    help="direction of gravity in the grasp's world (keypoint) frame, e.g. a camera frame's down; "
                         "normalised (default 0 0 -1: z up)")
     p.add_argument("--mujoco-object", help="collision mesh for MuJoCo (default: the object, or its VHACD sibling)")
     p.add_argument("--render-dir", help="write MuJoCo renders (before/grasped/after PNG) here")
     p.add_argument("--json", action="store_true", help="print JSON (one object; a list with --all-frames)")
-    p.add_argument("--out", help="also write the JSON result to this file")
+    p.add_argument("--out", help="also write the JSON result to this .json file (exactly this path)")
 
 
 
@@ -81,15 +94,50 @@ def run(args: argparse.Namespace) -> int:
         raise RetargetError(str(exc)) from None
 
 
-def _run(args: argparse.Namespace) -> int:
-    import numpy as np
+def match_joints(grasp: dict, hand, path) -> tuple:
+    """The grasp's q (T, n) in ``hand.joint_names`` order, after checking the file's hand name and joint names.
 
+    A file of another hand is refused naming both; the same joints in another order are reordered by name (the
+    second return value says so). Old files without names are checked by the joint count alone."""
+    from ..validation.errors import ValidationInputError
+
+    q = grasp["q"]
+    names = [str(n) for n in np.asarray(grasp.get("joint_names", [])).reshape(-1)]
+    file_hand = str(grasp["hand"]) if "hand" in grasp else None
+    if names:
+        if sorted(names) != sorted(hand.joint_names) or len(names) != q.shape[1]:
+            extra = sorted(set(names) - set(hand.joint_names))
+            lacking = sorted(set(hand.joint_names) - set(names))
+            raise ValidationInputError(
+                f"{path} is a grasp of hand {file_hand or '?'} with {len(names)} joints, not of --hand {hand.name}: "
+                f"joints not in {hand.name}: {', '.join(extra[:6]) or '-'}; {hand.name} joints missing: "
+                f"{', '.join(lacking[:6]) or '-'}; pass --hand {file_hand or 'NAME'} (the hand it was mapped onto)")
+        if names != list(hand.joint_names):
+            index = [names.index(j) for j in hand.joint_names]
+            return q[:, index], True
+        return q, False
+    if file_hand is not None and file_hand != hand.name:
+        raise ValidationInputError(f"{path} is a grasp of hand {file_hand}, not of --hand {hand.name}; pass --hand "
+                                   f"{file_hand}")
+    if q.shape[1] != hand.n_joints:
+        raise ValidationInputError(
+            f"{path}: q has {q.shape[1]} joints per frame but hand {hand.name} has {hand.n_joints} "
+            f"({', '.join(hand.joint_names)}); was it mapped onto another hand ({file_hand or '?'})?"
+        )
+    return q, False
+
+
+def _run(args: argparse.Namespace) -> int:
     from ..validation.batch import HandSpec, ObjectSpec, load_grasp_file, summarize, validate_frames
     from ..validation.errors import ValidationInputError
 
+    from hands.fileio import write_text
+
+    out_file = out_path(args.out, (".json",), inputs=[args.grasp, args.object, pose_file(args.object_pose),
+                                                    args.mujoco_object])
     grasp = load_grasp_file(args.grasp)
-    q, W = grasp["q"], grasp["wrist_pose"]
-    T = len(q)
+    W, finite = grasp["wrist_pose"], grasp["finite"]
+    T = len(W)
     if args.all_frames:
         frames = list(range(T))
     elif args.frame is not None:
@@ -100,14 +148,17 @@ def _run(args: argparse.Namespace) -> int:
         frames = [0]
     else:
         raise ValidationInputError(f"{args.grasp} holds {T} grasps: pass --frame I (0..{T - 1}) or --all-frames")
+    if len(frames) == 1 and not finite[frames[0]]:
+        good = np.flatnonzero(finite)
+        raise ValidationInputError(
+            f"{args.grasp}: frame {frames[0]} has NaN/inf in q or wrist_pose (its mapping failed); "
+            + (f"frames with a grasp: {_ranges(good)}" if good.size else "no frame of the file has a grasp"))
 
     hand_spec = HandSpec(args.hand, args.model, args.vendor_dir)
     hand = hand_spec.load()
-    if q.shape[1] != hand.n_joints:
-        raise ValidationInputError(
-            f"{args.grasp}: q has {q.shape[1]} joints per frame but hand {hand.name} has {hand.n_joints} "
-            f"({', '.join(hand.joint_names)}); was it mapped onto another hand ({grasp.get('hand', '?')})?"
-        )
+    q, reordered = match_joints(grasp, hand, args.grasp)
+    if reordered:
+        print(f"retarget validate: {args.grasp} lists the joints in another order; mapped by name", file=sys.stderr)
     poses = read_pose_arg(args.object_pose)
     if poses is not None and len(poses) not in (1,) and len(poses) < T:
         raise ValidationInputError(f"{len(poses)} object poses for {T} grasp frames: give one pose or one per frame")
@@ -118,19 +169,22 @@ def _run(args: argparse.Namespace) -> int:
         if args.render_dir:
             kw["render_dir"] = args.render_dir
         options.update(mujoco_object=args.mujoco_object, mujoco_kwargs=kw)
+    good = [t for t in frames if finite[t]]
     reports = validate_frames(
-        hand_spec, ObjectSpec(args.object, args.units), q, W, poses, frames, workers=args.workers,
+        hand_spec, ObjectSpec(args.object, args.units), q, W, poses, good, workers=args.workers,
         progress=args.all_frames and sys.stderr.isatty(), **options,
-    )
+    ) if good else []
+    by_frame = {r["frame"]: r for r in reports}
+    reports = [by_frame.get(t) or {"frame": t, "error": "q or wrist_pose is NaN/inf (the mapping of this frame "
+                                                        "failed)"} for t in frames]
     errors = [r for r in reports if "error" in r]
     if len(frames) == 1 and errors:
         raise ValidationInputError(errors[0]["error"])
     out = reports[0] if len(frames) == 1 and not args.all_frames else {"summary": summarize(reports),
                                                                          "frames": reports}
     text = json.dumps(out, indent=2, default=lambda o: np.asarray(o).tolist())
-    if args.out:
-        with open(args.out, "w") as f:
-            f.write(text + "\n")
+    if out_file:
+        write_text(out_file, text + "\n")
     if args.json:
         print(text)
     else:
@@ -139,3 +193,17 @@ def _run(args: argparse.Namespace) -> int:
         if len(reports) > 1:
             print("summary:", json.dumps(summarize(reports)))
     return 0
+
+
+def _ranges(idx) -> str:
+    """Frame indices as compact ranges: 0-4, 7, 9-12."""
+    parts, idx = [], [int(i) for i in idx]
+    start = prev = idx[0]
+    for i in idx[1:] + [None]:
+        if i is not None and i == prev + 1:
+            prev = i
+            continue
+        parts.append(f"{start}" if start == prev else f"{start}-{prev}")
+        if i is not None:
+            start = prev = i
+    return ", ".join(parts[:20]) + (" ..." if len(parts) > 20 else "")

@@ -29,7 +29,6 @@ independent joints this is the identity, so a calibrated file reads back bit for
 from __future__ import annotations
 
 import math
-import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -212,10 +211,10 @@ class JointMapping:
 
     def save(self, path, header: str = "") -> Path:
         """Write the mapping as TOML (rows over the independent joints; floats exact)."""
-        path = Path(path)
-        path.write_text(dumps(self.to_dict(), header or f"Joint-space mapping q = M·θ + b for {self.hand} "
-                                                          "(retarget.joint_mapping)"))
-        return path
+        from hands.fileio import write_text
+
+        return write_text(path, dumps(self.to_dict(), header or f"Joint-space mapping q = M·θ + b for {self.hand} "
+                                                                "(retarget.joint_mapping)"))
 
 
 def _plain(d):
@@ -374,12 +373,9 @@ def load_mapping(spec, hand) -> JointMapping:
         if str(spec) not in mapping_names():
             raise UnknownNameError("mapping", str(spec), mapping_names() + ("<path to a mapping .toml>",))
         p = MAPPING_DIR / f"{spec}.toml"
-    if not p.is_file():
-        raise MappingFileError(f"mapping file not found: {p}")
-    try:
-        data = tomllib.loads(p.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise MappingFileError(f"mapping {p}: not valid TOML ({exc})") from None
+    from hands.fileio import read_toml
+
+    data = read_toml(p, MappingFileError, "mapping file")  # missing, binary, huge, nested: one error each
     return mapping_from_dict(data, hand, source=p.resolve(), where=f"mapping {p}")
 
 

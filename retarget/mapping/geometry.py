@@ -247,10 +247,12 @@ def _mesh_vertices(geom) -> np.ndarray | None:
                 v = np.asarray(fn() if callable(fn) else fn, float)
                 if v.ndim == 2 and v.shape[1] == 3 and len(v):
                     return v
-            except Exception:  # noqa: BLE001 - Coal exposes vertices differently per geometry type
+            except (TypeError, ValueError, RuntimeError):
+                # Coal exposes vertices differently per geometry type: BVH models need vertices(i) (TypeError
+                # here), convex hulls return a list; the indexed form below handles the former
                 pass
     try:
         n = geom.num_vertices
         return np.array([geom.vertices(i) for i in range(n)], float)
-    except Exception:  # noqa: BLE001
+    except (AttributeError, TypeError, ValueError, RuntimeError):  # no vertex access: not a mesh geometry
         return None

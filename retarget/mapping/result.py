@@ -18,6 +18,7 @@ STATUS_NAMES: tuple[str, ...] = (
     "error_above_tolerance",
 )
 SOLVER_CONVERGED = (0, 1, 2)
+NPZ_CONSTANTS = ("joint_names", "keypoint_names", "rule", "hand", "scale")  # SequenceResult.npz_arrays
 
 
 def _ro(a) -> np.ndarray:
@@ -138,7 +139,8 @@ class SequenceResult:
         out.update(self.info)
         return out
 
-    def save_npz(self, path) -> None:
+    def npz_arrays(self) -> dict:
+        """What :meth:`save_npz` writes; the keys in NPZ_CONSTANTS are per sequence, every other one per frame."""
         arrays = dict(
             q=self.q, q_independent=self.q_independent, wrist_pose=self.wrist_pose,
             keypoint_error=self.keypoint_error, converged=self.converged, status=self.status,
@@ -153,4 +155,10 @@ class SequenceResult:
         if self.target_shift is not None:
             arrays["target_shift"] = self.target_shift
             arrays["capture_error"] = self.capture_error
-        np.savez(path, **arrays)
+        return arrays
+
+    def save_npz(self, path) -> None:
+        """Write :meth:`npz_arrays` to exactly ``path``, atomically (hands.fileio: the old file survives a fault)."""
+        from hands.fileio import save_npz
+
+        save_npz(path, self.npz_arrays())

@@ -152,33 +152,32 @@ def summarize(reports: list[dict]) -> dict:
 
 
 def load_grasp_file(path) -> dict:
-    """The arrays of a ``retarget map --out`` file: q (T,n), wrist_pose (T,4,4) and the optional fields."""
+    """The arrays of a ``retarget map --out`` file: q (T,n), wrist_pose (T,4,4) and the optional fields.
+
+    ``finite`` (T,) is added: False for frames whose q or wrist_pose hold NaN/inf (failed mappings), which are
+    refused per frame by the caller, not for the whole file."""
+    from hands.fileio import read_npz
+
     path = Path(path)
-    if not path.is_file():
-        raise ValidationInputError(f"grasp file not found: {path}")
-    try:
-        z = np.load(path, allow_pickle=False)
-    except Exception as exc:
-        raise ValidationInputError(f"cannot read {path} as .npz: {exc}") from None
-    with z:
-        keys = list(z.keys())
-        missing = [k for k in ("q", "wrist_pose") if k not in keys]
-        if missing:
-            raise ValidationInputError(
-                f"{path}: missing {', '.join(missing)} (a `retarget map --out` file has q (T,n), wrist_pose "
-                f"(T,4,4), keypoint_error, converged, rule, hand); it has: {', '.join(keys) or 'nothing'}"
-            )
-        out = {k: z[k] for k in keys}
+    out = read_npz(path, error=ValidationInputError, what="grasp file")
+    missing = [k for k in ("q", "wrist_pose") if k not in out]
+    if missing:
+        raise ValidationInputError(
+            f"{path}: missing {', '.join(missing)} (a `retarget map --out` file has q (T,n), wrist_pose "
+            f"(T,4,4), keypoint_error, converged, rule, hand); it has: {', '.join(out) or 'nothing'}"
+        )
+    if out["q"].dtype.kind not in "fiu" or out["wrist_pose"].dtype.kind not in "fiu":
+        raise ValidationInputError(f"{path}: q and wrist_pose must be numeric, got {out['q'].dtype} and "
+                                   f"{out['wrist_pose'].dtype}")
     q = np.asarray(out["q"], dtype=float)
     W = np.asarray(out["wrist_pose"], dtype=float)
     if q.ndim == 1:
         q = q[None]
     if W.shape == (4, 4):
         W = W[None]
-    if q.ndim != 2 or W.shape != (len(q), 4, 4):
-        raise ValidationInputError(f"{path}: q must be (T, n) and wrist_pose (T, 4, 4), got {q.shape} and {W.shape}")
-    if not (np.all(np.isfinite(q)) and np.all(np.isfinite(W))):
-        bad = sorted(set(np.flatnonzero(~np.isfinite(q).all(1)).tolist() + np.flatnonzero(~np.isfinite(W).all((1, 2))).tolist()))
-        raise ValidationInputError(f"{path}: q or wrist_pose contain NaN or inf in frames {bad[:10]}")
+    if q.ndim != 2 or W.shape != (len(q), 4, 4) or len(q) == 0:
+        raise ValidationInputError(f"{path}: q must be (T, n) and wrist_pose (T, 4, 4) with T >= 1, got {q.shape} "
+                                   f"and {W.shape}")
     out["q"], out["wrist_pose"] = q, W
+    out["finite"] = np.isfinite(q).all(axis=1) & np.isfinite(W).all(axis=(1, 2))
     return out

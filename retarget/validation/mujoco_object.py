@@ -15,8 +15,10 @@ convex parts (each part's hull is closed), never from the raw scan; overlaps bet
 """
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import os
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -137,9 +139,9 @@ def coacd_parts(vertices: np.ndarray, faces: np.ndarray, threshold: float = COAC
     key = hashlib.sha256(V.tobytes() + F.tobytes() + repr((threshold, 1000, 50, 2, 10, 0)).encode()).hexdigest()[:24]
     path = _cache_dir() / f"{key}.npz"
     if path.is_file():
-        with np.load(path) as z:
-            n = int(z["n"])
-            return [(z[f"v{k}"], z[f"f{k}"]) for k in range(n)]
+        cached = _read_cached_parts(path)
+        if cached is not None:
+            return cached
     coacd.set_log_level("error")
     # A lighter tree search than CoACD's defaults (mcts 100/3/20, resolution 2000): ~5x faster on a 16k-face
     # scan for parts within the same concavity threshold.
@@ -148,15 +150,34 @@ def coacd_parts(vertices: np.ndarray, faces: np.ndarray, threshold: float = COAC
         mcts_max_depth=2, mcts_nodes=10, seed=0,
     )
     parts = [(np.asarray(v, float), np.asarray(f, np.int32)) for v, f in res]
-    try:
+    from hands.fileio import save_npz
+
+    try:  # atomic (hands.fileio): a failed write leaves neither a partial entry nor a temporary file
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(".tmp.npz")
-        np.savez(tmp, n=len(parts), **{f"v{k}": v for k, (v, _) in enumerate(parts)},
-                 **{f"f{k}": f for k, (_, f) in enumerate(parts)})
-        os.replace(tmp, path)
-    except OSError:
-        pass  # a read-only home only costs the decomposition next time
+        save_npz(path, {"n": len(parts), **{f"v{k}": v for k, (v, _) in enumerate(parts)},
+                        **{f"f{k}": f for k, (_, f) in enumerate(parts)}})
+    except OSError as exc:  # a read-only or full cache only costs the decomposition next time: say so
+        warnings.warn(f"could not cache the convex decomposition in {path} ({exc.strerror or exc}); it will be "
+                      "recomputed next time", RuntimeWarning, stacklevel=2)
     return parts
+
+
+def _read_cached_parts(path: Path) -> list | None:
+    """The parts of a cache entry, or None (entry deleted, reported) when it is corrupt: rebuilt by the caller."""
+    from hands.fileio import read_npz
+
+    try:
+        z = read_npz(path, error=ObjectInputError)
+        parts = [(z[f"v{k}"], z[f"f{k}"]) for k in range(int(z["n"]))]
+        if not parts or any(v.ndim != 2 or v.shape[1] != 3 or f.ndim != 2 or f.shape[1] != 3 for v, f in parts):
+            raise ObjectInputError("parts are not (V,3) vertices and (F,3) faces")
+        return parts
+    except (ObjectInputError, KeyError, ValueError, TypeError) as exc:
+        warnings.warn(f"convex-decomposition cache entry {path} is corrupt ({exc}); rebuilding it",
+                      RuntimeWarning, stacklevel=3)
+        with contextlib.suppress(OSError):
+            path.unlink()
+        return None
 
 
 def _is_parts_list(x) -> bool:

@@ -99,7 +99,11 @@ def render_png(scene: GraspScene, path: str | Path, **kwargs) -> Path:
     """Write :func:`render_image` of the current state to ``path`` (PNG); returns the path."""
     from PIL import Image
 
+    from hands.fileio import atomic_write
+
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    Image.fromarray(render_image(scene, **kwargs)).save(path)
+    image = Image.fromarray(render_image(scene, **kwargs))
+    with atomic_write(path) as f:  # a full disk or Ctrl-C leaves the previous PNG, never half of one
+        image.save(f, format="PNG")
     return path

@@ -276,7 +276,9 @@ def write_table(t: HandTable, path: str | Path) -> None:
     back = table_from_dict(tomllib.loads(text), str(path))
     if back != replace(t, header=""):  # the format must round-trip exactly before it is committed
         raise ModelError(f"table for {t.name} does not read back identically; not writing {path}")
-    Path(path).write_text(text)
+    from hands.fileio import write_text
+
+    write_text(path, text)
 
 
 # ---------------------------------------------------------------------------------------------- mirroring
