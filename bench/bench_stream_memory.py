@@ -54,7 +54,7 @@ def main() -> None:
     ap.add_argument("--hand", default="allegro")
     ap.add_argument("--chunk", type=int, default=5000)
     args = ap.parse_args()
-    with tempfile.TemporaryDirectory(dir=ROOT) as d:
+    with tempfile.TemporaryDirectory(prefix="bench_stream_") as d:
         rows = [run(n, args.hand, args.chunk, Path(d)) for n in args.frames]
     base = rows[0]["peak_rss_mb"]
     print(f"| frames | peak RSS MB | vs {rows[0]['frames']} frames | wall s | out .npz MB |")

@@ -4,10 +4,12 @@ refusing another hand's grasp, numeric options range-checked, per-frame NaN and 
 from __future__ import annotations
 
 import json
+import os
 
 import numpy as np
 import pytest
 
+from _fs_support import tiny_tmpfs
 from conftest import shared_path
 from retarget.cli import EXIT_INTERRUPTED, EXIT_USAGE, EXIT_USER, main
 from retarget.commands.demo import synthetic_grasp
@@ -311,3 +313,24 @@ def test_real_dexmv_object_in_mm_hint(tmp_path, capsys):
     code, _, err = _cli(capsys, "map", tmp_path / "kp.npy", "--hand", "allegro", "--object", tmp_path / "bottle_mm.stl",
                         "--object-pose", tmp_path / "pose.npy")
     assert code == EXIT_USER and "--object-units mm" in _one_line(err)
+
+
+def test_map_on_a_full_disk_keeps_the_previous_result(tmp_path, capsys, grasp_kp):
+    """`retarget map --out` on a 64 kB tmpfs that is nearly full: one line, exit 1, the old result intact."""
+    kp, _ = grasp_kp
+    with tiny_tmpfs(tmp_path / "tiny") as mnt:
+        out = mnt / "r.npz"
+        out.write_bytes(b"previous result")
+        fd = os.open(mnt / "filler", os.O_WRONLY | os.O_CREAT)  # fill the disk, unbuffered
+        try:
+            while os.write(fd, b"\0" * 1024):
+                pass
+        except OSError:
+            pass
+        os.ftruncate(fd, os.fstat(fd).st_size - 4096)  # leave 4 kB: the folder probe passes, the result does not fit
+        os.close(fd)
+        code, _, err = _cli(capsys, "map", kp, "--hand", "allegro", "--out", out)
+        line = _one_line(err)
+        assert code == EXIT_USER and "No space left on device" in line and "free space" in line
+        assert out.read_bytes() == b"previous result"
+        assert sorted(p.name for p in mnt.iterdir()) == ["filler", "r.npz"]

@@ -2,11 +2,11 @@
 from __future__ import annotations
 
 import os
-import subprocess
 
 import numpy as np
 import pytest
 
+from _fs_support import tiny_tmpfs
 from hands.errors import HandsError, InputError
 from hands.fileio import (NpzStream, OutputPathError, atomic_write, check_output_path, read_npy, read_npz,
                           read_toml, save_npz, write_text)
@@ -89,12 +89,7 @@ def test_output_path_checks(tmp_path):
 
 def test_full_disk_leaves_the_previous_file_intact(tmp_path):
     """A 64 kB tmpfs: the new result does not fit; the previous result must survive byte for byte."""
-    mnt = tmp_path / "tiny"
-    mnt.mkdir()
-    r = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=64k", "tmpfs", str(mnt)], capture_output=True, text=True)
-    if r.returncode != 0:
-        pytest.skip(f"cannot mount a tmpfs here (needs root): {r.stderr.strip()}")
-    try:
+    with tiny_tmpfs(tmp_path / "tiny") as mnt:
         p = mnt / "res.npz"
         save_npz(p, {"q": np.arange(1000.0)})  # 8 kB: fits
         before = p.read_bytes()
@@ -108,8 +103,6 @@ def test_full_disk_leaves_the_previous_file_intact(tmp_path):
                 for _ in range(30):
                     w.append(q=np.zeros((100, 10)))
         assert p.read_bytes() == before and sorted(os.listdir(mnt)) == ["res.npz"]
-    finally:
-        subprocess.run(["umount", str(mnt)], check=False)
 
 
 def test_readers_name_the_file(tmp_path):
@@ -137,3 +130,37 @@ def test_readers_name_the_file(tmp_path):
         f.truncate(10 << 20)
     with pytest.raises(InputError, match="10.0 MB"):
         read_toml(big)
+
+
+def test_decomposition_cache_heals_a_corrupt_entry(tmp_path, monkeypatch):
+    import sys
+    import types
+
+    import trimesh
+
+    from retarget.validation.mujoco_object import coacd_parts
+
+    monkeypatch.setenv("RETARGET_CACHE_DIR", str(tmp_path / "cache"))  # only the decomposition cache is used here
+    m = trimesh.creation.box(extents=(0.04, 0.03, 0.02))
+    # The cache is under test, not CoACD: a stand-in module. (Importing the real coacd before Pinocchio's first
+    # URDF load breaks that load in the same process: "The XML stream does not contain a valid URDF model".)
+    runs = []
+    fake = types.SimpleNamespace(set_log_level=lambda level: None, Mesh=lambda V, F: (V, F),
+                                 run_coacd=lambda mesh, **kw: runs.append(1) or [(m.vertices, m.faces)])
+    monkeypatch.setitem(sys.modules, "coacd", fake)
+    first = coacd_parts(m.vertices, m.faces)
+    (entry,) = (tmp_path / "cache" / "coacd").iterdir()
+    entry.write_bytes(entry.read_bytes()[:100])  # a torn write from an older version, a full disk...
+    with pytest.warns(RuntimeWarning, match="corrupt.*rebuilding"):
+        again = coacd_parts(m.vertices, m.faces)
+    assert len(runs) == 2  # rebuilt once
+    assert len(again) == len(first)
+    for (v1, f1), (v2, f2) in zip(first, again):
+        np.testing.assert_allclose(v1, v2, atol=1e-9)
+    assert [p.name for p in (tmp_path / "cache" / "coacd").iterdir()] == [entry.name]
+    with np.load(entry) as z:  # rebuilt: a readable entry again
+        assert int(z["n"]) == len(first)
+    # an unwritable cache costs the decomposition next time, says so, and leaves nothing behind
+    monkeypatch.setenv("RETARGET_CACHE_DIR", str(entry))  # a file where the folder should be
+    with pytest.warns(RuntimeWarning, match="could not cache"):
+        coacd_parts(m.vertices + 0.001, m.faces)

@@ -227,7 +227,7 @@ def test_fuzz_mesh_readers(tmp_path):
 
 @pytest.mark.parametrize("case", ["empty_npz", "not_zip", "object_npy", "deep_json", "binary_toml", "empty_pose",
                                   "deep_toml_mapping", "dir_keypoints"])
-def test_cli_on_bad_files_prints_one_line(tmp_path, case, hand_kp):
+def test_cli_on_bad_files_prints_one_line(tmp_path, case, hand_kp, capsys):
     kp = tmp_path / "kp.npy"
     np.save(kp, hand_kp)
     out = tmp_path / "out.npz"
@@ -248,9 +248,15 @@ def test_cli_on_bad_files_prints_one_line(tmp_path, case, hand_kp):
     }[case]()
     if "--hand" not in args:
         args += ["--hand", "inspire"]
-    r = subprocess.run([sys.executable, "-m", "retarget.cli", *map(str, args), "--out", str(out)],
-                       capture_output=True, text=True, timeout=300)
-    lines = [l for l in r.stderr.splitlines() if l.strip()]
-    assert r.returncode == 1 and len(lines) == 1 and "Traceback" not in r.stderr, r.stderr
+    argv = [*map(str, args), "--out", str(out)]
+    if case in ("empty_npz", "binary_toml"):  # two as a user runs them (a process); the rest in-process (fast)
+        r = subprocess.run([sys.executable, "-m", "retarget.cli", *argv], capture_output=True, text=True, timeout=300)
+        code, stderr = r.returncode, r.stderr
+    else:
+        from retarget.cli import main
+
+        code, stderr = main(argv), capsys.readouterr().err
+    lines = [l for l in stderr.splitlines() if l.strip()]
+    assert code == 1 and len(lines) == 1 and "Traceback" not in stderr, stderr
     assert lines[0].startswith("retarget map: error:")
     assert not out.exists()
