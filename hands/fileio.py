@@ -34,23 +34,35 @@ class OutputPathError(HandsError, ValueError):
     """An output path that cannot be written: wrong suffix, a folder, an input file, a missing folder."""
 
 
-def _npy_stream(f, size: int, where: str, error) -> "np.ndarray":
+def _npy_header(f, size: int, where: str, error):
+    """(shape, fortran, dtype, bytes) of the .npy stream at f, checked against the ``size`` bytes it may use."""
     import numpy as np
 
     fmt = np.lib.format
+    start = f.tell()
     version = fmt.read_magic(f)
     shape, fortran, dtype = (fmt.read_array_header_1_0 if version == (1, 0) else fmt.read_array_header_2_0)(f)
     if dtype.hasobject:
         raise error(f"{where}: holds Python objects (a pickled array), not numbers; save a plain numeric array")
-    count = int(np.prod(shape, dtype=np.int64))
-    need = count * dtype.itemsize
-    if need > size:
+    need = int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
+    if need > size - (f.tell() - start):
         raise error(f"{where}: truncated (its header says {shape} {dtype}, {need} bytes; the file has {size})")
-    out = np.empty(count, dtype=dtype)  # read straight into the array: one copy of the data in memory, not two
+    return shape, fortran, dtype, need
+
+
+def _npy_stream(f, size: int, where: str, error, mmap_path=None, base: int = 0) -> "np.ndarray":
+    """The array of the .npy stream at f; memory-mapped (read-only) from ``mmap_path`` when it is given."""
+    import numpy as np
+
+    shape, fortran, dtype, need = _npy_header(f, size, where, error)
+    order = "F" if fortran else "C"
+    if mmap_path is not None and need > 0:
+        return np.memmap(mmap_path, dtype=dtype, mode="r", offset=base + f.tell(), shape=shape, order=order)
+    out = np.empty(int(np.prod(shape, dtype=np.int64)), dtype=dtype)  # read straight into the array: one copy
     got = f.readinto(memoryview(out).cast("B")) if need else 0
     if got < need:
         raise error(f"{where}: truncated ({got} of {need} bytes)")
-    return out.reshape(shape, order="F" if fortran else "C")
+    return out.reshape(shape, order=order)
 
 
 def reading(path: Path, kind: str, error):
@@ -82,16 +94,19 @@ def check_input_file(path: Path, what: str, error) -> None:
         raise error(f"{what} not found: {path}")
 
 
-def read_npy(path, error=InputError, what: str = "file") -> "np.ndarray":
-    """The array of a ``.npy`` file (module docstring: corrupt files raise ``error`` naming the file)."""
+def read_npy(path, error=InputError, what: str = "file", mmap: bool = False) -> "np.ndarray":
+    """The array of a ``.npy`` file (module docstring: corrupt files raise ``error`` naming the file);
+    ``mmap``: memory-mapped read-only instead of read (for long sequences read block by block)."""
     path = Path(path)
     check_input_file(path, what, error)
     with reading(path, "a NumPy .npy array", error), open(path, "rb") as f:
-        return _npy_stream(f, path.stat().st_size, str(path), error)
+        return _npy_stream(f, path.stat().st_size, str(path), error, path if mmap else None)
 
 
-def read_npz(path, keys=None, error=InputError, what: str = "file") -> dict:
-    """Arrays of a ``.npz`` file by name (all of them, or those in ``keys`` that exist), read defensively."""
+def read_npz(path, keys=None, error=InputError, what: str = "file", mmap: bool = False) -> dict:
+    """Arrays of a ``.npz`` file by name (all of them, or those in ``keys`` that exist), read defensively;
+    ``mmap``: arrays stored uncompressed (np.savez) are memory-mapped in place, the others read."""
+    import struct
     import zipfile
 
     path = Path(path)
@@ -103,6 +118,17 @@ def read_npz(path, keys=None, error=InputError, what: str = "file") -> dict:
             if keys is not None and name not in keys:
                 continue
             info = z.getinfo(member)
+            if mmap and info.compress_type == zipfile.ZIP_STORED:
+                with open(path, "rb") as raw:  # the member's bytes start after its local header
+                    raw.seek(info.header_offset)
+                    head = raw.read(30)
+                    if len(head) < 30 or head[:4] != b"PK\x03\x04":
+                        raise error(f"{path}:{name}: damaged zip entry")
+                    n_name, n_extra = struct.unpack("<HH", head[26:30])
+                    base = info.header_offset + 30 + n_name + n_extra
+                    raw.seek(base)
+                    out[name] = _npy_stream(raw, info.file_size, f"{path}:{name}", error, path, 0)
+                continue
             with z.open(info) as f:
                 out[name] = _npy_stream(f, info.file_size, f"{path}:{name}", error)
         return out

@@ -141,7 +141,7 @@ def _json_to_array(obj):
     return obj
 
 
-def _read(path: Path, key: str) -> np.ndarray:
+def _read(path: Path, key: str, mmap: bool = False) -> np.ndarray:
     from hands.fileio import check_input_file, reading, npz_names, read_npy, read_npz
 
     ext = path.suffix.lower()
@@ -149,12 +149,12 @@ def _read(path: Path, key: str) -> np.ndarray:
         raise UnknownNameError("keypoint file format", ext or path.name, _FILE_FORMATS, where=str(path))
     check_input_file(path, "keypoint file", InputError)
     if ext == ".npy":
-        return read_npy(path)
+        return read_npy(path, mmap=mmap)
     if ext == ".npz":
         names = npz_names(path)
         if key not in names:
             raise UnknownNameError("array", key, names, where=str(path))
-        return read_npz(path, [key])[key]
+        return read_npz(path, [key], mmap=mmap)[key]
     with reading(path, "JSON", InputError), open(path, encoding="utf-8") as f:
         data = json.load(f)
     if isinstance(data, dict):
@@ -182,145 +182,183 @@ def _check_shape(a: np.ndarray) -> np.ndarray:
     raise InputError(f"keypoints must have shape (21, 3) or (T, 21, 3), got {a.shape}{hint}")
 
 
-def _check_missing(pos: np.ndarray, missing: str) -> np.ndarray:
-    if np.isinf(pos).any():  # NaN marks a missing keypoint; an infinity is a broken value, never "missing"
-        t, k, _ = np.argwhere(np.isinf(pos))[0]
-        n = int(np.isinf(pos).any(axis=-1).any(axis=-1).sum())
-        raise InputError(f"keypoints contain inf in {n} frame(s) (first: frame {t}, {KEYPOINT_NAMES[k]!r}); "
-                         "only NaN marks a missing keypoint: fix the data or write NaN there")
-    finite = np.isfinite(pos)
-    partial = np.any(finite, axis=-1) & ~np.all(finite, axis=-1)
-    if np.any(partial):
-        t, k = np.argwhere(partial)[0]
-        raise InputError(f"keypoint {KEYPOINT_NAMES[k]!r} has some but not all coordinates NaN (frame {t}); "
-                         "a missing keypoint must be NaN in x, y and z")
-    valid = np.all(finite, axis=-1)
-    if missing == "raise" and not np.all(valid):
-        bad_k = np.flatnonzero(~np.all(valid, axis=0))
-        bad_t = np.flatnonzero(~np.all(valid, axis=1))
-        names = ", ".join(KEYPOINT_NAMES[k] for k in bad_k[:6]) + (" ..." if bad_k.size > 6 else "")
-        raise InputError(f"keypoints contain NaN (missing joints) in {bad_t.size} frame(s) (first: "
-                         f"{bad_t[:5].tolist()}), joints: {names}; pass missing='keep' (command line: --missing keep) to map "
-                         "the other frames and report these as skipped")
-    if not np.any(valid):
-        raise InputError("every keypoint is NaN")
-    return valid
+BLOCK_FRAMES = 8192  # validation and reading go block by block: no full-size temporaries on long sequences
 
 
-def _hand_size(pos: np.ndarray, valid: np.ndarray) -> float:
-    d = []
-    for k in (5, 9, 13, 17):
-        ok = valid[:, 0] & valid[:, k]
-        d.append(np.linalg.norm(pos[ok, k] - pos[ok, 0], axis=-1))
-    d = np.concatenate(d)
-    return float(np.median(d)) if d.size else float("nan")
-
-
-def _check_units(pos: np.ndarray, valid: np.ndarray, units: str) -> None:
-    size = _hand_size(pos, valid)
+def _units_error(size: float, units: str) -> InputError | None:
     lo, hi = HAND_SIZE_RANGE_M
-    if not np.isfinite(size):
-        return  # no wrist-MCP pair present: nothing to judge the scale by
-    if lo <= size <= hi:
-        return
+    if not np.isfinite(size) or lo <= size <= hi:
+        return None  # in range, or no wrist-MCP pair present: nothing to judge the scale by
     guesses = [u for u, f in UNITS.items() if lo <= size * f / UNITS[units] <= hi]
     if guesses:
-        raise InputError(
+        return InputError(
             f"the hand is {size:.4g} m from wrist to MCPs with units={units!r}, not a human hand (expected "
             f"{lo}-{hi} m); the numbers look like {guesses[0]!r}: pass units={guesses[0]!r} (command line: "
             f"--units {guesses[0]})")
-    raise InputError(f"the hand is {size:.4g} m from wrist to MCPs with units={units!r}, not a human hand "
-                     f"(expected {lo}-{hi} m) in any of the units {tuple(UNITS)}; check the data")
+    return InputError(f"the hand is {size:.4g} m from wrist to MCPs with units={units!r}, not a human hand "
+                      f"(expected {lo}-{hi} m) in any of the units {tuple(UNITS)}; check the data")
 
 
-def _chirality(pos: np.ndarray, valid: np.ndarray) -> float:
+def _chirality(p: np.ndarray) -> float:
     """Median palmar offset (m) of the thumb CMC from the wrist-index-pinky plane, along the right-hand
-    palmar normal x = (index - wrist) x (pinky - wrist): a pseudo-scalar, > 0 for a right hand (the
-    thumb's base sits in front of the palm, 16 mm in both captured sequences), < 0 for a left one."""
-    ok = np.flatnonzero(valid[:, [0, 1, 5, 17]].all(axis=1))
-    if not ok.size:
-        return float("nan")
-    p = pos[ok[np.linspace(0, ok.size - 1, min(ok.size, 4096)).astype(int)]]  # a median: 4096 frames suffice
+    palmar normal x = (index - wrist) x (pinky - wrist), over frames p (N, 21, 3): a pseudo-scalar, > 0 for
+    a right hand (the thumb's base sits in front of the palm, 16 mm in both captured sequences), < 0 for a
+    left one."""
     w = p[:, 0]
     x = np.cross(p[:, 5] - w, p[:, 17] - w)
     x /= np.linalg.norm(x, axis=-1, keepdims=True)
     return float(np.median(np.sum((p[:, 1] - w) * x, axis=-1)))
 
 
-def find_outliers(pos: np.ndarray, valid: np.ndarray, factor: float = OUTLIER_FACTOR) -> np.ndarray:
-    """(T, 21) True for keypoints farther than ``factor`` x the hand size from their frame's wrist (and, in a
-    frame whose wrist is the glitch, for the wrist: every other keypoint of that frame is then far from it)."""
-    size = _hand_size(pos, valid)
-    far = np.zeros(valid.shape, bool)
-    if not np.isfinite(size):
+class KeypointStream:
+    """Keypoints validated as a whole but read block by block, from an array or a memory-mapped file.
+
+    The checks of the module docstring (inf, partial NaN, missing, units, outliers, side) run on construction in
+    blocks of BLOCK_FRAMES (the side on at most 4096 evenly spaced frames: the cue is a median); :meth:`frames`
+    then gives validated positions (canonical order, metres, mirrored, NaN where invalid) of any range. Memory:
+    the (T, 21) masks plus one block, whatever T (a memory-mapped file's pages are released after each block).
+    :func:`as_keypoints` is ``KeypointStream(...).keypoints()``.
+    """
+
+    def __init__(self, raw: np.ndarray, order: str = "mediapipe", side: str = "right", units: str = "m",
+                 missing: str = "raise", check_side: bool = True, outliers: str = "raise", source: str = "array"):
+        for kind, value, valid_values in (("joint order", order, JOINT_ORDERS), ("hand side", side, SIDES),
+                                          ("unit", units, UNITS), ("missing-keypoint policy", missing, MISSING),
+                                          ("outlier policy", outliers, OUTLIERS)):
+            if value not in valid_values:
+                raise UnknownNameError(kind, value, valid_values)
+        self.single = np.ndim(raw) == 2
+        self._raw = _check_shape(raw)
+        self.order, self.side, self.units, self.source = order, side, units, source
+        self.mirror = MIRROR if side == "left" else np.eye(3)
+        T = len(self._raw)
+        self.valid = np.empty((T, 21), bool)
+        dists, inf_frames, first_inf, first_partial = [], 0, None, None
+        for a, pos in self._blocks():
+            inf = np.isinf(pos).any(axis=-1)
+            if inf.any():  # NaN marks a missing keypoint; an infinity is a broken value, never "missing"
+                inf_frames += int(inf.any(axis=1).sum())
+                first_inf = first_inf or tuple(int(v) for v in np.argwhere(inf)[0] + (a, 0))
+            finite = np.isfinite(pos)
+            partial = finite.any(axis=-1) & ~finite.all(axis=-1)
+            if partial.any() and first_partial is None:
+                first_partial = tuple(int(v) for v in np.argwhere(partial)[0] + (a, 0))
+            ok = finite.all(axis=-1)
+            self.valid[a:a + len(pos)] = ok
+            for k in (5, 9, 13, 17):
+                both = ok[:, 0] & ok[:, k]
+                dists.append(np.linalg.norm(pos[both, k] - pos[both, 0], axis=-1))
+        if first_inf:
+            raise InputError(f"keypoints contain inf in {inf_frames} frame(s) (first: frame {first_inf[0]}, "
+                             f"{KEYPOINT_NAMES[first_inf[1]]!r}); only NaN marks a missing keypoint: fix the data "
+                             "or write NaN there")
+        if first_partial:
+            raise InputError(f"keypoint {KEYPOINT_NAMES[first_partial[1]]!r} has some but not all coordinates NaN "
+                             f"(frame {first_partial[0]}); a missing keypoint must be NaN in x, y and z")
+        if missing == "raise" and not self.valid.all():
+            bad_k = np.flatnonzero(~self.valid.all(axis=0))
+            bad_t = np.flatnonzero(~self.valid.all(axis=1))
+            names = ", ".join(KEYPOINT_NAMES[k] for k in bad_k[:6]) + (" ..." if bad_k.size > 6 else "")
+            raise InputError(f"keypoints contain NaN (missing joints) in {bad_t.size} frame(s) (first: "
+                             f"{bad_t[:5].tolist()}), joints: {names}; pass missing='keep' (command line: "
+                             "--missing keep) to map the other frames and report these as skipped")
+        if not self.valid.any():
+            raise InputError("every keypoint is NaN")
+        d = np.concatenate(dists)
+        self.hand_size = float(np.median(d)) if d.size else float("nan")
+        err = _units_error(self.hand_size, units)
+        if err:
+            raise err
+        self.outliers = self._find_outliers(outliers)
+        # outliers="drop" (asked for explicitly, so not refused by missing="raise"): they become missing
+        self.valid &= ~self.outliers
+        if check_side:
+            self._check_side()
+        self.valid.setflags(write=False)
+        self.outliers.setflags(write=False)
+
+    def __len__(self) -> int:
+        return len(self._raw)
+
+    def _prepared(self, a: int, b: int) -> np.ndarray:
+        pos = np.array(self._raw[a:b], dtype=float)  # a copy: the caller's array (or the file) is never modified
+        if JOINT_ORDERS[self.order] != tuple(range(21)):
+            pos = pos[:, list(JOINT_ORDERS[self.order])]
+        if UNITS[self.units] != 1.0:
+            pos *= UNITS[self.units]
+        self._release()
+        return pos
+
+    def _release(self) -> None:
+        # pages of a memory-mapped file count in the process's memory until dropped: drop them after each read
+        mm = getattr(self._raw, "_mmap", None) or getattr(getattr(self._raw, "base", None), "_mmap", None)
+        if mm is not None and hasattr(mm, "madvise"):
+            import mmap
+
+            mm.madvise(mmap.MADV_DONTNEED)
+
+    def _blocks(self):
+        for a in range(0, len(self._raw), BLOCK_FRAMES):
+            yield a, self._prepared(a, a + BLOCK_FRAMES)
+
+    def _find_outliers(self, policy: str) -> np.ndarray:
+        """(T, 21) True for keypoints farther than OUTLIER_FACTOR x the hand size from their frame's wrist (and,
+        in a frame whose wrist is the glitch, for the wrist: then most of the hand is far from it)."""
+        far = np.zeros(self.valid.shape, bool)
+        if not np.isfinite(self.hand_size):
+            return far
+        first = None
+        for a, pos in self._blocks():
+            with np.errstate(invalid="ignore"):
+                dist = np.linalg.norm(pos - pos[:, :1], axis=-1)
+            f = (dist > OUTLIER_FACTOR * self.hand_size) & self.valid[a:a + len(pos)] & self.valid[a:a + len(pos), :1]
+            wrist_bad = f[:, 1:].sum(axis=1) > 10
+            f[wrist_bad] = False
+            f[wrist_bad, 0] = True
+            far[a:a + len(pos)] = f
+            if f.any() and first is None:
+                t, k = np.argwhere(f)[0]
+                first = (a + int(t), int(k), float(dist[t, k]))
+        if policy == "raise" and first:
+            t, k, d = first
+            what = f"{KEYPOINT_NAMES[k]!r} {d:.3g} m from the wrist" if k else "the wrist, far from the rest of the hand"
+            raise InputError(
+                f"{self.source}: outlier keypoints in {int(far.any(axis=1).sum())} frame(s) (first: frame {t}, "
+                f"{what}; more than {OUTLIER_FACTOR:g}x the hand's size); pass outliers='drop' (command line: "
+                "--outliers drop) to treat them as missing and skip those frames, or fix the data")
         return far
-    for a in range(0, len(pos), 8192):  # in blocks: no full-size temporaries on long sequences
-        p = pos[a:a + 8192]
-        with np.errstate(invalid="ignore"):
-            far[a:a + 8192] = np.linalg.norm(p - p[:, :1], axis=-1) > factor * size
-    far &= valid & valid[:, :1]
-    wrist_bad = far[:, 1:].sum(axis=1) > 10  # most of the hand "far" from the wrist: the wrist is the outlier
-    far[wrist_bad] = False
-    far[wrist_bad, 0] = True
-    return far
 
+    def _check_side(self) -> None:
+        ok = np.flatnonzero(self.valid[:, [0, 1, 5, 17]].all(axis=1))
+        if not ok.size:
+            return
+        idx = np.unique(ok[np.linspace(0, ok.size - 1, min(ok.size, 4096)).astype(int)])  # a median: enough
+        c = _chirality(np.concatenate([self.frames(int(i), int(i) + 1) for i in idx]))
+        if np.isfinite(c) and c < -0.003:  # within 3 mm of the plane the cue is too weak to judge
+            other = "left" if self.side == "right" else "right"
+            raise InputError(f"side={self.side!r} but the keypoints are a {other} hand (the thumb's base is "
+                             f"{-c * 1e3:.0f} mm behind the palm's plane instead of in front of it); pass "
+                             f"side={other!r} (command line: --input-side {other})")
 
-def _check_outliers(pos: np.ndarray, valid: np.ndarray, outliers: str, source: str) -> np.ndarray:
-    far = find_outliers(pos, valid)
-    if outliers == "raise" and far.any():
-        frames = np.flatnonzero(far.any(axis=1))
-        t, k = np.argwhere(far)[0]
-        d = float(np.linalg.norm(pos[t, k] - pos[t, 0])) if k else float("nan")
-        what = f"{KEYPOINT_NAMES[k]!r} {d:.3g} m from the wrist" if k else "the wrist, far from the rest of the hand"
-        raise InputError(
-            f"{source}: outlier keypoints in {frames.size} frame(s) (first: frame {t}, {what}; more than "
-            f"{OUTLIER_FACTOR:g}x the hand's size); pass outliers='drop' (command line: --outliers drop) to treat "
-            "them as missing and skip those frames, or fix the data")
-    return far
+    def frames(self, a: int, b: int) -> np.ndarray:
+        """Validated positions (b-a, 21, 3) of frames a..b-1: canonical order, metres, mirrored, NaN if invalid."""
+        pos = self._prepared(a, b)
+        if self.side == "left":
+            pos = pos @ self.mirror.T
+        pos[~self.valid[a:b]] = np.nan
+        return pos
+
+    def keypoints(self) -> HumanKeypoints:
+        far = self.outliers
+        return HumanKeypoints(_ro(self.frames(0, len(self))), self.valid, self.side, _ro(np.array(self.mirror)),
+                              self.order, self.units, self.single, self.source, far if far.any() else None)
 
 
 def as_keypoints(array, order: str = "mediapipe", side: str = "right", units: str = "m",
                  missing: str = "raise", check_side: bool = True, source: str = "array",
                  outliers: str = "raise") -> HumanKeypoints:
     """Validate an in-memory (21, 3) / (T, 21, 3) array into :class:`HumanKeypoints` (module docstring)."""
-    if order not in JOINT_ORDERS:
-        raise UnknownNameError("joint order", order, JOINT_ORDERS)
-    if side not in SIDES:
-        raise UnknownNameError("hand side", side, SIDES)
-    if units not in UNITS:
-        raise UnknownNameError("unit", units, UNITS)
-    if missing not in MISSING:
-        raise UnknownNameError("missing-keypoint policy", missing, MISSING)
-    if outliers not in OUTLIERS:
-        raise UnknownNameError("outlier policy", outliers, OUTLIERS)
-    raw = np.asarray(array)
-    single = raw.ndim == 2
-    pos = _check_shape(raw).astype(float)  # the one copy (the caller's array is never modified)
-    # each step below copies only when it changes something: long sequences are hundreds of MB
-    if JOINT_ORDERS[order] != tuple(range(21)):
-        pos = pos[:, list(JOINT_ORDERS[order])]
-    if UNITS[units] != 1.0:
-        pos *= UNITS[units]
-    valid = _check_missing(pos, missing)
-    _check_units(pos, valid, units)
-    far = _check_outliers(pos, valid, outliers, source)
-    # outliers="drop" (asked for explicitly, so not refused by missing="raise"): they become missing keypoints
-    valid = valid & ~far
-    mirror = MIRROR if side == "left" else np.eye(3)
-    if side == "left":
-        pos = pos @ mirror.T
-    if check_side:
-        c = _chirality(pos, valid)
-        if np.isfinite(c) and c < -0.003:  # within 3 mm of the plane the cue is too weak to judge
-            other = "left" if side == "right" else "right"
-            raise InputError(f"side={side!r} but the keypoints are a {other} hand (the thumb's base is "
-                             f"{-c * 1e3:.0f} mm behind the palm's plane instead of in front of it); pass "
-                             f"side={other!r} (command line: --input-side {other})")
-    if not valid.all():
-        pos[~valid] = np.nan
-    m = np.array(mirror)
-    return HumanKeypoints(_ro(pos), _ro(valid), side, _ro(m), order, units, single, source,
-                          _ro(far) if far.any() else None)
+    return KeypointStream(np.asarray(array), order, side, units, missing, check_side, outliers, source).keypoints()
 
 
 def load_keypoints(path, order: str = "mediapipe", key: str = "keypoints", side: str = "right",
@@ -331,7 +369,15 @@ def load_keypoints(path, order: str = "mediapipe", key: str = "keypoints", side:
     Raises UnknownNameError for an unknown order, side, unit, file format or key (listing the valid
     ones) and InputError for a missing file, a wrong shape, NaN, implausible units or the wrong side.
     """
+    return open_keypoints(path, order, key, side, units, missing, check_side, outliers).keypoints()
+
+
+def open_keypoints(path, order: str = "mediapipe", key: str = "keypoints", side: str = "right",
+                   units: str = "m", missing: str = "raise", check_side: bool = True,
+                   outliers: str = "raise") -> KeypointStream:
+    """:func:`load_keypoints` as a :class:`KeypointStream`: ``.npy`` files (and arrays stored uncompressed in an
+    ``.npz``, as np.savez writes them) are memory-mapped, so a long sequence is never all in memory."""
     if order not in JOINT_ORDERS:  # before reading: the error is about the call, not the file
         raise UnknownNameError("joint order", order, JOINT_ORDERS)
     p = Path(path)
-    return as_keypoints(_read(p, key), order, side, units, missing, check_side, source=str(p), outliers=outliers)
+    return KeypointStream(_read(p, key, mmap=True), order, side, units, missing, check_side, outliers, str(p))

@@ -25,6 +25,7 @@ from retarget.commands._args import (SCALE_RANGE, CommandInterrupted, frames_arg
 from retarget.errors import RetargetError
 
 CHUNK_FRAMES = 5000  # ~11 MB of solver state per chunk: memory stays flat however long the sequence
+SCALE_SAMPLE = 10000  # frames the scale is resolved on (all of them in shorter sequences)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -125,19 +126,31 @@ class _Summary:
         return out
 
 
+def _scale_sample(kp, frames: range, T_world_object):
+    """Keypoints (and per-frame poses) the scale is resolved on: the whole selection up to SCALE_SAMPLE frames,
+    else every k-th frame (the 'auto' scale is a median over frames; 'optimise' uses <= 20 frames anyway)."""
+    stride = max(1, -(-len(frames) // SCALE_SAMPLE))
+    step = stride * 1024
+    k = np.concatenate([kp.frames(frames.start + i, min(frames.start + i + step, frames.stop))[::stride]
+                        for i in range(0, len(frames), step)])
+    T_wo = T_world_object if T_world_object is None or T_world_object.ndim == 2 else T_world_object[::stride]
+    return k, T_wo
+
+
 def run(args: argparse.Namespace) -> int:
     from hands.fileio import NpzStream
-    from hands.human import load_keypoints
+    from hands.human.keypoints_io import open_keypoints
     from hands.robot import load_hand
     from retarget.mapping.result import NPZ_CONSTANTS
 
     out = out_path(args.out, (".npz",), inputs=[args.keypoints, args.object, pose_file(args.object_pose)])
     if args.object and not args.object_pose:
         raise RetargetError("--object needs --object-pose (the object's pose in the keypoints' frame)")
-    kp = load_keypoints(args.keypoints, order=args.order, key=args.key, side=args.input_side, units=args.units,
+    # validated as a whole, read chunk by chunk (a .npy / np.savez input is memory-mapped)
+    kp = open_keypoints(args.keypoints, order=args.order, key=args.key, side=args.input_side, units=args.units,
                         missing=args.missing, outliers=args.outliers)
-    frames = select_frames(kp.n_frames, args.frames, args.keypoints)
-    keypoints = np.asarray(kp.positions)[frames.start:frames.stop:frames.step]
+    frames = select_frames(len(kp), args.frames, args.keypoints)
+    T = len(frames)
     hand = load_hand(args.hand, side=args.side)
     T_world_object, parts = None, None
     if args.object:
@@ -152,9 +165,9 @@ def run(args: argparse.Namespace) -> int:
             T_world_object = T_world_object[0]
         else:
             T_world_object = T_world_object[args.frames or slice(None)]  # the same selection as the keypoints
-            if len(T_world_object) != len(keypoints):
+            if len(T_world_object) != T:
                 raise RetargetError(
-                    f"--object-pose has {len(T_world_object)} poses for {len(keypoints)} keypoint frames; "
+                    f"--object-pose has {len(T_world_object)} poses for {T} keypoint frames; "
                     "give one pose or one per frame (use --frames to select matching ranges)"
                 )
     if args.method == "linear":
@@ -163,7 +176,7 @@ def run(args: argparse.Namespace) -> int:
         def mapper(k, _T_wo):
             return map_linear_cli(hand, k, args)
 
-        chunk = len(keypoints)  # the linear map resolves its scale per call: one call keeps one scale
+        chunk = T  # the linear map resolves its scale per call: one call keeps one scale
     else:
         from retarget.mapping import Retargeter, SolverOptions
 
@@ -172,14 +185,13 @@ def run(args: argparse.Namespace) -> int:
                         solver=args.solver, solver_options=SolverOptions(smoothness=args.smoothness),
                         contact_targets=not args.no_contact_targets)
         # one scale for the whole sequence (as unchunked), then chunk after chunk at that scale
-        scale = rt.resolve_scale(keypoints, T_world_object)
+        scale = rt.resolve_scale(*_scale_sample(kp, frames, T_world_object))
 
         def mapper(k, T_wo):
             return rt.map_sequence(k, T_wo, scale=scale)
 
         chunk = args.chunk
     summary = _Summary()
-    T = len(keypoints)
     writer = NpzStream(out) if out else contextlib.nullcontext()
     bar = progress(T, f"map {hand.name}", quiet=args.quiet)
     try:
@@ -187,7 +199,7 @@ def run(args: argparse.Namespace) -> int:
             for a in range(0, T, chunk):
                 b = min(a + chunk, T)
                 T_wo = T_world_object if T_world_object is None or T_world_object.ndim == 2 else T_world_object[a:b]
-                seq = mapper(keypoints[a:b], T_wo)
+                seq = mapper(kp.frames(frames.start + a, frames.start + b), T_wo)
                 summary.add(seq)
                 if out:
                     arrays = seq.npz_arrays()
@@ -199,8 +211,8 @@ def run(args: argparse.Namespace) -> int:
         kept = f"{out} was not written (a previous file there is unchanged)" if out else "nothing was written"
         raise CommandInterrupted(f"after {summary.n} of {T} frames; {kept}") from None
     result = summary.result()
-    if kp.outliers is not None:
-        bad = np.flatnonzero(kp.outliers[frames.start:frames.stop:frames.step].any(axis=1))
+    if kp.outliers.any():
+        bad = np.flatnonzero(kp.outliers[frames.start:frames.stop].any(axis=1))
         result["input_outlier_frames"] = [int(i) for i in bad[:50]]
     if args.json:
         print(json.dumps(result))
