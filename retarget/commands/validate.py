@@ -174,6 +174,10 @@ def _run(args: argparse.Namespace) -> int:
         hand_spec, ObjectSpec(args.object, args.units), q, W, poses, good, workers=args.workers,
         progress=args.all_frames and sys.stderr.isatty(), **options,
     ) if good else []
+    if args.no_mujoco:  # the library's reason names its keyword; here the flag is what the user chose
+        for r in reports:
+            if "mujoco_skipped" in r:
+                r["mujoco_skipped"] = "--no-mujoco"
     by_frame = {r["frame"]: r for r in reports}
     reports = [by_frame.get(t) or {"frame": t, "error": "q or wrist_pose is NaN/inf (the mapping of this frame "
                                                         "failed)"} for t in frames]

@@ -45,7 +45,8 @@ def mapping_spec(hand) -> HandMappingSpec:
     if d is None:
         raise RetargetError(
             f"hand {hand.name!r} has no description (which robot frame matches which human keypoint); "
-            "load it with hands.robot.load_hand(...) or pass description=..."
+            "load it with hands.robot.load_hand(...) or pass description=... (command line: --hand a description "
+            ".toml whose urdf = names the model)"
         )
     kf = {}
     for name, kp in d.keypoints.items():

@@ -52,7 +52,17 @@ class FrameTask:
 _WORKER: dict = {}
 
 
+def mp_current_is_child() -> bool:
+    import multiprocessing as mp
+
+    return mp.parent_process() is not None
+
+
 def _init_worker(hand_spec: HandSpec, object_spec: ObjectSpec) -> None:
+    import signal
+
+    if mp_current_is_child():  # Ctrl-C is the parent's to handle: workers stop with the pool, no tracebacks
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
     os.environ.setdefault("MUJOCO_GL", "osmesa")
     _WORKER["hand"] = hand_spec.load()
     _WORKER["object"] = object_spec.load()
