@@ -183,6 +183,7 @@ def _check_shape(a: np.ndarray) -> np.ndarray:
 
 
 BLOCK_FRAMES = 8192  # validation and reading go block by block: no full-size temporaries on long sequences
+SIZE_SAMPLE = 16384  # frames the hand size (a median) is measured on; all of them in shorter sequences
 
 
 def _units_error(size: float, units: str) -> InputError | None:
@@ -234,6 +235,8 @@ class KeypointStream:
         T = len(self._raw)
         self.valid = np.empty((T, 21), bool)
         dists, inf_frames, first_inf, first_partial = [], 0, None, None
+        # the hand size is a median: 16384 evenly spaced frames measure it (and keep memory flat in T)
+        stride = max(1, -(-T // SIZE_SAMPLE))
         for a, pos in self._blocks():
             inf = np.isinf(pos).any(axis=-1)
             if inf.any():  # NaN marks a missing keypoint; an infinity is a broken value, never "missing"
@@ -245,8 +248,9 @@ class KeypointStream:
                 first_partial = tuple(int(v) for v in np.argwhere(partial)[0] + (a, 0))
             ok = finite.all(axis=-1)
             self.valid[a:a + len(pos)] = ok
+            sample = np.arange(-a % stride, len(pos), stride)  # frames a + i with (a + i) % stride == 0
             for k in (5, 9, 13, 17):
-                both = ok[:, 0] & ok[:, k]
+                both = sample[ok[sample, 0] & ok[sample, k]]
                 dists.append(np.linalg.norm(pos[both, k] - pos[both, 0], axis=-1))
         if first_inf:
             raise InputError(f"keypoints contain inf in {inf_frames} frame(s) (first: frame {first_inf[0]}, "

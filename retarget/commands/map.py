@@ -131,7 +131,8 @@ def _scale_sample(kp, frames: range, T_world_object):
     else every k-th frame (the 'auto' scale is a median over frames; 'optimise' uses <= 20 frames anyway)."""
     stride = max(1, -(-len(frames) // SCALE_SAMPLE))
     step = stride * 1024
-    k = np.concatenate([kp.frames(frames.start + i, min(frames.start + i + step, frames.stop))[::stride]
+    # copies of the strided views: a view would keep its whole block alive
+    k = np.concatenate([kp.frames(frames.start + i, min(frames.start + i + step, frames.stop))[::stride].copy()
                         for i in range(0, len(frames), step)])
     T_wo = T_world_object if T_world_object is None or T_world_object.ndim == 2 else T_world_object[::stride]
     return k, T_wo
