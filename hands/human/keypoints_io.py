@@ -11,8 +11,12 @@ Joint orders (``order``)
             mmhuman3d emit them; reordered to the canonical order on reading.
 
 Units: ``units`` ("m", "cm", "mm") converts to metres; the result must then look like a human hand (the
-median wrist-to-MCP distance within 40-200 mm), otherwise an InputError names the size found and the
-units that would make it a hand (a hand 1000x too big is in millimetres).
+median wrist-to-MCP distance, over at most 16384 evenly spaced frames, within 40-200 mm), otherwise an
+InputError names the size found and the units that would make it a hand (a hand 1000x too big is in
+millimetres).
+
+Long sequences: :func:`open_keypoints` gives a :class:`KeypointStream` that validates the whole file but reads
+it block by block (``.npy`` and np.savez archives are memory-mapped), for `retarget map`'s chunked mapping.
 
 Handedness: ``side="left"`` mirrors the keypoints onto the right-hand model with S = diag(-1, 1, 1) in
 the input frame (p_right = S p_input) and records S; :meth:`HumanKeypoints.to_input` and
