@@ -76,6 +76,13 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "_run", None):
         parser.print_help()
         return EXIT_USAGE
+    import signal
+
+    def terminated(signum, frame):  # a kill (SIGTERM) cleans up like Ctrl-C: no partial output left behind
+        raise KeyboardInterrupt
+
+    if signal.getsignal(signal.SIGTERM) is signal.SIG_DFL:
+        signal.signal(signal.SIGTERM, terminated)
     prefix = f"retarget {args.command}"
     debug = bool(getattr(args, "debug", False))
 
