@@ -146,7 +146,9 @@ def test_nan_frames_fail_visibly_and_are_not_copied(hands_by_name, mediapipe):
     assert not seq.converged[4]
     assert seq.reasons[4] == "skipped_nonfinite_input"
     assert np.isnan(seq.q[4]).all()
-    assert seq.converged[5] and seq.converged[3]
+    # neighbours are solved normally (mean verdict: the Allegro's thumb_mcp is beyond the 40 mm per-keypoint
+    # limit in most frames with a fixed wrist, bench/RESULTS.md)
+    assert seq.converged_mean_only[5] and seq.converged_mean_only[3]
 
 
 def test_bad_input_errors(hands_by_name):

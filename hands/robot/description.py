@@ -41,8 +41,7 @@ DESCRIPTION_DIR = Path(__file__).resolve().parent / "descriptions"
 S_HUMAN = np.diag([1.0, -1.0, 1.0])  # mirrors the human wrist frame's radial (y) axis
 
 TOP_KEYS = ("name", "side", "urdf", "mjcf", "builtin", "package_dirs", "vendor", "notes", "joint_mapping", "wrist",
-            "keypoints",
-            "fingers", "coupling", "actuators", "rules")
+            "keypoints", "fingers", "coupling", "actuators", "rules", "flexion", "joint_ranges")
 WRIST_KEYS = ("frame", "offset", "rotation_wxyz", "rotation_matrix", "translation", "joints")
 MAX_OFFSET_M = 0.3  # no keypoint is 30 cm from its frame: larger values are millimetres
 MAX_TRANSLATION_M = 0.6
@@ -126,6 +125,11 @@ class HandDescription:
     mirrored_from: str | None = None  # side it was mirrored from
     actuators_from: str = "description"  # "description", "model" (MJCF <actuator>) or "joints" (one per joint)
     rotation_estimated: bool = False
+    # joint -> +1 / -1: the sign of q that closes (flexes) the finger; the joint's range is cut at 0 on the other
+    # side when the description is attached to its hand (no finger bends backwards)
+    flexion: Mapping[str, int] = field(default_factory=lambda: MappingProxyType({}))
+    # joint -> (lower, upper) rad (m for prismatic): a narrower range than the model's, applied likewise
+    joint_ranges: Mapping[str, tuple[float, float]] = field(default_factory=lambda: MappingProxyType({}))
     _cache: dict = field(default_factory=dict, repr=False, compare=False)
 
     # -------------------------------------------------------------- derived
@@ -242,6 +246,11 @@ class HandDescription:
                     )
         if check_couplings and self.couplings:
             hand.coupling.with_relations(self.couplings, where)
+        for key, table in (("[flexion]", self.flexion), ("[joint_ranges]", self.joint_ranges)):
+            for j in table:
+                if j not in joints:
+                    raise UnknownNameError("joint", j, hand.joint_names, f"{where} ({key})")
+        self.joint_limits(hand)  # a range outside the model's or emptied by a flexion sign
         for a in self.actuators:
             for j in a.joints:
                 if j not in joints:
@@ -249,6 +258,34 @@ class HandDescription:
                         f"{where}: actuator {a.name!r} drives joint {j!r}, which is not a joint of the hand; "
                         f"valid joints: {', '.join(hand.joint_names)}"
                     )
+
+    def joint_limits(self, hand) -> tuple[np.ndarray, np.ndarray]:
+        """(lower, upper) over ``hand.joint_names``: the model's limits narrowed by ``[joint_ranges]`` and cut at
+        0 on the extension side of each ``[flexion]`` joint. A range that leaves the model's, or that a flexion
+        sign empties, is a DescriptionError naming the joint and both ranges."""
+        where = f"description {self.name!r} for hand {hand.name!r}"
+        lo, hi = np.array(hand.lower, float), np.array(hand.upper, float)
+        for j, (a, b) in self.joint_ranges.items():
+            i = hand.joint_index(j)
+            if a < lo[i] - 1e-9 or b > hi[i] + 1e-9:
+                raise DescriptionError(
+                    f"{where}: [joint_ranges] {j} = [{a:.4g}, {b:.4g}] leaves the model's range "
+                    f"[{lo[i]:.4g}, {hi[i]:.4g}]; a description can only narrow a range"
+                )
+            lo[i], hi[i] = max(lo[i], a), min(hi[i], b)
+        for j, sgn in self.flexion.items():
+            i = hand.joint_index(j)
+            if sgn > 0:
+                lo[i] = max(lo[i], 0.0)
+            else:
+                hi[i] = min(hi[i], 0.0)
+            if lo[i] > hi[i]:
+                raise DescriptionError(
+                    f"{where}: [flexion] {j} = {sgn:+d} leaves no range: the joint's range "
+                    f"[{hand.lower[i]:.4g}, {hand.upper[i]:.4g}] has no {'positive' if sgn > 0 else 'negative'} "
+                    "side; check the sign (+1: positive angles close the finger)"
+                )
+        return lo, hi
 
     def _validate_fingers(self, hand, where: str) -> None:
         joints = set(hand.joint_names)
@@ -354,6 +391,9 @@ class HandDescription:
             couplings=tuple(MimicRelation(rn(c.joint), rn(c.source), c.multiplier, c.offset) for c in self.couplings),
             actuators=tuple(replace(a, joints=tuple(map(rn, a.joints))) for a in self.actuators),
             joint_names=tuple(map(rn, self.joint_names)),
+            # FK_left(q) = S_r FK_right(q) S_r with the same q: flexion signs and ranges carry over unchanged
+            flexion=MappingProxyType({rn(j): s for j, s in self.flexion.items()}),
+            joint_ranges=MappingProxyType({rn(j): r for j, r in self.joint_ranges.items()}),
             mirrored_from=None if self.mirrored_from == side else self.side,
             bound_to=None,
             _cache={},
@@ -374,6 +414,8 @@ class HandDescription:
             "keypoints": {k: {"frame": v.frame, "offset": [float(x) for x in v.offset]}
                           for k, v in self.keypoints.items()},
             "rules": {r.name: list(r.keypoints) for r in self.rules.values()},
+            "flexion": dict(self.flexion),
+            "joint_ranges": {j: list(r) for j, r in self.joint_ranges.items()},
         }
 
 
@@ -433,15 +475,19 @@ def _snap_rotation(R: np.ndarray, max_deg: float) -> np.ndarray:
     return best if best_ang <= max_deg else R
 
 
-def estimate_wrist_pose(hand, description: "HandDescription", snap_deg: float = 8.0) -> tuple[np.ndarray, np.ndarray]:
+def estimate_wrist_pose(hand, description: "HandDescription", snap_deg: float = 8.0,
+                        max_spread_deg: float = 30.0) -> tuple[np.ndarray, np.ndarray]:
     """R_humanwrist_root, p_humanwrist_root of a hand from its own model at the open pose (``neutral_q``).
 
-    The human wrist frame's rule applied to the robot's points: finger direction = mean over the non-thumb
-    fingers of unit(p_tip − p_mcp) is +z, the radial direction (most ulnar finger's MCP → most radial non-thumb
-    finger's MCP) is +y after orthogonalising, x = y × z is palmar; the origin is the wrist keypoint.
-    Vendor root frames are usually aligned with the hand, so a rotation within ``snap_deg`` of an axis-aligned one
-    is returned exactly axis-aligned (fanned fingers, e.g. the Inspire's 6°, should not tilt the frame). Used to
-    write (and to test) the ``[wrist]`` numbers of a description.
+    The human wrist frame's rule applied to the robot's points: the finger direction = mean over the non-thumb
+    fingers of the unit direction from the finger's first joint to its last (the chain's own frames, so a tilted
+    fingertip offset does not tilt the frame; a one-joint finger uses its tip) is +z; the radial direction (most
+    ulnar finger's MCP → most radial non-thumb finger's MCP; reversed on a left hand, whose frame is the right
+    one mirrored, so that a left hand's thumb is at −y) is +y after orthogonalising; x = y × z is palmar; the
+    origin is the wrist keypoint. Vendor root frames are usually aligned with the hand, so a rotation within
+    ``snap_deg`` of an axis-aligned one is returned exactly axis-aligned (fanned fingers, e.g. the Inspire's 6°,
+    should not tilt the frame). Fingers whose directions differ by more than ``max_spread_deg`` from their mean
+    have no common distal direction: a DescriptionError says so and asks for ``[wrist] rotation_wxyz``.
     """
     q = hand.neutral_q()
     pt = lambda k: _point_at(hand, q, description.keypoints[k].frame, description.keypoints[k].offset)  # noqa: E731
@@ -452,18 +498,34 @@ def estimate_wrist_pose(hand, description: "HandDescription", snap_deg: float = 
             f"description {description.name!r}: estimating the wrist rotation needs two non-thumb fingers "
             f"(has {fingers}); give [wrist] rotation_wxyz explicitly"
         )
-    base = {}
+    base, dirs = {}, []
     for f in fingers:
+        joints = description.fingers[f]
         mcp = f"{f}_mcp"
-        if mcp in description.keypoints:
-            base[f] = pt(mcp)
-        else:  # the finger's first joint origin stands in for a missing MCP keypoint (joint frames exist)
-            base[f] = hand.positions(q, [description.fingers[f][0]])[0]
-    dirs = [pt(TIP_KEYPOINTS[f]) - base[f] for f in fingers]
-    z = np.mean([d / np.linalg.norm(d) for d in dirs], axis=0)
+        # the finger's first joint origin stands in for a missing MCP keypoint (joint frames exist)
+        base[f] = pt(mcp) if mcp in description.keypoints else hand.positions(q, [joints[0]])[0]
+        if len(joints) >= 2:
+            a, b = hand.positions(q, [joints[0], joints[-1]])
+        else:
+            a, b = base[f], pt(TIP_KEYPOINTS[f])
+        dirs.append((b - a) / np.linalg.norm(b - a))
+    z = np.mean(dirs, axis=0)
     z /= np.linalg.norm(z)
-    y = base[fingers[0]] - base[fingers[-1]]
+    spread = max(math.degrees(math.acos(np.clip(d @ z, -1.0, 1.0))) for d in dirs)
+    if spread > max_spread_deg:
+        raise DescriptionError(
+            f"description {description.name!r}: the wrist rotation cannot be estimated: at the open pose the "
+            f"fingers {', '.join(fingers)} point {spread:.0f}° apart from their mean direction (limit "
+            f"{max_spread_deg:.0f}°), so they define no distal axis; give [wrist] rotation_wxyz"
+        )
+    sign = 1.0 if description.side == "right" else -1.0
+    y = sign * (base[fingers[0]] - base[fingers[-1]])
     y = y - (y @ z) * z
+    if np.linalg.norm(y) < 1e-6:
+        raise DescriptionError(
+            f"description {description.name!r}: the wrist rotation cannot be estimated: the MCPs of {fingers[0]} "
+            f"and {fingers[-1]} are in line with the finger direction; give [wrist] rotation_wxyz"
+        )
     y /= np.linalg.norm(y)
     R_root_human = _snap_rotation(np.column_stack([np.cross(y, z), y, z]), snap_deg)
     R = R_root_human.T
@@ -605,6 +667,7 @@ def parse_description(data: Mapping[str, Any], source: Path | None = None) -> Ha
     for rname, r in r_data.items():
         rules[rname] = _parse_rule(rname, r, kps, fail, where)
 
+    flexion, joint_ranges = _parse_joint_tables(data, fail)
     mentioned = list(wrist_joints) + [j for js in fingers.values() for j in js]
     for rel in couplings:
         mentioned += [rel.joint, rel.source]
@@ -621,8 +684,29 @@ def parse_description(data: Mapping[str, Any], source: Path | None = None) -> Ha
         wrist_joints=wrist_joints, R_humanwrist_root=R, p_humanwrist_root=p,
         keypoints=MappingProxyType(kps), fingers=MappingProxyType(fingers), couplings=couplings,
         actuators=actuators, rules=MappingProxyType(rules), joint_names=joint_names, source=source,
-        notes=str(notes), joint_mapping=joint_mapping,
+        notes=str(notes), joint_mapping=joint_mapping, flexion=MappingProxyType(flexion),
+        joint_ranges=MappingProxyType(joint_ranges),
     )
+
+
+def _parse_joint_tables(data, fail) -> tuple[dict[str, int], dict[str, tuple[float, float]]]:
+    """``[flexion]`` joint = 1 | -1 and ``[joint_ranges]`` joint = [lower, upper]."""
+    flex, ranges = {}, {}
+    f_data, r_data = data.get("flexion", {}), data.get("joint_ranges", {})
+    if not isinstance(f_data, Mapping):
+        raise fail("[flexion] must be a table: joint = 1 or -1 (the sign of the angle that closes the finger)")
+    for j, v in f_data.items():
+        if isinstance(v, bool) or v not in (1, -1):
+            raise fail(f"[flexion] {j} = {v!r}: must be 1 (positive angles close the finger) or -1")
+        flex[j] = int(v)
+    if not isinstance(r_data, Mapping):
+        raise fail("[joint_ranges] must be a table: joint = [lower, upper] (radians, or metres for prismatic)")
+    for j, v in r_data.items():
+        r = _vec(v, 2, f"[joint_ranges] {j}", fail, None)
+        if not r[0] < r[1]:
+            raise fail(f"[joint_ranges] {j} must be [lower, upper] with lower < upper, got {list(r)}")
+        ranges[j] = (float(r[0]), float(r[1]))
+    return flex, ranges
 
 
 def _parse_model(data, source, fail) -> ModelRef:
@@ -647,9 +731,8 @@ def _parse_model(data, source, fail) -> ModelRef:
         raise fail("give one of urdf = \"...\" or mjcf = \"...\", not both")
     if sum(x is not None for x in (urdf, mjcf, builtin)) > 1:
         raise fail("give one model: urdf = \"...\", mjcf = \"...\" or builtin = \"...\"")
-    if urdf is None and mjcf is None and builtin is None and not vendor:
-        raise fail("says which model it describes: urdf = \"x.urdf\", mjcf = \"x.xml\" (relative to this file), "
-                   "builtin = \"<name>\", or a [vendor] table")
+    # No model is fine for a description paired with a model file (load_hand(URDF, description=TOML));
+    # load_hand(TOML) alone then says what is missing.
     pkg = tuple((base / _str(d, "package_dirs", fail)).resolve()
                 for d in _str_list(data.get("package_dirs", []), "package_dirs", fail, allow_empty=True))
     return ModelRef(urdf=urdf, mjcf=mjcf, builtin=builtin, vendor_urdf=v_urdf, vendor_mjcf=v_mjcf, package_dirs=pkg)

@@ -124,6 +124,8 @@ class Hand:
         if description.couplings:
             coupling = coupling.with_relations(description.couplings, f"description {description.name!r}")
         hand = self._replace(coupling=coupling, description=None)
+        if description.flexion or description.joint_ranges:
+            hand = hand._replace(model=_with_limits(hand.model, *description.joint_limits(hand)))
         return hand._replace(description=description.bind(hand))
 
     # ------------------------------------------------------------------ names
@@ -334,6 +336,44 @@ class Hand:
             f"Hand({self.name!r}, side={self.side!r}, joints={self.n_joints}, independent={self.n_independent}, "
             f"collision_objects={self.collision_model.ngeoms})"
         )
+
+    def __str__(self) -> str:
+        """What the README's "Adding a new hand" asks to look at: every joint with its limits, its finger (with a
+        description) and its coupling, then the chains."""
+        d = self.description
+        lines = [repr(self), f"  root link: {self.root_link}; source: {self.source or '-'}"]
+        c = self.coupling
+        coupled = set(c.coupled_names)
+        for j, lo, hi in zip(self.joint_names, self.lower, self.upper):
+            kind = "prismatic" if "Prismatic" in self.model.joints[self.model.getJointId(j)].shortname() else ""
+            unit = "m" if kind else "rad"
+            s = f"  {j:<22} [{lo:+.4f}, {hi:+.4f}] {unit}"
+            if d is not None:
+                f = d.finger_of_joint(j) or ("wrist" if j in d.wrist_joints else "-")
+                s += f"  finger={f}"
+                if j in d.flexion:
+                    s += f"  flexion={d.flexion[j]:+d}"
+            if j in coupled:  # q[j] = Σ A[j,k]·q_ind[k] + b[j]
+                row = c.A[c.joint_names.index(j)]
+                terms = " + ".join(f"{a:g}·{n}" for a, n in zip(row, c.independent_names) if a != 0) or "0"
+                b = c.b[c.joint_names.index(j)]
+                s += f"  coupled: = {terms}" + (f" {b:+g}" if b else "")
+            else:
+                s += "  independent"
+            lines.append(s)
+        lines.append("  chains: " + " | ".join(" > ".join(c) for c in self.chains()))
+        return "\n".join(lines)
+
+
+def _with_limits(model: pin.Model, lower: np.ndarray, upper: np.ndarray) -> pin.Model:
+    """A copy of ``model`` with other joint limits (one per movable joint, model order); the original is shared
+    by other Hand objects and stays as it is."""
+    m = pin.Model(model)
+    lo, hi = np.array(m.lowerPositionLimit), np.array(m.upperPositionLimit)
+    for k in range(1, m.njoints):
+        lo[m.joints[k].idx_q], hi[m.joints[k].idx_q] = lower[k - 1], upper[k - 1]
+    m.lowerPositionLimit, m.upperPositionLimit = lo, hi
+    return m
 
 
 def _skew(p: np.ndarray) -> np.ndarray:

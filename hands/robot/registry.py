@@ -136,6 +136,13 @@ def load_hand(
     builtin_name = name if desc is None else desc.model.builtin
     own_file = None if desc is None else (desc.model.urdf or desc.model.mjcf)
 
+    if model is None and desc is not None and not (builtin_name or own_file or desc.model.vendor_urdf
+                                                   or desc.model.vendor_mjcf):
+        raise ModelError(
+            f"hand description {desc.source or desc.name} names no model: add urdf = \"...\" (or mjcf = \"...\", "
+            "builtin = \"...\") to it, or pair it with its model file: load_hand(MODEL, description=TOML) "
+            "(command line: --hand MODEL --description TOML)"
+        )
     if model is None:
         model = "builtin" if (builtin_name and not own_file) else ("file" if own_file else "vendor")
     if model == "builtin":
@@ -170,6 +177,9 @@ def load_hand(
     if hand.side != side:
         raise DescriptionError(
             f"hand {name!r}: the {model if isinstance(model, str) else 'given'} model is a {hand.side} hand and "
-            f"cannot be mirrored here; side={side!r} is available for the built-in hands (model='builtin')"
+            f"side={side!r} was asked for; pass side={hand.side!r} (command line: --side {hand.side}) or leave it "
+            "unset (the description's side is used). A model file is not mirrored: only built-in hands (model="
+            "'builtin') have both sides; for a vendor left hand write a left URDF and a description with "
+            "side = \"left\"."
         )
     return _attach(hand, desc)

@@ -16,12 +16,15 @@ import sys
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("keypoints", help="keypoints file: (21,3) or (T,21,3), metres")
     p.add_argument("--hand", required=True, help="built-in hand name, or a hand description .toml / URDF path")
-    p.add_argument("--side", default="right", choices=["right", "left"], help="side of a built-in hand")
+    p.add_argument("--side", choices=["right", "left"],
+                   help="robot hand side (default: the description's; right for a built-in name)")
+    p.add_argument("--description", help="with --hand URDF/MJCF: the hand description .toml of that model")
     p.add_argument("--rule", default="C", help="A, B, C or a rule named in the hand description (default C)")
     p.add_argument("--method", default="optimise", choices=["optimise", "linear"],
                    help="keypoint optimisation (default) or the linear joint-space map q = M·θ")
     p.add_argument("--mapping", help="with --method linear: a calibrated mapping .toml (default: the hand's)")
-    p.add_argument("--wrist", default="fixed", choices=["fixed", "free"])
+    p.add_argument("--wrist", default="auto", choices=["auto", "fixed", "free"],
+                   help="auto (default): fixed unless the hand's thumb cannot stand where a human's does")
     p.add_argument("--scale", default="auto", help="human-to-robot scale: a number, 'auto' or 'optimise'")
     p.add_argument("--thumb-pip", default="thumb_mcp", choices=["thumb_cmc", "thumb_mcp", "thumb_ip"],
                    help="human thumb keypoint that plays the PIP role in rules B and C")
@@ -59,7 +62,10 @@ def run(args: argparse.Namespace) -> int:
 
     kp = load_keypoints(args.keypoints, order=args.order, key=args.key, side=args.input_side, units=args.units)
     keypoints = np.asarray(kp.positions)[_slice(args.frames)]
-    hand = load_hand(args.hand, side=args.side)
+    hand = load_hand(args.hand, side=args.side, description=args.description)
+    if hand.description is None:
+        raise RetargetError(f"--hand {args.hand} is a model without a hand description (which robot frame plays "
+                            "which human keypoint): pass --description HAND.toml (README, 'Adding a new hand')")
     T_world_object, parts = None, None
     if args.object:
         from retarget.mapping.problem import ConvexParts
@@ -95,7 +101,7 @@ def run(args: argparse.Namespace) -> int:
                         kernel=args.kernel, object_parts=parts, self_collision=args.self_collision,
                         solver=args.solver, solver_options=SolverOptions(smoothness=args.smoothness),
                         contact_targets=not args.no_contact_targets)
-        seq = rt.map_sequence(keypoints, T_world_object)
+        seq = rt.map_sequence(keypoints, T_world_object, input_mirror=kp.mirror if kp.mirrored else None)
     if args.out:
         seq.save_npz(args.out)
     summary = seq.summary()
@@ -105,6 +111,7 @@ def run(args: argparse.Namespace) -> int:
         for k, v in summary.items():
             print(f"{k:>28}: {v}")
     if summary["converged_fraction"] < 1.0:
-        print(f"retarget map: {len(summary['failed_frames'])}+ frame(s) did not converge (see failed_frames)",
+        print(f"retarget map: {len(summary['failed_frames'])} of {summary['frames']} frame(s) did not converge "
+              f"({', '.join(f'{n} {r}' for r, n in summary['failure_reasons'].items())}; see failed_frames)",
               file=sys.stderr)
     return 0

@@ -16,8 +16,61 @@ STATUS_NAMES: tuple[str, ...] = (
     "skipped_nonfinite_input",
     "solver_failed",
     "error_above_tolerance",
+    "keypoint_above_limit",
 )
 SOLVER_CONVERGED = (0, 1, 2)
+# A solved frame counts as converged when its mean keypoint error is at most the problem's error_tolerance
+# (20 mm) AND no keypoint of the rule is more than KEYPOINT_LIMIT (40 mm) off: a mean alone lets one keypoint be 70 mm
+# off in a "converged" frame.
+KEYPOINT_LIMIT = 0.04  # m: twice the mean tolerance
+
+
+@dataclass(frozen=True)
+class Convergence:
+    """Per-frame verdicts of one sequence (arrays (T,), read-only): ``converged`` (solver test, mean error and
+    per-keypoint limit), ``converged_mean_only`` (the old figure: solver test and mean error), ``status`` (a
+    STATUS_NAMES index: the solver's, else ``error_above_tolerance`` or ``keypoint_above_limit``)."""
+
+    converged: np.ndarray
+    converged_mean_only: np.ndarray
+    status: np.ndarray
+
+
+def classify_frames(solver_status, keypoint_error, finite, mean_tolerance: float,
+                    keypoint_limit: float = KEYPOINT_LIMIT) -> Convergence:
+    """The convergence verdict of each frame from the solver status (T,), keypoint errors (T,K) m and finite-input
+    mask (T,). A frame the solver did not finish keeps the solver's reason; a finished one above the mean
+    tolerance is ``error_above_tolerance``, else one with a keypoint beyond ``keypoint_limit`` is
+    ``keypoint_above_limit``."""
+    if not (np.isfinite(keypoint_limit) and keypoint_limit > 0):
+        raise ValueError(f"keypoint_limit must be > 0 (m), got {keypoint_limit}")
+    status = np.asarray(solver_status, np.int32).copy()
+    err = np.asarray(keypoint_error, float)
+    solver_ok = np.isin(status, SOLVER_CONVERGED)
+    with np.errstate(invalid="ignore"):  # NaN rows: False
+        within_mean = np.mean(err, axis=1) <= mean_tolerance
+        within_each = np.all(err <= keypoint_limit, axis=1)
+    finite = np.asarray(finite, bool)
+    mean_only = solver_ok & within_mean & finite
+    converged = mean_only & within_each
+    status[solver_ok & ~within_mean] = STATUS_NAMES.index("error_above_tolerance")
+    status[solver_ok & within_mean & ~within_each] = STATUS_NAMES.index("keypoint_above_limit")
+    return Convergence(_ro(converged), _ro(mean_only), _ro(status))
+
+
+def frame_reason(status: int, keypoint_error, keypoint_names, mean_tolerance: float | None,
+                 keypoint_limit: float | None) -> str:
+    """One frame's reason in words: the status name, with the error that failed for the error verdicts."""
+    name = STATUS_NAMES[int(status)]
+    err = np.asarray(keypoint_error, float)
+    if name == "error_above_tolerance" and mean_tolerance is not None:
+        return f"{name}: mean keypoint error {np.mean(err) * 1e3:.1f} mm > {mean_tolerance * 1e3:.0f} mm"
+    if name == "keypoint_above_limit" and keypoint_limit is not None:
+        worst = int(np.nanargmax(err))
+        n = int(np.sum(err > keypoint_limit))
+        return (f"{name}: {keypoint_names[worst]} {err[worst] * 1e3:.1f} mm off > {keypoint_limit * 1e3:.0f} mm"
+                + (f" ({n} keypoints beyond)" if n > 1 else ""))
+    return name
 
 
 def _ro(a) -> np.ndarray:
@@ -31,7 +84,9 @@ class MappingResult:
     """One mapped frame.
 
     ``converged`` is True when the solver met its termination test within its iteration limit AND the mean
-    keypoint error is at most the problem's ``error_tolerance``; ``reason`` says which failed.
+    keypoint error is at most the problem's ``error_tolerance`` AND no keypoint is more than the keypoint limit
+    off (:data:`KEYPOINT_LIMIT` unless the retargeter was given another); ``reason`` says which failed, with
+    the numbers.
     """
 
     q: np.ndarray  # (n_joints,) all joints, hand.joint_names order
@@ -84,12 +139,15 @@ class SequenceResult:
     # ``keypoint_error`` is against the corrected targets, the ones the mapping aimed at.
     target_shift: np.ndarray | None = None
     capture_error: np.ndarray | None = None
+    # (T,) the old verdict (solver test and mean error only), reported beside the new one
+    converged_mean_only: np.ndarray | None = None
+    targets: np.ndarray | None = None  # (T, K, 3) m: the points each frame aimed at (scaled, side-mirrored)
     info: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         for name in ("q", "q_independent", "actuators", "wrist_pose", "keypoint_error", "converged", "status",
                      "iterations", "cost", "seconds", "max_penetration", "self_collision", "target_shift",
-                     "capture_error"):
+                     "capture_error", "converged_mean_only", "targets"):
             v = getattr(self, name)
             if v is not None:
                 object.__setattr__(self, name, _ro(v))
@@ -99,7 +157,17 @@ class SequenceResult:
 
     @property
     def reasons(self) -> tuple[str, ...]:
+        """Every frame's status name (STATUS_NAMES), in frame order."""
         return tuple(STATUS_NAMES[s] for s in self.status)
+
+    def frame_reasons(self) -> tuple[str, ...]:
+        """Every frame's reason in words (the status, and for the error verdicts the error and limit that failed)."""
+        mt, kl = self._tolerances()
+        return tuple(frame_reason(s, e, self.keypoint_names, mt, kl) for s, e in zip(self.status, self.keypoint_error))
+
+    def _tolerances(self) -> tuple[float | None, float | None]:
+        mt, kl = self.info.get("error_tolerance_mm"), self.info.get("keypoint_limit_mm")
+        return (None if mt is None else mt * 1e-3), (None if kl is None else kl * 1e-3)
 
     def frame(self, t: int) -> MappingResult:
         return MappingResult(
@@ -107,7 +175,8 @@ class SequenceResult:
             actuators=None if self.actuators is None else self.actuators[t],
             T_world_wrist=self.wrist_pose[t], keypoint_error=self.keypoint_error[t],
             keypoint_names=self.keypoint_names, converged=bool(self.converged[t]),
-            reason=STATUS_NAMES[int(self.status[t])], iterations=int(self.iterations[t]),
+            reason=frame_reason(self.status[t], self.keypoint_error[t], self.keypoint_names, *self._tolerances()),
+            iterations=int(self.iterations[t]),
             cost=float(self.cost[t]), seconds=float(self.seconds[t]),
             max_penetration=None if self.max_penetration is None else float(self.max_penetration[t]),
         )
@@ -121,12 +190,18 @@ class SequenceResult:
             "rule": self.rule,
             "frames": len(self),
             "converged_fraction": float(np.mean(self.converged)) if len(self) else 0.0,
+            "converged_frames": int(np.sum(self.converged)),
             "mean_keypoint_error_mm": float(np.mean(err[ok]) * 1e3) if ok.any() else None,
             "max_keypoint_error_mm": float(np.max(err[ok]) * 1e3) if ok.any() else None,
             "ms_per_frame": float(np.median(self.seconds) * 1e3) if len(self) else None,
             "scale": self.scale,
-            "failed_frames": [int(i) for i in np.flatnonzero(~self.converged)][:50],
+            # every failed frame (no cut) and how many failed for each reason
+            "failed_frames": [int(i) for i in np.flatnonzero(~self.converged)],
+            "failure_reasons": {STATUS_NAMES[s]: int(n) for s, n in
+                                zip(*np.unique(self.status[~self.converged], return_counts=True))},
         }
+        if self.converged_mean_only is not None:
+            out["converged_fraction_mean_only"] = float(np.mean(self.converged_mean_only)) if len(self) else 0.0
         if self.max_penetration is not None:
             pen = self.max_penetration[np.isfinite(self.max_penetration)]
             out["mean_max_penetration_mm"] = float(np.mean(np.maximum(pen, 0)) * 1e3) if pen.size else None
@@ -144,8 +219,15 @@ class SequenceResult:
             keypoint_error=self.keypoint_error, converged=self.converged, status=self.status,
             iterations=self.iterations, seconds=self.seconds, joint_names=np.array(self.joint_names),
             keypoint_names=np.array(self.keypoint_names), rule=np.array(self.rule), hand=np.array(self.hand),
-            scale=np.array(self.scale),
+            scale=np.array(self.scale), status_names=np.array(STATUS_NAMES), reasons=np.array(self.frame_reasons()),
         )
+        if self.converged_mean_only is not None:
+            arrays["converged_mean_only"] = self.converged_mean_only
+        if self.targets is not None:
+            arrays["targets"] = self.targets
+        side = self.info.get("side")
+        if side is not None:
+            arrays["side"] = np.array(side)
         if self.actuators is not None:
             arrays["actuators"] = self.actuators
         if self.max_penetration is not None:

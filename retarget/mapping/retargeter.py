@@ -20,8 +20,9 @@ from hands.keypoints import FINGERS, KEYPOINT_INDEX
 
 from ..errors import RetargetError
 from .problem import ConvexParts, ProblemOptions, build_problem
-from .result import SOLVER_CONVERGED, STATUS_NAMES, MappingResult, SequenceResult
+from .result import KEYPOINT_LIMIT, MappingResult, SequenceResult, classify_frames
 from .rules import PIP_KEYPOINTS, Rule, resolve_rule
+from .sides import left_keypoints, left_wrist_frames
 from .solvers import CompiledProblem, IpoptSolver, SolverOptions, solve_lm
 
 SCALE_MODES = ("auto", "optimise")
@@ -86,7 +87,9 @@ class Retargeter:
     """Keypoint mapping of one hand with one rule. Build once; map many frames.
 
     Parameters: ``rule`` "A" | "B" | "C" | a user rule name from the description | a Rule; ``wrist`` "fixed" |
-    "free"; ``scale`` a number, "auto" (robot length / human length, measured per sequence; with an object, 1 is
+    "free" | "auto" (fixed unless :func:`retarget.mapping.morphology.assess` finds the thumb where no fixed
+    wrist can match a human's; the reason is in ``summary()["wrist_reason"]``); ``keypoint_limit`` (m): a frame
+    converges only if no keypoint of the rule is further off (:data:`retarget.mapping.result.KEYPOINT_LIMIT`); ``scale`` a number, "auto" (robot length / human length, measured per sequence; with an object, 1 is
     often better: see bench/RESULTS.md, mapping study) or "optimise"
     (the scale minimising the keypoint error over a subsample of the sequence, once per sequence);
     ``object_parts``: the object's convex parts (object frame) to penalise penetration; ``self_collision``:
@@ -118,6 +121,7 @@ class Retargeter:
         contact_targets: bool = True,
         retry_restarts: int = 24,
         contact_distance: float = 0.015,
+        keypoint_limit: float = KEYPOINT_LIMIT,
     ):
         if solver not in ("lm", "ipopt"):
             raise RetargetError(f"unknown solver {solver!r}; valid solvers: lm, ipopt")
@@ -127,6 +131,16 @@ class Retargeter:
             raise RetargetError(f"scale must be > 0, got {scale}")
         self.hand = hand
         self.spec = mapping_spec(hand)
+        if not (np.isfinite(keypoint_limit) and keypoint_limit > 0):
+            raise RetargetError(f"keypoint_limit must be > 0 (m), got {keypoint_limit}")
+        self.keypoint_limit = float(keypoint_limit)
+        self.side = hand.description.side  # a left hand matches left-hand keypoints (retarget.mapping.sides)
+        from .morphology import assess
+
+        # "auto": the fixed wrist unless the hand's thumb cannot stand where a human's does (morphology.assess)
+        self.morphology = assess(hand)
+        if wrist == "auto":
+            wrist = self.morphology.wrist
         fingers = [f for f in FINGERS if f in self.spec.fingers]
         if correspondences is not None:
             # explicit pairs (e.g. another tool's link list); ``rule`` then only names them
@@ -138,7 +152,7 @@ class Retargeter:
         else:
             self.rule, self.correspondences = resolve_rule(
                 rule, self.spec.keypoint_frames, fingers, user_rules=self.spec.user_rules, thumb_pip=thumb_pip,
-                hand_name=hand.name,
+                hand_name=hand.name, omit=self.morphology.omit,
             )
         base = problem_options or ProblemOptions()
         self.problem_options = replace(
@@ -246,6 +260,8 @@ class Retargeter:
         T_world_root = np.full((T, 4, 4), np.nan)
         if finite.any():
             T_wh = np.asarray(wrist_frame(k[finite]))
+            if self.side == "left":  # k holds left-hand keypoints (map_sequence); their frame, y ulnar
+                T_wh = left_wrist_frames(T_wh)
             T_world_root[finite] = T_wh @ self.spec.T_humanwrist_root
         targets = self._scaled_targets(k, scale)
         T_ow = None
@@ -363,14 +379,14 @@ class Retargeter:
         return self._ipopt.solve(params, self.x0, warm_start=self.solver_options.warm_start)
 
     def _retry_failed(self, params, raw):
-        """Frames that did not converge (solver test or error tolerance) are solved again from the open hand and
+        """Frames that did not converge (solver test or mean error tolerance) are solved again from the open hand and
         ``retry_restarts`` quasi-random starts; the lower-cost solution of the two is kept, its status and the
         iterations and time of both attempts are reported. A warm start that led into a poor local minimum (e.g.
         after the contact correction jumps) is recovered; a frame that fails both ways stays failed."""
-        err = np.mean(self._keypoint_errors(raw.residuals), axis=1)
-        with np.errstate(invalid="ignore"):
-            ok = np.isin(raw.status, SOLVER_CONVERGED) & (err <= self.problem_options.error_tolerance)
-        bad = np.flatnonzero(~ok & np.isfinite(params).all(axis=1))
+        # the mean-error verdict: a poor local minimum shows in the mean; a keypoint the hand cannot reach
+        # (past the per-keypoint limit) is not helped by restarts, which would only cost time
+        ok = self._classify(raw.status, self._keypoint_errors(raw.residuals), np.ones(len(raw.status), bool))
+        bad = np.flatnonzero(~ok.converged_mean_only & np.isfinite(params).all(axis=1))
         if not len(bad):
             return raw
         opts = replace(self.solver_options, restarts=self.retry_restarts, restart_every_frame=True, warm_start=False)
@@ -384,21 +400,41 @@ class Retargeter:
         out["seconds"][bad] += again.seconds
         return replace(raw, **out)
 
+    def _classify(self, status, err, finite):
+        return classify_frames(status, err, finite, self.problem_options.error_tolerance, self.keypoint_limit)
+
     def _keypoint_errors(self, residuals: np.ndarray) -> np.ndarray:
         K = len(self.correspondences)
         return np.linalg.norm(residuals[:, :3 * K].reshape(-1, K, 3), axis=2)
 
     # ------------------------------------------------------------------ mapping
-    def map_sequence(self, keypoints, T_world_object=None, *, scale: float | None = None) -> SequenceResult:
-        """Map (T,21,3) keypoints (warm-started frame after frame). Failed frames are flagged, never copied."""
+    def map_sequence(self, keypoints, T_world_object=None, *, scale: float | None = None,
+                     input_mirror: np.ndarray | None = None) -> SequenceResult:
+        """Map (T,21,3) keypoints (warm-started frame after frame). Failed frames are flagged, never copied.
+
+        Keypoints are right-hand form (as :func:`hands.human.load_keypoints` gives them). On a left hand they are
+        mirrored first (:mod:`retarget.mapping.sides`): with ``input_mirror`` (the loader's ``mirror`` of a left
+        human hand; taken from a HumanKeypoints input) back into the user's frame, else each frame in its own
+        wrist plane; an object's pose must then be in the user's frame of a left human hand."""
         tic = time.perf_counter()
+        if input_mirror is None and getattr(keypoints, "side", None) == "left":
+            input_mirror = keypoints.mirror
         k = self.check_keypoints(keypoints)
+        if self.side == "left":
+            if input_mirror is None and T_world_object is not None:
+                raise RetargetError(
+                    f"{self.hand.name} is a left hand and the keypoints a right hand: with an object, give left "
+                    "human keypoints (load_keypoints(..., side='left'), --input-side left) or a right robot hand"
+                )
+            k = left_keypoints(k, input_mirror)
         s = float(scale) if scale is not None else self.resolve_scale(k, T_world_object)
         t_scale = time.perf_counter() - tic
         tic = time.perf_counter()
         params, T_world_root, finite = self.frame_params(k, s, T_world_object)
         raw = self._solve(params)
         out = self._assemble(raw, T_world_root, finite, s, k.shape[0])
+        K = len(self.correspondences)
+        out = replace(out, targets=params[:, :3 * K].reshape(-1, K, 3))  # what each frame aimed at (render)
         if self.contact_targets:
             K = len(self.correspondences)
             used = params[:, :3 * K].reshape(-1, K, 3)
@@ -429,12 +465,7 @@ class Retargeter:
             ok = np.isfinite(raw.x).all(axis=1) & np.isfinite(T_world_root).all(axis=(1, 2))
             wrist[ok] = compose_wrist_poses(T_world_root[ok], raw.x[ok, n_ind:])
         err = self._keypoint_errors(raw.residuals)
-        status = np.asarray(raw.status, np.int32).copy()
-        solver_ok = np.isin(status, SOLVER_CONVERGED)
-        with np.errstate(invalid="ignore"):
-            within = np.mean(err, axis=1) <= self.problem_options.error_tolerance  # NaN rows: False
-        converged = solver_ok & within & finite
-        status[solver_ok & ~within] = STATUS_NAMES.index("error_above_tolerance")
+        verdict = self._classify(raw.status, err, finite)
         act = None
         if self.spec.actuator_matrix is not None:
             act = q @ self.spec.actuator_matrix.T
@@ -444,10 +475,12 @@ class Retargeter:
         return SequenceResult(
             hand=hand.name, rule=self.rule.name, joint_names=hand.joint_names,
             keypoint_names=tuple(c.keypoint for c in self.correspondences), q=q, q_independent=q_ind,
-            actuators=act, wrist_pose=wrist, keypoint_error=err, converged=converged, status=status,
+            actuators=act, wrist_pose=wrist, keypoint_error=err, converged=verdict.converged, status=verdict.status,
             iterations=raw.iterations, cost=raw.cost, seconds=raw.seconds, scale=scale, max_penetration=pen,
-            info={"wrist": self.problem_options.wrist, "solver": self.solver,
-                  "error_tolerance_mm": self.problem_options.error_tolerance * 1e3},
+            converged_mean_only=verdict.converged_mean_only,
+            info={"wrist": self.problem_options.wrist, "solver": self.solver, "side": self.side,
+                  "error_tolerance_mm": self.problem_options.error_tolerance * 1e3,
+                  "keypoint_limit_mm": self.keypoint_limit * 1e3, **self.morphology.info()},
         )
 
     def _penetration(self, raw) -> np.ndarray:

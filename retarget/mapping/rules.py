@@ -108,13 +108,21 @@ def resolve_rule(
     user_rules: Mapping[str, Rule] | None = None,
     thumb_pip: str = PIP_KEYPOINTS["thumb"],
     hand_name: str = "hand",
+    omit: Sequence[str] = (),
 ) -> tuple[Rule, tuple[Correspondence, ...]]:
-    """The rule's correspondences on a hand whose description maps keypoints to (frame, offset)."""
+    """The rule's correspondences on a hand whose description maps keypoints to (frame, offset).
+
+    ``omit``: keypoints left out of the built-in rules A/B/C (not of user rules, which say exactly what they
+    want): the morphology check drops the thumb's PIP role where the robot thumb's base is not where a human's
+    is (:mod:`retarget.mapping.morphology`)."""
     user_rules = dict(user_rules or {})
     if isinstance(rule, Rule):
         r = rule
     elif isinstance(rule, str) and rule.upper() in BUILTIN_RULES:
         r = builtin_rule(rule, fingers, thumb_pip=thumb_pip)
+        if omit:
+            keep = [i for i, k in enumerate(r.keypoints) if k not in omit]
+            r = Rule(r.name, tuple(r.keypoints[i] for i in keep), tuple(r.weights[i] for i in keep))
     elif isinstance(rule, str) and rule in user_rules:
         r = user_rules[rule]
     else:
