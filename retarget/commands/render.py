@@ -1,5 +1,5 @@
 """Draw one mapped frame of a `retarget map --out` result: the robot at its mapped joints and wrist pose, the
-targets it aimed at (red) and its own keypoints (blue), optionally the object.
+targets it aimed at (red), its own keypoints (blue), the scaled human hand (green), optionally the object.
 
 OUT.npz is what `retarget map --out` wrote; --hand must be the hand it was mapped with (its side is read from
 the file unless --side is given). --frame picks the frame (default 0); --out the PNG (default OUT_frameN.png).
@@ -39,7 +39,11 @@ def run(args: argparse.Namespace) -> int:
             raise RetargetError(f"{path} is not a `retarget map --out` result: it lacks {', '.join(missing)} "
                                 f"(it holds {', '.join(z.files)})")
         data = {k: z[k] for k in z.files}
-    side = args.side or (str(data["side"]) if "side" in data else None)
+    stored = str(data["side"]) if "side" in data else None
+    if args.side and stored and args.side != stored:
+        raise RetargetError(f"{path} was mapped onto a {stored} hand; --side {args.side} would draw its mirror "
+                            f"image: leave --side out (or pass --side {stored})")
+    side = args.side or stored
     hand = load_hand(args.hand, side=side)
     names = tuple(str(n) for n in data["joint_names"])
     if names != hand.joint_names:
@@ -69,7 +73,8 @@ def run(args: argparse.Namespace) -> int:
     title = f"{hand.name} ({hand.side}) frame {t}: " + (f"mean {np.mean(err):.1f} mm, max {np.max(err):.1f} mm; "
                                                        if err is not None else "") + status
     out = Path(args.out) if args.out else path.with_name(f"{path.stem}_frame{t}.png")
-    render_frame(hand, q, W, out, targets=targets, robot_keypoints=robot, keypoint_names=kp_names,
+    human = data["human_keypoints"][t] if "human_keypoints" in data else None
+    render_frame(hand, q, W, out, targets=targets, robot_keypoints=robot, human_keypoints=human,
                  object_mesh=mesh, T_world_object=T_obj, title=title)
     print(out)
     return 0

@@ -19,11 +19,11 @@ def _view_directions(wrist_pose: np.ndarray) -> list[tuple[str, np.ndarray]]:
             ("from the fingertips (root +z)", R[:, 2]), ("oblique", R @ np.array([1.0, 0.6, 0.4]))]
 
 
-def render_frame(hand, q, wrist_pose, path, *, targets=None, robot_keypoints=None, keypoint_names=(),
+def render_frame(hand, q, wrist_pose, path, *, targets=None, robot_keypoints=None, human_keypoints=None,
                  object_mesh=None, T_world_object=None, title: str = "", dpi: int = 110) -> Path:
     """Write the PNG ``path`` of ``hand`` at full joint vector ``q`` and root pose ``wrist_pose`` (4,4);
-    ``targets`` / ``robot_keypoints`` (K,3) are drawn as points joined by error segments; ``object_mesh`` (a
-    trimesh) at ``T_world_object``."""
+    ``targets`` / ``robot_keypoints`` (K,3) are drawn as points joined by error segments, ``human_keypoints``
+    (21,3) as the human hand's skeleton (green); ``object_mesh`` (a trimesh) at ``T_world_object``."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -44,13 +44,12 @@ def render_frame(hand, q, wrist_pose, path, *, targets=None, robot_keypoints=Non
     if object_mesh is not None:
         To = np.eye(4) if T_world_object is None else np.asarray(T_world_object, float)
         obj_tris = (np.asarray(object_mesh.vertices) @ To[:3, :3].T + To[:3, 3])[np.asarray(object_mesh.faces)] * 1e3
-    pts = [hand_tris.reshape(-1, 3)]
-    for a in (targets, robot_keypoints):
-        if a is not None:
-            pts.append(np.asarray(a, float) * 1e3)
-    allp = np.concatenate(pts)
+    # frame the hand's keypoints (a forearm link, e.g. the Shadow's, would otherwise shrink the fingers), else
+    # the whole geometry
+    pts = [np.asarray(a, float) * 1e3 for a in (targets, robot_keypoints, human_keypoints) if a is not None]
+    allp = np.concatenate(pts) if pts else hand_tris.reshape(-1, 3)
     centre = 0.5 * (allp.min(axis=0) + allp.max(axis=0))
-    half = 0.55 * float(np.max(allp.max(axis=0) - allp.min(axis=0)))
+    half = 0.6 * float(np.max(allp.max(axis=0) - allp.min(axis=0))) + (25.0 if pts else 0.0)
 
     fig = plt.figure(figsize=(12, 9))
     for i, (name, d) in enumerate(_view_directions(T)):
@@ -58,6 +57,11 @@ def render_frame(hand, q, wrist_pose, path, *, targets=None, robot_keypoints=Non
         ax.add_collection3d(Poly3DCollection(hand_tris, facecolor=(0.55, 0.6, 0.75, 0.55), edgecolor="none"))
         if obj_tris is not None:
             ax.add_collection3d(Poly3DCollection(obj_tris, facecolor=(0.85, 0.6, 0.3, 0.25), edgecolor="none"))
+        if human_keypoints is not None:
+            h = np.asarray(human_keypoints) * 1e3
+            for f in range(5):  # wrist -> the four joints of each finger
+                chain = h[[0] + list(range(1 + 4 * f, 5 + 4 * f))]
+                ax.plot(*chain.T, color="green", lw=1.0, alpha=0.8, label="human hand" if f == 0 else None)
         if targets is not None:
             t = np.asarray(targets) * 1e3
             ax.scatter(*t.T, color="red", s=18, depthshade=False, label="human targets")

@@ -142,12 +142,13 @@ class SequenceResult:
     # (T,) the old verdict (solver test and mean error only), reported beside the new one
     converged_mean_only: np.ndarray | None = None
     targets: np.ndarray | None = None  # (T, K, 3) m: the points each frame aimed at (scaled, side-mirrored)
+    human_keypoints: np.ndarray | None = None  # (T, 21, 3) m: all human keypoints, scaled and side-mirrored
     info: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         for name in ("q", "q_independent", "actuators", "wrist_pose", "keypoint_error", "converged", "status",
                      "iterations", "cost", "seconds", "max_penetration", "self_collision", "target_shift",
-                     "capture_error", "converged_mean_only", "targets"):
+                     "capture_error", "converged_mean_only", "targets", "human_keypoints"):
             v = getattr(self, name)
             if v is not None:
                 object.__setattr__(self, name, _ro(v))
@@ -225,6 +226,8 @@ class SequenceResult:
             arrays["converged_mean_only"] = self.converged_mean_only
         if self.targets is not None:
             arrays["targets"] = self.targets
+        if self.human_keypoints is not None:
+            arrays["human_keypoints"] = self.human_keypoints
         side = self.info.get("side")
         if side is not None:
             arrays["side"] = np.array(side)

@@ -434,7 +434,9 @@ class Retargeter:
         raw = self._solve(params)
         out = self._assemble(raw, T_world_root, finite, s, k.shape[0])
         K = len(self.correspondences)
-        out = replace(out, targets=params[:, :3 * K].reshape(-1, K, 3))  # what each frame aimed at (render)
+        wrist = k[:, [KEYPOINT_INDEX["wrist"]]]
+        # what each frame aimed at, and the whole human hand as scaled (and side-mirrored): for `retarget render`
+        out = replace(out, targets=params[:, :3 * K].reshape(-1, K, 3), human_keypoints=wrist + s * (k - wrist))
         if self.contact_targets:
             K = len(self.correspondences)
             used = params[:, :3 * K].reshape(-1, K, 3)
