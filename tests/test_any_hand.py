@@ -47,16 +47,17 @@ def _same(a, b, what: str) -> None:
 
 # ------------------------------------------------------------------------------------------------ left hands
 @pytest.mark.shared
+@pytest.mark.parametrize("wrist", ["fixed", "free"])
 @pytest.mark.parametrize("name", BUILTIN_NAMES)
-def test_left_builtin_hands_map_as_their_right_twins(name, mediapipe):
+def test_left_builtin_hands_map_as_their_right_twins(name, wrist, mediapipe):
     """Right input and mirrored left input (a left human hand, --input-side left) on the left hand, against the
-    right hand on the right input: the whole MediaPipe sequence."""
-    right = _summary(load_hand(name, side="right"), mediapipe)
+    right hand on the right input: the whole MediaPipe sequence, warm-started."""
+    right = _summary(load_hand(name, side="right"), mediapipe, wrist=wrist)
     left_hand = load_hand(name, side="left")
-    _same(_summary(left_hand, mediapipe), right, f"{name} left, right input")
+    _same(_summary(left_hand, mediapipe, wrist=wrist), right, f"{name} left, right input, {wrist} wrist")
     left_input = as_keypoints(mediapipe * np.array([-1.0, 1.0, 1.0]), side="left")
-    from_left = Retargeter(left_hand, "C").map_sequence(left_input)
-    _same(from_left, right, f"{name} left, left input")
+    from_left = Retargeter(left_hand, "C", wrist=wrist).map_sequence(left_input)
+    _same(from_left, right, f"{name} left, left input, {wrist} wrist")
     # results are in the user's frame of the left input (the capture's wrist is at its origin)
     assert np.allclose(from_left.human_keypoints[:, 12] / from_left.scale, mediapipe[:, 12] * [-1, 1, 1])
     assert right.converged_mean_only.mean() > 0.1  # the comparison is of hands that map (Inspire: 13 %)

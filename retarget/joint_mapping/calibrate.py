@@ -133,7 +133,8 @@ def self_calibration_pairs(hand, sequences, *, names: Sequence[str] | None = Non
         raise CalibrationError(f"{len(seqs)} sequences but {len(names)} names")
     if not seqs:
         raise CalibrationError("self-calibration needs at least one keypoint sequence")
-    accepted = set(SOLVER_CONVERGED) | {STATUS_NAMES.index("error_above_tolerance")}
+    accepted = set(SOLVER_CONVERGED) | {STATUS_NAMES.index(s) for s in ("error_above_tolerance",
+                                                                         "keypoint_above_limit")}
     parts = []
     for i, k in enumerate(seqs):
         k = rt.check_keypoints(k)

@@ -414,8 +414,8 @@ class Retargeter:
 
         Keypoints are right-hand form (as :func:`hands.human.load_keypoints` gives them). On a left hand they are
         mirrored first (:mod:`retarget.mapping.sides`): with ``input_mirror`` (the loader's ``mirror`` of a left
-        human hand; taken from a HumanKeypoints input) back into the user's frame, else each frame in its own
-        wrist plane; an object's pose must then be in the user's frame of a left human hand."""
+        human hand; taken from a HumanKeypoints input) back into the user's frame, else reflected x -> -x (results
+        are then in that reflected frame); an object's pose must be in the user's frame of a left human hand."""
         tic = time.perf_counter()
         if input_mirror is None and getattr(keypoints, "side", None) == "left":
             input_mirror = keypoints.mirror

@@ -6,8 +6,10 @@ wrist pose T_left = S_h T_right S_r, :mod:`hands.robot.description`), so it is m
 
 - the user's own left keypoints when the input was a left hand (its ``mirror`` undone: results are in the
   user's frame, where an object pose given with them also is);
-- otherwise the right hand reflected in its own wrist frame's x–z plane (M = T_wh S_h T_wh⁻¹ per frame: the
-  left hand in the same place, its thumb on the other side).
+- otherwise the right hand reflected as the loader reflects left hands (x -> -x in the keypoints' frame: results
+  are in that reflected frame). A reflection about a coordinate plane is exact in floating point; one about
+  each frame's own wrist plane is not, and the rounding alone made a warm-started free-wrist sequence take other
+  local minima (LEAP: 83 % instead of 88 % converged).
 
 Either way the left hand's canonical wrist frame is T_wh_left = M T_wh S_h (x palmar, y ulnar, z distal), and
 T_world_root = T_wh_left · T_humanwrist_root gives every keypoint of the left robot the mirror image of the
@@ -25,26 +27,16 @@ RZ_PI = np.diag([-1.0, -1.0, 1.0, 1.0])
 
 
 def left_keypoints(k: np.ndarray, input_mirror: np.ndarray | None = None) -> np.ndarray:
-    """(T,21,3) left-hand keypoints from right-form ones: ``input_mirror`` (3,3) undone, else each frame reflected
-    in its own wrist frame's x–z plane. Frames with NaN stay NaN."""
-    from hands.human import wrist_frame
+    """(T,21,3) left-hand keypoints from right-form ones: ``input_mirror`` (3,3) undone, else reflected by the
+    loader's own mirror (x -> -x in the keypoints' frame). Frames with NaN stay NaN."""
+    from hands.human.keypoints_io import MIRROR
 
-    k = np.asarray(k, float)
-    if input_mirror is not None:
-        M = np.asarray(input_mirror, float)
-        if M.shape != (3, 3) or abs(abs(np.linalg.det(M)) - 1) > 1e-9:
-            raise RetargetError(f"input_mirror must be a (3,3) reflection, got shape {M.shape}")
-        if np.linalg.det(M) > 0:
-            raise RetargetError("input_mirror is a rotation (det +1), not a reflection: the input was a right hand")
-        return k @ M.T  # a reflection is its own inverse: back to the user's frame
-    out = np.full_like(k, np.nan)
-    finite = np.isfinite(k).all(axis=(1, 2))
-    if finite.any():
-        T = np.asarray(wrist_frame(k[finite]))
-        R, t = T[:, :3, :3], T[:, None, :3, 3]
-        local = np.einsum("tji,tkj->tki", R, k[finite] - t)  # R^T (p - t)
-        out[finite] = np.einsum("tij,tkj->tki", R, local * np.array([1.0, -1.0, 1.0])) + t
-    return out
+    M = np.asarray(MIRROR if input_mirror is None else input_mirror, float)
+    if M.shape != (3, 3) or abs(abs(np.linalg.det(M)) - 1) > 1e-9:
+        raise RetargetError(f"input_mirror must be a (3,3) reflection, got shape {M.shape}")
+    if np.linalg.det(M) > 0:
+        raise RetargetError("input_mirror is a rotation (det +1), not a reflection: the input was a right hand")
+    return np.asarray(k, float) @ M.T  # a reflection is its own inverse
 
 
 def left_wrist_frames(T_wh_of_left_keypoints: np.ndarray) -> np.ndarray:
