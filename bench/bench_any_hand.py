@@ -4,7 +4,8 @@
    and free wrist: converged fraction by the new criterion (mean ≤ 20 mm AND no keypoint > 40 mm) and by the old
    one (mean only), mean keypoint error, median ms per frame.
 2. The two three-finger test hands (tests/data/hands): automatic wrist (free, by the morphology check) and fixed;
-   frames with a joint against its [flexion] direction (with the keys, and for the claw without them).
+   frames with a joint against its [flexion] direction (with the keys: any negative angle; for the claw without
+   them: a flexion joint bent backwards by more than 0.05 rad).
 
     .venv/bin/python bench/bench_any_hand.py [--hands shadow ...] [--repeats 3] [--json OUT.json]
 
@@ -79,7 +80,8 @@ def main(argv=None) -> int:
         from retarget.mapping import Retargeter
 
         seq = Retargeter(hand, "C", wrist="auto").map_sequence(k)
-        r["against_flexion"] = float(np.mean(np.any(seq.q[:, flexing] < -1e-9, axis=1)))
+        # bent backwards by more than 0.05 rad (3°), so that solver noise about 0 does not count
+        r["against_flexion"] = float(np.mean(np.any(seq.q[:, flexing] < -0.05, axis=1)))
         rows.append({"hand": "claw3 without [flexion]", "side": "right", "input": "right", **r})
     print("| hand | side | input | wrist | converged | mean-only | mean mm | ms/frame | against flexion |")
     print("|---|---|---|---|---|---|---|---|---|")

@@ -115,7 +115,8 @@ def test_three_finger_hands_map_with_the_automatic_free_wrist(name, mediapipe):
 def test_without_flexion_keys_the_claw_bends_backwards(tmp_path, mediapipe):
     """The [flexion] keys are what keeps the fingers from bending backwards: the same claw without them does."""
     text = (DATA / "claw3.toml").read_text()
-    text = text[: text.index("\n[flexion]")].replace('urdf = "claw3_right.urdf"', f'urdf = "{DATA / "claw3_right.urdf"}"')
+    text = text[: text.index("\n[flexion]")]
+    text = text.replace('urdf = "claw3_right.urdf"', f'urdf = "{DATA / "claw3_right.urdf"}"')
     (tmp_path / "claw.toml").write_text(text)
     hand = load_hand(tmp_path / "claw.toml")
     seq = Retargeter(hand, "C", wrist="auto").map_sequence(mediapipe[::3])

@@ -46,7 +46,7 @@ def mapping_spec(hand) -> HandMappingSpec:
     if d is None:
         raise RetargetError(
             f"hand {hand.name!r} has no description (which robot frame matches which human keypoint); "
-            "load it with hands.robot.load_hand(...) or pass description=..."
+            "load it with hands.robot.load_hand(MODEL, description=TOML) (command line: --description TOML)"
         )
     kf = {}
     for name, kp in d.keypoints.items():
@@ -89,8 +89,9 @@ class Retargeter:
     Parameters: ``rule`` "A" | "B" | "C" | a user rule name from the description | a Rule; ``wrist`` "fixed" |
     "free" | "auto" (fixed unless :func:`retarget.mapping.morphology.assess` finds the thumb where no fixed
     wrist can match a human's; the reason is in ``summary()["wrist_reason"]``); ``keypoint_limit`` (m): a frame
-    converges only if no keypoint of the rule is further off (:data:`retarget.mapping.result.KEYPOINT_LIMIT`); ``scale`` a number, "auto" (robot length / human length, measured per sequence; with an object, 1 is
-    often better: see bench/RESULTS.md, mapping study) or "optimise"
+    converges only if no keypoint of the rule is further off (:data:`retarget.mapping.result.KEYPOINT_LIMIT`);
+    ``scale`` a number, "auto" (robot length / human length, measured per sequence; with an object, 1 is often
+    better: see bench/RESULTS.md, mapping study) or "optimise"
     (the scale minimising the keypoint error over a subsample of the sequence, once per sequence);
     ``object_parts``: the object's convex parts (object frame) to penalise penetration; ``self_collision``:
     penalise finger–finger sphere overlaps; ``solver``: "lm" (compiled, fast) or "ipopt" (cold, reference);
@@ -379,8 +380,8 @@ class Retargeter:
         return self._ipopt.solve(params, self.x0, warm_start=self.solver_options.warm_start)
 
     def _retry_failed(self, params, raw):
-        """Frames that did not converge (solver test or mean error tolerance) are solved again from the open hand and
-        ``retry_restarts`` quasi-random starts; the lower-cost solution of the two is kept, its status and the
+        """Frames that did not converge (solver test or mean error tolerance) are solved again from the open hand
+        and ``retry_restarts`` quasi-random starts; the lower-cost solution of the two is kept, its status and the
         iterations and time of both attempts are reported. A warm start that led into a poor local minimum (e.g.
         after the contact correction jumps) is recovered; a frame that fails both ways stays failed."""
         # the mean-error verdict: a poor local minimum shows in the mean; a keypoint the hand cannot reach
