@@ -275,3 +275,14 @@ def test_render_draws_a_mapped_frame(tmp_path):
     assert r.returncode == 1 and "mapped onto a left hand" in r.stderr
     r = _cli("render", out, "--hand", "shadow", "--frame", "9")
     assert r.returncode == 1 and "out of range: " in r.stderr and "5 frames" in r.stderr
+
+
+@pytest.mark.shared
+def test_linear_map_places_a_left_hand_as_its_right_twin(mediapipe):
+    from retarget.joint_mapping.sequence import map_sequence_linear
+
+    right = map_sequence_linear(load_hand("shadow"), mediapipe[:150])
+    left = map_sequence_linear(load_hand("shadow", side="left"), mediapipe[:150])
+    assert np.allclose(left.q, right.q, atol=1e-9)  # the same joint angles (K2J is mirror invariant)
+    assert abs(np.nanmean(left.keypoint_error) - np.nanmean(right.keypoint_error)) < 1e-6
+    assert np.array_equal(left.converged, right.converged)

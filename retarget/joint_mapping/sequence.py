@@ -47,8 +47,9 @@ def map_sequence_linear(hand, keypoints, *, mapping=None, rule="C", scale="auto"
 
     tic = time.perf_counter()
     s = rt.resolve_scale(k) if finite.any() else float("nan")
-    _, T_world_root, _ = rt.frame_params(k, s)
-    err = keypoint_errors(rt, q_ind, k, s)
+    k_side = rt.side_keypoints(keypoints)  # a left hand is placed on the left hand's keypoints (angles: the same)
+    _, T_world_root, _ = rt.frame_params(k_side, s)
+    err = keypoint_errors(rt, q_ind, k_side, s)
     mean_err = np.full(T, np.nan)
     rows = np.isfinite(err).all(axis=1)
     mean_err[rows] = err[rows].mean(axis=1)
@@ -94,7 +95,7 @@ def map_linear_cli(hand, keypoints, args):
         if getattr(args, attr, None):
             raise RetargetError(f"{flag} is not supported with --method linear: the linear map does not see the "
                                 "object or collisions; use --method optimise")
-    if getattr(args, "wrist", "fixed") != "fixed":
+    if getattr(args, "wrist", "fixed") == "free":  # "auto" is fixed here
         raise RetargetError("--method linear places the wrist from the keypoints: use --wrist fixed (the default)")
     try:
         scale = float(args.scale)

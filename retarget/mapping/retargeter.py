@@ -281,10 +281,25 @@ class Retargeter:
             parts.append(T_ow.reshape(T, 16))
         return np.concatenate(parts, axis=1), T_world_root, finite
 
-    def capture_targets(self, keypoints: np.ndarray, scale: float) -> np.ndarray:
-        """(T, K, 3) the human keypoints of the rule, scaled about the human wrist: the targets before any
-        contact correction."""
-        return self._scaled_targets(self.check_keypoints(keypoints), scale)
+    def capture_targets(self, keypoints: np.ndarray, scale: float, input_mirror=None) -> np.ndarray:
+        """(T, K, 3) the human keypoints of the rule, scaled about the human wrist (side-mirrored for a left hand,
+        as :meth:`map_sequence` does): the targets before any contact correction."""
+        return self._scaled_targets(self.side_keypoints(keypoints, input_mirror, False), scale)
+
+    def side_keypoints(self, keypoints, input_mirror=None, with_object: bool = False) -> np.ndarray:
+        """Checked (T,21,3) keypoints; for a left hand, the left hand's (:mod:`retarget.mapping.sides`): what
+        :meth:`frame_params` takes."""
+        if input_mirror is None and getattr(keypoints, "side", None) == "left":
+            input_mirror = keypoints.mirror
+        k = self.check_keypoints(keypoints)
+        if self.side != "left":
+            return k
+        if input_mirror is None and with_object:
+            raise RetargetError(
+                f"{self.hand.name} is a left hand and the keypoints a right hand: with an object, give left "
+                "human keypoints (load_keypoints(..., side='left'), --input-side left) or a right robot hand"
+            )
+        return left_keypoints(k, input_mirror)
 
     def _scaled_targets(self, k: np.ndarray, scale: float) -> np.ndarray:
         idx = [c.human_index for c in self.correspondences]
@@ -418,16 +433,7 @@ class Retargeter:
         human hand; taken from a HumanKeypoints input) back into the user's frame, else reflected x -> -x (results
         are then in that reflected frame); an object's pose must be in the user's frame of a left human hand."""
         tic = time.perf_counter()
-        if input_mirror is None and getattr(keypoints, "side", None) == "left":
-            input_mirror = keypoints.mirror
-        k = self.check_keypoints(keypoints)
-        if self.side == "left":
-            if input_mirror is None and T_world_object is not None:
-                raise RetargetError(
-                    f"{self.hand.name} is a left hand and the keypoints a right hand: with an object, give left "
-                    "human keypoints (load_keypoints(..., side='left'), --input-side left) or a right robot hand"
-                )
-            k = left_keypoints(k, input_mirror)
+        k = self.side_keypoints(keypoints, input_mirror, T_world_object is not None)
         s = float(scale) if scale is not None else self.resolve_scale(k, T_world_object)
         t_scale = time.perf_counter() - tic
         tic = time.perf_counter()
