@@ -345,8 +345,8 @@ class Hand:
         c = self.coupling
         coupled = set(c.coupled_names)
         for j, lo, hi in zip(self.joint_names, self.lower, self.upper):
-            kind = "prismatic" if "Prismatic" in self.model.joints[self.model.getJointId(j)].shortname() else ""
-            unit = "m" if kind else "rad"
+            short = self.model.joints[self.model.getJointId(j)].shortname()  # JointModelPZ, ...PrismaticUnaligned
+            unit = "m" if ("Prismatic" in short or short[:-1].endswith("JointModelP")) else "rad"
             s = f"  {j:<22} [{lo:+.4f}, {hi:+.4f}] {unit}"
             if d is not None:
                 f = d.finger_of_joint(j) or ("wrist" if j in d.wrist_joints else "-")
