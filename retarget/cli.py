@@ -17,6 +17,7 @@ COMMANDS = {
     "demo": "demo",
     "hands": "hands",
     "map": "map",
+    "render": "render",
     "validate": "validate",
 }
 

@@ -31,12 +31,15 @@ SCALE_SAMPLE = 10000  # frames the scale is resolved on (all of them in shorter 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("keypoints", help="keypoints file: (21,3) or (T,21,3), metres")
     p.add_argument("--hand", required=True, help="built-in hand name, or a hand description .toml / URDF path")
-    p.add_argument("--side", default="right", choices=["right", "left"], help="side of a built-in hand")
+    p.add_argument("--side", choices=["right", "left"],
+                   help="robot hand side (default: the description's; right for a built-in name)")
+    p.add_argument("--description", help="with --hand URDF/MJCF: the hand description .toml of that model")
     p.add_argument("--rule", default="C", help="A, B, C or a rule named in the hand description (default C)")
     p.add_argument("--method", default="optimise", choices=["optimise", "linear"],
                    help="keypoint optimisation (default) or the linear joint-space map q = M·θ")
     p.add_argument("--mapping", help="with --method linear: a calibrated mapping .toml (default: the hand's)")
-    p.add_argument("--wrist", default="fixed", choices=["fixed", "free"])
+    p.add_argument("--wrist", default="auto", choices=["auto", "fixed", "free"],
+                   help="auto (default): fixed unless the hand's thumb cannot stand where a human's does")
     p.add_argument("--scale", default="auto", type=scale_arg,
                    help=f"human-to-robot scale: a number in {SCALE_RANGE[0]:g}..{SCALE_RANGE[1]:g}, 'auto' or 'optimise'")
     p.add_argument("--thumb-pip", default="thumb_mcp", choices=["thumb_cmc", "thumb_mcp", "thumb_ip"],
@@ -76,6 +79,8 @@ class _Summary:
         self.err_sum, self.err_count, self.err_max = 0.0, 0, -np.inf
         self.seconds: list[np.ndarray] = []  # 8 bytes per frame: the median needs them all
         self.failed: list[int] = []
+        self.reasons: dict[str, int] = {}
+        self.converged_mean_only = 0
         self.sums: dict[str, list[float]] = {}
         self.first: dict | None = None
         self.overhead = 0.0
@@ -96,8 +101,11 @@ class _Summary:
             self.err_max = max(self.err_max, float(np.max(err[ok])))
         self.converged += int(np.sum(seq.converged))
         self.seconds.append(np.asarray(seq.seconds, float))
-        if len(self.failed) < 50:
-            self.failed += [self.n + int(i) for i in np.flatnonzero(~seq.converged)][: 50 - len(self.failed)]
+        self.failed += [self.n + int(i) for i in np.flatnonzero(~seq.converged)]  # every one: no cut
+        for st, n in zip(*np.unique(seq.status[~seq.converged], return_counts=True)):
+            self.reasons[STATUS_NAMES[st]] = self.reasons.get(STATUS_NAMES[st], 0) + int(n)
+        if seq.converged_mean_only is not None:
+            self.converged_mean_only += int(np.sum(seq.converged_mean_only))
         if seq.max_penetration is not None:
             pen = seq.max_penetration[np.isfinite(seq.max_penetration)]
             self._mean("mean_max_penetration_mm", np.maximum(pen, 0) * 1e3)
@@ -117,8 +125,10 @@ class _Summary:
             mean_keypoint_error_mm=self.err_sum / self.err_count * 1e3 if self.err_count else None,
             max_keypoint_error_mm=self.err_max * 1e3 if self.err_count else None,
             ms_per_frame=float(np.median(seconds) * 1e3) if seconds.size else None,
-            failed_frames=self.failed,
+            converged_frames=self.converged, failed_frames=self.failed, failure_reasons=self.reasons,
         )
+        if "converged_fraction_mean_only" in out:
+            out["converged_fraction_mean_only"] = self.converged_mean_only / self.n if self.n else 0.0
         for name, (total, count) in self.sums.items():
             out[name] = total / count if count else None
         if "python_overhead_ms_per_frame" in out and self.n:
@@ -142,7 +152,7 @@ def run(args: argparse.Namespace) -> int:
     from hands.fileio import NpzStream
     from hands.human.keypoints_io import open_keypoints
     from hands.robot import load_hand
-    from retarget.mapping.result import NPZ_CONSTANTS
+    from retarget.mapping.result import NPZ_CONSTANTS, STATUS_NAMES
 
     out = out_path(args.out, (".npz",), inputs=[args.keypoints, args.object, pose_file(args.object_pose)])
     if args.object and not args.object_pose:
@@ -152,7 +162,10 @@ def run(args: argparse.Namespace) -> int:
                         missing=args.missing, outliers=args.outliers)
     frames = select_frames(len(kp), args.frames, args.keypoints)
     T = len(frames)
-    hand = load_hand(args.hand, side=args.side)
+    hand = load_hand(args.hand, side=args.side, description=args.description)
+    if hand.description is None:
+        raise RetargetError(f"--hand {args.hand} is a model without a hand description (which robot frame plays "
+                            "which human keypoint): pass --description HAND.toml (README, 'Adding a new hand')")
     T_world_object, parts = None, None
     if args.object:
         from retarget.mapping.problem import ConvexParts
@@ -197,7 +210,7 @@ def run(args: argparse.Namespace) -> int:
         scale = rt.resolve_scale(*_scale_sample(kp, frames, T_world_object))
 
         def mapper(k, T_wo):
-            return rt.map_sequence(k, T_wo, scale=scale)
+            return rt.map_sequence(k, T_wo, scale=scale, input_mirror=kp.mirror if kp.side == "left" else None)
 
         chunk = args.chunk
     summary = _Summary()
@@ -229,6 +242,7 @@ def run(args: argparse.Namespace) -> int:
         for k, v in result.items():
             print(f"{k:>28}: {v}")
     if result["converged_fraction"] < 1.0:
-        print(f"retarget map: {len(result['failed_frames'])}{'+' if len(result['failed_frames']) >= 50 else ''} "
-              "frame(s) did not converge (see failed_frames)", file=sys.stderr)
+        print(f"retarget map: {len(result['failed_frames'])} of {result['frames']} frame(s) did not converge "
+              f"({', '.join(f'{n} {r}' for r, n in result['failure_reasons'].items())}; see failed_frames)",
+              file=sys.stderr)
     return 0
