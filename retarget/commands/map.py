@@ -40,6 +40,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--frames", help="frame range START:STOP of the sequence to map")
     p.add_argument("--out", help="write the result .npz here")
     p.add_argument("--json", action="store_true", help="print one JSON summary object")
+    p.add_argument("--refine", action="store_true", help="then `retarget refine` the mapped poses (needs --object)")
+    from retarget.commands.refine import add_refine_options
+
+    add_refine_options(p)
 
 
 def _slice(spec: str | None):
@@ -96,6 +100,16 @@ def run(args: argparse.Namespace) -> int:
                         solver=args.solver, solver_options=SolverOptions(smoothness=args.smoothness),
                         contact_targets=not args.no_contact_targets)
         seq = rt.map_sequence(keypoints, T_world_object)
+    if args.refine:  # the refine command's output and summary replace the mapping's
+        from retarget.commands import refine
+
+        if not args.object:
+            raise RetargetError("--refine needs --object and --object-pose")
+        res = refine.refine_from_args(hand, seq, args.object, T_world_object, args, keypoints=keypoints)
+        if args.out:
+            res.save_npz(args.out)
+        refine.print_summary(res, args.json)
+        return 0
     if args.out:
         seq.save_npz(args.out)
     summary = seq.summary()

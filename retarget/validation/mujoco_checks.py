@@ -453,6 +453,29 @@ def squeeze_targets(scene: GraspScene, ctrl_open: np.ndarray, ctrl_grasp: np.nda
     return ctrl_grasp + delta * np.sign(diff) * (np.abs(diff) > 1e-3)
 
 
+def plan_pregrasp(scene: GraspScene, q, q_open, T_ww, T_wo, n, cfg: CheckConfig, *, given: bool = False):
+    """(q_pre, α, T_pre, mode, grasp penetration) of step 1 of the module doc: the wrist backed off ``backoff_m``
+    against the approach direction ``n`` with the most opened free pregrasp, else the in-place opening;
+    ``given``: ``q_open`` is the caller's pregrasp, used as it is."""
+    scene.reset(q, T_ww, T_wo)
+    grasp_pen = scene.penetration_now()
+    T_pre = T_ww.copy()
+    T_pre[:3, 3] -= cfg.backoff_m * n
+    if given:
+        return q_open, float("nan"), T_pre, "given", grasp_pen
+    allowed = grasp_pen + cfg.pregrasp_depth_m
+    q_pre, alpha = pregrasp_opening(scene, q, q_open, T_pre, T_ww, T_wo, allowed_depth_m=allowed)
+    mode = "approach"
+    if alpha == 0.0 and not _path_free(scene, q, T_pre, T_ww, T_wo, allowed):
+        # No straight approach: the opposing thumb of a wrap grasp lies beyond the object along any line the
+        # palm comes in on. The hand then starts at the grasp's wrist pose with each joint opened as far as
+        # it can be without entering the object, and only the fingers move (the wrist does not push).
+        T_pre = T_ww.copy()
+        q_pre, alpha = in_place_opening(scene, q, q_open, T_ww, T_wo, allowed_depth_m=allowed)
+        mode = "in-place"
+    return q_pre, alpha, T_pre, mode, grasp_pen
+
+
 def execute_grasp(
     scene: GraspScene,
     q: np.ndarray,
@@ -479,24 +502,8 @@ def execute_grasp(
             raise SceneInputError(f"approach_dir_world must be a finite non-zero (3,) vector, got {n!r}")
         n = n / np.linalg.norm(n)
     ctrl_grasp = scene.actuator_targets(q)
-    scene.reset(q, T_ww, T_wo)
-    grasp_pen = scene.penetration_now()
-    T_pre = T_ww.copy()
-    T_pre[:3, 3] -= cfg.backoff_m * n
-    mode = "given"
-    if q_pregrasp is None:
-        allowed = grasp_pen + cfg.pregrasp_depth_m
-        q_pre, alpha = pregrasp_opening(scene, q, q_open, T_pre, T_ww, T_wo, allowed_depth_m=allowed)
-        mode = "approach"
-        if alpha == 0.0 and not _path_free(scene, q, T_pre, T_ww, T_wo, allowed):
-            # No straight approach: the opposing thumb of a wrap grasp lies beyond the object along any line the
-            # palm comes in on. The hand then starts at the grasp's wrist pose with each joint opened as far as
-            # it can be without entering the object, and only the fingers move (the wrist does not push).
-            T_pre = T_ww.copy()
-            q_pre, alpha = in_place_opening(scene, q, q_open, T_ww, T_wo, allowed_depth_m=allowed)
-            mode = "in-place"
-    else:
-        q_pre, alpha = q_open, float("nan")
+    q_pre, alpha, T_pre, mode, grasp_pen = plan_pregrasp(scene, q, q_open, T_ww, T_wo, n, cfg,
+                                                         given=q_pregrasp is not None)
     ctrl_open = scene.actuator_targets(q_pre)
     ctrl_squeeze = squeeze_targets(scene, scene.actuator_targets(q_open), ctrl_grasp, cfg)
     scene.reset(q_pre, T_pre, T_wo)

@@ -1,0 +1,125 @@
+"""Refinement of mapped human grasps on every built-in hand: hold fraction in MuJoCo, penetration, force closure,
+fingertip displacement, time per grasp (bench/RESULTS.md, "Refinement").
+
+Grasp set: the DexMV frames where the capture touches the bottle with three or more fingers
+(retarget.refinement.dexmv.DEXMV_GRASP_FRAMES: 41-52 and 80), mapped with the object-aware mapping
+(``Retargeter(hand, "C", wrist="free", object_parts=<bottle hull>)``, as bench_mujoco_mapped.py; mapped poses
+cached under /tmp/retarget_refine_cache, never in the repository), then ``refine_grasps`` with the capture's
+contact intent, in the camera frame with the data's gravity. Independent checks of the same refined q on the
+vendor URDF (../shared/data/hands): penetration against the bottle's convex hull (voxel check of
+retarget.validation.penetration) and the same closed-loop MuJoCo execution on the vendor model's scene.
+
+    .venv/bin/python bench/bench_refinement.py [--hands shadow ...] [--frames 41 42 ...] [--no-vendor]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "osmesa")
+
+import numpy as np  # noqa: E402
+
+from hands.robot import load_hand  # noqa: E402
+from retarget.refinement import RefineOptions, refine_grasps  # noqa: E402
+from retarget.refinement.dexmv import DEXMV_GRASP_FRAMES, dexmv_gravity_dir, dexmv_object_poses  # noqa: E402
+
+SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
+NPZ = SHARED / "human" / "dexmv_relocate_mustard.npz"
+OBJ = SHARED / "human" / "dexmv_mustard_bottle_centered.obj"
+HANDS = ("schunk_svh", "shadow", "inspire", "allegro", "leap")
+CACHE = Path("/tmp/retarget_refine_cache")
+
+
+def mapped_frames(hand, frames, kp, T_wo, parts):
+    """The object-aware mapping of ``frames`` (cached .npz per hand and frame set)."""
+    CACHE.mkdir(exist_ok=True)
+    path = CACHE / f"{hand.name}_dexmv_{'-'.join(map(str, frames))}.npz"
+    if not path.is_file():
+        from retarget.mapping import Retargeter
+
+        rt = Retargeter(hand, "C", wrist="free", object_parts=parts)
+        rt.map_sequence(kp[list(frames)], T_wo[list(frames)]).save_npz(path)
+    from retarget.validation.batch import load_grasp_file
+
+    return load_grasp_file(path)
+
+
+def vendor_checks(name, result, bottle, hull, T_wo, g):
+    """(held on the vendor model, max penetration against the convex hull m) of the refined grasps."""
+    from retarget.refinement.execute import execute_refined
+    from retarget.refinement.refine import _scene
+    from retarget.validation.penetration import penetration
+
+    vendor = load_hand(name, model="vendor", vendor_dir=SHARED / "hands")
+    if tuple(vendor.joint_names) != tuple(result.joint_names):
+        return None, None
+    scene = _scene(vendor, bottle, g)
+    held, pen = [], []
+    for x, T in zip(result.grasps, T_wo):
+        if not x.refined:
+            continue
+        pen.append(penetration(vendor, x.q, x.wrist_pose, hull, T).max_depth_m)
+        held.append(execute_refined(scene, x.q, x.wrist_pose, T, x.contact_links).passed)
+    return held, pen
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--hands", nargs="*", default=list(HANDS))
+    ap.add_argument("--frames", nargs="*", type=int, default=list(DEXMV_GRASP_FRAMES))
+    ap.add_argument("--no-vendor", action="store_true")
+    ap.add_argument("--json", help="write every per-frame record here")
+    args = ap.parse_args()
+    from retarget.mapping import ConvexParts
+    from transfer.objects import load_object, object_from_mesh
+
+    kp = np.load(NPZ)["keypoints_cam"]
+    T_all = dexmv_object_poses(NPZ)
+    g = dexmv_gravity_dir(NPZ)
+    bottle = load_object(OBJ)
+    hull = object_from_mesh(bottle.mesh.convex_hull, name="bottle_hull")
+    parts = ConvexParts.from_meshes([bottle.mesh])
+    frames = list(args.frames)
+    T_wo = T_all[frames]
+    records = {}
+    print("| hand | grasps | mapped converged | refined | held (every MuJoCo check) | FC margin > 0 | mean FC margin "
+          "| max pen. mm | self-coll. | mean tip displ. mm | ms/grasp (median) | vendor held | vendor hull pen. mm |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    for name in args.hands:
+        hand = load_hand(name)
+        t0 = time.perf_counter()
+        mapped = mapped_frames(hand, frames, kp, T_all, parts)
+        t_map = time.perf_counter() - t0
+        res = refine_grasps(hand, mapped, bottle, T_wo, keypoints=kp[frames], gravity_dir=g,
+                            options=RefineOptions(progress=False))
+        s = res.summary()
+        for x, f in zip(s["per_frame"], frames):
+            x["dexmv_frame"] = f
+        records[name] = s
+        v_held, v_pen = (None, None) if args.no_vendor else vendor_checks(name, res, bottle, hull, T_wo, g)
+        n = s["frames"]
+        conv = int(np.sum(mapped["converged"]))
+        fc_pos = sum((x["fc_margin"] or 0) > 0 for x in s["per_frame"])
+        sc = sum(x["self_collision"] for x in s["per_frame"])
+        vh = "-" if v_held is None else f"{sum(v_held)}/{len(v_held)}"
+        vp = "-" if not v_pen else f"{1000 * max(v_pen):.2f}"
+        mfc = "-" if s["mean_fc_margin"] is None else f"{s['mean_fc_margin']:.3f}"
+        mp = "-" if s["max_penetration_mm"] is None else f"{s['max_penetration_mm']:.2f}"
+        td = "-" if s["mean_tip_displacement_mm"] is None else f"{s['mean_tip_displacement_mm']:.1f}"
+        print(f"| {name} | {n} | {conv}/{n} | {round(s['refined_fraction'] * n)}/{n} | "
+              f"{round(s['hold_fraction'] * n)}/{n} ({100 * s['hold_fraction']:.0f} %) | {fc_pos}/{n} | {mfc} | {mp} | "
+              f"{sc} | {td} | {s['ms_per_grasp']:.0f} | {vh} | {vp} |", flush=True)
+        for x in s["per_frame"]:
+            print(f"    {x['dexmv_frame']}: {x['status']}: {x['reason']} (fc {x['fc_margin']}, pen "
+                  f"{x['max_penetration_mm']} mm, tips {x['tip_displacement_mm']} mm, {x['ms']:.0f} ms; mapping "
+                  f"{t_map:.0f} s for the set)", flush=True)
+    if args.json:
+        Path(args.json).write_text(json.dumps(records, indent=1))
+
+
+if __name__ == "__main__":
+    main()

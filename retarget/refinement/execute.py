@@ -1,0 +1,221 @@
+"""Closed-loop execution of a refined grasp in MuJoCo, then the existing checks.
+
+Protocol (times simulated; :class:`ExecuteOptions`, the checks' :class:`~retarget.validation.mujoco_checks.CheckConfig`):
+
+1. Pregrasp and approach as :func:`~retarget.validation.mujoco_checks.execute_grasp` does (wrist backed off along
+   the palm normal, joints opened as far as a free straight approach allows, else in place), the object held as
+   a table would hold it; the wrist moves in along a smooth ramp.
+2. Close under position control, with force feedback: every actuator's target moves from the pregrasp towards the
+   refined q and on beyond it along its closing direction (sign of refined − open target) by up to
+   ``overshoot_rad``; each actuator's target freezes once the hand links it moves press on the object with a
+   summed normal force ≥ ``contact_force_n`` (an actuator moving no intended link only goes to the refined q).
+3. Squeeze: the frozen targets move ``squeeze_rad`` further along their closing direction.
+4. Release the object; the hand alone holds it for ``hold_s``. The settled joint configuration and wrist pose
+   here are the annotation (``settled_q``); the gravity, ±xyz disturbance (2 cm / 15°) and 10 cm lift checks of
+   :mod:`retarget.validation.mujoco_checks` start from this state.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from retarget.validation._arrays import read_only
+from retarget.validation.mujoco_checks import (
+    CheckConfig,
+    ExecutionResult,
+    MujocoReport,
+    _run,
+    approach_direction,
+    disturbance_test,
+    gravity_test,
+    lift_test,
+    open_configuration,
+    plan_pregrasp,
+)
+from retarget.validation.mujoco_scene import GraspScene, rotation_angle_deg
+
+from .errors import RefinementInputError
+
+
+@dataclass(frozen=True)
+class ExecuteOptions:
+    """Closing under force feedback (step 2/3 of the module doc); the checks' own settings in ``checks``."""
+
+    contact_force_n: float = 0.5
+    overshoot_rad: float = 0.5
+    overshoot_m: float = 0.01
+    close_s: float = 0.5
+    control_period_s: float = 0.01
+    squeeze_rad: float = 0.15
+    squeeze_m: float = 0.005
+    checks: CheckConfig = field(default_factory=CheckConfig)
+
+    def __post_init__(self) -> None:
+        for k in ("contact_force_n", "overshoot_rad", "overshoot_m", "close_s", "control_period_s", "squeeze_rad",
+                  "squeeze_m"):
+            v = getattr(self, k)
+            if not (np.isfinite(v) and v >= 0):
+                raise RefinementInputError(f"ExecuteOptions.{k} must be a finite non-negative number, got {v!r}")
+        if self.control_period_s <= 0:
+            raise RefinementInputError("ExecuteOptions.control_period_s must be positive")
+
+
+@dataclass(frozen=True)
+class ExecutionOutcome:
+    """What the closed-loop execution did and what the checks said. ``settled_q`` (n,) and
+    ``settled_wrist_pose`` (4,4): the hand after release and hold (the annotation); ``link_forces_n`` summed
+    normal contact force per touching link at that state; ``frozen`` per actuator whether force feedback stopped
+    it; ``report`` the checks (``report.passed``: gravity, disturbance and lift all passed)."""
+
+    settled_q: np.ndarray
+    settled_wrist_pose: np.ndarray
+    link_forces_n: dict
+    frozen: np.ndarray
+    report: MujocoReport
+
+    @property
+    def passed(self) -> bool:
+        return bool(self.report.passed)
+
+    def checks_dict(self) -> dict:
+        r = self.report
+        return {"gravity": bool(r.gravity.passed), "disturbance": bool(r.disturbance.passed),
+                "lift": bool(r.lift.passed), "stable": bool(r.stable)}
+
+
+def actuated_geoms(scene: GraspScene) -> np.ndarray:
+    """(nu, ngeom) bool: the hand geoms each actuator moves (its joint's body and everything below it; for a URDF
+    hand also the bodies of the joints coupled to it)."""
+    m = scene.model
+    out = np.zeros((m.nu, m.ngeom), bool)
+    hand = scene.hand
+    for a in range(m.nu):
+        if m.actuator_trntype[a] != mujoco.mjtTrn.mjTRN_JOINT:
+            out[a] = scene._hand_geom  # a tendon: any hand geom (no per-link feedback)
+            continue
+        j = int(m.actuator_trnid[a, 0])
+        joints = {j}
+        if hand is not None:
+            name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, j)
+            if name in hand.independent_names:
+                k = hand.independent_names.index(name)
+                for i in np.flatnonzero(np.abs(hand.coupling.A[:, k]) > 1e-12):
+                    joints.add(mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, hand.joint_names[i]))
+        bodies = {int(m.jnt_bodyid[jj]) for jj in joints if jj >= 0}
+        for g in np.flatnonzero(scene._hand_geom):
+            b = int(m.geom_bodyid[g])
+            while b > 0:
+                if b in bodies:
+                    out[a, g] = True
+                    break
+                b = int(m.body_parentid[b])
+    return out
+
+
+def _geom_forces(scene: GraspScene) -> np.ndarray:
+    """(ngeom,) summed normal force of the hand-object contacts on each hand geom, now."""
+    m, d = scene.model, scene.data
+    f = np.zeros(m.ngeom)
+    f6 = np.zeros(6)
+    for i in range(d.ncon):
+        c = d.contact[i]
+        g1, g2 = int(c.geom1), int(c.geom2)
+        hg = g1 if scene._hand_geom[g1] and scene._obj_geom[g2] else g2 if scene._hand_geom[g2] and scene._obj_geom[g1] else -1
+        if hg < 0:
+            continue
+        mujoco.mj_contactForce(m, d, i, f6)
+        f[hg] += abs(f6[0])
+    return f
+
+
+def execute_refined(
+    scene: GraspScene, q: np.ndarray, T_world_wrist: np.ndarray, T_world_object: np.ndarray,
+    links: tuple[str, ...] = (), options: ExecuteOptions | None = None, approach_dir_world=None,
+) -> ExecutionOutcome:
+    """Run the module doc's protocol on one refined grasp (``links``: the intended contact links, whose actuators
+    close on beyond the refined q until they press) and the MuJoCo checks; returns an :class:`ExecutionOutcome`."""
+    t_wall = time.perf_counter()
+    o = options or ExecuteOptions()
+    cfg = o.checks
+    m, d = scene.model, scene.data
+    q = scene.check_q(q, "q")
+    T_ww, T_wo = np.asarray(T_world_wrist, float), np.asarray(T_world_object, float)
+    n = approach_direction(scene, q, T_ww, T_wo) if approach_dir_world is None else np.asarray(approach_dir_world, float)
+    q_open = open_configuration(scene)
+    q_pre, alpha, T_pre, mode, grasp_pen = plan_pregrasp(scene, q, q_open, T_ww, T_wo, n, cfg)
+    ctrl_pre, ctrl_ref = scene.actuator_targets(q_pre), scene.actuator_targets(q)
+    direction = np.sign(ctrl_ref - scene.actuator_targets(q_open))
+    aff = actuated_geoms(scene)
+    body_link = {}
+    for g in np.flatnonzero(scene._hand_geom):
+        name = m.body(int(m.geom_bodyid[g])).name
+        body_link[g] = scene._link_of_body.get(name, name)
+    intended = np.array([any(body_link.get(g) in links for g in np.flatnonzero(aff[a])) for a in range(m.nu)])
+    slide = np.array([m.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_JOINT
+                      and m.jnt_type[m.actuator_trnid[a, 0]] == mujoco.mjtJoint.mjJNT_SLIDE for a in range(m.nu)])
+    over = np.where(slide, o.overshoot_m, o.overshoot_rad) * direction * intended
+    squeeze = np.where(slide, o.squeeze_m, o.squeeze_rad) * direction
+
+    scene.reset(q_pre, T_pre, T_wo)
+    pre_pen = scene.penetration_now()
+    com0, R0 = scene.object_com(), scene.object_pose()[:3, :3]
+    scene.hold_object(True)
+    ok = _run(scene, cfg.approach_s, pos_from=T_pre[:3, 3], pos_to=T_ww[:3, 3])
+    # closing: a ramp from the pregrasp to the refined q, then on along the closing direction; per actuator the
+    # target freezes when its links press with contact_force_n
+    steps = max(1, int(round(o.control_period_s / m.opt.timestep)))
+    n_ctrl = max(2, int(round(o.close_s / o.control_period_s)))
+    frozen = np.zeros(m.nu, bool)
+    target = ctrl_pre.copy()
+    for i in range(1, 2 * n_ctrl + 1):
+        s = min(i / n_ctrl, 1.0)
+        s2 = max(i / n_ctrl - 1.0, 0.0)
+        want = ctrl_pre + (3 * s * s - 2 * s ** 3) * (ctrl_ref - ctrl_pre) + s2 * over
+        target = np.where(frozen, target, want)
+        d.ctrl[:] = target
+        mujoco.mj_step(m, d, nstep=steps)
+        if not np.all(np.isfinite(d.qpos)):
+            ok = False
+            break
+        pressing = aff @ _geom_forces(scene) >= o.contact_force_n
+        frozen |= pressing & (direction != 0)
+        if i >= n_ctrl and (frozen | ~intended | (direction == 0)).all():
+            break
+    ctrl_close = target.copy()
+    ok &= _run(scene, cfg.squeeze_s, ctrl_from=ctrl_close, ctrl_to=ctrl_close + squeeze * (frozen | intended))
+    scene.hold_object(False)
+    ok &= _run(scene, cfg.hold_s)
+    mujoco.mj_forward(m, d)
+    com1, R1 = scene.object_com(), scene.object_pose()[:3, :3]
+    settled_q, settled_T = scene.hand_q(), scene.wrist_pose()
+    contacts = scene.contacts()
+    forces: dict[str, float] = {}
+    for link, f in zip(contacts.links, contacts.normal_forces):
+        forces[link] = forces.get(link, 0.0) + float(abs(f))
+    ex = ExecutionResult(
+        q_grasp=read_only(q), q_open=read_only(q_open), q_pregrasp=read_only(q_pre), open_fraction=float(alpha),
+        T_world_pregrasp=read_only(T_pre), approach_dir_world=read_only(n),
+        backoff_m=float(np.linalg.norm(T_ww[:3, 3] - T_pre[:3, 3])),
+        object_displacement_m=float(np.linalg.norm(com1 - com0)), object_rotation_deg=rotation_angle_deg(R1, R0),
+        contacts=contacts, tracking_error=float(np.abs(d.actuator_length - ctrl_ref).max(initial=0.0)),
+        pregrasp_penetration_m=pre_pen, grasp_penetration_m=grasp_pen, sim_time_s=float(d.time), stable=bool(ok),
+        pregrasp_mode=mode,
+    )
+    grasped = scene.save_state()
+    grav = gravity_test(scene, grasped, cfg)
+    dist = disturbance_test(scene, grasped, cfg)
+    lift = lift_test(scene, grasped, cfg)
+    stable = ex.stable and grav.stable and dist.stable and lift.stable
+    passed = bool(stable and dist.passed and lift.passed and grav.passed)
+    sim_time = ex.sim_time_s + grav.duration_s + 6 * dist.duration_s + cfg.lift_s + cfg.lift_hold_s
+    report = MujocoReport(
+        hand=scene.hand_name, object_source=scene.object.source, object_method=scene.object.method,
+        object_mass_kg=scene.object_mass, friction=scene.config.friction, timestep_s=scene.config.timestep,
+        kp=scene.kp, gravity_dir=tuple(scene.config.gravity_dir), execution=ex, disturbance=dist, lift=lift,
+        gravity=grav, passed=passed, stable=stable, sim_warnings=scene.warning_counts(), sim_time_s=float(sim_time),
+        wall_time_s=time.perf_counter() - t_wall, check_config=cfg, object_warnings=scene.object.warnings,
+    )
+    return ExecutionOutcome(read_only(settled_q), read_only(settled_T), forces, read_only(frozen, bool), report)

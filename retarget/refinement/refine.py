@@ -1,0 +1,370 @@
+"""One call from mapped poses to validated grasps: :func:`refine_grasps`.
+
+Per grasp: contact intent (:mod:`.intent`) → contact refinement (:mod:`.optimise`) → geometric checks of the refined
+q (:func:`retarget.validation.report.validate_grasp`: contacts, QP force-closure margin, penetration, self-collision)
+→ closed-loop execution and the MuJoCo checks (:mod:`.execute`). Every grasp gets a :class:`RefinedGrasp` with a
+``status`` and a ``reason``; none is dropped:
+
+* ``held``: every MuJoCo check passed, penetration ≤ ``max_penetration_m``, no self-collision;
+* ``refined``: the refinement made the intended contacts (MuJoCo not run: ``mujoco=False``);
+* ``not_held``: refined, but a MuJoCo check (named in the reason) or the penetration / self-collision limit failed;
+* ``no_contact``: fewer than two intended links come within ``reach_tolerance_m`` of the object (out of reach);
+* ``mapping_not_converged``: the mapping flagged the frame (refined anyway only with ``refine_unconverged``);
+* ``invalid_object``: the object cannot be grasped (no volume, unreadable): every grasp says why;
+* ``invalid_input``: non-finite pose or keypoints of that frame.
+"""
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from retarget.validation._arrays import read_only
+
+from .errors import RefinementInputError
+from .execute import ExecuteOptions, ExecutionOutcome, execute_refined
+from .intent import (
+    DEFAULT_CAPTURE_TOLERANCE,
+    TIPS,
+    ContactIntent,
+    intent_for_grasp_type,
+    intent_from_capture,
+)
+from .optimise import OptimiseOptions, OptimiseResult, refine_contacts
+
+STATUSES = ("held", "refined", "not_held", "no_contact", "mapping_not_converged", "invalid_object", "invalid_input")
+DEFAULT_MU = 1.0  # the MuJoCo scene's friction (SceneConfig.friction): the geometric verdict matches the simulation
+
+
+@dataclass(frozen=True)
+class RefineOptions:
+    """Everything that shapes the refinement; the default needs no choices (a planner's call)."""
+
+    grasp_type: str = "power"  # intent when no capture is given (and the opposition set's fallback)
+    capture_tolerance_m: float = DEFAULT_CAPTURE_TOLERANCE
+    optimise: OptimiseOptions = field(default_factory=OptimiseOptions)
+    execute: ExecuteOptions = field(default_factory=ExecuteOptions)
+    mujoco: bool = True
+    refine_unconverged: bool = False
+    reach_tolerance_m: float = 0.015
+    max_penetration_m: float = 0.001
+    mu: float = DEFAULT_MU
+    progress: bool = True
+
+
+@dataclass(frozen=True)
+class RefinedGrasp:
+    """One refined grasp and every number about it (distances m, times s; arrays read-only)."""
+
+    frame: int | None
+    status: str
+    reason: str
+    intent: ContactIntent | None
+    q_mapped: np.ndarray
+    wrist_pose_mapped: np.ndarray
+    q: np.ndarray
+    wrist_pose: np.ndarray
+    settled_q: np.ndarray | None = None
+    settled_wrist_pose: np.ndarray | None = None
+    contact_gaps_m: np.ndarray | None = None
+    contact_links: tuple[str, ...] = ()
+    touching_links: tuple[str, ...] = ()
+    fc_margin: float = float("nan")
+    force_closure: bool = False
+    max_penetration_m: float = float("nan")
+    self_collision: bool = False
+    tip_displacement_m: float = float("nan")
+    iterations: int = 0
+    optimise_seconds: float = 0.0
+    mujoco_seconds: float = 0.0
+    seconds: float = 0.0
+    checks: dict = field(default_factory=dict)
+    optimisation: OptimiseResult | None = None
+    execution: ExecutionOutcome | None = None
+
+    @property
+    def refined(self) -> bool:
+        return self.status in ("held", "refined", "not_held")
+
+    @property
+    def held(self) -> bool:
+        return self.status == "held"
+
+    def to_dict(self) -> dict:
+        def num(v, k=1.0, nd=3):
+            return None if v is None or not np.isfinite(v) else round(float(v) * k, nd)
+
+        return {
+            "frame": self.frame, "status": self.status, "reason": self.reason,
+            "intent": None if self.intent is None else self.intent.to_dict(),
+            "contact_links": list(self.contact_links), "touching_links": list(self.touching_links),
+            "contact_gaps_mm": None if self.contact_gaps_m is None else [num(g, 1000) for g in self.contact_gaps_m],
+            "fc_margin": num(self.fc_margin, 1, 5), "force_closure": bool(self.force_closure),
+            "max_penetration_mm": num(self.max_penetration_m, 1000), "self_collision": bool(self.self_collision),
+            "tip_displacement_mm": num(self.tip_displacement_m, 1000), "iterations": self.iterations,
+            "optimise_ms": round(1000 * self.optimise_seconds, 1), "mujoco_ms": round(1000 * self.mujoco_seconds, 1),
+            "ms": round(1000 * self.seconds, 1), "checks": dict(self.checks),
+            "solver": None if self.optimisation is None else self.optimisation.solver_message,
+        }
+
+
+@dataclass(frozen=True)
+class RefinementResult:
+    """The refined grasps of one hand on one object, in input order (``frames``), with the summary of the issue."""
+
+    hand: str
+    object: str
+    joint_names: tuple[str, ...]
+    grasps: tuple[RefinedGrasp, ...]
+
+    def summary(self) -> dict:
+        g = self.grasps
+        n = len(g)
+        refined = [x for x in g if x.refined]
+        fc = [x.fc_margin for x in refined if np.isfinite(x.fc_margin)]
+        pen = [x.max_penetration_m for x in refined if np.isfinite(x.max_penetration_m)]
+        tips = [x.tip_displacement_m for x in refined if np.isfinite(x.tip_displacement_m)]
+        return {
+            "hand": self.hand, "object": self.object, "frames": n,
+            "refined_fraction": len(refined) / n if n else 0.0,
+            "hold_fraction": sum(x.held for x in g) / n if n else 0.0,
+            "fc_positive_fraction": sum(x.fc_margin > 0 for x in refined) / n if n else 0.0,
+            "mean_fc_margin": float(np.mean(fc)) if fc else None,
+            "max_penetration_mm": 1000 * float(np.max(pen)) if pen else None,
+            "self_collision_fraction": sum(x.self_collision for x in refined) / n if n else 0.0,
+            "mean_tip_displacement_mm": 1000 * float(np.mean(tips)) if tips else None,
+            "ms_per_grasp": 1000 * float(np.median([x.seconds for x in g])) if n else None,
+            "statuses": {s: sum(x.status == s for x in g) for s in STATUSES if any(x.status == s for x in g)},
+            "per_frame": [x.to_dict() for x in g],
+        }
+
+    def save_npz(self, path) -> None:
+        """q, joint_names, wrist_pose (refined, as ``retarget map`` writes them) plus settled_q,
+        settled_wrist_pose, q_mapped, wrist_pose_mapped, status, reason, frame, contact links, checks."""
+        g = self.grasps
+        n = len(self.joint_names)
+
+        def stack(attr, shape):
+            return np.stack([np.full(shape, np.nan) if getattr(x, attr) is None else np.asarray(getattr(x, attr))
+                             for x in g]) if g else np.zeros((0, *shape))
+
+        checks = ("gravity", "disturbance", "lift", "stable")
+        np.savez(
+            path, q=stack("q", (n,)), joint_names=np.array(self.joint_names), wrist_pose=stack("wrist_pose", (4, 4)),
+            settled_q=stack("settled_q", (n,)), settled_wrist_pose=stack("settled_wrist_pose", (4, 4)),
+            q_mapped=stack("q_mapped", (n,)), wrist_pose_mapped=stack("wrist_pose_mapped", (4, 4)),
+            frame=np.array([-1 if x.frame is None else x.frame for x in g], int),
+            status=np.array([x.status for x in g]), reason=np.array([x.reason for x in g]),
+            held=np.array([x.held for x in g], bool),
+            contact_links=np.array([";".join(x.contact_links) for x in g]),
+            touching_links=np.array([";".join(x.touching_links) for x in g]),
+            check_names=np.array(checks),
+            checks=np.array([[bool(x.checks.get(c, False)) for c in checks] for x in g], bool).reshape(-1, 4),
+            fc_margin=np.array([x.fc_margin for x in g], float),
+            max_penetration=np.array([x.max_penetration_m for x in g], float),
+            tip_displacement=np.array([x.tip_displacement_m for x in g], float),
+            hand=np.array(self.hand), object=np.array(self.object),
+        )
+
+
+# ---------------------------------------------------------------------------------------------------- inputs
+def _as_object(obj):
+    """(ToolObject, None) or (None, reason) for a ToolObject, a mesh path or (vertices, faces)."""
+    from transfer.errors import TransferError
+    from transfer.objects import ToolObject, load_object, object_from_mesh
+
+    try:
+        if isinstance(obj, ToolObject):
+            o = obj
+        elif isinstance(obj, (str, Path)):
+            o = load_object(obj)
+        else:
+            o = object_from_mesh(obj)
+    except TransferError as exc:
+        return None, f"object unusable: {exc}"
+    if not o.volume > 1e-7:
+        return None, f"object {o.name!r} has no volume ({o.volume:.3g} m³): nothing to close the hand on"
+    return o, ""
+
+
+def _mapped_arrays(mapped, n_joints: int):
+    """(q (T,n), wrist_pose (T,4,4), converged (T,), reasons) from a SequenceResult, a dict / .npz of
+    ``retarget map --out``, or a (q, wrist_pose) pair."""
+    if isinstance(mapped, (str, Path)):
+        from retarget.validation.batch import load_grasp_file
+
+        mapped = load_grasp_file(mapped)
+    if isinstance(mapped, dict):
+        q, W = np.asarray(mapped["q"], float), np.asarray(mapped["wrist_pose"], float)
+        conv = mapped.get("converged")
+        reasons = None
+        if "status" in mapped and conv is not None:
+            from retarget.mapping.result import STATUS_NAMES
+
+            st = np.asarray(mapped["status"]).reshape(-1)
+            reasons = [STATUS_NAMES[int(s)] if 0 <= int(s) < len(STATUS_NAMES) else str(s) for s in st]
+    elif hasattr(mapped, "wrist_pose") and hasattr(mapped, "q"):
+        q, W, conv = np.asarray(mapped.q, float), np.asarray(mapped.wrist_pose, float), mapped.converged
+        reasons = list(getattr(mapped, "reasons", None) or [])
+    else:
+        q, W = (np.asarray(a, float) for a in mapped)
+        conv, reasons = None, None
+    if q.ndim == 1:
+        q, W = q[None], W[None]
+    if q.ndim != 2 or q.shape[1] != n_joints or W.shape != (len(q), 4, 4):
+        raise RefinementInputError(
+            f"mapped poses must be q (T, {n_joints}) and wrist_pose (T, 4, 4), got {q.shape} and {W.shape}"
+        )
+    conv = np.ones(len(q), bool) if conv is None else np.asarray(conv, bool).reshape(-1)
+    reasons = reasons if reasons and len(reasons) == len(q) else ["" for _ in q]
+    return q, W, conv, reasons
+
+
+def _per_frame(a, T: int, shape, name: str):
+    if a is None:
+        return [None] * T
+    a = np.asarray(a, float)
+    if a.shape == shape:
+        return [a] * T
+    if a.shape == (T, *shape):
+        return list(a)
+    raise RefinementInputError(f"{name} must be {shape} or ({T}, {', '.join(map(str, shape))}), got {a.shape}")
+
+
+def _tips(hand) -> tuple[str, ...]:
+    return tuple(t for t in TIPS if t in hand.keypoint_names)
+
+
+# ---------------------------------------------------------------------------------------------------- the call
+def refine_grasps(
+    hand,
+    mapped,
+    obj,
+    T_world_object=None,
+    *,
+    keypoints=None,
+    frames: Sequence[int] | None = None,
+    intents: Sequence[ContactIntent] | ContactIntent | None = None,
+    gravity_dir=None,
+    options: RefineOptions | None = None,
+    scene=None,
+) -> RefinementResult:
+    """Refine and validate grasps of ``hand`` on ``obj``.
+
+    ``mapped``: the mapping's poses (a :class:`~retarget.mapping.result.SequenceResult`, a ``retarget map --out``
+    .npz path or its dict, or a (q, wrist_pose) pair); ``obj`` a ToolObject, a mesh path or (V, F);
+    ``T_world_object`` (4,4) or one per frame (None: identity); ``keypoints`` (T,21,3) the human capture in the
+    same world frame (gives the capture intent; without it the grasp type's); ``frames`` the indices to refine
+    (default all; the frame numbers reported are these indices); ``intents`` overrides the intent (one for all or
+    one per frame); ``gravity_dir`` the world direction of gravity for MuJoCo (default (0, 0, −1)); ``scene`` a
+    compiled :class:`~retarget.validation.mujoco_scene.GraspScene` to reuse."""
+    o = options or RefineOptions()
+    q_all, W_all, conv, reasons = _mapped_arrays(mapped, hand.n_joints)
+    T = len(q_all)
+    idx = list(range(T)) if frames is None else [int(f) for f in frames]
+    bad = [f for f in idx if not 0 <= f < T]
+    if bad:
+        raise RefinementInputError(f"frames {bad[:5]} outside the {T} mapped frames (0..{T - 1})")
+    poses = _per_frame(T_world_object if T_world_object is not None else np.eye(4), T, (4, 4), "T_world_object")
+    kps = _per_frame(keypoints, T, (21, 3), "keypoints")
+    if isinstance(intents, ContactIntent) or intents is None:
+        given = [intents] * T
+    else:
+        given = list(intents)
+        if len(given) != T:
+            raise RefinementInputError(f"intents: give one ContactIntent or one per mapped frame ({T}), got {len(given)}")
+    tool, obj_reason = _as_object(obj)
+    name = tool.name if tool is not None else str(getattr(obj, "name", obj))[:60]
+    out: list[RefinedGrasp] = []
+    if tool is not None:
+        from retarget.mapping.problem import ConvexParts
+
+        parts = ConvexParts.from_meshes([tool.mesh])
+        if o.mujoco and scene is None:
+            scene = _scene(hand, tool, gravity_dir)
+    iterator = idx
+    if o.progress and len(idx) > 1:
+        from tqdm import tqdm
+
+        iterator = tqdm(idx, desc=f"refine {hand.name}", file=sys.stderr, leave=False)
+    for f in iterator:
+        base = dict(frame=f, q_mapped=read_only(q_all[f]), wrist_pose_mapped=read_only(W_all[f]),
+                    q=read_only(q_all[f]), wrist_pose=read_only(W_all[f]))
+        if tool is None:
+            out.append(RefinedGrasp(status="invalid_object", reason=obj_reason, intent=None, **base))
+            continue
+        if not (np.all(np.isfinite(q_all[f])) and np.all(np.isfinite(W_all[f]))):
+            out.append(RefinedGrasp(status="invalid_input", reason="mapped q or wrist pose is not finite", intent=None,
+                                    **base))
+            continue
+        if not conv[f] and not o.refine_unconverged:
+            why = reasons[f] or "not converged"
+            out.append(RefinedGrasp(status="mapping_not_converged", intent=None,
+                                    reason=f"the mapping did not converge on this frame ({why}); not refined", **base))
+            continue
+        out.append(refine_one(hand, q_all[f], W_all[f], tool, parts, poses[f], keypoints=kps[f], intent=given[f],
+                              frame=f, options=o, scene=scene))
+    return RefinementResult(hand.name, name, tuple(hand.joint_names), tuple(out))
+
+
+def _scene(hand, tool, gravity_dir):
+    from retarget.validation.mujoco_scene import SceneConfig, build_scene
+
+    cfg = SceneConfig() if gravity_dir is None else SceneConfig(gravity_dir=tuple(np.asarray(gravity_dir, float)))
+    target = tool.source if tool.source else [(np.asarray(tool.vertices), np.asarray(tool.faces))]
+    return build_scene(hand, target, cfg)
+
+
+def refine_one(hand, q, T_world_wrist, tool, parts, T_world_object, *, keypoints=None, intent=None, frame=None,
+               options: RefineOptions | None = None, scene=None) -> RefinedGrasp:
+    """Refine and check one grasp (see :func:`refine_grasps`; ``parts`` the object's ConvexParts)."""
+    from retarget.validation.report import validate_grasp
+
+    t0 = time.perf_counter()
+    o = options or RefineOptions()
+    T_wo = np.asarray(T_world_object, float)
+    if intent is None:
+        intent = (intent_from_capture(hand, keypoints, tool, T_wo, o.capture_tolerance_m) if keypoints is not None
+                  else intent_for_grasp_type(hand, o.grasp_type))
+    com = T_wo[:3, :3] @ tool.center_of_mass + T_wo[:3, 3]
+    opt = refine_contacts(hand, q, T_world_wrist, intent, parts, T_wo, com, o.optimise)
+    tips = _tips(hand)
+    disp = np.linalg.norm(hand.keypoints(opt.q, tips, opt.T_world_wrist) - hand.keypoints(q, tips, T_world_wrist),
+                          axis=1)
+    base = dict(frame=frame, intent=intent, q_mapped=read_only(q), wrist_pose_mapped=read_only(T_world_wrist),
+                q=opt.q, wrist_pose=opt.T_world_wrist, contact_gaps_m=opt.contact_gaps_m, contact_links=opt.links,
+                tip_displacement_m=float(disp.mean()), iterations=opt.iterations, optimise_seconds=opt.seconds,
+                optimisation=opt)
+    far = [f"{l} {1000 * g:.0f} mm" for l, g in zip(opt.links, opt.contact_gaps_m) if g > o.reach_tolerance_m]
+    if len(opt.links) - len(far) < 2:  # one touching link cannot oppose anything: no grasp is possible
+        return RefinedGrasp(status="no_contact", reason=f"out of reach: intended links stay off the object ({', '.join(far)})",
+                            seconds=time.perf_counter() - t0, **base)
+    rep = validate_grasp(hand, opt.q, opt.T_world_wrist, tool, T_wo, mu=o.mu, max_penetration=o.max_penetration_m)
+    geo = dict(fc_margin=rep.fc_margin, force_closure=rep.is_force_closure,
+               max_penetration_m=rep.penetration.max_depth_m, self_collision=rep.self_collision.in_collision,
+               touching_links=tuple(sorted(set(rep.contacts.links))))
+    problems = []
+    if rep.penetration.max_depth_m > o.max_penetration_m:
+        problems.append(f"penetration {1000 * rep.penetration.max_depth_m:.2f} mm > {1000 * o.max_penetration_m:.1f} mm")
+    if rep.self_collision.in_collision:
+        problems.append("self-collision")
+    if not o.mujoco:
+        status = "not_held" if problems else "refined"
+        return RefinedGrasp(status=status, reason="; ".join(problems) or f"refined: {opt.solver_message}",
+                            seconds=time.perf_counter() - t0, **base, **geo)
+    t1 = time.perf_counter()
+    ex = execute_refined(scene, opt.q, opt.T_world_wrist, T_wo, opt.links, o.execute)
+    checks = ex.checks_dict()
+    failed = [k for k, v in checks.items() if not v]
+    problems = [f"MuJoCo {k} failed" for k in failed] + problems
+    status = "held" if not problems else "not_held"
+    return RefinedGrasp(status=status, reason="; ".join(problems) or "held: every MuJoCo check passed",
+                        settled_q=ex.settled_q, settled_wrist_pose=ex.settled_wrist_pose, checks=checks,
+                        mujoco_seconds=time.perf_counter() - t1, seconds=time.perf_counter() - t0, execution=ex,
+                        **base, **geo)
+
+
