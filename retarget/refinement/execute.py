@@ -68,13 +68,14 @@ class ExecutionOutcome:
     """What the closed-loop execution did and what the checks said. ``settled_q`` (n,) and
     ``settled_wrist_pose`` (4,4): the hand after release and hold (the annotation); ``link_forces_n`` summed
     normal contact force per touching link at that state; ``frozen`` per actuator whether force feedback stopped
-    it; ``report`` the checks (``report.passed``: gravity, disturbance and lift all passed)."""
+    it; ``phase_contacts`` hand-object contact count at the end of each phase; ``report`` the checks (``report.passed``: gravity, disturbance and lift all passed)."""
 
     settled_q: np.ndarray
     settled_wrist_pose: np.ndarray
     link_forces_n: dict
     frozen: np.ndarray
     report: MujocoReport
+    phase_contacts: dict = field(default_factory=dict)
 
     @property
     def passed(self) -> bool:
@@ -112,6 +113,22 @@ def actuated_geoms(scene: GraspScene) -> np.ndarray:
                     out[a, g] = True
                     break
                 b = int(m.body_parentid[b])
+    return out
+
+
+def _flexion(scene: GraspScene) -> np.ndarray:
+    """(nu,) 1 for actuators of flexion joints (range mostly on one side of 0, as
+    :func:`.baseline.closing_directions`), 0 otherwise; every actuator counts as flexion without a Hand."""
+    m = scene.model
+    out = np.ones(m.nu)
+    if scene.hand is None:
+        return out
+    from .baseline import closing_directions
+
+    flex = dict(zip(scene.hand.independent_names, closing_directions(scene.hand) != 0))
+    for a in range(m.nu):
+        if m.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_JOINT:
+            out[a] = float(flex.get(mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, int(m.actuator_trnid[a, 0])), True))
     return out
 
 
@@ -156,14 +173,18 @@ def execute_refined(
     intended = np.array([any(body_link.get(g) in links for g in np.flatnonzero(aff[a])) for a in range(m.nu)])
     slide = np.array([m.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_JOINT
                       and m.jnt_type[m.actuator_trnid[a, 0]] == mujoco.mjtJoint.mjJNT_SLIDE for a in range(m.nu)])
-    over = np.where(slide, o.overshoot_m, o.overshoot_rad) * direction * intended
-    squeeze = np.where(slide, o.squeeze_m, o.squeeze_rad) * direction
+    # Only flexion closes on beyond the refined q: abduction and thumb rotation (range around 0) stay where the
+    # refinement put them, or they would swing the fingers sideways into the object.
+    flex = _flexion(scene)
+    over = np.where(slide, o.overshoot_m, o.overshoot_rad) * direction * intended * flex
+    squeeze = np.where(slide, o.squeeze_m, o.squeeze_rad) * direction * flex
 
     scene.reset(q_pre, T_pre, T_wo)
     pre_pen = scene.penetration_now()
     com0, R0 = scene.object_com(), scene.object_pose()[:3, :3]
     scene.hold_object(True)
     ok = _run(scene, cfg.approach_s, pos_from=T_pre[:3, 3], pos_to=T_ww[:3, 3])
+    phases = {"approach": scene.contacts().count}
     # closing: a ramp from the pregrasp to the refined q, then on along the closing direction; per actuator the
     # target freezes when its links press with contact_force_n
     steps = max(1, int(round(o.control_period_s / m.opt.timestep)))
@@ -185,9 +206,12 @@ def execute_refined(
         if i >= n_ctrl and (frozen | ~intended | (direction == 0)).all():
             break
     ctrl_close = target.copy()
+    phases["close"] = scene.contacts().count
     ok &= _run(scene, cfg.squeeze_s, ctrl_from=ctrl_close, ctrl_to=ctrl_close + squeeze * (frozen | intended))
+    phases["squeeze"] = scene.contacts().count
     scene.hold_object(False)
     ok &= _run(scene, cfg.hold_s)
+    phases["hold"] = scene.contacts().count
     mujoco.mj_forward(m, d)
     com1, R1 = scene.object_com(), scene.object_pose()[:3, :3]
     settled_q, settled_T = scene.hand_q(), scene.wrist_pose()
@@ -218,4 +242,5 @@ def execute_refined(
         gravity=grav, passed=passed, stable=stable, sim_warnings=scene.warning_counts(), sim_time_s=float(sim_time),
         wall_time_s=time.perf_counter() - t_wall, check_config=cfg, object_warnings=scene.object.warnings,
     )
-    return ExecutionOutcome(read_only(settled_q), read_only(settled_T), forces, read_only(frozen, bool), report)
+    return ExecutionOutcome(read_only(settled_q), read_only(settled_T), forces, read_only(frozen, bool), report,
+                            phases)

@@ -10,11 +10,13 @@
 x = [q_independent; ξ], T_world_wrist(x) = exp6(ξ) · T_mapped (ξ = [v; ω], a world-frame twist). The robot is
 the mapping's sphere cover (:class:`ContactProblem`): sd_j = sd_obj(c_j) − r_j of sphere j, sd_l the smallest over
 link l's spheres, against the object's convex parts (:class:`retarget.mapping.problem.ConvexParts`, the geometry
-the mapping keeps the hand out of: exact inside, a lower bound outside). ‖G c‖ is the net wrench of unit inward normals at the intended contacts,
-[Σ n_i; Σ (p_i − c) × n_i / L] / k (c the object's centre of mass, L its half-diagonal): zero when the contact
-normals balance (a necessary condition of force closure with frictionless contacts; the QP margin of
-:func:`retarget.validation.force_closure.force_closure` is the verdict afterwards). The normals are those of
-the attaining faces, constant per face, so the surrogate's Jacobian acts through the torque arms only.
+the mapping keeps the hand out of: exact inside, a lower bound outside). ‖G c‖ is the net wrench of the intended contacts,
+[Σ u_i; Σ (p_i − c) × n_i / L] / k (c the object's centre of mass, L = 0.1 m, n_i the inward face normal,
+u_i = (c − p_i)/‖c − p_i‖): zero when the contacts surround the centre and their normals balance (a necessary
+condition of force closure with frictionless contacts; the QP margin of
+:func:`retarget.validation.force_closure.force_closure` is the verdict afterwards). The force part uses u_i
+rather than n_i because face normals are constant per face (no gradient): u_i pulls the thumb round to the
+side opposite the fingers, which the capture's own thumb often is not (DexMV).
 
 Solved by a projected Levenberg–Marquardt (:meth:`ContactProblem.solve`) with the analytic Jacobian: Pinocchio frame Jacobians (``Hand.jacobians(independent=True, wrist=True)``) turned into point
 Jacobians J_p = J_v − [p − o]× J_ω, times the left Jacobian of exp6 for the wrist columns. No per-object
@@ -41,17 +43,17 @@ class OptimiseOptions:
     """Weights (residuals in metres), margins and limits of the contact refinement (module doc)."""
 
     contact_weight: float = 1.0
-    penetration_weight: float = 10.0
+    penetration_weight: float = 3.0
     penetration_margin_m: float = 0.0003
     self_collision_weight: float = 3.0
     self_collision_margin_m: float = 0.001
-    fc_weight: float = 0.01  # metres per unit of net normal wrench
-    joint_fidelity_m_per_rad: float = 0.004  # 1 rad of joint change costs as much as a 4 mm contact gap
-    wrist_fidelity_translation: float = 0.3  # 1 cm of wrist shift costs as much as a 3 mm gap
-    wrist_fidelity_m_per_rad: float = 0.01
+    fc_weight: float = 0.05  # metres per unit of net wrench: a one-sided grasp (‖Σu‖/k = 1) costs a 5 cm gap
+    joint_fidelity_m_per_rad: float = 0.001  # 1 rad of joint change costs as much as a 1 mm contact gap
+    wrist_fidelity_translation: float = 0.05  # 1 cm of wrist shift costs as much as a 0.5 mm gap
+    wrist_fidelity_m_per_rad: float = 0.002
     max_wrist_shift_m: float = 0.08
     max_wrist_turn_rad: float = 0.6
-    max_evaluations: int = 30  # Jacobian evaluations (LM iterations)
+    max_evaluations: int = 40  # Jacobian evaluations (LM iterations)
     contact_tolerance_m: float = 0.003  # an intended link this close (or touching) counts as in contact
 
     def __post_init__(self) -> None:
@@ -196,7 +198,10 @@ class ContactProblem:
         L = 0.1
         n_in = -nrm[c_idx]
         p_c = c[c_idx] + self.radii[c_idx, None] * n_in  # the sphere's point towards the object
-        wrench = np.r_[n_in.sum(0), np.cross(p_c - self.center, n_in).sum(0) / L] / k
+        d_c = self.center - p_c
+        dist_c = np.linalg.norm(d_c, axis=1, keepdims=True) + 1e-9
+        u = d_c / dist_c  # unit directions to the centre of mass: a smooth stand-in for the inward normals
+        wrench = np.r_[u.sum(0), np.cross(p_c - self.center, n_in).sum(0) / L] / k
         rows.append(o.fc_weight * wrench)
         sc_r, sc_data = self._self_collision(q, T, c)
         rows.append(o.self_collision_weight * sc_r)
@@ -218,7 +223,10 @@ class ContactProblem:
         Jg[act] = -o.penetration_weight * np.einsum("ki,kin->kn", nrm[act], Jp[act])
         # d/dx Σ (p_i − c) × n_i = Σ −[n_i]× J_p,i (normals constant per face)
         Jt = -np.cross(n_in[:, :, None], Jp[c_idx], axis=1).sum(0) / (L * k)
-        Jfc = o.fc_weight * np.vstack([np.zeros((3, m)), Jt])
+        # d u/dp = −(I − u uᵀ)/‖c − p‖ (the sphere's contact point moves with its centre)
+        P_u = (np.eye(3)[None] - u[:, :, None] * u[:, None, :]) / dist_c[:, :, None]
+        Jforce = -np.einsum("kij,kjn->in", P_u, Jp[c_idx]) / k
+        Jfc = o.fc_weight * np.vstack([Jforce, Jt])
         Jsc = o.self_collision_weight * self._self_collision_jac(q, T, sc_data)
         Jf = np.zeros((self.n + 6, m))
         Jf[:self.n, :self.n] = o.joint_fidelity_m_per_rad * np.eye(self.n)

@@ -37,6 +37,10 @@ from .intent import (
 from .optimise import OptimiseOptions, OptimiseResult, refine_contacts
 
 STATUSES = ("held", "refined", "not_held", "no_contact", "mapping_not_converged", "invalid_object", "invalid_input")
+# Planes of the object's convex hull kept for the refinement: the mapping's 32 enlarge the DexMV bottle's hull by
+# up to ~10 mm at its rounded edges (a plane dropped enlarges the polytope), enough to stop fingers short of the
+# surface; 400 keep it within ~1 mm (sphere gaps against real link gaps, tests/test_refinement.py).
+OBJECT_PLANES = 400
 DEFAULT_MU = 1.0  # the MuJoCo scene's friction (SceneConfig.friction): the geometric verdict matches the simulation
 
 
@@ -283,7 +287,7 @@ def refine_grasps(
     if tool is not None:
         from retarget.mapping.problem import ConvexParts
 
-        parts = ConvexParts.from_meshes([tool.mesh])
+        parts = ConvexParts.from_meshes([tool.mesh], max_faces=OBJECT_PLANES)
         if o.mujoco and scene is None:
             scene = _scene(hand, tool, gravity_dir)
     iterator = idx

@@ -1,0 +1,216 @@
+"""The refinement stage: contact intent, the contact optimisation (Jacobian, what it achieves), closed-loop
+execution in MuJoCo on a case with a known outcome (the test gripper on a box), per-grasp statuses for bad input,
+and the ``retarget refine`` command. The DexMV-based cases read ../shared and skip without it."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import trimesh
+
+from _validation_grasp_fit import BOX_HALF, GRIPPER_URDF, Q_CONTACT, gripper_poses
+from conftest import shared_path
+from hands.robot import load_hand, load_urdf
+from retarget.mapping import ConvexParts
+from retarget.refinement import (
+    ContactIntent,
+    ExecuteOptions,
+    OptimiseOptions,
+    RefinementInputError,
+    RefineOptions,
+    execute_refined,
+    intent_for_grasp_type,
+    intent_from_capture,
+    intent_from_contact_map,
+    refine_grasps,
+)
+from retarget.refinement.optimise import ContactProblem
+from retarget.validation.mujoco_checks import CheckConfig
+from retarget.validation.mujoco_scene import build_scene
+from transfer.objects import object_from_mesh
+
+
+@pytest.fixture(scope="module")
+def inspire():
+    return load_hand("inspire")
+
+
+def box_in_front(hand, q, T=np.eye(4), half=0.02):
+    """A box object whose face is 15 mm beyond the index tip, and its pose (world = hand root frame)."""
+    tip = hand.keypoints(q, ["index_tip"], T)[0]
+    palm = hand.keypoints(q, ["index_mcp"], T)[0]
+    d = (tip - palm) / np.linalg.norm(tip - palm)
+    T_wo = np.eye(4)
+    T_wo[:3, 3] = tip + d * (half + 0.015)
+    box = trimesh.creation.box(extents=[2 * half] * 3)
+    return object_from_mesh(box, name="box"), T_wo
+
+
+# ------------------------------------------------------------------------------------------------ intent
+def test_grasp_type_intents_name_their_links(inspire):
+    power = intent_for_grasp_type(inspire, "power")
+    assert "palm" in power.keypoints and "thumb_tip" in power.keypoints
+    assert len(power.keypoints) == len(power.links) and power.source == "grasp_type"
+    prec = intent_for_grasp_type(inspire, "precision")
+    assert prec.keypoints == ("thumb_tip", "index_tip", "middle_tip")
+    assert set(prec.links) < set(power.links)
+    with pytest.raises(RefinementInputError, match="valid: power, precision"):
+        intent_for_grasp_type(inspire, "hook")
+
+
+def test_contact_map_intent_thresholds_and_adds_opposition(inspire):
+    it = intent_from_contact_map(inspire, {"index_tip": 0.9, "middle_tip": 0.7, "ring_tip": 0.2})
+    assert it.keypoints == ("index_tip", "middle_tip", "thumb_tip")
+    assert it.added == ("thumb_tip",) and it.source == "contact_map"
+    with pytest.raises(RefinementInputError, match=r"in \[0, 1\]"):
+        intent_from_contact_map(inspire, {"index_tip": 1.5})
+    o = it.override(inspire, add=["palm"], remove=["middle_tip"])
+    assert o.keypoints == ("index_tip", "thumb_tip", "palm") and o.source == "given"
+    assert o.to_dict()["links"] == list(o.links)
+
+
+def test_capture_intent_on_dexmv_frame_45(shadow_dexmv):
+    hand, kp, T_wo, bottle = shadow_dexmv
+    it = intent_from_capture(hand, kp[45], bottle, T_wo[45])
+    # the capture's fingers touch the bottle, its thumb is 55 mm off: the opposition rule adds the thumb tip
+    assert {"index_tip", "middle_tip", "ring_dip"} <= set(it.keypoints)
+    assert it.added == ("thumb_tip",)
+    d = dict(zip(it.keypoints, it.distances_m))
+    assert d["thumb_tip"] > 0.04 and d["middle_tip"] < 0.02
+
+
+@pytest.fixture(scope="module")
+def shadow_dexmv():
+    from retarget.refinement.dexmv import dexmv_object_poses
+    from transfer.objects import load_object
+
+    npz = shared_path("data", "human", "dexmv_relocate_mustard.npz")
+    bottle = load_object(shared_path("data", "human", "dexmv_mustard_bottle_centered.obj"))
+    return load_hand("shadow"), np.load(npz)["keypoints_cam"], dexmv_object_poses(npz), bottle
+
+
+# ------------------------------------------------------------------------------------------------ optimisation
+def _problem(hand, q, obj, T_wo, intent):
+    parts = ConvexParts.from_meshes([obj.mesh], max_faces=64)
+    return ContactProblem(hand, intent, parts, T_wo, q, np.eye(4), T_wo[:3, 3])
+
+
+def test_contact_jacobian_matches_finite_differences(inspire):
+    q = inspire.coupling.expand(0.3 * inspire.upper_independent + 0.7 * inspire.lower_independent)
+    obj, T_wo = box_in_front(inspire, q)
+    P = _problem(inspire, q, obj, T_wo, intent_for_grasp_type(inspire, "precision"))
+    rng = np.random.default_rng(0)
+    x = P.x0() + np.r_[0.02 * rng.standard_normal(P.n), 1e-3 * rng.standard_normal(6)]
+    J = P.jacobian(x)
+    eps = 1e-6
+    J_fd = np.stack([(P.residuals(x + eps * e) - P.residuals(x - eps * e)) / (2 * eps) for e in np.eye(len(x))], 1)
+    # hinge kinks and min-over-spheres switches are not differentiable: compare the rows that are smooth here
+    smooth = np.all(np.abs(J_fd) < 1e3, axis=1)
+    assert smooth.mean() > 0.9
+    err = np.abs(J - J_fd)[smooth]
+    assert err.max() < 1e-4 + 1e-3 * np.abs(J_fd[smooth]).max()
+
+
+def test_refinement_closes_the_gap_without_penetration(inspire):
+    q = inspire.coupling.expand(0.3 * inspire.upper_independent + 0.7 * inspire.lower_independent)
+    obj, T_wo = box_in_front(inspire, q)
+    intent = intent_for_grasp_type(inspire, "precision")
+    P = _problem(inspire, q, obj, T_wo, intent)
+    r0 = P.result(P.x0(), 0.0, 0, 0.0, 0, "start")
+    # move the box so that the index tip's collision spheres start 10 mm off its face
+    tip, mcp = inspire.keypoints(q, ["index_tip", "index_mcp"])
+    T_wo[:3, 3] += (tip - mcp) / np.linalg.norm(tip - mcp) * (0.01 - r0.contact_gaps_m[1])
+    P = _problem(inspire, q, obj, T_wo, intent)
+    r0 = P.result(P.x0(), 0.0, 0, 0.0, 0, "start")
+    assert 0.006 < r0.contact_gaps_m[1] < 0.013
+    r = P.solve()
+    assert r.iterations >= 1 and r.solver_message in ("converged_gradient", "converged_cost", "max_iterations")
+    assert r.contact_gaps_m[1] < r0.contact_gaps_m[1] - 0.003  # the index tip moved onto the box
+    assert r.contact_gaps_m[1:].max() < 0.002  # index and middle tips on the surface
+    assert r.contact_gaps_m[0] < r0.contact_gaps_m[0]  # the thumb closer than it started
+    assert r.max_penetration_m < 0.001
+    assert r.q.flags.writeable is False
+
+
+# ------------------------------------------------------------------------------------------------ bad input
+def test_every_bad_grasp_gets_a_status_and_a_reason(inspire):
+    q0 = inspire.coupling.expand(0.3 * inspire.upper_independent + 0.7 * inspire.lower_independent)
+    obj, T_wo = box_in_front(inspire, q0)
+    far = T_wo.copy()
+    far[:3, 3] += [1.0, 0.0, 0.0]  # a metre away: out of reach
+    mapped = {"q": np.stack([q0, q0, q0]), "wrist_pose": np.stack([np.eye(4)] * 3),
+              "converged": np.array([True, True, False])}
+    opts = RefineOptions(mujoco=False, progress=False)
+    res = refine_grasps(inspire, mapped, obj, np.stack([T_wo, far, T_wo]), options=opts)
+    st = [g.status for g in res.grasps]
+    assert st[0] in ("refined", "not_held") and st[1] == "no_contact" and st[2] == "mapping_not_converged"
+    assert "out of reach" in res.grasps[1].reason and "did not converge" in res.grasps[2].reason
+    flat = (np.array([[0, 0, 0], [0.05, 0, 0], [0, 0.05, 0], [0.05, 0.05, 0.0]]), np.array([[0, 1, 2], [1, 3, 2]]))
+    res = refine_grasps(inspire, mapped, flat, T_wo, options=opts)
+    assert [g.status for g in res.grasps] == ["invalid_object"] * 3  # nothing dropped
+    assert "flat" in res.grasps[0].reason or "volume" in res.grasps[0].reason
+    s = res.summary()
+    assert s["frames"] == 3 and s["refined_fraction"] == 0.0 and s["statuses"] == {"invalid_object": 3}
+    with pytest.raises(RefinementInputError, match="frames"):
+        refine_grasps(inspire, mapped, obj, T_wo, frames=[5], options=opts)
+
+
+# ------------------------------------------------------------------------------------------------ execution
+@pytest.fixture(scope="module")
+def gripper_box(tmp_path_factory):
+    p = tmp_path_factory.mktemp("gripper") / "test_gripper.urdf"
+    p.write_text(GRIPPER_URDF)
+    hand = load_urdf(p)
+    box = trimesh.creation.box(extents=[2 * BOX_HALF] * 3)
+    return hand, build_scene(hand, [(box.vertices, box.faces)])
+
+
+def test_closed_loop_closes_short_fingers_onto_the_box_and_holds(gripper_box):
+    hand, scene = gripper_box
+    T_ww, T_wo = gripper_poses()
+    q_short = np.full(2, Q_CONTACT - 0.005)  # 5 mm short of the faces on each side: open-loop would not touch
+    out = execute_refined(scene, q_short, T_ww, T_wo, ("left_finger", "right_finger"),
+                          ExecuteOptions(checks=CheckConfig.quick()))
+    assert out.frozen.all()  # force feedback stopped the actuator
+    assert out.passed, out.report.to_dict()
+    assert set(out.link_forces_n) == {"left_finger", "right_finger"}
+    # the settled fingers rest on the faces (squeezed a little into the soft contact)
+    np.testing.assert_allclose(out.settled_q, Q_CONTACT, atol=0.002)
+    assert out.phase_contacts["hold"] > 0
+
+
+def test_closed_loop_without_intended_links_stays_short_and_drops(gripper_box):
+    hand, scene = gripper_box
+    T_ww, T_wo = gripper_poses()
+    out = execute_refined(scene, np.full(2, Q_CONTACT - 0.005), T_ww, T_wo, (),
+                          ExecuteOptions(checks=CheckConfig.quick()))
+    assert not out.frozen.any() and not out.passed
+    assert not out.report.gravity.passed
+
+
+# ------------------------------------------------------------------------------------------------ command line
+def test_refine_command_json_and_npz(tmp_path, inspire, capsys):
+    from retarget.cli import main
+
+    q0 = inspire.coupling.expand(0.3 * inspire.upper_independent + 0.7 * inspire.lower_independent)
+    obj, T_wo = box_in_front(inspire, q0)
+    mesh = tmp_path / "box.stl"
+    obj.mesh.export(mesh)
+    np.save(tmp_path / "pose.npy", T_wo)
+    np.savez(tmp_path / "mapped.npz", q=np.stack([q0, q0]), wrist_pose=np.stack([np.eye(4)] * 2),
+             converged=np.array([True, False]))
+    out = tmp_path / "refined.npz"
+    rc = main(["refine", str(tmp_path / "mapped.npz"), "--hand", "inspire", "--object", str(mesh), "--object-pose",
+               str(tmp_path / "pose.npy"), "--grasp-type", "precision", "--no-mujoco", "--json", "--out", str(out)])
+    assert rc == 0
+    d = json.loads(capsys.readouterr().out)
+    for k in ("frames", "refined_fraction", "hold_fraction", "mean_fc_margin", "max_penetration_mm",
+              "mean_tip_displacement_mm", "ms_per_grasp"):
+        assert k in d
+    assert d["frames"] == 2 and d["per_frame"][1]["status"] == "mapping_not_converged"
+    z = np.load(out)
+    assert z["q"].shape == (2, inspire.n_joints) and list(z["joint_names"]) == list(inspire.joint_names)
+    assert z["wrist_pose"].shape == (2, 4, 4) and z["checks"].shape == (2, 4)
+    assert list(z["status"]) == [d["per_frame"][0]["status"], "mapping_not_converged"]
+    assert ContactIntent  # the intent type is part of the public API
