@@ -44,12 +44,12 @@ from .errors import RefinementInputError
 class ExecuteOptions:
     """Closing under force feedback (step 2/3 of the module doc); the checks' own settings in ``checks``."""
 
-    contact_force_n: float = 0.5
+    contact_force_n: float = 1.0
     overshoot_rad: float = 0.5
     overshoot_m: float = 0.01
     close_s: float = 0.5
     control_period_s: float = 0.01
-    squeeze_rad: float = 0.15
+    squeeze_rad: float = 0.3  # kp·δ = 0.9–1.5 N·m per joint at the built-in hands' kp (mujoco_scene.KP_PER_HAND)
     squeeze_m: float = 0.005
     checks: CheckConfig = field(default_factory=CheckConfig)
 

@@ -7,7 +7,8 @@
          + Σ_j (L_q Δq_j)² + (L_t ‖Δt‖)² + (L_r ‖Δθ‖)²       functional fidelity: near the mapped pose
     s.t.   q_lower ≤ q ≤ q_upper,  |Δt| ≤ 8 cm, |Δθ| ≤ 0.6 rad per axis
 
-x = [q_independent; ξ], T_world_wrist(x) = exp6(ξ) · T_mapped (ξ = [v; ω], a world-frame twist). The robot is
+x = [q_independent; ξ], T_world_wrist(x) = Tr(p0) exp6(ξ) Tr(−p0) · T_mapped (ξ = [v; ω] in world axes about
+the mapped wrist origin p0: the wrist turns in place). The robot is
 the mapping's sphere cover (:class:`ContactProblem`): sd_j = sd_obj(c_j) − r_j of sphere j, sd_l the smallest over
 link l's spheres, against the object's convex parts (:class:`retarget.mapping.problem.ConvexParts`, the geometry
 the mapping keeps the hand out of: exact inside, a lower bound outside). ‖G c‖ is the net wrench of the intended contacts,
@@ -47,7 +48,7 @@ class OptimiseOptions:
     penetration_margin_m: float = 0.0003
     self_collision_weight: float = 3.0
     self_collision_margin_m: float = 0.001
-    fc_weight: float = 0.05  # metres per unit of net wrench: a one-sided grasp (‖Σu‖/k = 1) costs a 5 cm gap
+    fc_weight: float = 0.3  # metres per unit of net wrench: a one-sided grasp (‖Σu‖/k = 1) costs a 30 cm gap
     joint_fidelity_m_per_rad: float = 0.001  # 1 rad of joint change costs as much as a 1 mm contact gap
     wrist_fidelity_translation: float = 0.05  # 1 cm of wrist shift costs as much as a 0.5 mm gap
     wrist_fidelity_m_per_rad: float = 0.002
@@ -147,10 +148,17 @@ class ContactProblem:
     def x0(self) -> np.ndarray:
         return np.r_[self.q_ind0, np.zeros(6)]
 
+    def _world_twist(self, x) -> np.ndarray:
+        """ξ_world = Ad ξ: the wrist twist ξ = [v; ω] (about the mapped wrist origin p0) as a twist about the world
+        origin, [v + p0 × ω; ω]; exp6(ξ_world) = Tr(p0) exp6(ξ) Tr(−p0), so rotations turn the hand in place."""
+        v, w = x[self.n:self.n + 3], x[self.n + 3:]
+        return np.r_[v + np.cross(self.T0[:3, 3], w), w]
+
     def pose(self, x) -> tuple[np.ndarray, np.ndarray]:
         h = self.hand
         q = np.clip(h.coupling.expand(x[:self.n]), h.lower, h.upper)
-        T = pin.exp6(pin.Motion(x[self.n:self.n + 3], x[self.n + 3:])).homogeneous @ self.T0
+        xi = self._world_twist(x)
+        T = pin.exp6(pin.Motion(xi[:3], xi[3:])).homogeneous @ self.T0
         return q, T
 
     # ------------------------------------------------------------------ evaluation
@@ -212,8 +220,12 @@ class ContactProblem:
         if not jac:
             return r, None
         m = self.n + 6
-        Jl = np.eye(m)  # wrist columns: d(world twist)/dξ = left Jacobian of exp6 = Jexp6(−ξ)
-        Jl[self.n:, self.n:] = pin.Jexp6(pin.Motion(-x[self.n:self.n + 3], -x[self.n + 3:]))
+        Jl = np.eye(m)  # wrist columns: d(world twist)/dξ = Jexp6(−ξ_world) (left Jacobian of exp6) · Ad
+        xi = self._world_twist(x)
+        Ad = np.eye(6)
+        p0 = self.T0[:3, 3]
+        Ad[:3, 3:] = np.array([[0, -p0[2], p0[1]], [p0[2], 0, -p0[0]], [-p0[1], p0[0], 0]])
+        Jl[self.n:, self.n:] = pin.Jexp6(pin.Motion(-xi[:3], -xi[3:])) @ Ad
         act = np.flatnonzero(viol > 0)
         used = np.unique(np.r_[c_idx, act]).astype(int)
         Jp = np.zeros((len(self.spheres), 3, m))
