@@ -239,6 +239,13 @@ class _FastFrame:
         return self.p.copy(), J
 
 
+def frame_kinematics(model: HumanHandModel | None = None) -> _FastFrame:
+    """The fitter's fast one-frame evaluator, for other fitters (transfer's hand-on-object fit):
+    ``ev.set_inputs(shape (27,) = lengths + palm angles, R0 (3,3))``, then ``ev(z) -> (keypoints (63,), dp/dz
+    (63, 27))`` for z = (omega, t, angles) and T_world_wrist = [R0 Exp(omega) | t]."""
+    return _FastFrame(_Problem(HumanHandModel() if model is None else model, 0.0, 0.0).frame)
+
+
 def _validate(keypoints_seq):
     pos = np.asarray(getattr(keypoints_seq, "positions", keypoints_seq), dtype=float)
     valid = getattr(keypoints_seq, "valid", None)
