@@ -228,6 +228,31 @@ class SdfGrid:
         return self.value_and_gradient(points_object)[0]
 
 
+def sample_on_grid(sd, origin, spacing: float, shape, band_factor: int = 4) -> np.ndarray:
+    """A signed distance function ``sd`` (points (N,3) -> (N,)) sampled at origin + spacing · (i, j, k).
+
+    Narrow band (why: the exact query costs ~10 µs a point and most grid nodes are far from the surface):
+    the exact value on a grid ``band_factor`` times coarser, trilinearly interpolated to the fine nodes, and
+    the exact value at every fine node within 2 coarse spacings of the surface. sd is 1-Lipschitz, so
+    beyond the band the interpolated value has the right sign and is within one coarse spacing of the exact
+    one; inside the band (where contacts and penetrations are measured) the grid is exact."""
+    origin = np.asarray(origin, float)
+    n = np.asarray(shape, int)
+    axes = [origin[i] + spacing * np.arange(n[i]) for i in range(3)]
+    G = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    if band_factor <= 1 or np.prod(n) < 20000:
+        return np.asarray(sd(G), float).reshape(tuple(n))
+    hc = spacing * band_factor
+    nc = np.ceil((n - 1) * spacing / hc).astype(int) + 2
+    coarse_axes = [origin[i] + hc * np.arange(nc[i]) for i in range(3)]
+    C = np.stack(np.meshgrid(*coarse_axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    coarse = SdfGrid(origin, hc, np.asarray(sd(C), float).reshape(tuple(nc)))
+    values = coarse(G)
+    near = np.abs(values) < 2.0 * hc
+    values[near] = sd(G[near])
+    return values.reshape(tuple(n))
+
+
 # ---------------------------------------------------------------------------------------------------- object
 @dataclass(frozen=True, eq=False)
 class ToolObject:
@@ -352,28 +377,8 @@ class ToolObject:
         return self._grids[key]
 
     def signed_distance_on_grid(self, origin, spacing: float, shape, band_factor: int = 4) -> np.ndarray:
-        """Signed distance (nx, ny, nz) at origin + spacing · (i, j, k), object frame.
-
-        Narrow band (why: the exact query costs ~10 µs a point and most grid nodes are far from the surface):
-        the exact value on a grid ``band_factor`` times coarser, trilinearly interpolated to the fine nodes, and
-        the exact value at every fine node within 2 coarse spacings of the surface. sd is 1-Lipschitz, so
-        beyond the band the interpolated value has the right sign and is within one coarse spacing of the exact
-        one; inside the band (where contacts and penetrations are measured) the grid is exact."""
-        origin = np.asarray(origin, float)
-        n = np.asarray(shape, int)
-        axes = [origin[i] + spacing * np.arange(n[i]) for i in range(3)]
-        G = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
-        if band_factor <= 1 or np.prod(n) < 20000:
-            return self.signed_distance(G).reshape(tuple(n))
-        hc = spacing * band_factor
-        nc = np.ceil((n - 1) * spacing / hc).astype(int) + 2
-        coarse_axes = [origin[i] + hc * np.arange(nc[i]) for i in range(3)]
-        C = np.stack(np.meshgrid(*coarse_axes, indexing="ij"), axis=-1).reshape(-1, 3)
-        coarse = SdfGrid(origin, hc, self.signed_distance(C).reshape(tuple(nc)))
-        sd = coarse(G)
-        near = np.abs(sd) < 2.0 * hc
-        sd[near] = self.signed_distance(G[near])
-        return sd.reshape(tuple(n))
+        """Signed distance (nx, ny, nz) at origin + spacing · (i, j, k), object frame (:func:`sample_on_grid`)."""
+        return sample_on_grid(self.signed_distance, origin, spacing, shape, band_factor)
 
     def signed_distance_fast(self, points, T_world_object=None, spacing: float = DEFAULT_GRID_SPACING):
         """(sd (N,), ∇sd (N,3) world) from :meth:`sdf_grid`: for optimisers; error stated in the tests."""
