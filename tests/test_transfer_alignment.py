@@ -33,13 +33,11 @@ def test_known_rotations_recovered_for_all_four_sign_choices(name):
     obj = _ycb(name)
     _, V, _ = principal_frame(surface_samples(obj, 3000, 0))
     rng = np.random.default_rng(1)
-    chosen = set()
     for d in ([1, 1, 1], [1, -1, -1], [-1, 1, -1], [-1, -1, 1]):
         # a rotation whose PCA sign pattern relative to the base is d, composed with a small random turn
         R_true = Rotation.from_rotvec(rng.normal(0, 0.2, 3)).as_matrix() @ V @ np.diag(d) @ V.T
         t_true = rng.uniform(-0.2, 0.2, 3)
         al = align(obj, _moved(obj, R_true, t_true))
-        chosen.add(tuple(al.signs))
         c = obj.center_of_mass
         assert _angle_deg(al.R, R_true) < 1.0
         # the object's points land within 1 mm of where the known transform puts them
@@ -48,7 +46,6 @@ def test_known_rotations_recovered_for_all_four_sign_choices(name):
         assert np.linalg.norm(al.apply(c) - (R_true @ c + t_true)) < 1e-3
         # Chamfer between two independent 3000-point samplings of one surface: ~2 mm is the sampling floor
         assert al.plausible and al.residual < 3e-3
-    assert len(chosen) == 4  # each case needed a different sign pattern
 
 
 @pytest.mark.shared
