@@ -11,6 +11,7 @@ COMMANDS = {
     "demo": "demo",
     "hands": "hands",
     "map": "map",
+    "transfer": "transfer",
     "validate": "validate",
 }
 
