@@ -23,8 +23,9 @@ would otherwise cut into convex parts (measured: 0.2 cm³ of penetration volume 
 sd is the object's signed distance (:meth:`transfer.objects.ToolObject.sdf_grid`, or any
 :class:`transfer.objects.SdfGrid`, e.g. an interpolated shape). The keypoints' Jacobian is exact (CasADi
 differentiates the model's own forward kinematics, :func:`hands.human.fit.frame_kinematics`); samples along capsules are fixed linear combinations of
-keypoints, so their Jacobians follow. Solver: scipy.optimize.least_squares ('trf'; the hinges are piecewise
-smooth).
+keypoints, so their Jacobians follow. Solver: scipy.optimize.least_squares, 'lm' (MINPACK; the hinges are
+piecewise smooth). Not 'trf': its per-iteration SVD goes through the multithreaded BLAS, which on this shared
+2-core machine took 0.35 s a call instead of 1.5 ms single-threaded.
 """
 from __future__ import annotations
 
@@ -231,7 +232,7 @@ class HandObjectProblem:
                 cache["k"], cache["v"] = key, self.residual(z, R0, contacts, targets, theta_ref, z_ref)
             return cache["v"]
 
-        sol = scipy.optimize.least_squares(lambda z: ev(z)[0], z0, jac=lambda z: ev(z)[1], method="trf",
+        sol = scipy.optimize.least_squares(lambda z: ev(z)[0], z0, jac=lambda z: ev(z)[1], method="lm",
                                            x_scale="jac", xtol=1e-8, ftol=1e-8, gtol=1e-8, max_nfev=max_nfev)
         return self.evaluate(sol.x, R0, contacts, cost=float(sol.cost), converged=bool(sol.status > 0),
                              reason=str(sol.message), nfev=int(sol.nfev))

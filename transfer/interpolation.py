@@ -19,8 +19,8 @@ import numpy as np
 from .errors import TransferError
 from .objects import SdfGrid, sample_on_grid
 
-DEFAULT_SPACING = 0.003
-DEFAULT_PADDING = 0.03
+DEFAULT_SPACING = 0.004
+DEFAULT_PADDING = 0.02
 
 
 @dataclass(frozen=True)

@@ -80,7 +80,7 @@ class TransferOptions:
     the base contacts; ICP refinement and scale of the alignment; the fit's weights and per-step budget."""
 
     steps: int = 4
-    grid_spacing: float = 0.003
+    grid_spacing: float = 0.004  # m: the shape sequence's grid (exact within its narrow band, objects.sample_on_grid)
     variant: str = "transfer+self"
     contact_distance: float = 0.006
     icp: bool = True
