@@ -85,7 +85,8 @@ class TransferOptions:
     contact_distance: float = 0.006
     icp: bool = True
     scale: bool = False
-    weights: FitWeights = FitWeights(pose_prior=0.1, angle_prior=0.01)
+    # L_self weighs more than in synthesis: transported targets pull neighbouring fingers together
+    weights: FitWeights = FitWeights(pose_prior=0.1, angle_prior=0.01, self_collision=10.0)
     max_nfev: int = 60
     progress: bool = False
 
@@ -138,7 +139,9 @@ class TransferResult:
 
     @property
     def converged(self) -> bool:
-        return bool(np.all(self.step_converged))
+        """The refinement on the target itself (the last step) met its tolerances; intermediate shapes get a
+        fixed budget each (their status is in ``step_converged``). A copy has nothing to converge."""
+        return bool(self.step_converged[-1]) if len(self.step_converged) else True
 
     def summary_dict(self) -> dict:
         """The JSON keys of ``retarget transfer --json`` (human side)."""
@@ -210,11 +213,13 @@ def transfer_grasp(base, target, base_hand: BaseHand, options: TransferOptions =
                 grid, model, bone_lengths=L, palm_angles=pa, scale=scale_hand, weights=options.weights,
                 use_self_collision=options.variant == "transfer+self")
             g = y + n * (prob.radii[contact_idx] + prob.clearance)[:, None]
+            # the last step gets a larger budget: a captured hand that starts deep in the base (DexMV: 30 mm) is
+            # still settling when the shape reaches the target
             fit = prob.solve(z, R0, contact_idx, targets=(contact_idx, g), theta_ref=z[6:].copy(), z_ref=z.copy(),
-                             max_nfev=options.max_nfev)
+                             max_nfev=options.max_nfev * (4 if last else 1))
             z = np.array(fit.z)
             seq_kp.append(np.asarray(fit.keypoints))
-            step_ok.append(fit.converged or fit.nfev >= options.max_nfev and fit.max_penetration < 0.002)
+            step_ok.append(fit.converged)
             reasons.append(fit.reason)
     else:
         y, _ = _project(target_grid, y)
