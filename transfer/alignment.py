@@ -35,6 +35,7 @@ from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from .errors import TransferError
+from .objects import _ro
 
 SYMMETRY_TOLERANCE = 0.08
 TIE_TOLERANCE = 0.0005  # m
@@ -45,11 +46,6 @@ RESIDUAL_FRACTION = 0.05
 class AlignmentWarning(UserWarning):
     """The aligned base does not match the target (high Chamfer residual): probably not the same class."""
 
-
-def _ro(a) -> np.ndarray:
-    a = np.array(a, dtype=float, copy=True)
-    a.setflags(write=False)
-    return a
 
 
 @dataclass(frozen=True)

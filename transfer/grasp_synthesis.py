@@ -12,12 +12,15 @@ power      the five fingertips, the middle and proximal phalanges of the four fi
 precision  thumb, index and middle fingertips (a tripod pinch), palm off the object.
 
 Start poses (why several): the fit is local, so it starts from candidate placements and keeps the best. The
-object's principal axes (PCA of area-sampled surface points) give its long axis a₁; a candidate is a point
-c = centroid + s·a₁ (s at fractions of the extent along a₁), an approach direction d ⟂ a₁ at azimuth φ, and the
-thumb towards +a₁ or −a₁. The palm's contact point is put on the surface point found along c + τd (the last
-inside sample along the ray), the palmar axis −d, the fingers' distal axis ±(a₁ × d): the fingers close around
-a₁. Every candidate is scored by its start residual; the best ``n_starts`` are solved and the lowest final cost
-wins. ``seed`` jitters the azimuths and fractions (deterministic for a given seed).
+object's principal axes (PCA of area-sampled surface points) give the wrap axes a (each of the three in turn,
+the long one first); a candidate is a point c = centroid + s·a (s at fractions of the extent along a), an
+approach direction d ⟂ a at azimuth φ, and the thumb towards +a or −a. The palm's contact point is put on the
+surface point found along c + τd (the last inside sample along the ray), the palmar axis −d, the fingers'
+distal axis ±(a × d): the fingers close around a. Every candidate is scored by its start residual; the
+best ``n_starts`` around the long axis and the best around each other axis are solved, and the one touching
+with most contact samples wins, then the lowest cost (a penetrating fit loses to any that is clear; a digit
+trapped between the object and its neighbours is released and the fit re-solved). ``seed`` jitters the
+azimuths and fractions (deterministic for a given seed).
 """
 from __future__ import annotations
 
@@ -30,6 +33,7 @@ from hands.human.angles import ANGLE_INDEX, N_ANGLES
 from hands.human.model import HumanHandModel
 
 from .errors import TransferError
+from .objects import _ro
 from .hand_fit import FitWeights, HandObjectFit, HandObjectProblem, TOUCH_TOLERANCE, exp_so3
 from .metrics import capsule_penetration_volume
 
@@ -80,11 +84,6 @@ def check_intent(intent) -> str:
                             f"(letters, digits, '_', '-'), got {intent!r}")
     return intent
 
-
-def _ro(a, dtype=float) -> np.ndarray:
-    a = np.array(a, dtype=dtype, copy=True)
-    a.setflags(write=False)
-    return a
 
 
 @dataclass(frozen=True)
@@ -171,9 +170,6 @@ def _surface_along(sdf, c: np.ndarray, d: np.ndarray, reach: float, step: float 
 def _candidates(obj, sdf, grasp_type: str, rng: np.random.Generator, problem: HandObjectProblem):
     """Start configurations (z0, R0) for the module docstring's placements."""
     c0, V, _ = principal_axes(obj)
-    a1 = V[:, 0]
-    proj = (obj.vertices - c0) @ a1
-    lo, hi = proj.min(), proj.max()
     reach = float(np.linalg.norm(obj.extents))
     theta = _posture(grasp_type)
     kp0 = problem.model.keypoints_base(theta, problem.L, problem.pa)
@@ -184,19 +180,25 @@ def _candidates(obj, sdf, grasp_type: str, rng: np.random.Generator, problem: Ha
     out = []
     fractions = np.clip(np.array([0.2, 0.35, 0.5, 0.65, 0.8]) + rng.uniform(-0.04, 0.04, 5), 0.05, 0.95)
     phis = np.arange(8) * np.pi / 4 + rng.uniform(0, np.pi / 4)
-    for f in fractions:
-        c = c0 + (lo + f * (hi - lo)) * a1
-        for phi in phis:
-            d = np.cos(phi) * V[:, 1] + np.sin(phi) * V[:, 2]
-            S = _surface_along(sdf, c, d, reach)
-            if S is None:
-                continue
-            for thumb in (1.0, -1.0):
-                x = -d
-                z = thumb * np.cross(a1, d)
-                R = np.column_stack([x, np.cross(z, x), z])
-                t = S + d * stand_off - R @ p_palm
-                out.append((np.concatenate([np.zeros(3), t, theta]), R))
+    # the long axis first; the other two principal axes too (a mug's long axis runs through its handle, while
+    # the hand wraps its body around the second one)
+    for w in range(3):
+        a1, b1, b2 = V[:, w], V[:, (w + 1) % 3], V[:, (w + 2) % 3]
+        proj = (obj.vertices - c0) @ a1
+        lo, hi = proj.min(), proj.max()
+        for f in fractions:
+            c = c0 + (lo + f * (hi - lo)) * a1
+            for phi in phis:
+                d = np.cos(phi) * b1 + np.sin(phi) * b2
+                S = _surface_along(sdf, c, d, reach)
+                if S is None:
+                    continue
+                for thumb in (1.0, -1.0):
+                    x = -d
+                    z = thumb * np.cross(a1, d)
+                    R = np.column_stack([x, np.cross(z, x), z])
+                    t = S + d * stand_off - R @ p_palm
+                    out.append((np.concatenate([np.zeros(3), t, theta]), R, w))
     return out, theta
 
 
@@ -256,14 +258,19 @@ def synthesize_grasp(obj, grasp_type: str = "power", intent: str = "use", seed: 
     cands, theta = _candidates(obj, grid, grasp_type, rng, problem)
     if not cands:
         raise TransferError(f"{obj.name}: no start placement found (no surface along the principal axes)")
-    start_costs = [0.5 * float(np.sum(problem.residual(z, R, contacts, None, theta, None)[0] ** 2))
-                   for z, R in cands]
+    start_costs = np.array([0.5 * float(np.sum(problem.residual(z, R, contacts, None, theta, None)[0] ** 2))
+                            for z, R, _ in cands])
+    axis = np.array([c[2] for c in cands])
+    # the best n_starts around the long axis, and the best one around each other axis
+    chosen = [i for w, k in ((0, int(n_starts)), (1, 1), (2, 1))
+              for i in np.flatnonzero(axis == w)[np.argsort(start_costs[axis == w])][:k]]
     best: tuple[tuple, HandObjectFit, np.ndarray] | None = None
-    for i in np.argsort(start_costs)[:int(n_starts)]:
-        z0, R0 = cands[i]
+    for i in chosen:
+        z0, R0, _ = cands[i]
         fit = problem.solve(z0, R0, contacts, theta_ref=theta, max_nfev=max_nfev)
-        # a grasp that penetrates (exact distance; the grid can miss thin walls) loses to any that does not
-        rank = (fit.max_penetration > MAX_PENETRATION, fit.cost)
+        # a grasp that penetrates (exact distance; the grid can miss thin walls) loses to any that does not; then
+        # more contacts made wins (the cost alone prefers many near misses to fewer touches), then the cost
+        rank = (fit.max_penetration > MAX_PENETRATION, -fit.n_contacts, fit.cost)
         if best is None or rank < best[0]:
             best = (rank, fit, R0)
     _, fit, R0 = best

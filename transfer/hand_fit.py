@@ -39,16 +39,12 @@ from hands.human.model import CAPSULES, HumanHandModel
 from hands.human.self_collision import default_pair_weights, default_thresholds, self_collision_loss
 
 from .errors import TransferError
+from .objects import _ro
 
 N_Z = 6 + N_ANGLES
 SAMPLE_SPACING = 0.008  # m: the largest gap between penetration samples along a capsule (hand_samples)
 TOUCH_TOLERANCE = 0.004  # m: a contact sample whose capsule surface is within 4 mm of the object surface touches
 
-
-def _ro(a, dtype=float) -> np.ndarray:
-    a = np.array(a, dtype=dtype, copy=True)
-    a.setflags(write=False)
-    return a
 
 
 def exp_so3(w: np.ndarray) -> np.ndarray:

@@ -18,15 +18,11 @@ import numpy as np
 from hands.human.model import CAPSULE_NAMES, CAPSULES, HumanHandModel
 
 from .errors import TransferError
+from .objects import _ro
 
 SIGMA = 0.005  # m
 CONTACT_LIKELIHOOD = 0.5  # O_c above this counts as contact
 
-
-def _ro(a, dtype=float):
-    a = np.array(a, dtype=dtype, copy=True)
-    a.setflags(write=False)
-    return a
 
 
 @dataclass(frozen=True)

@@ -26,6 +26,7 @@ from hands.human.model import HumanHandModel
 
 from .alignment import Alignment, align
 from .errors import TransferError
+from .objects import _ro
 from .hand_fit import N_Z, TOUCH_TOLERANCE, FitWeights, HandObjectProblem, exp_so3
 from .interaction_maps import InteractionMap, interaction_map
 from .interpolation import shape_sequence
@@ -33,11 +34,6 @@ from .metrics import capsule_penetration_volume, self_collides
 
 VARIANTS = ("copy", "transfer", "transfer+self")
 
-
-def _ro(a, dtype=float):
-    a = np.array(a, dtype=dtype, copy=True)
-    a.setflags(write=False)
-    return a
 
 
 @dataclass(frozen=True)
