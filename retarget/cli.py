@@ -12,6 +12,7 @@ COMMANDS = {
     "hands": "hands",
     "map": "map",
     "refine": "refine",
+    "transfer": "transfer",
     "validate": "validate",
 }
 
