@@ -9,7 +9,13 @@ contact intent, in the camera frame with the data's gravity. Independent checks 
 vendor URDF (../shared/data/hands): penetration against the bottle's convex hull (voxel check of
 retarget.validation.penetration) and the same closed-loop MuJoCo execution on the vendor model's scene.
 
-    .venv/bin/python bench/bench_refinement.py [--hands shadow ...] [--frames 41 42 ...] [--no-vendor]
+Human grasps on YCB objects (``--ycb``): ``transfer.grasp_synthesis.synthesize_grasp`` (the project's human hand
+model fitted onto the scan, power and precision) on six objects (:data:`YCB`), in each object's own frame
+(z up, gravity −z); mapped without the object (``Retargeter(hand, "C", wrist="free")``: one problem per hand,
+no per-object compile; the refinement's penetration term takes the hand out of the object), then refined with the
+synthesis's contact intent (its keypoints near the surface). Human grasps cached under /tmp too.
+
+    .venv/bin/python bench/bench_refinement.py [--hands shadow ...] [--frames 41 42 ...] [--no-vendor] [--ycb]
 """
 from __future__ import annotations
 
@@ -32,6 +38,44 @@ NPZ = SHARED / "human" / "dexmv_relocate_mustard.npz"
 OBJ = SHARED / "human" / "dexmv_mustard_bottle_centered.obj"
 HANDS = ("schunk_svh", "shadow", "inspire", "allegro", "leap")
 CACHE = Path("/tmp/retarget_refine_cache")
+YCB = ("021_bleach_cleanser", "022_windex_bottle", "025_mug", "035_power_drill", "048_hammer", "044_flat_screwdriver")
+
+
+def ycb_grasps():
+    """[(object id, ToolObject, grasp type, keypoints (21,3) object frame, usable)] of the synthesised human grasps."""
+    from transfer.objects import load_object
+
+    CACHE.mkdir(exist_ok=True)
+    out = []
+    for oid in YCB:
+        obj = load_object(SHARED / "objects" / "ycb" / oid / "textured.obj")
+        for gt in ("power", "precision"):
+            path = CACHE / f"human_{oid}_{gt}.npz"
+            if not path.is_file():
+                from transfer.grasp_synthesis import synthesize_grasp
+
+                g = synthesize_grasp(obj, gt)
+                np.savez(path, keypoints=g.keypoints, success=g.success, summary=g.summary())
+            z = np.load(path)
+            out.append((oid, obj, gt, z["keypoints"], bool(z["success"])))
+    return out
+
+
+def ycb_rows(name, grasps):
+    """refine_grasps on every synthesised YCB grasp of one hand: (summary, per-grasp labels)."""
+    from retarget.mapping import Retargeter
+
+    hand = load_hand(name)
+    kp = np.stack([g[3] for g in grasps])
+    seq = Retargeter(hand, "C", wrist="free").map_sequence(kp)
+    records = []
+    for i, (oid, obj, gt, k, usable) in enumerate(grasps):
+        mapped = {"q": seq.q[i:i + 1], "wrist_pose": seq.wrist_pose[i:i + 1], "converged": seq.converged[i:i + 1]}
+        r = refine_grasps(hand, mapped, obj, np.eye(4), keypoints=k[None], options=RefineOptions(progress=False))
+        d = r.summary()["per_frame"][0]
+        d.update(object=oid, grasp_type=gt, human_usable=usable)
+        records.append(d)
+    return records
 
 
 def mapped_frames(hand, frames, kp, T_wo, parts):
@@ -73,10 +117,13 @@ def main() -> None:
     ap.add_argument("--frames", nargs="*", type=int, default=list(DEXMV_GRASP_FRAMES))
     ap.add_argument("--no-vendor", action="store_true")
     ap.add_argument("--json", help="write every per-frame record here")
+    ap.add_argument("--ycb", action="store_true", help="the synthesised human grasps on six YCB objects instead")
     args = ap.parse_args()
     from retarget.mapping import ConvexParts
     from transfer.objects import load_object, object_from_mesh
 
+    if args.ycb:
+        return main_ycb(args)
     kp = np.load(NPZ)["keypoints_cam"]
     T_all = dexmv_object_poses(NPZ)
     g = dexmv_gravity_dir(NPZ)
@@ -117,6 +164,31 @@ def main() -> None:
             print(f"    {x['dexmv_frame']}: {x['status']}: {x['reason']} (fc {x['fc_margin']}, pen "
                   f"{x['max_penetration_mm']} mm, tips {x['tip_displacement_mm']} mm, {x['ms']:.0f} ms; mapping "
                   f"{t_map:.0f} s for the set)", flush=True)
+    if args.json:
+        Path(args.json).write_text(json.dumps(records, indent=1))
+
+
+def main_ycb(args) -> None:
+    grasps = ycb_grasps()
+    print(f"human grasps: {sum(g[4] for g in grasps)}/{len(grasps)} usable (synthesis verdict)")
+    print("| hand | grasps | refined | held (every MuJoCo check) | FC margin > 0 | max pen. mm | self-coll. "
+          "| mean tip displ. mm | ms/grasp (median) |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    records = {}
+    for name in args.hands:
+        rec = ycb_rows(name, grasps)
+        records[name] = rec
+        n = len(rec)
+        ref = [x for x in rec if x["status"] in ("held", "refined", "not_held")]
+        pen = [x["max_penetration_mm"] for x in ref if x["max_penetration_mm"] is not None]
+        tips = [x["tip_displacement_mm"] for x in ref if x["tip_displacement_mm"] is not None]
+        print(f"| {name} | {n} | {len(ref)}/{n} | {sum(x['status'] == 'held' for x in rec)}/{n} | "
+              f"{sum((x['fc_margin'] or 0) > 0 for x in rec)}/{n} | {max(pen) if pen else '-'} | "
+              f"{sum(x['self_collision'] for x in rec)} | {np.mean(tips) if tips else float('nan'):.1f} | "
+              f"{np.median([x['ms'] for x in rec]):.0f} |", flush=True)
+        for x in rec:
+            print(f"    {x['object']} {x['grasp_type']}: {x['status']}: {x['reason']} (fc {x['fc_margin']}, pen "
+                  f"{x['max_penetration_mm']} mm, tips {x['tip_displacement_mm']} mm, {x['ms']:.0f} ms)", flush=True)
     if args.json:
         Path(args.json).write_text(json.dumps(records, indent=1))
 

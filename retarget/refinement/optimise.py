@@ -5,6 +5,7 @@
          + Σ_(a,b) w_s² max(0, r_a + r_b + m_s − ‖c_a − c_b‖)²   self-collision (the mapping's sphere pairs)
          + w_f² ‖G c‖²                                       force-closure surrogate
          + Σ_j (L_q Δq_j)² + (L_t ‖Δt‖)² + (L_r ‖Δθ‖)²       functional fidelity: near the mapped pose
+    (w_p soft first, then nearly hard: :meth:`ContactProblem.solve`)
     s.t.   q_lower ≤ q ≤ q_upper,  |Δt| ≤ 8 cm, |Δθ| ≤ 0.6 rad per axis
 
 x = [q_independent; ξ], T_world_wrist(x) = Tr(p0) exp6(ξ) Tr(−p0) · T_mapped (ξ = [v; ω] in world axes about
@@ -44,7 +45,9 @@ class OptimiseOptions:
     """Weights (residuals in metres), margins and limits of the contact refinement (module doc)."""
 
     contact_weight: float = 1.0
-    penetration_weight: float = 3.0
+    penetration_weight: float = 3.0  # first stage: soft, so fingers captured inside the object can wrap round it
+    final_penetration_weight: float = 50.0  # second stage: 1 mm inside costs a 5 cm gap, the hull (nearly) hard
+    final_evaluations: int = 15
     penetration_margin_m: float = 0.0003
     self_collision_weight: float = 3.0
     self_collision_margin_m: float = 0.001
@@ -55,6 +58,9 @@ class OptimiseOptions:
     max_wrist_shift_m: float = 0.08
     max_wrist_turn_rad: float = 0.6
     max_evaluations: int = 40  # Jacobian evaluations (LM iterations)
+    surface_spacing_m: float = 0.004
+    surface_reach_m: float = 0.05
+    max_surface_points: int = 1500
     contact_tolerance_m: float = 0.003  # an intended link this close (or touching) counts as in contact
 
     def __post_init__(self) -> None:
@@ -127,7 +133,11 @@ class ContactProblem:
                               hand.upper_independent)
         self.n = hand.n_independent
         self.links = intent.unique_links
-        self.spheres, self.pairs = hand_model(hand)
+        spheres, self.pairs = hand_model(hand)
+        # The cover's mesh links are only vertex samples (r = 0): surface samples of every link near the object
+        # join them as points (penetration rows only, never pairs), so a mesh face cannot slip into the object
+        # between its vertices.
+        self.spheres = tuple(spheres) + self._surface_points(q0, T_world_wrist0)
         self.radii = np.array([s.radius for s in self.spheres], float)
         self.frames = sorted({s.frame for s in self.spheres})
         self.frame_idx = np.array([self.frames.index(s.frame) for s in self.spheres], int)
@@ -138,6 +148,36 @@ class ContactProblem:
         if missing:
             raise RefinementInputError(f"intended contact links without collision geometry: {missing}")
         self._cache_x = None
+        self._w_pen = self.opt.penetration_weight
+
+    def _surface_points(self, q0, T0) -> tuple:
+        """Surface samples (``surface_spacing_m``) of the collision geometry of links within ``surface_reach_m``
+        of the object at the mapped pose, as radius-0 spheres on their links (at most ``max_surface_points``)."""
+        from retarget.mapping.problem import Sphere
+        from retarget.validation.hand_geometry import hand_geometry
+
+        o = self.opt
+        if o.max_surface_points <= 0:
+            return ()
+        h = self.hand
+        q0 = np.clip(np.asarray(q0, float), h.lower, h.upper)
+        geo = hand_geometry(h, o.surface_spacing_m)
+        pts, gid = geo.surface_points(geo.poses(q0, T0))
+        R, t = self.T_wo[:3, :3], self.T_wo[:3, 3]
+        sd = self.parts.signed_distance((pts - t) @ R)
+        links = np.array([geo.shapes[g].link for g in gid])
+        near = np.isin(links, np.unique(links[sd < o.surface_reach_m]))
+        idx = np.flatnonzero(near)
+        if len(idx) > o.max_surface_points:
+            idx = idx[np.linspace(0, len(idx) - 1, o.max_surface_points).astype(int)]
+        out = []
+        uniq = sorted(set(links[idx]))
+        T_links = dict(zip(uniq, h.fk(q0, uniq, T0)))
+        for i in idx:
+            T = T_links[links[i]]
+            off = T[:3, :3].T @ (pts[i] - T[:3, 3])
+            out.append(Sphere(links[i], tuple(float(v) for v in off), 0.0, None, links[i]))
+        return tuple(out)
 
     # ------------------------------------------------------------------ variables
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
@@ -200,7 +240,7 @@ class ContactProblem:
         rows = []
         rows.append(o.contact_weight * sd[c_idx])  # intended links on the surface
         viol = o.penetration_margin_m - sd  # every sphere out of the object
-        rows.append(o.penetration_weight * np.maximum(viol, 0.0))
+        rows.append(self._w_pen * np.maximum(viol, 0.0))
         # force-closure surrogate: net wrench of unit inward normals at the intended contacts
         k = max(len(c_idx), 1)
         L = 0.1
@@ -232,7 +272,7 @@ class ContactProblem:
         Jp[used] = self._point_jacobians(q, T, [self.sphere_frame[i] for i in used], c[used])
         Jc = o.contact_weight * np.einsum("ki,kin->kn", nrm[c_idx], Jp[c_idx])
         Jg = np.zeros((len(self.spheres), m))
-        Jg[act] = -o.penetration_weight * np.einsum("ki,kin->kn", nrm[act], Jp[act])
+        Jg[act] = -self._w_pen * np.einsum("ki,kin->kn", nrm[act], Jp[act])
         # d/dx Σ (p_i − c) × n_i = Σ −[n_i]× J_p,i (normals constant per face)
         Jt = -np.cross(n_in[:, :, None], Jp[c_idx], axis=1).sum(0) / (L * k)
         # d u/dp = −(I − u uᵀ)/‖c − p‖ (the sphere's contact point moves with its centre)
@@ -275,16 +315,26 @@ class ContactProblem:
 
     # ------------------------------------------------------------------ solve
     def solve(self) -> OptimiseResult:
-        """Projected Levenberg–Marquardt: steps from (JᵀJ + λ diag(JᵀJ)) δ = −Jᵀr clipped into the bounds, λ
+        """Two projected Levenberg–Marquardt stages (penetration weight soft, then final): steps from (JᵀJ + λ diag(JᵀJ)) δ = −Jᵀr clipped into the bounds, λ
         lowered after a step that decreases the cost and raised until one does. The normal equations are
         (n+6)² whatever the number of residual rows (hundreds of sphere and pair hinges)."""
         t0 = time.perf_counter()
         lo, hi = self.bounds()
         x = np.clip(self.x0(), lo, hi)
+        nfev = 0
+        # two stages on the penetration weight (a continuation): soft so the hand can wrap, then nearly hard
+        for w_pen, iters in ((self.opt.penetration_weight, self.opt.max_evaluations),
+                             (self.opt.final_penetration_weight, self.opt.final_evaluations)):
+            self._w_pen = w_pen
+            x, cost, n, status, message = self._lm(x, lo, hi, iters)
+            nfev += n
+        return self.result(x, cost, nfev, time.perf_counter() - t0, status, message)
+
+    def _lm(self, x, lo, hi, iterations):
         r = self.residuals(x)
         cost, lam, nfev = 0.5 * float(r @ r), 1e-3, 1
         status, message = 0, "max_iterations"
-        for _ in range(self.opt.max_evaluations):
+        for _ in range(iterations):
             J = self.jacobian(x)
             g = J.T @ r
             free = ~(((x <= lo) & (g > 0)) | ((x >= hi) & (g < 0)))  # a bound holding against the gradient
@@ -311,7 +361,7 @@ class ContactProblem:
             if decrease <= 1e-6 * cost or np.abs(dx).max() < 1e-7:
                 status, message = 2, "converged_cost"
                 break
-        return self.result(x, cost, nfev, time.perf_counter() - t0, status, message)
+        return x, cost, nfev, status, message
 
     def result(self, x, cost, nfev, seconds, status, message) -> OptimiseResult:
         x = np.asarray(x, float)
