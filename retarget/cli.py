@@ -18,6 +18,8 @@ COMMANDS = {
     "hands": "hands",
     "map": "map",
     "render": "render",
+    "refine": "refine",
+    "transfer": "transfer",
     "validate": "validate",
 }
 

@@ -35,6 +35,8 @@ MAX_EXTENT_M = 2.5
 MIN_EXTENT_M = 0.003
 DEFAULT_GRID_SPACING = 0.002
 DEFAULT_GRID_PADDING = 0.02
+# sample_on_grid: exact values where the coarse interpolation is within this many coarse spacings of the surface
+BAND_FACTOR_OF_COARSE = 1.25
 
 
 def _ro(a, dtype=float) -> np.ndarray:
@@ -239,6 +241,32 @@ class SdfGrid:
         return self.value_and_gradient(points_object)[0]
 
 
+def sample_on_grid(sd, origin, spacing: float, shape, band_factor: int = 4) -> np.ndarray:
+    """A signed distance function ``sd`` (points (N,3) -> (N,)) sampled at origin + spacing · (i, j, k).
+
+    Narrow band (why: the exact query costs ~10 µs a point and most grid nodes are far from the surface):
+    the exact value on a grid ``band_factor`` times coarser, trilinearly interpolated to the fine nodes, and
+    the exact value at every fine node whose interpolated value is within BAND_FACTOR_OF_COARSE coarse spacings
+    of the surface. Measured on 021_bleach_cleanser at 4 mm (coarse 16 mm): every node with |sd| < 8 mm exact,
+    6.6 mm the largest error elsewhere, 1.6x faster than all-exact; contacts and penetrations are measured inside
+    the band."""
+    origin = np.asarray(origin, float)
+    n = np.asarray(shape, int)
+    axes = [origin[i] + spacing * np.arange(n[i]) for i in range(3)]
+    G = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    if band_factor <= 1 or np.prod(n) < 20000:
+        return np.asarray(sd(G), float).reshape(tuple(n))
+    hc = spacing * band_factor
+    nc = np.ceil((n - 1) * spacing / hc).astype(int) + 2
+    coarse_axes = [origin[i] + hc * np.arange(nc[i]) for i in range(3)]
+    C = np.stack(np.meshgrid(*coarse_axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    coarse = SdfGrid(origin, hc, np.asarray(sd(C), float).reshape(tuple(nc)))
+    values = coarse(G)
+    near = np.abs(values) < BAND_FACTOR_OF_COARSE * hc
+    values[near] = sd(G[near])
+    return values.reshape(tuple(n))
+
+
 # ---------------------------------------------------------------------------------------------------- object
 @dataclass(frozen=True, eq=False)
 class ToolObject:
@@ -359,10 +387,12 @@ class ToolObject:
         if key not in self._grids:
             lo = self.mesh.bounds[0] - padding
             n = np.ceil((self.mesh.bounds[1] + padding - lo) / spacing).astype(int) + 1
-            axes = [lo[i] + spacing * np.arange(n[i]) for i in range(3)]
-            G = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
-            self._grids[key] = SdfGrid(lo, float(spacing), self.signed_distance(G).reshape(tuple(n)))
+            self._grids[key] = SdfGrid(lo, float(spacing), self.signed_distance_on_grid(lo, spacing, n))
         return self._grids[key]
+
+    def signed_distance_on_grid(self, origin, spacing: float, shape, band_factor: int = 4) -> np.ndarray:
+        """Signed distance (nx, ny, nz) at origin + spacing · (i, j, k), object frame (:func:`sample_on_grid`)."""
+        return sample_on_grid(self.signed_distance, origin, spacing, shape, band_factor)
 
     def signed_distance_fast(self, points, T_world_object=None, spacing: float = DEFAULT_GRID_SPACING):
         """(sd (N,), ∇sd (N,3) world) from :meth:`sdf_grid`: for optimisers; error stated in the tests."""

@@ -68,6 +68,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help=f"frames mapped per chunk (bounded memory; default {CHUNK_FRAMES})")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print one JSON summary object")
+    p.add_argument("--refine", action="store_true", help="then `retarget refine` the mapped poses (needs --object)")
+    from retarget.commands.refine import add_refine_options
+
+    add_refine_options(p)
 
 
 class _Summary:
@@ -213,6 +217,18 @@ def run(args: argparse.Namespace) -> int:
             return rt.map_sequence(k, T_wo, scale=scale, input_mirror=kp.mirror if kp.side == "left" else None)
 
         chunk = args.chunk
+    if args.refine:  # refinement takes the whole (short) selection: mapped in one go, then refined
+        from retarget.commands import refine
+
+        if not args.object:
+            raise RetargetError("--refine needs --object and --object-pose")
+        keypoints = kp.frames(frames.start, frames.stop)
+        seq = mapper(keypoints, T_world_object)
+        res = refine.refine_from_args(hand, seq, args.object, T_world_object, args, keypoints=keypoints)
+        if out:
+            res.save_npz(out)
+        refine.print_summary(res, args.json)
+        return 0
     summary = _Summary()
     writer = NpzStream(out) if out else contextlib.nullcontext()
     bar = progress(T, f"map {hand.name}", quiet=args.quiet)
