@@ -81,8 +81,10 @@ class TransferOptions:
     contact_distance: float = 0.006
     icp: bool = True
     scale: bool = False
-    # L_self weighs more than in synthesis: transported targets pull neighbouring fingers together
-    weights: FitWeights = FitWeights(pose_prior=0.1, angle_prior=0.01, self_collision=10.0)
+    # L_self and penetration weigh more than in synthesis: transported targets pull neighbouring fingers together,
+    # and a captured hand's contacts (inside the base) crowd onto few surface points; at penetration 10 the DexMV
+    # frames 48-51 kept 2 mm (0.3-0.45 cm³) in the bleach bottle, at 50 none (bench/bench_transfer.py)
+    weights: FitWeights = FitWeights(pose_prior=0.1, angle_prior=0.01, self_collision=10.0, penetration=50.0)
     max_nfev: int = 60
     progress: bool = False
 
