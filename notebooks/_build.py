@@ -329,9 +329,95 @@ assert not (opened.passed or mo.passed or mo.lift.passed or mo.disturbance.passe
     ])
 
 
+def transfer_demo() -> nbformat.NotebookNode:
+    return _notebook([
+        ("md", """\
+# Intra-class grasp transfer: cup 065-a to cup 065-d
+
+1. a human power grasp synthesised on the small cup (`transfer.synthesize_grasp`);
+2. the cup aligned to the larger cup and the sequence of interpolated shapes between them;
+3. the grasp carried along the sequence and refined at each step (`transfer.transport.transfer_grasp`), against
+   the plain copy after alignment;
+4. the transferred keypoints mapped to the Schunk SVH (rule C, free wrist; without the object here, whose mapping
+   problem compiles for minutes per object: `retarget transfer --hand` maps with it)."""),
+        ("code", SETUP + '''
+
+import numpy as np
+import matplotlib.pyplot as plt
+
+from hands.human.model import BONES
+from transfer import align, load_object, synthesize_grasp
+from transfer.interpolation import shape_sequence
+from transfer.transport import BaseHand, TransferOptions, transfer_grasp
+
+YCB = SHARED / "data" / "objects" / "ycb"
+base = load_object(YCB / "065-a_cups" / "textured.obj")
+target = load_object(YCB / "065-d_cups" / "textured.obj")
+
+
+def draw(ax, vertices, keypoints=None, title="", color="tab:gray", hand="tab:red"):
+    v = vertices[:: max(1, len(vertices) // 1500)]
+    ax.scatter(*v.T, s=1, c=color, alpha=0.4)
+    if keypoints is not None:
+        for _, i, j in BONES:
+            ax.plot(*np.stack([keypoints[i], keypoints[j]]).T, c=hand, lw=2)
+    ax.set_title(title)
+    ax.set_box_aspect((1, 1, 1))
+    ax.set_axis_off()'''),
+        ("md", "## 1. The base grasp"),
+        ("code", '''\
+grasp = synthesize_grasp(base, "power", intent="use", seed=0)
+print(grasp.summary())
+assert grasp.success and grasp.max_penetration < 0.002
+fig = plt.figure(figsize=(5, 5))
+draw(fig.add_subplot(projection="3d"), base.vertices, grasp.keypoints, "base grasp on 065-a_cups")
+plt.show()'''),
+        ("md", "## 2. Alignment and the shape sequence"),
+        ("code", '''\
+al = align(base, target)
+print(f"alignment residual {al.residual_mm:.2f} mm, symmetric axes {al.symmetric_axes}, plausible {al.plausible}")
+seq = shape_sequence(base, target, al, steps=4)
+fig = plt.figure(figsize=(15, 3.5))
+for k in range(len(seq)):
+    V, F = seq.surface(k)
+    draw(fig.add_subplot(1, len(seq), k + 1, projection="3d"), V, title=f"alpha = {seq.alphas[k]:.2f}")
+plt.show()'''),
+        ("md", "## 3. Copy after alignment versus transfer"),
+        ("code", '''\
+bh = BaseHand.from_grasp(grasp)
+copy = transfer_grasp(base, target, bh, TransferOptions(variant="copy"), alignment=al, sequence=seq)
+full = transfer_grasp(base, target, bh, alignment=al, sequence=seq)
+for r in (copy, full):
+    print(r.variant, {k: round(v, 4) if isinstance(v, float) else v for k, v in r.summary_dict().items()})
+assert full.penetration_volume < copy.penetration_volume and full.max_penetration < 0.002
+fig = plt.figure(figsize=(10, 5))
+draw(fig.add_subplot(1, 2, 1, projection="3d"), target.vertices, copy.keypoints, "copy (inside the cup)")
+draw(fig.add_subplot(1, 2, 2, projection="3d"), target.vertices, full.keypoints, "transferred")
+plt.show()'''),
+        ("md", "## 4. The robot grasp (Schunk SVH)"),
+        ("code", '''\
+from hands.robot import load_hand
+from retarget.mapping import Retargeter
+
+hand = load_hand("schunk_svh")
+rt = Retargeter(hand, "C", wrist="free")
+res = rt.map(np.asarray(full.keypoints))
+T = np.asarray(res.T_world_wrist)
+robot_points = hand.keypoints(res.q) @ T[:3, :3].T + T[:3, 3]
+print(f"mapping converged: {res.converged} ({res.reason}), mean keypoint error "
+      f"{1e3 * np.mean(res.keypoint_error):.1f} mm")
+fig = plt.figure(figsize=(5, 5))
+ax = fig.add_subplot(projection="3d")
+draw(ax, target.vertices, full.keypoints, "human (red) and SVH keypoints (blue)")
+ax.scatter(*robot_points.T, c="tab:blue", s=30)
+plt.show()'''),
+    ])
+
+
 NOTEBOOKS = {
     "01_keypoint_mapping.ipynb": keypoint_mapping,
     "02_grasp_validation.ipynb": grasp_validation,
+    "03_transfer.ipynb": transfer_demo,
 }
 
 

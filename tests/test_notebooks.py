@@ -25,6 +25,7 @@ NOTEBOOKS = Path(__file__).resolve().parents[1] / "notebooks"
 CASES = {
     "01_keypoint_mapping.ipynb": (("data", "human", "dexmv_relocate_mustard.npz"), 2),
     "02_grasp_validation.ipynb": (("data", "hands", "schunk_svh"), 3),
+    "03_transfer.ipynb": (("data", "objects", "ycb", "065-d_cups"), 4),
 }
 
 
