@@ -250,7 +250,8 @@ def synthesize_grasp(obj, grasp_type: str = "power", intent: str = "use", seed: 
         raise TransferError(f"obj must be a ToolObject (transfer.objects.load_object), got {type(obj).__name__}")
     if int(n_starts) < 1:
         raise TransferError(f"n_starts must be >= 1, got {n_starts}")
-    grid = obj.sdf_grid(grid_spacing_for(obj) if grid_spacing is None else grid_spacing)
+    # exact near the surface only (objects.sample_on_grid): the fit's samples that matter are there
+    grid = obj.sdf_grid(grid_spacing_for(obj) if grid_spacing is None else grid_spacing, band_factor=4)
     problem = HandObjectProblem(grid, model, weights=weights, use_self_collision=use_self_collision,
                                 exact_sdf=obj.signed_distance)
     contacts = [problem.sample_index(n) for n in CONTACT_SAMPLES[grasp_type]]

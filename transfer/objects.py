@@ -368,15 +368,17 @@ class ToolObject:
     def _grids(self) -> dict:
         return {}
 
-    def sdf_grid(self, spacing: float = DEFAULT_GRID_SPACING, padding: float = DEFAULT_GRID_PADDING) -> SdfGrid:
-        """The signed distance on a regular grid over the bounding box + ``padding`` (cached per arguments)."""
+    def sdf_grid(self, spacing: float = DEFAULT_GRID_SPACING, padding: float = DEFAULT_GRID_PADDING,
+                 band_factor: int = 1) -> SdfGrid:
+        """The signed distance on a regular grid over the bounding box + ``padding`` (cached per arguments);
+        exact at every node, or with ``band_factor`` > 1 exact only near the surface (:func:`sample_on_grid`)."""
         if not (np.isfinite(spacing) and 1e-4 <= spacing <= 0.05):
             raise ObjectError(f"grid spacing must be in 0.1 mm .. 5 cm (metres), got {spacing}")
-        key = (float(spacing), float(padding))
+        key = (float(spacing), float(padding), int(band_factor))
         if key not in self._grids:
             lo = self.mesh.bounds[0] - padding
             n = np.ceil((self.mesh.bounds[1] + padding - lo) / spacing).astype(int) + 1
-            self._grids[key] = SdfGrid(lo, float(spacing), self.signed_distance_on_grid(lo, spacing, n))
+            self._grids[key] = SdfGrid(lo, float(spacing), self.signed_distance_on_grid(lo, spacing, n, band_factor))
         return self._grids[key]
 
     def signed_distance_on_grid(self, origin, spacing: float, shape, band_factor: int = 4) -> np.ndarray:
