@@ -5,7 +5,8 @@ with --base-pose the base tool's pose in the keypoints' frame (one pose, or one 
 takes them. Or --library LIB.json --tool NAME picks a stored base grasp by --intent (KEYPOINTS then unused: pass -).
 --json prints alignment_residual_mm, penetration_volume_cm3, max_penetration_mm, self_collision,
 contact_agreement, seconds and, with --hand, the robot grasp mapped onto the transferred keypoints and validated on
-the target tool (`robot`: passed, fc_margin, max_penetration_mm, ...). --out writes an .npz: keypoints (21,3) in the
+the target tool, then refined into a holding grasp (retarget.refinement) under the refinement stage's keys
+(hold_fraction, mean_fc_margin, ... at the top level and in `robot`). --out writes an .npz: keypoints (21,3) in the
 target tool's frame, the contact map (contact_points, contact_O_c, contact_O_p, contact_O_d, contact_normals),
 sequence_keypoints, T_target_base, and with --hand the robot q, wrist_pose and hand.
 """
@@ -77,27 +78,33 @@ def _mesh_name(path) -> str:
 
 def robot_grasp(hand_name: str, keypoints, target, *, mujoco: bool = False) -> tuple[dict, dict]:
     """Map transferred human keypoints (target frame) onto a robot hand (rule C, free wrist, the target as
-    object) and validate on the target: (JSON summary, arrays for the .npz)."""
+    object), validate the mapped pose on the target, then refine it into a holding grasp (retarget.refinement:
+    contact intent from the transferred keypoints, closing onto the target, MuJoCo execution; gravity −z of the
+    target's frame, YCB's up). Returns (JSON summary, arrays for the .npz)."""
     import numpy as np
 
     from hands.robot import load_hand
     from retarget.mapping import Retargeter
     from retarget.mapping.problem import ConvexParts
+    from retarget.refinement import refine_grasps
     from retarget.validation.report import validate_grasp
 
     hand = load_hand(hand_name)
     rt = Retargeter(hand, "C", wrist="free", object_parts=ConvexParts.from_meshes([target.mesh]))
     res = rt.map(np.asarray(keypoints)[None], np.eye(4)[None])
-    rep = validate_grasp(hand, res.q, res.T_world_wrist, target, np.eye(4), mujoco=mujoco)
-    d = rep.to_dict()
+    rep = validate_grasp(hand, res.q, res.T_world_wrist, target, np.eye(4), mujoco=mujoco).to_dict()
     out = {"hand": hand.name, "mapping_converged": bool(res.converged), "mapping_reason": res.reason,
-           **{k: d[k] for k in ("passed", "force_closure", "fc_margin", "max_penetration_mm",
-                                "penetration_volume_cm3", "self_collision")},
-           "refined": False, "refinement": "not available on this branch (issue 14): mapped and validated only"}
-    if d.get("mujoco"):
-        out["mujoco_passed"] = d["mujoco"]["passed"]
-        out["simulation_displacement_m"] = d["mujoco"]["gravity_displacement_m"]
-    return out, {"q": res.q, "wrist_pose": res.T_world_wrist, "hand": np.array(hand.name)}
+           "mapped": {k: rep[k] for k in ("passed", "force_closure", "fc_margin", "max_penetration_mm",
+                                          "penetration_volume_cm3", "self_collision")}}
+    if rep.get("mujoco"):
+        out["mapped"]["mujoco_passed"] = rep["mujoco"]["passed"]
+    refined = refine_grasps(hand, (np.asarray(res.q)[None], np.asarray(res.T_world_wrist)[None]), target,
+                            np.eye(4), keypoints=np.asarray(keypoints)[None])
+    out.update(refined.summary())
+    g = refined.grasps[0]
+    arrays = {"q": g.q, "wrist_pose": g.wrist_pose, "q_mapped": res.q, "wrist_pose_mapped": res.T_world_wrist,
+              "hand": np.array(hand.name)}
+    return out, arrays
 
 
 def run(args: argparse.Namespace) -> int:
@@ -128,7 +135,7 @@ def run(args: argparse.Namespace) -> int:
     if args.hand:
         robot, robot_arrays = robot_grasp(args.hand, res.keypoints, target, mujoco=args.mujoco)
         summary["robot"] = robot
-        summary.update({k: robot[k] for k in ("fc_margin",) if k in robot})
+        summary.update({k: robot[k] for k in ("hold_fraction", "mean_fc_margin") if k in robot})
         arrays.update(robot_arrays)
     if args.out:
         from pathlib import Path
