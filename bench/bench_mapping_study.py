@@ -24,22 +24,14 @@ ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / "shared" / "data"
 
 
-def hull_penetration(hand, seq, obj_hull, T_wo) -> np.ndarray:
-    from retarget.validation.penetration import penetration
-
-    out = np.full(len(seq), np.nan)
-    for t in range(len(seq)):
-        if np.isfinite(seq.q[t]).all():
-            out[t] = penetration(hand, seq.q[t], seq.wrist_pose[t], obj_hull, T_wo[t], voxel=0.004).max_depth_m
-    return out
-
-
 def main() -> None:
     from hands.robot import load_hand
     from hands.robot.builtin import BUILTIN_NAMES
     from retarget.mapping import ConvexParts, Retargeter
     from retarget.mapping.retargeter import human_hand_length
-    from transfer.objects import load_object, nearest_rotation, object_from_mesh
+    from retarget.study.metrics import hull_object
+    from retarget.study.metrics import sequence_hull_penetration as hull_penetration
+    from transfer.objects import load_object, nearest_rotation
 
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--hands", nargs="*", default=list(BUILTIN_NAMES))
@@ -53,7 +45,7 @@ def main() -> None:
     T_wo[:, :3, :] = z["mustard_pose_cam"][40:80]
     T_wo[:, :3, :3] = [nearest_rotation(R, "DexMV bottle pose") for R in T_wo[:, :3, :3]]
     bottle = load_object(SHARED / "human" / "dexmv_mustard_bottle_centered.obj")
-    hull = object_from_mesh(bottle.mesh.convex_hull, name="mustard_hull")
+    hull = hull_object(bottle)
     parts = ConvexParts.from_meshes([bottle.mesh])
     rows = []
     hdr = (f"{'hand':>10} {'rule':>4} | {'MP conv':>7} {'MP mm':>6} {'MP ms':>6} | {'DexMV conv':>10} {'err mm':>6} "

@@ -8,10 +8,13 @@ import sys
 # subcommand -> module in retarget.commands defining add_arguments(parser) and run(args) -> int
 COMMANDS = {
     "calibrate": "calibrate",
+    "dataset": "dataset",
     "demo": "demo",
     "hands": "hands",
     "map": "map",
+    "study": "study",
     "validate": "validate",
+    "view": "view",
 }
 
 

@@ -1,0 +1,170 @@
+"""One grasp through the pipeline: map (rule, object-aware) -> [refine] -> validate, as one flat row.
+
+The row is what studies tabulate and datasets store: the hand pose (root link ``T_world_wrist`` as R wxyz + T),
+joint angles, actuator commands, the mapping's status, and every check's numbers. A grasp that fails at any step
+is still a row: ``status`` "failed" and ``reason`` naming the step and the error; nothing is raised for it.
+
+Refinement is a pluggable step: ``GraspPipeline(..., refine=f)`` with ``f(hand, q, T_world_wrist, grasp, obj)``
+returning ``(q, T_world_wrist, info_dict)``; without one the mapped grasp is validated as mapped
+(``refined`` False in the row).
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from ..errors import RetargetError
+from .grasps import GraspInput
+from .metrics import hull_object, max_hull_penetration
+
+Refiner = Callable[..., tuple]
+
+
+@dataclass(frozen=True)
+class PipelineOptions:
+    """How each grasp is mapped and checked.
+
+    ``object_term``: the mapping keeps the hand out of the object (penetration penalty and contact-corrected
+    targets); False maps the keypoints alone, as the paper's rule comparison does. ``mujoco``: run the MuJoCo
+    checks (disturbance, lift, gravity). ``hull_voxel``: voxel of the paper's metric, the maximum penetration
+    into the object's convex hull (m). ``voxel``: the validation's penetration-volume voxel (m).
+    """
+
+    wrist: str = "free"
+    scale: float | str = "auto"
+    object_term: bool = True
+    validate: bool = True
+    mujoco: bool = True
+    mu: float = 0.5
+    contact_threshold: float = 0.005
+    voxel: float = 0.002
+    hull_voxel: float = 0.004
+
+    def __post_init__(self) -> None:
+        if self.wrist not in ("fixed", "free"):
+            raise RetargetError(f"wrist must be 'fixed' or 'free', got {self.wrist!r}")
+        for name in ("mu", "contact_threshold", "voxel", "hull_voxel"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v > 0):
+                raise RetargetError(f"{name} must be > 0, got {v}")
+
+
+def wxyz_from_matrix(R: np.ndarray) -> list[float]:
+    from scipy.spatial.transform import Rotation
+
+    x, y, z, w = Rotation.from_matrix(np.asarray(R, float)).as_quat()
+    q = np.array([w, x, y, z])
+    return (q if q[0] >= 0 else -q).tolist()  # one sign per rotation: w >= 0
+
+
+def _nan_row(n: int) -> list[float]:
+    return [float("nan")] * n
+
+
+class GraspPipeline:
+    """map -> [refine] -> validate for one hand. Retargeters (compiled, per rule and object) and objects are
+    built on first use and kept, so a worker pays each set-up once."""
+
+    def __init__(self, hand, options: PipelineOptions = PipelineOptions(), refine: Refiner | None = None):
+        self.hand = hand
+        self.options = options
+        self.refine = refine
+        self._retargeters: dict = {}
+        self._objects: dict = {}
+
+    # ------------------------------------------------------------------ cached set-up
+    def object(self, grasp: GraspInput):
+        """(ToolObject, its convex hull as an object, ConvexParts) of a grasp's mesh, loaded once."""
+        key = (grasp.object_path, grasp.object_units)
+        if key not in self._objects:
+            from transfer.objects import load_object
+
+            from ..mapping import ConvexParts
+
+            obj = load_object(grasp.object_path, units=grasp.object_units)
+            self._objects[key] = (obj, hull_object(obj), ConvexParts.from_meshes([obj.mesh]))
+        return self._objects[key]
+
+    def retargeter(self, rule: str, grasp: GraspInput):
+        parts = None
+        if grasp.object_path and self.options.object_term:
+            parts = self.object(grasp)[2]
+        key = (rule, grasp.object_path if parts is not None else None)
+        if key not in self._retargeters:
+            from ..mapping import Retargeter
+
+            self._retargeters[key] = Retargeter(self.hand, rule, wrist=self.options.wrist,
+                                                scale=self.options.scale, object_parts=parts)
+        return self._retargeters[key]
+
+    # ------------------------------------------------------------------ one grasp
+    def run(self, grasp: GraspInput, rule: str) -> dict:
+        """The row of one grasp with one rule (never raises for the grasp's own failure)."""
+        hand = self.hand
+        row = {"grasp": grasp.id, "hand": hand.name, "rule": rule, "object": grasp.object_name,
+               "category": grasp.category, "intent": grasp.intent, "status": "ok", "reason": "",
+               "converged": False, "map_reason": "", "keypoint_error_mm": float("nan"),
+               "capture_error_mm": float("nan"), "scale": float("nan"), "refined": False,
+               "wrist_quat_wxyz": _nan_row(4), "wrist_pos": _nan_row(3), "q": _nan_row(hand.n_joints),
+               "actuators": [], "hull_penetration_mm": float("nan"), "force_closure": None,
+               "fc_margin": float("nan"), "n_contacts": 0, "max_penetration_mm": float("nan"),
+               "penetration_volume_cm3": float("nan"), "self_collision": None, "mujoco_passed": None,
+               "mujoco_gravity_displacement_mm": float("nan"), "mujoco_lift_passed": None,
+               "mujoco_disturbance_passed": None, "passed": False, "seconds": 0.0}
+        t0 = time.perf_counter()
+        step = "map"
+        try:
+            rt = self.retargeter(rule, grasp)
+            seq = rt.map_sequence(grasp.keypoints[None], grasp.T_world_object)
+            q, W = np.array(seq.q[0]), np.array(seq.wrist_pose[0])
+            row.update(converged=bool(seq.converged[0]), map_reason=seq.reasons[0],
+                       keypoint_error_mm=float(np.mean(seq.keypoint_error[0]) * 1e3), scale=float(seq.scale))
+            if seq.capture_error is not None:
+                row["capture_error_mm"] = float(np.mean(seq.capture_error[0]) * 1e3)
+            if seq.actuators is not None:
+                row["actuators"] = [float(v) for v in seq.actuators[0]]
+            if not (np.all(np.isfinite(q)) and np.all(np.isfinite(W))):
+                raise RetargetError(f"the mapping gave no finite pose ({seq.reasons[0]})")
+            if self.refine is not None:
+                step = "refine"
+                obj = self.object(grasp)[0] if grasp.object_path else None
+                q, W, info = self.refine(hand, q, W, grasp, obj)
+                row.update(refined=True, **{f"refine_{k}": v for k, v in dict(info).items()})
+            row.update(q=[float(v) for v in q], wrist_pos=[float(v) for v in W[:3, 3]],
+                       wrist_quat_wxyz=wxyz_from_matrix(W[:3, :3]))
+            if grasp.object_path:
+                step = "validate"
+                self._check(row, grasp, q, W)
+            if not row["converged"]:
+                row.update(status="failed", reason=f"map: did not converge ({row['map_reason']})")
+        except Exception as exc:  # a failed grasp is a row with its reason, never a lost batch
+            row.update(status="failed", reason=f"{step}: {type(exc).__name__}: {exc}")
+        row["seconds"] = time.perf_counter() - t0
+        return row
+
+    def _check(self, row: dict, grasp: GraspInput, q: np.ndarray, W: np.ndarray) -> None:
+        o = self.options
+        obj, hull, _ = self.object(grasp)
+        row["hull_penetration_mm"] = max_hull_penetration(self.hand, q, W, hull, grasp.T_world_object,
+                                                          o.hull_voxel) * 1e3
+        if not o.validate:
+            return
+        from ..validation import validate_grasp
+
+        rep = validate_grasp(self.hand, q, W, obj, grasp.T_world_object, mu=o.mu,
+                             contact_threshold=o.contact_threshold, voxel=o.voxel, mujoco=o.mujoco,
+                             gravity_dir=grasp.gravity_dir)
+        d = rep.to_dict()
+        row.update(force_closure=d["force_closure"], fc_margin=float("nan") if d["fc_margin"] is None
+                   else float(d["fc_margin"]), n_contacts=int(d["n_contacts"]),
+                   max_penetration_mm=float(d["max_penetration_mm"]),
+                   penetration_volume_cm3=float(d["penetration_volume_cm3"]),
+                   self_collision=d["self_collision"], passed=d["passed"])
+        mj = d.get("mujoco")
+        if mj:
+            row.update(mujoco_passed=bool(mj["passed"]), mujoco_lift_passed=bool(mj["lift_passed"]),
+                       mujoco_disturbance_passed=bool(mj["disturbance_passed"]),
+                       mujoco_gravity_displacement_mm=float(mj["gravity_displacement_m"]) * 1e3)
