@@ -69,18 +69,18 @@ def handle_for(keypoints: np.ndarray) -> tuple[float, np.ndarray]:
     return radius, T
 
 
-def handle_grasp(out_dir, closure: float = 0.6, length: float = 0.14):
-    """A GraspInput of the model's power grasp on a handle; writes the handle mesh to ``out_dir/handle.obj``."""
+def handle_grasp(out_dir, closure: float = 0.6, length: float = 0.14, name: str = "handle"):
+    """A GraspInput of the model's power grasp on a handle; writes the handle mesh to ``out_dir/<name>.obj``."""
     import trimesh
 
     from .grasps import GraspInput
 
     k = closed_hand(closure)
     radius, T = handle_for(k)
-    path = Path(out_dir) / "handle.obj"
+    path = Path(out_dir) / f"{name}.obj"
     path.parent.mkdir(parents=True, exist_ok=True)
     trimesh.creation.cylinder(radius=radius, height=length, sections=40).export(path)
     gravity = -np.cross(T[:3, 2], [1.0, 0.0, 0.0])  # handle horizontal, the palm's normal (x) horizontal too
     n = np.linalg.norm(gravity)
     g = tuple(float(x) for x in (gravity / n if n > 1e-6 else np.array([0.0, 0.0, -1.0])))
-    return GraspInput("handle/power", k, str(path), T, "m", "tool handle", "hold", g)
+    return GraspInput(f"{name}/power", k, str(path), T, "m", "tool handle", "hold", g)
