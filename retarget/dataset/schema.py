@@ -57,13 +57,9 @@ def annotation_row(row: dict, grasp, joint_names, split: str) -> dict:
     out = {k: row.get(k) for k in arrow_schema().names}
     out.update(annotation_id=f"{row['hand']}/{row['rule']}/{row['grasp']}", split=split,
                joint_names=list(joint_names), object_wrist_quat_wxyz=None, object_wrist_pos=None)
-    quat, pos = np.asarray(row["wrist_quat_wxyz"], float), np.asarray(row["wrist_pos"], float)
-    if grasp.T_world_object is not None and np.all(np.isfinite(quat)):
-        from scipy.spatial.transform import Rotation
+    if grasp.T_world_object is not None and np.all(np.isfinite(row["wrist_quat_wxyz"])):
+        from ..study.pipeline import pose_from_row
 
-        W = np.eye(4)
-        W[:3, :3] = Rotation.from_quat(quat[[1, 2, 3, 0]]).as_matrix()
-        W[:3, 3] = pos
-        T_ow = np.linalg.inv(grasp.T_world_object) @ W
+        T_ow = np.linalg.inv(grasp.T_world_object) @ pose_from_row(row)
         out.update(object_wrist_quat_wxyz=wxyz_from_matrix(T_ow[:3, :3]), object_wrist_pos=T_ow[:3, 3].tolist())
     return out

@@ -11,6 +11,7 @@ returning ``(q, T_world_wrist, info_dict)``; without one the mapped grasp is val
 from __future__ import annotations
 
 import time
+from pathlib import Path
 from dataclasses import dataclass
 from typing import Callable
 
@@ -30,7 +31,8 @@ class PipelineOptions:
     ``object_term``: the mapping keeps the hand out of the object (penetration penalty and contact-corrected
     targets); False maps the keypoints alone, as the paper's rule comparison does. ``mujoco``: run the MuJoCo
     checks (disturbance, lift, gravity). ``hull_voxel``: voxel of the paper's metric, the maximum penetration
-    into the object's convex hull (m). ``voxel``: the validation's penetration-volume voxel (m).
+    into the object's convex hull (m). ``voxel``: the validation's penetration-volume voxel (m; coarser than
+    the validation's 1 mm default, for batches).
     """
 
     wrist: str = "free"
@@ -40,8 +42,9 @@ class PipelineOptions:
     mujoco: bool = True
     mu: float = 0.5
     contact_threshold: float = 0.005
-    voxel: float = 0.002
+    voxel: float = 0.004  # 4 mm: the volume coarser, far cheaper; depths come from surface samples too
     hull_voxel: float = 0.004
+    render_dir: str | None = None  # with mujoco: before/grasped/after PNGs per grasp, "<hand>_<rule>_<grasp>_*"
 
     def __post_init__(self) -> None:
         if self.wrist not in ("fixed", "free"):
@@ -58,6 +61,17 @@ def wxyz_from_matrix(R: np.ndarray) -> list[float]:
     x, y, z, w = Rotation.from_matrix(np.asarray(R, float)).as_quat()
     q = np.array([w, x, y, z])
     return (q if q[0] >= 0 else -q).tolist()  # one sign per rotation: w >= 0
+
+
+def pose_from_row(row: dict) -> np.ndarray:
+    """T_world_wrist (4,4) from a row's wrist_quat_wxyz and wrist_pos."""
+    from scipy.spatial.transform import Rotation
+
+    w, x, y, z = row["wrist_quat_wxyz"]
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_quat([x, y, z, w]).as_matrix()
+    T[:3, 3] = row["wrist_pos"]
+    return T
 
 
 def _nan_row(n: int) -> list[float]:
@@ -154,9 +168,14 @@ class GraspPipeline:
             return
         from ..validation import validate_grasp
 
+        kw = {}
+        if o.mujoco and o.render_dir:
+            prefix = f"{self.hand.name}_{row['rule']}_{grasp.id}".replace("/", "_")
+            kw = {"render_dir": o.render_dir, "render_prefix": prefix}
+            row["render_prefix"] = str(Path(o.render_dir) / prefix)
         rep = validate_grasp(self.hand, q, W, obj, grasp.T_world_object, mu=o.mu,
                              contact_threshold=o.contact_threshold, voxel=o.voxel, mujoco=o.mujoco,
-                             gravity_dir=grasp.gravity_dir)
+                             gravity_dir=grasp.gravity_dir, mujoco_kwargs=kw)
         d = rep.to_dict()
         row.update(force_closure=d["force_closure"], fc_margin=float("nan") if d["fc_margin"] is None
                    else float(d["fc_margin"]), n_contacts=int(d["n_contacts"]),
