@@ -34,6 +34,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     b.add_argument("--shard-size", type=int, default=16, help="grasps per shard (default 16)")
     b.add_argument("--no-mujoco", action="store_true", help="skip the MuJoCo checks")
     b.add_argument("--no-validate", action="store_true", help="mapping and hull penetration only")
+    b.add_argument("--mapping-only", action="store_true", help="no checks at all: the mapping's rows alone")
     b.add_argument("--no-object-term", action="store_true",
                    help="map the keypoints alone (no object penalty: no per-object compile of the problem)")
     b.add_argument("--json", action="store_true", help="print the build report as JSON")
@@ -56,7 +57,8 @@ def _build(args) -> int:
     from ..dataset import build_dataset
     from ..study import PipelineOptions
 
-    opts = PipelineOptions(mujoco=not args.no_mujoco, validate=not args.no_validate,
+    opts = PipelineOptions(mujoco=not args.no_mujoco, validate=not (args.no_validate or args.mapping_only),
+                           hull=not args.mapping_only,
                            object_term=not args.no_object_term)
     rep = build_dataset(args.manifest, args.hands, args.out, rules=args.rules, engine=args.engine,
                         workers=args.workers, options=opts, shard_size=args.shard_size, progress=True)

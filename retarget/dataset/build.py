@@ -284,15 +284,19 @@ def info(out) -> dict:
     if not (out / "plan.json").exists():
         raise DatasetError(f"{out} is not a dataset folder (no plan.json): build one with `retarget dataset build`")
     plan = json.loads((out / "plan.json").read_text())
-    table = ds.dataset(str(out / "shards"), format="parquet", schema=arrow_schema()).to_table(
-        columns=["hand", "rule", "split", "object", "category", "status", "passed"])
-    counts = {}
-    for col in ("hand", "rule", "split", "object", "category", "status"):
-        vc = table[col].value_counts().to_pylist()
-        counts[col] = {d["values"]: d["counts"] for d in vc}
+    cols = ("hand", "rule", "split", "object", "category", "status")
+    counts: dict = {c: {} for c in cols}
+    n = passed = 0
+    data = ds.dataset(str(out / "shards"), format="parquet", schema=arrow_schema())
+    for batch in data.to_batches(columns=[*cols, "passed"]):  # streamed: memory independent of the size
+        n += batch.num_rows
+        passed += sum(bool(v) for v in batch.column("passed").to_pylist())
+        for c in cols:
+            for d in batch.column(c).value_counts().to_pylist():
+                counts[c][d["values"]] = counts[c].get(d["values"], 0) + d["counts"]
     shards = len(shards_on_disk(out))
-    return {"annotations": table.num_rows, "shards": shards, "tasks": plan["tasks"],
-            "complete": shards == plan["tasks"], "passed": int(sum(bool(v) for v in table["passed"].to_pylist())),
+    return {"annotations": n, "shards": shards, "tasks": plan["tasks"], "complete": shards == plan["tasks"],
+            "passed": passed,
             **{f"by_{k}": v for k, v in counts.items()}, "hands": plan["hands"], "rules": plan["rules"],
             "split_objects": plan["split"]}
 

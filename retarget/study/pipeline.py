@@ -39,6 +39,7 @@ class PipelineOptions:
     scale: float | str = "auto"
     object_term: bool = True
     validate: bool = True
+    hull: bool = True  # the paper's hull penetration (False with validate False: the mapping alone)
     mujoco: bool = True
     mu: float = 0.5
     contact_threshold: float = 0.005
@@ -162,8 +163,9 @@ class GraspPipeline:
     def _check(self, row: dict, grasp: GraspInput, q: np.ndarray, W: np.ndarray) -> None:
         o = self.options
         obj, hull, _ = self.object(grasp)
-        row["hull_penetration_mm"] = max_hull_penetration(self.hand, q, W, hull, grasp.T_world_object,
-                                                          o.hull_voxel) * 1e3
+        if o.hull:
+            row["hull_penetration_mm"] = max_hull_penetration(self.hand, q, W, hull, grasp.T_world_object,
+                                                              o.hull_voxel) * 1e3
         if not o.validate:
             return
         from ..validation import validate_grasp
