@@ -1,10 +1,12 @@
 """Build the notebooks of this folder from the cell sources below (the .ipynb files are generated, never edited).
 
-    .venv/bin/python notebooks/_build.py           # (re)write the .ipynb files, without outputs
-    .venv/bin/python notebooks/_build.py --check   # exit 1 when a file differs from what this script builds
+    .venv/bin/python notebooks/_build.py [NAME...]   # (re)write the .ipynb files, executed, with their outputs
+    .venv/bin/python notebooks/_build.py --no-execute  # without outputs
+    .venv/bin/python notebooks/_build.py --check       # exit 1 when a file's cells differ from what this builds
 
-Cell ids are fixed (nbformat would draw random ones) so that rebuilding an unchanged notebook changes no byte.
-tests/test_notebooks.py executes the notebooks and checks that the committed files are this script's output.
+Cell ids are fixed (nbformat would draw random ones) so that rebuilding an unchanged notebook changes no cell.
+The committed files carry their outputs, so a reader sees the plots without running them; tests/test_notebooks.py
+checks that their cells are this script's and executes them again.
 """
 from __future__ import annotations
 
@@ -329,9 +331,144 @@ assert not (opened.passed or mo.passed or mo.lift.passed or mo.disturbance.passe
     ])
 
 
+def rule_study() -> nbformat.NotebookNode:
+    return _notebook([
+        ("md", """\
+# The mapping-rule study on your hands and grasps
+
+`retarget.study.run_study` runs hands × rules × grasps through the per-grasp pipeline (map → validate) and tabulates
+the paper's metrics — the **average maximum penetration** (mm) of the mapped robot hand into the tool's collision
+hull and the **convergence rate** — with keypoint error and force closure. Here: the DexMV bottle grasp (contact
+frames 42–47) on the Schunk SVH and the Shadow hand, rules A, B and C, mapped on the keypoints alone as the paper
+does (`object_term=False`), MuJoCo skipped to keep the notebook short (`retarget study` runs it by default). The
+paper's reference (a drill, its own hand): rule A 29.2 mm / 0 %, B 4.2 mm / 100 %, C 3.1 mm / 100 %."""),
+        ("code", SETUP + '''
+
+from retarget.study import PipelineOptions, run_study
+from retarget.study.grasps import expand_group
+
+grasps = expand_group({
+    "name": "dexmv", "keypoints": str(HUMAN / "dexmv_relocate_mustard.npz"), "key": "keypoints_cam",
+    "frames": "42:48", "object": str(HUMAN / "dexmv_mustard_bottle_centered.obj"),
+    "object_pose": f"{HUMAN / 'dexmv_relocate_mustard.npz'}:mustard_pose_cam", "gravity_dir": "-object_z",
+    "category": "bottle", "intent": "hold"}, HUMAN, "notebook")
+res = run_study(["schunk_svh", "shadow"], ["A", "B", "C"], grasps,
+                PipelineOptions(object_term=False, mujoco=False), progress=False)
+print(res.markdown())'''),
+        ("md", "The same table as plots (the dotted lines are the paper's numbers for each rule):"),
+        ("code", '''\
+from IPython.display import Image, display
+
+paths = res.write(Path("out") / "rule_study")
+display(Image(filename=str(paths["plot"])))
+for r in res.table:
+    assert 0.0 <= r["convergence_rate"] <= 1.0 and r["avg_max_hull_penetration_mm"] >= 0.0'''),
+        ("md", """\
+Per grasp, the rows behind the table (every check's numbers, the status and the reason of a failure) are in
+`grasps.csv`; the spread of the per-grasp hull penetration behind each average:"""),
+        ("code", '''\
+import matplotlib.pyplot as plt
+
+fig, ax = plt.subplots(figsize=(7, 3))
+labels = [f"{r['hand']} {r['rule']}" for r in res.table]
+data = [[x["hull_penetration_mm"] for x in res.rows if (x["hand"], x["rule"]) == (r["hand"], r["rule"])]
+        for r in res.table]
+ax.boxplot(data)
+ax.set_xticks(range(1, len(labels) + 1), labels, rotation=20)
+ax.set_ylabel("max hull penetration per grasp (mm)")
+plt.tight_layout()
+plt.show()'''),
+    ])
+
+
+def dataset_exploration() -> nbformat.NotebookNode:
+    return _notebook([
+        ("md", """\
+# An annotation dataset: build, read, explore
+
+`retarget dataset build` turns human grasps (a manifest of keypoint files, objects, poses, categories, intents)
+into validated annotations for several hands, as Parquet shards (schema: `retarget.dataset.schema`), split by
+object 8.5 : 1.5. Here a small one that needs no files: the human hand model's power grasps on handles fitted to
+it (`retarget.study.handle`), three handles × four frames, on the Inspire and Allegro hands, rule C, mapped on the
+keypoints alone and checked without MuJoCo (seconds instead of minutes)."""),
+        ("code", SETUP + '''
+
+import tempfile
+
+import numpy as np
+
+from retarget.study.handle import closed_hand, handle_grasp
+
+work = Path(tempfile.mkdtemp(prefix="dataset_nb_"))
+CLOSURES = [0.5, 0.58, 0.66]
+lines = []
+for i, c in enumerate(CLOSURES):
+    g = handle_grasp(work / f"h{i}", closure=c, name=f"handle{i}")
+    np.save(work / f"h{i}" / "kp.npy", np.stack([closed_hand(c + 0.02 * j) for j in range(4)]))
+    np.save(work / f"h{i}" / "pose.npy", g.T_world_object)
+    lines += ["[[grasp]]", f'name = "handle{i}"', f'keypoints = "h{i}/kp.npy"', f'object = "h{i}/handle{i}.obj"',
+              f'object_pose = "h{i}/pose.npy"', f'category = "{["hammer", "knife", "drill"][i]}"',
+              'intent = "use"', ""]
+(work / "grasps.toml").write_text("\\n".join(lines))
+print((work / "grasps.toml").read_text()[:330])'''),
+        ("code", '''\
+from retarget.dataset import build_dataset, info, read_annotations
+from retarget.study import PipelineOptions
+
+rep = build_dataset(work / "grasps.toml", ["inspire", "allegro"], work / "ds", rules=["C"], workers=2,
+                    options=PipelineOptions(object_term=False, mujoco=False), shard_size=4, progress=False)
+print(rep)
+d = info(work / "ds")
+print({k: d[k] for k in ("annotations", "passed", "by_hand", "by_split", "by_status")})
+assert rep.complete and d["annotations"] == 24'''),
+        ("md", "Every row holds the hand pose (R as wxyz, T), the joint angles, the actuator commands and every check:"),
+        ("code", '''\
+t = read_annotations(work / "ds")
+r = t.slice(0, 1).to_pylist()[0]
+for k in ("annotation_id", "split", "status", "wrist_quat_wxyz", "wrist_pos", "actuators", "converged",
+          "keypoint_error_mm", "hull_penetration_mm", "force_closure", "fc_margin", "max_penetration_mm"):
+    print(f"{k:>20}: {r[k]}")'''),
+        ("code", '''\
+import matplotlib.pyplot as plt
+
+rows = t.to_pylist()
+fig, axes = plt.subplots(1, 2, figsize=(9, 3))
+for hand in ("inspire", "allegro"):
+    hr = [x for x in rows if x["hand"] == hand]
+    axes[0].hist([x["hull_penetration_mm"] for x in hr], bins=8, alpha=0.6, label=hand)
+    axes[1].scatter([x["keypoint_error_mm"] for x in hr], [x["fc_margin"] for x in hr], label=hand, s=15)
+axes[0].set_xlabel("max penetration into the handle's hull (mm)")
+axes[0].legend()
+axes[1].set_xlabel("keypoint error (mm)")
+axes[1].set_ylabel("force-closure margin")
+plt.tight_layout()
+plt.show()'''),
+        ("md", "One annotation in the 3-D viewer (self-contained HTML; drag to rotate, wheel to zoom):"),
+        ("code", '''\
+import html
+
+from IPython.display import HTML, display
+
+from hands.robot import load_hand
+from retarget.study.pipeline import pose_from_row
+from retarget.viewer import grasp_scene, scene_html
+from transfer.objects import load_object
+
+ok = [x for x in rows if x["status"] == "ok" and x["hand"] == "inspire"][0]
+i = int(ok["object"][-1])
+g = handle_grasp(work / f"h{i}", closure=CLOSURES[i], name=f"handle{i}")
+scene = grasp_scene(load_hand("inspire"), ok["q"], pose_from_row(ok), load_object(g.object_path),
+                    g.T_world_object, g.keypoints, title=ok["annotation_id"])
+display(HTML(f'<iframe srcdoc="{html.escape(scene_html(scene))}" width="640" height="420" '
+             'style="border:0"></iframe>'))'''),
+    ])
+
+
 NOTEBOOKS = {
     "01_keypoint_mapping.ipynb": keypoint_mapping,
     "02_grasp_validation.ipynb": grasp_validation,
+    "04_rule_study.ipynb": rule_study,
+    "05_dataset_exploration.ipynb": dataset_exploration,
 }
 
 
@@ -345,18 +482,41 @@ def build() -> dict[str, str]:
     return out
 
 
+def sources(nb) -> list[tuple[str, str, str]]:
+    """(id, type, source) of every cell: what this script decides (outputs come from running it)."""
+    return [(c.get("id", ""), c.cell_type, c.source) for c in nb.cells]
+
+
+def execute(text: str, timeout: int = 1200) -> str:
+    """The notebook run top to bottom in this folder (python3 kernel, MUJOCO_GL=osmesa), with its outputs."""
+    import os
+
+    import nbclient
+
+    os.environ.setdefault("MUJOCO_GL", "osmesa")
+    nb = nbformat.reads(text, as_version=4)
+    nbclient.NotebookClient(nb, kernel_name="python3", timeout=timeout,
+                            resources={"metadata": {"path": str(HERE)}}).execute()
+    return nbformat.writes(nb) + "\n"
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--check", action="store_true", help="only compare, write nothing")
+    ap.add_argument("--check", action="store_true", help="only compare the cells' sources, write nothing")
+    ap.add_argument("--no-execute", action="store_true", help="write the notebooks without running them")
+    ap.add_argument("names", nargs="*", help="only these notebooks (default all)")
     args = ap.parse_args(argv)
     stale = []
     for name, text in build().items():
+        if args.names and name not in args.names:
+            continue
         path = HERE / name
         if args.check:
-            if not path.exists() or path.read_text() != text:
+            if not path.exists() or sources(nbformat.read(path, as_version=4)) != sources(
+                    nbformat.reads(text, as_version=4)):
                 stale.append(name)
         else:
-            path.write_text(text)
+            path.write_text(text if args.no_execute else execute(text))
             print("wrote", path)
     if stale:
         print("out of date (run notebooks/_build.py):", ", ".join(stale), file=sys.stderr)

@@ -1,5 +1,6 @@
 """The notebooks in notebooks/ run top to bottom on the real data, and the committed files are what
-notebooks/_build.py builds (no outputs, nothing edited by hand).
+notebooks/_build.py builds (its cells, nothing edited by hand), committed with their outputs so that a reader
+sees the plots and pictures without running them.
 
 Each notebook is executed with nbclient in a python3 kernel of the running interpreter (jupyter_client runs a
 kernelspec's ``python`` as ``sys.executable``), with MUJOCO_GL=osmesa and RETARGET_SHARED pointing at the same
@@ -25,6 +26,8 @@ NOTEBOOKS = Path(__file__).resolve().parents[1] / "notebooks"
 CASES = {
     "01_keypoint_mapping.ipynb": (("data", "human", "dexmv_relocate_mustard.npz"), 2),
     "02_grasp_validation.ipynb": (("data", "hands", "schunk_svh"), 3),
+    "04_rule_study.ipynb": (("data", "human", "dexmv_relocate_mustard.npz"), 2),
+    "05_dataset_exploration.ipynb": (("data", "human"), 1),
 }
 
 
@@ -35,19 +38,24 @@ def _build_module():
     return mod
 
 
-def test_committed_notebooks_are_the_build_scripts_output_without_outputs():
-    built = _build_module().build()
+def test_committed_notebooks_are_the_build_scripts_cells_with_their_outputs():
+    mod = _build_module()
+    built = mod.build()
     assert sorted(built) == sorted(CASES)
     for name, text in built.items():
         path = NOTEBOOKS / name
         assert path.exists(), f"{path} missing: run notebooks/_build.py"
         # cells and kernel, not bytes: another nbformat version may write the same notebook differently
         nb, built_nb = nbformat.read(path, as_version=4), nbformat.reads(text, as_version=4)
-        assert [dict(c) for c in nb.cells] == [dict(c) for c in built_nb.cells], \
-            f"{name} differs from notebooks/_build.py's output: rebuild it (python notebooks/_build.py)"
+        assert mod.sources(nb) == mod.sources(built_nb), \
+            f"{name} differs from notebooks/_build.py's cells: rebuild it (python notebooks/_build.py {name})"
         assert nb.metadata.kernelspec.name == "python3"
         code = [c for c in nb.cells if c.cell_type == "code"]
-        assert code and all(c.outputs == [] and c.execution_count is None for c in code)
+        assert code and all(c.execution_count is not None for c in code), f"{name} is committed without running"
+        outputs = [o for c in code for o in c.outputs]
+        assert not [o for o in outputs if o.output_type == "error"], f"{name} was committed with an error"
+        pngs = sum("image/png" in o.get("data", {}) for o in outputs)
+        assert pngs >= CASES[name][1], f"{name}: {pngs} figures committed, expected at least {CASES[name][1]}"
 
 
 @pytest.mark.slow

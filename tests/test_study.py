@@ -147,7 +147,7 @@ def test_study_and_demo_bad_input_are_one_line(capsys):
 def test_demo_shows_and_names_its_pictures(tmp_path, capsys):
     from retarget.cli import main
 
-    assert main(["demo", "--hands", "inspire", "--rules", "C", "--no-object-term", "--no-mujoco", "--out",
+    assert main(["demo", "--hands", "inspire", "--rules", "C", "--no-mujoco", "--out",
                  str(tmp_path)]) == 0
     out = capsys.readouterr().out
     assert "inspire" in out and "pictures:" in out

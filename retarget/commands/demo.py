@@ -1,15 +1,16 @@
 """Show a grasp: a human power grasp on a tool handle mapped onto every built-in hand, validated, pictured.
 
 Needs no files. The human grasp is the project's parametric hand model closing around a cylindrical handle fitted
-to it (retarget.study.handle). Each right built-in hand maps it with rules A, B and C (free wrist; the handle kept
-out of the hand unless --no-object-term), then every grasp is validated: contacts, force closure, penetration,
-self-collision and MuJoCo (disturbance, lift, gravity; skip with --no-mujoco). The table gives convergence,
+to it (retarget.study.handle). Each right built-in hand maps it with rules A, B and C (free wrist, on the keypoints
+alone; --object-term keeps the handle out of the hand while mapping), then every grasp is validated: contacts,
+force closure, penetration, self-collision and MuJoCo (disturbance, lift, gravity; skip with --no-mujoco). The table gives convergence,
 keypoint error, penetration, force-closure margin and the MuJoCo result per hand and rule. Pictures (named in the
 output): OUT/<hand>.png, the human grasp beside each rule's robot grasp (MuJoCo renders), and OUT/<hand>_<rule>.html,
 a 3-D viewer of the robot grasp with the human keypoints. OUT/summary.json holds every number.
 
-The first run compiles each hand's and rule's mapping problem (cached in ~/.cache/retarget; with the object
-term that takes minutes per problem); later runs take under a minute.
+The first run compiles each hand's and rule's mapping problem (seconds each; cached in ~/.cache/retarget; with
+--object-term minutes each). The mapping aims at the human keypoints only, so a robot hand larger than the human's
+can go into the handle: the table says so (penetration, passed); closing the hand onto the tool is refinement's job.
 
 Example:
   retarget demo                       # every built-in hand, rules A B C, pictures in out/demo
@@ -29,10 +30,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", default="out/demo", help="folder for pictures and results (default out/demo)")
     p.add_argument("--hands", nargs="+", help="built-in hands (default: every right built-in hand)")
     p.add_argument("--rules", nargs="+", default=["A", "B", "C"], help="mapping rules (default A B C)")
-    p.add_argument("--no-object-term", action="store_true",
-                   help="map the keypoints alone (the handle is then only used by the checks)")
+    p.add_argument("--object-term", action="store_true",
+                   help="keep the handle out of the hand while mapping (compiles a problem per hand and rule: "
+                        "minutes each on the first run)")
     p.add_argument("--no-mujoco", action="store_true", help="skip the MuJoCo checks and renders")
     p.add_argument("--no-pictures", action="store_true", help="no PNG/HTML pictures")
+    p.add_argument("--workers", type=int, default=2, help="processes, one hand each (default 2)")
     p.add_argument("--json", action="store_true", help="print the rows as JSON (machine-readable)")
 
 
@@ -91,46 +94,72 @@ def hand_picture(path: Path, hand_name: str, grasp, obj, rows: list[dict]) -> Pa
     return path
 
 
-def run(args: argparse.Namespace) -> int:
+def demo_hand(name: str, rules, opts, grasp, out: Path, pictures: bool) -> tuple[list[dict], list[Path]]:
+    """One hand's rows (one per rule) and pictures. Runs in a worker process."""
+    import os
+
+    os.environ.setdefault("MUJOCO_GL", "osmesa")
     from hands.robot import load_hand
+
+    from ..study.pipeline import GraspPipeline, pose_from_row
+
+    hand = load_hand(name)
+    pipe = GraspPipeline(hand, opts)
+    rows, files = [], []
+    for rule in rules:
+        r = pipe.run(grasp, rule)
+        rows.append(r)
+        if pictures and all(v == v for v in r["q"]):  # NaN != NaN: no pose, no viewer
+            from ..viewer import grasp_scene, write_html
+
+            scene = grasp_scene(hand, r["q"], pose_from_row(r), pipe.object(grasp)[0], grasp.T_world_object,
+                                grasp.keypoints, title=f"{name} rule {rule} on the handle")
+            files.append(write_html(scene, out / f"{name}_{rule}.html", up=[-g for g in grasp.gravity_dir]))
+    if pictures:
+        files.insert(0, hand_picture(out / f"{name}.png", name, grasp, pipe.object(grasp)[0], rows))
+    return rows, files
+
+
+def run(args: argparse.Namespace) -> int:
     from hands.robot.builtin import BUILTIN_NAMES
 
     from ..errors import RetargetError
     from ..study.handle import handle_grasp
-    from ..study.pipeline import GraspPipeline, PipelineOptions, pose_from_row
+    from ..study.pipeline import PipelineOptions
 
     t0 = time.perf_counter()
     quiet = args.json
-    names = args.hands or [n for n in BUILTIN_NAMES]
+    names = args.hands or list(BUILTIN_NAMES)
     unknown = [h for h in names if h not in BUILTIN_NAMES]
     if unknown:
         raise RetargetError(f"unknown built-in hand(s) {', '.join(unknown)}; valid: {', '.join(BUILTIN_NAMES)}")
+    if args.workers < 1:
+        raise RetargetError(f"--workers must be >= 1, got {args.workers}")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     _say("making the human grasp: the hand model's power grasp on a handle fitted to it", quiet)
     grasp = handle_grasp(out)
-    opts = PipelineOptions(object_term=not args.no_object_term, mujoco=not args.no_mujoco,
+    opts = PipelineOptions(object_term=args.object_term, mujoco=not args.no_mujoco,
                            render_dir=None if args.no_pictures or args.no_mujoco else str(out / "renders"))
-    rows, pictures = [], []
-    for name in names:
-        hand = load_hand(name)
-        pipe = GraspPipeline(hand, opts)
-        hand_rows = []
-        for rule in args.rules:
-            _say(f"{name} rule {rule}: mapping (compiles the problem on first use), then validating"
-                 f"{' with MuJoCo' if opts.mujoco else ''} ...", quiet)
-            r = pipe.run(grasp, rule)
-            hand_rows.append(r)
-            if not args.no_pictures and all(v == v for v in r["q"]):  # NaN != NaN: no pose, no viewer
-                from ..viewer import grasp_scene, write_html
+    checks = "contacts, force closure, penetration" + (", MuJoCo" if opts.mujoco else "")
+    _say(f"mapping it with rules {' '.join(args.rules)} onto {', '.join(names)} and checking each grasp ({checks}) "
+         f"on {min(args.workers, len(names))} process(es)", quiet)
+    results: dict[str, tuple] = {}
+    if args.workers == 1 or len(names) == 1:
+        for name in names:
+            results[name] = demo_hand(name, args.rules, opts, grasp, out, not args.no_pictures)
+            _say(f"  {name} done ({time.perf_counter() - t0:.0f} s)", quiet)
+    else:
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor, as_completed
 
-                obj = pipe.object(grasp)[0]
-                scene = grasp_scene(hand, r["q"], pose_from_row(r), obj, grasp.T_world_object, grasp.keypoints,
-                                    title=f"{name} rule {rule} on the handle")
-                pictures.append(write_html(scene, out / f"{name}_{rule}.html", up=[-g for g in grasp.gravity_dir]))
-        if not args.no_pictures:
-            pictures.append(hand_picture(out / f"{name}.png", name, grasp, pipe.object(grasp)[0], hand_rows))
-        rows += hand_rows
+        with ProcessPoolExecutor(min(args.workers, len(names)), mp_context=mp.get_context("spawn")) as pool:
+            futs = {pool.submit(demo_hand, n, args.rules, opts, grasp, out, not args.no_pictures): n for n in names}
+            for fut in as_completed(futs):
+                results[futs[fut]] = fut.result()
+                _say(f"  {futs[fut]} done ({time.perf_counter() - t0:.0f} s)", quiet)
+    rows = [r for n in names for r in results[n][0]]
+    pictures = [p for n in names for p in results[n][1]]
     (out / "summary.json").write_text(json.dumps(rows, indent=1, default=str))
     if args.json:
         print(json.dumps({"rows": rows, "pictures": [str(p) for p in pictures], "seconds": time.perf_counter() - t0}))
