@@ -131,6 +131,43 @@ def test_sigint_then_resume_gives_the_rows_of_an_uninterrupted_build(built):
     assert_same_rows(_rows(out), _rows(root / "full"))
 
 
+def _descendants(pid: int) -> list[int]:
+    out, stack = [], [pid]
+    while stack:
+        try:
+            kids = [int(k) for k in Path(f"/proc/{stack.pop()}/task").glob("*/children") for k in k.read_text().split()]
+        except OSError:
+            kids = []
+        out += kids
+        stack += kids
+    return out
+
+
+@pytest.mark.slow
+def test_a_killed_worker_loses_nothing(built):
+    manifest, root, _ = built
+    out = root / "killed"
+    cmd = [sys.executable, "-m", "retarget.cli", "dataset", "build", str(manifest), "--hands", *HANDS, "--rules",
+           *RULES, "--out", str(out), "--workers", "2", "--shard-size", "1", "--no-mujoco", "--no-object-term",
+           "--json"]
+    proc = subprocess.Popen(cmd, env={**os.environ, "MUJOCO_GL": "osmesa"}, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    log = out / "done.log"
+    deadline = time.time() + 300
+    while time.time() < deadline and not (log.exists() and log.read_text().count("\n") >= 1):
+        time.sleep(0.2)
+    workers = [p for p in _descendants(proc.pid)
+               if "spawn_main" in Path(f"/proc/{p}/cmdline").read_bytes().decode(errors="replace")]
+    assert workers and proc.poll() is None, "no worker to kill"
+    os.kill(workers[0], signal.SIGKILL)
+    stdout, stderr = proc.communicate(timeout=600)
+    assert proc.returncode == 0, stderr[-2000:]
+    assert "a worker died" in stderr
+    rep = json.loads(stdout.strip().splitlines()[-1])
+    assert rep["complete"] and rep["annotations"] == N_ROWS
+    assert_same_rows(_rows(out), _rows(root / "full"))
+
+
 @pytest.mark.slow
 def test_ray_engine_on_a_local_instance_gives_the_same_rows(built):
     ray = pytest.importorskip("ray", reason="Ray is the optional extra retarget[ray]")
