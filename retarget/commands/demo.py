@@ -5,7 +5,7 @@ to it (retarget.study.handle). Each right built-in hand maps it with rules A, B 
 alone; --object-term keeps the handle out of the hand while mapping), then every grasp is validated: contacts,
 force closure, penetration, self-collision and MuJoCo (disturbance, lift, gravity; skip with --no-mujoco). The table gives convergence,
 keypoint error, penetration, force-closure margin and the MuJoCo result per hand and rule. Pictures (named in the
-output): OUT/<hand>.png, the human grasp beside each rule's robot grasp (MuJoCo renders), and OUT/<hand>_<rule>.html,
+output): OUT/<hand>.png, the human grasp beside each rule's robot grasp, and OUT/<hand>_<rule>.html,
 a 3-D viewer of the robot grasp with the human keypoints. OUT/summary.json holds every number.
 
 The first run compiles each hand's and rule's mapping problem (seconds each; cached in ~/.cache/retarget; with
@@ -44,52 +44,34 @@ def _say(msg: str, quiet: bool) -> None:
         print(msg, file=sys.stderr, flush=True)
 
 
-def human_axes(ax, grasp, obj) -> None:
-    """The human keypoints, bones and the handle's wireframe on a matplotlib 3-D axis."""
-    import numpy as np
-
-    from ..viewer.scene import BONES
-
-    k = grasp.keypoints
-    T = grasp.T_world_object
-    V = np.asarray(obj.mesh.vertices) @ T[:3, :3].T + T[:3, 3]
-    ax.plot_trisurf(V[:, 0], V[:, 1], V[:, 2], triangles=obj.mesh.faces, color=(0.55, 0.65, 0.8), alpha=0.35,
-                    linewidth=0)
-    for a, b in BONES:
-        ax.plot(*k[[a, b]].T, color=(0.15, 0.6, 0.25), lw=2)
-    ax.scatter(*k.T, color=(0.1, 0.45, 0.2), s=8)
-    c, r = V.mean(0), np.ptp(np.vstack([V, k]), axis=0).max() / 2
-    ax.set_xlim(c[0] - r, c[0] + r), ax.set_ylim(c[1] - r, c[1] + r), ax.set_zlim(c[2] - r, c[2] + r)
-    ax.view_init(elev=20, azim=-60)
-    ax.set_axis_off()
-    ax.set_title("human grasp (hand model)", fontsize=9)
-
-
-def hand_picture(path: Path, hand_name: str, grasp, obj, rows: list[dict]) -> Path:
-    """OUT/<hand>.png: the human grasp, then each rule's MuJoCo render of the grasped hand with its numbers."""
+def hand_picture(path: Path, hand_name: str, grasp, scenes: list, rows: list[dict]) -> Path:
+    """OUT/<hand>.png: the human grasp on the handle, then each rule's robot grasp (the mapped pose, drawn from the
+    same viewpoint) with its numbers."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from PIL import Image
+    import numpy as np
 
-    fig = plt.figure(figsize=(3.3 * (1 + len(rows)), 3.6))
-    human_axes(fig.add_subplot(1, 1 + len(rows), 1, projection="3d"), grasp, obj)
-    for i, r in enumerate(rows):
-        ax = fig.add_subplot(1, 1 + len(rows), i + 2)
-        png = Path(f"{r.get('render_prefix', '')}_grasped.png")
-        if r.get("render_prefix") and png.exists():
-            ax.imshow(Image.open(png))
-        else:
-            ax.text(0.5, 0.5, "no render\n" + (r["reason"] or "MuJoCo skipped"), ha="center", va="center",
-                    fontsize=7, wrap=True)
-        ax.set_axis_off()
-        fc = "FC" if r["force_closure"] else "no FC"
-        mj = {True: "MuJoCo holds", False: "MuJoCo drops", None: "MuJoCo n/a"}[r["mujoco_passed"]]
-        ax.set_title(f"{hand_name} rule {r['rule']}: {'conv' if r['converged'] else 'NOT conv'}, "
-                     f"pen {r['max_penetration_mm']:.1f} mm\n{fc}, {mj}", fontsize=8)
+    from ..viewer.figure import draw_scene
+
+    human = scenes[0]
+    lo, hi = human.bounds()
+    c, r = (lo + hi) / 2, float(np.max(hi - lo)) * 0.6
+    fig = plt.figure(figsize=(3.2 * len(scenes), 3.5))
+    for i, sc in enumerate(scenes):
+        ax = fig.add_subplot(1, len(scenes), i + 1, projection="3d")
+        draw_scene(ax, sc, center=c, radius=r)
+        if i == 0:
+            ax.set_title("human grasp (hand model)", fontsize=8)
+            continue
+        row = rows[i - 1]
+        fc = "force closure" if row["force_closure"] else "no force closure"
+        mj = {True: "MuJoCo holds", False: "MuJoCo drops", None: "MuJoCo n/a"}[row["mujoco_passed"]]
+        ax.set_title(f"{hand_name} rule {row['rule']}: {'converged' if row['converged'] else 'NOT converged'}\n"
+                     f"penetration {row['max_penetration_mm']:.1f} mm, {fc}, {mj}", fontsize=7)
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
+    fig.savefig(path, dpi=100)
     plt.close(fig)
     return path
 
@@ -106,17 +88,23 @@ def demo_hand(name: str, rules, opts, grasp, out: Path, pictures: bool) -> tuple
     hand = load_hand(name)
     pipe = GraspPipeline(hand, opts)
     rows, files = [], []
+    from ..viewer import Scene, grasp_scene, write_html
+    from ..viewer.scene import keypoint_layers, object_layer
+
+    obj = pipe.object(grasp)[0]
+    scenes = [Scene("human", (object_layer(obj, grasp.T_world_object), *keypoint_layers(grasp.keypoints)))]
     for rule in rules:
         r = pipe.run(grasp, rule)
         rows.append(r)
-        if pictures and all(v == v for v in r["q"]):  # NaN != NaN: no pose, no viewer
-            from ..viewer import grasp_scene, write_html
-
-            scene = grasp_scene(hand, r["q"], pose_from_row(r), pipe.object(grasp)[0], grasp.T_world_object,
-                                grasp.keypoints, title=f"{name} rule {rule} on the handle")
+        if pictures and all(v == v for v in r["q"]):  # NaN != NaN: no pose, no picture
+            scene = grasp_scene(hand, r["q"], pose_from_row(r), obj, grasp.T_world_object, grasp.keypoints,
+                                title=f"{name} rule {rule} on the handle")
+            scenes.append(scene)
             files.append(write_html(scene, out / f"{name}_{rule}.html", up=[-g for g in grasp.gravity_dir]))
+        elif pictures:
+            scenes.append(scenes[0])
     if pictures:
-        files.insert(0, hand_picture(out / f"{name}.png", name, grasp, pipe.object(grasp)[0], rows))
+        files.insert(0, hand_picture(out / f"{name}.png", name, grasp, scenes, rows))
     return rows, files
 
 
@@ -139,8 +127,7 @@ def run(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     _say("making the human grasp: the hand model's power grasp on a handle fitted to it", quiet)
     grasp = handle_grasp(out)
-    opts = PipelineOptions(object_term=args.object_term, mujoco=not args.no_mujoco,
-                           render_dir=None if args.no_pictures or args.no_mujoco else str(out / "renders"))
+    opts = PipelineOptions(object_term=args.object_term, mujoco=not args.no_mujoco)
     checks = "contacts, force closure, penetration" + (", MuJoCo" if opts.mujoco else "")
     _say(f"mapping it with rules {' '.join(args.rules)} onto {', '.join(names)} and checking each grasp ({checks}) "
          f"on {min(args.workers, len(names))} process(es)", quiet)
