@@ -141,6 +141,9 @@ def test_study_and_demo_bad_input_are_one_line(capsys):
     assert main(["demo", "--hands", "robotiq"]) == 1
     err = capsys.readouterr().err
     assert "unknown built-in hand" in err and "shadow" in err and "Traceback" not in err
+    # a rule typo stops before any grasp runs (not a dataset of failed rows)
+    assert main(["dataset", "build", "m.toml", "--hands", "shadow", "--rules", "Z", "--out", "x"]) == 1
+    assert "unknown rule 'Z' for shadow; valid rules: A, B, C" in capsys.readouterr().err
 
 
 @pytest.mark.slow

@@ -121,6 +121,9 @@ def run(args: argparse.Namespace) -> int:
     unknown = [h for h in names if h not in BUILTIN_NAMES]
     if unknown:
         raise RetargetError(f"unknown built-in hand(s) {', '.join(unknown)}; valid: {', '.join(BUILTIN_NAMES)}")
+    from ..study.pipeline import check_setup
+
+    check_setup(names, args.rules)
     if args.workers < 1:
         raise RetargetError(f"--workers must be >= 1, got {args.workers}")
     out = Path(args.out)

@@ -216,10 +216,9 @@ def build_dataset(manifest, hands, out, *, rules=("C",), engine: str = "local", 
         raise DatasetError(f"workers and shard_size must be >= 1, got {workers} and {shard_size}")
     if not hands or not rules:
         raise DatasetError("give at least one hand and one rule")
-    from hands.robot import load_hand
+    from ..study.pipeline import check_setup
 
-    for h in hands:  # one clear error for a bad name before any worker starts
-        load_hand(h)
+    check_setup(hands, rules)  # one clear error for a bad hand or rule before any worker starts
     t0 = time.perf_counter()
     manifest, out = Path(manifest), Path(out)
     grasps = load_grasps(manifest)

@@ -56,6 +56,24 @@ class PipelineOptions:
                 raise RetargetError(f"{name} must be > 0, got {v}")
 
 
+def check_setup(hands, rules) -> list:
+    """The loaded hands; raises one clear error for an unknown hand or a rule a hand does not have, before any
+    grasp runs (a typo must not become a dataset of failed rows)."""
+    from hands.keypoints import FINGERS
+    from hands.robot import load_hand
+
+    from ..mapping.retargeter import mapping_spec
+    from ..mapping.rules import resolve_rule
+
+    loaded = [load_hand(h) if isinstance(h, str) else h for h in hands]
+    for hand in loaded:
+        spec = mapping_spec(hand)
+        for rule in rules:
+            resolve_rule(rule, spec.keypoint_frames, [f for f in FINGERS if f in spec.fingers],
+                         user_rules=spec.user_rules, hand_name=hand.name)
+    return loaded
+
+
 def wxyz_from_matrix(R: np.ndarray) -> list[float]:
     from scipy.spatial.transform import Rotation
 

@@ -139,12 +139,12 @@ def run_study(hands, rules, grasps: list[GraspInput], options: PipelineOptions =
     """Every hand (Hand objects or names for ``load_hand``) × rule × grasp, with a tqdm bar (stderr)."""
     from tqdm import tqdm
 
-    from hands.robot import load_hand
+    from .pipeline import check_setup
 
+    hands = check_setup(hands, rules)
     rows = []
     with tqdm(total=len(hands) * len(rules) * len(grasps), desc="study", unit="grasp", disable=not progress) as bar:
-        for h in hands:
-            hand = load_hand(h) if isinstance(h, str) else h
+        for hand in hands:
             pipe = GraspPipeline(hand, options, refine=refine)
             for rule in rules:
                 bar.set_postfix_str(f"{hand.name} rule {rule}")
