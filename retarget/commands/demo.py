@@ -47,18 +47,15 @@ def _say(msg: str, quiet: bool) -> None:
 def hand_picture(path: Path, hand_name: str, grasp, scenes: list, rows: list[dict]) -> Path:
     """OUT/<hand>.png: the human grasp on the handle, then each rule's robot grasp (the mapped pose, drawn from the
     same viewpoint) with its numbers."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     import numpy as np
+    from matplotlib.figure import Figure  # no pyplot: no backend switch, no global figure state
 
     from ..viewer.figure import draw_scene
 
     human = scenes[0]
     lo, hi = human.bounds()
     c, r = (lo + hi) / 2, float(np.max(hi - lo)) * 0.6
-    fig = plt.figure(figsize=(3.2 * len(scenes), 3.5))
+    fig = Figure(figsize=(3.2 * len(scenes), 3.5))
     for i, sc in enumerate(scenes):
         ax = fig.add_subplot(1, len(scenes), i + 1, projection="3d")
         draw_scene(ax, sc, center=c, radius=r)
@@ -72,7 +69,6 @@ def hand_picture(path: Path, hand_name: str, grasp, scenes: list, rows: list[dic
                      f"penetration {row['max_penetration_mm']:.1f} mm, {fc}, {mj}", fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=100)
-    plt.close(fig)
     return path
 
 

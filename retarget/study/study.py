@@ -102,10 +102,7 @@ def _write_csv(path: Path, rows, columns) -> None:
 
 def plot_study(table, path) -> Path:
     """Bars per hand and rule: avg max hull penetration, convergence, keypoint error, force closure / MuJoCo."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure  # no pyplot: leaves the caller's backend (a notebook's) alone
 
     hands = list(dict.fromkeys(r["hand"] for r in table))
     rules = list(dict.fromkeys(r["rule"] for r in table))
@@ -113,7 +110,8 @@ def plot_study(table, path) -> Path:
     panels = [("avg_max_hull_penetration_mm", "avg max penetration (mm)"), ("convergence_rate", "convergence rate"),
               ("keypoint_error_mm", "keypoint error (mm)"), ("force_closure_rate", "force-closure rate"),
               ("mujoco_pass_rate", "MuJoCo pass rate")]
-    fig, axes = plt.subplots(1, len(panels), figsize=(3.2 * len(panels), 3.2))
+    fig = Figure(figsize=(3.2 * len(panels), 3.2))
+    axes = fig.subplots(1, len(panels))
     w = 0.8 / max(len(rules), 1)
     x = np.arange(len(hands))
     for ax, (key, title) in zip(axes, panels):
@@ -130,7 +128,6 @@ def plot_study(table, path) -> Path:
     fig.suptitle("mapping-rule study (dotted: the paper's drill numbers)", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return Path(path)
 
 
