@@ -14,13 +14,16 @@ import sys
 # subcommand -> module in retarget.commands defining add_arguments(parser) and run(args) -> int
 COMMANDS = {
     "calibrate": "calibrate",
+    "dataset": "dataset",
     "demo": "demo",
     "hands": "hands",
     "map": "map",
     "render": "render",
     "refine": "refine",
     "transfer": "transfer",
+    "study": "study",
     "validate": "validate",
+    "view": "view",
 }
 
 EXIT_OK, EXIT_USER, EXIT_USAGE, EXIT_INTERNAL, EXIT_INTERRUPTED = 0, 1, 2, 3, 130

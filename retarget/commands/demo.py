@@ -1,74 +1,175 @@
-"""Run the main job on built-in defaults: every built-in hand, a synthetic human grasp motion mapped onto each.
+"""Show a grasp: a human power grasp on a tool handle mapped onto every built-in hand, validated, pictured.
 
-Needs no files: the human motion comes from the project's parametric hand model (an open hand closing into a
-power grasp over 60 frames); each right built-in hand maps it with rules A, B and C (free wrist, compiled LM),
-and the table reports convergence, keypoint error and time per frame. Results go to --out (default out/demo) as
-one .npz per hand and rule plus summary.json.
+Needs no files. The human grasp is the project's parametric hand model closing around a cylindrical handle fitted
+to it (retarget.study.handle). Each right built-in hand maps it with rules A, B and C (free wrist, on the keypoints
+alone; --object-term keeps the handle out of the hand while mapping), then every grasp is validated: contacts,
+force closure, penetration, self-collision and MuJoCo (disturbance, lift, gravity; skip with --no-mujoco). The table gives convergence,
+keypoint error, penetration, force-closure margin and the MuJoCo result per hand and rule. Pictures (named in the
+output): OUT/<hand>.png, the human grasp beside each rule's robot grasp, and OUT/<hand>_<rule>.html,
+a 3-D viewer of the robot grasp with the human keypoints. OUT/summary.json holds every number.
+
+The first run compiles each hand's and rule's mapping problem (seconds each; cached in ~/.cache/retarget; with
+--object-term minutes each). The mapping aims at the human keypoints only, so a robot hand larger than the human's
+can go into the handle: the table says so (penetration, passed); closing the hand onto the tool is refinement's job.
+
+Example:
+  retarget demo                       # every built-in hand, rules A B C, pictures in out/demo
+  retarget demo --hands shadow --rules C --json
 """
 from __future__ import annotations
 
 import argparse
 import json
+import sys
+import time
 from pathlib import Path
-
-from retarget.commands._args import number
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--json", action="store_true", help="print machine-readable output")
-    p.add_argument("--out", default="out/demo", help="folder for the results (default out/demo)")
-    p.add_argument("--frames", type=number(2, 10**5, integer=True), default=60,
-                   help="length of the synthetic grasp motion")
+    p.formatter_class = argparse.RawDescriptionHelpFormatter
+    p.add_argument("--out", default="out/demo", help="folder for pictures and results (default out/demo)")
+    p.add_argument("--hands", nargs="+", help="built-in hands (default: every right built-in hand)")
+    p.add_argument("--rules", nargs="+", default=["A", "B", "C"], help="mapping rules (default A B C)")
+    p.add_argument("--object-term", action="store_true",
+                   help="keep the handle out of the hand while mapping (compiles a problem per hand and rule: "
+                        "minutes each on the first run)")
+    p.add_argument("--no-mujoco", action="store_true", help="skip the MuJoCo checks and renders")
+    p.add_argument("--no-pictures", action="store_true", help="no PNG/HTML pictures")
+    p.add_argument("--workers", type=int, default=2, help="processes, one hand each (default 2)")
+    p.add_argument("--json", action="store_true", help="print the rows as JSON (machine-readable)")
 
 
-def synthetic_grasp(frames: int):
-    """(T,21,3) keypoints of the human model closing from an open hand into a power grasp (metres)."""
+def _say(msg: str, quiet: bool) -> None:
+    if not quiet:
+        print(msg, file=sys.stderr, flush=True)
+
+
+def hand_picture(path: Path, hand_name: str, grasp, scenes: list, rows: list[dict]) -> Path:
+    """OUT/<hand>.png: the human grasp on the handle, then each rule's robot grasp (the mapped pose, drawn from the
+    same viewpoint) with its numbers."""
     import numpy as np
+    from matplotlib.figure import Figure  # no pyplot: no backend switch, no global figure state
 
-    from hands.human import HandParams, HumanHandModel
-    from hands.human.angles import K2J_ANGLE_NAMES
+    from ..viewer.figure import draw_scene
 
-    model = HumanHandModel()
-    lo, hi = model.angle_limits[:, 0], model.angle_limits[:, 1]
-    open_pose = np.clip(np.zeros(len(K2J_ANGLE_NAMES)), lo, hi)
-    closed = open_pose.copy()
-    for i, name in enumerate(K2J_ANGLE_NAMES):
-        if "flexion" in name:
-            closed[i] = lo[i] + 0.6 * (hi[i] - lo[i]) if not name.startswith("thumb") else lo[i] + 0.5 * (hi[i] - lo[i])
-    s = 0.5 - 0.5 * np.cos(np.linspace(0, np.pi, frames))
-    angles = open_pose + s[:, None] * (closed - open_pose)
-    return np.asarray(model.keypoints(HandParams(angles)))
+    human = scenes[0]
+    lo, hi = human.bounds()
+    c, r = (lo + hi) / 2, float(np.max(hi - lo)) * 0.6
+    fig = Figure(figsize=(3.2 * len(scenes), 3.5))
+    for i, sc in enumerate(scenes):
+        ax = fig.add_subplot(1, len(scenes), i + 1, projection="3d")
+        draw_scene(ax, sc, center=c, radius=r)
+        if i == 0:
+            ax.set_title("human grasp (hand model)", fontsize=8)
+            continue
+        row = rows[i - 1]
+        fc = "force closure" if row["force_closure"] else "no force closure"
+        mj = {True: "MuJoCo holds", False: "MuJoCo drops", None: "MuJoCo n/a"}[row["mujoco_passed"]]
+        ax.set_title(f"{hand_name} rule {row['rule']}: {'converged' if row['converged'] else 'NOT converged'}\n"
+                     f"penetration {row['max_penetration_mm']:.1f} mm, {fc}, {mj}", fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    return path
+
+
+def demo_hand(name: str, rules, opts, grasp, out: Path, pictures: bool) -> tuple[list[dict], list[Path]]:
+    """One hand's rows (one per rule) and pictures. Runs in a worker process."""
+    import os
+
+    os.environ.setdefault("MUJOCO_GL", "osmesa")
+    from hands.robot import load_hand
+
+    from ..study.pipeline import GraspPipeline, pose_from_row
+
+    hand = load_hand(name)
+    pipe = GraspPipeline(hand, opts)
+    rows, files = [], []
+    from ..viewer import Scene, grasp_scene, write_html
+    from ..viewer.scene import keypoint_layers, object_layer
+
+    obj = pipe.object(grasp)[0]
+    scenes = [Scene("human", (object_layer(obj, grasp.T_world_object), *keypoint_layers(grasp.keypoints)))]
+    for rule in rules:
+        r = pipe.run(grasp, rule)
+        rows.append(r)
+        if pictures and all(v == v for v in r["q"]):  # NaN != NaN: no pose, no picture
+            scene = grasp_scene(hand, r["q"], pose_from_row(r), obj, grasp.T_world_object, grasp.keypoints,
+                                title=f"{name} rule {rule} on the handle")
+            scenes.append(scene)
+            files.append(write_html(scene, out / f"{name}_{rule}.html", up=[-g for g in grasp.gravity_dir]))
+        elif pictures:
+            scenes.append(scenes[0])
+    if pictures:
+        files.insert(0, hand_picture(out / f"{name}.png", name, grasp, scenes, rows))
+    return rows, files
 
 
 def run(args: argparse.Namespace) -> int:
-    from hands.fileio import write_json
-    from hands.robot import load_hand
     from hands.robot.builtin import BUILTIN_NAMES
-    from retarget.commands import hands as hands_cmd
-    from retarget.mapping import Retargeter
 
-    if not args.json:
-        hands_cmd.run(argparse.Namespace(json=False, vendor_dir=[], side="both"))
-        print()
-    keypoints = synthetic_grasp(args.frames)
+    from ..errors import RetargetError
+    from ..study.handle import handle_grasp
+    from ..study.pipeline import PipelineOptions
+
+    t0 = time.perf_counter()
+    quiet = args.json
+    names = args.hands or list(BUILTIN_NAMES)
+    unknown = [h for h in names if h not in BUILTIN_NAMES]
+    if unknown:
+        raise RetargetError(f"unknown built-in hand(s) {', '.join(unknown)}; valid: {', '.join(BUILTIN_NAMES)}")
+    from ..study.pipeline import check_setup
+
+    check_setup(names, args.rules)
+    if args.workers < 1:
+        raise RetargetError(f"--workers must be >= 1, got {args.workers}")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    rows = []
-    for name in BUILTIN_NAMES:
-        hand = load_hand(name)
-        for rule in "ABC":
-            seq = Retargeter(hand, rule, wrist="free").map_sequence(keypoints)
-            seq.save_npz(out / f"{name}_rule{rule}.npz")
-            s = seq.summary()
-            rows.append({k: s[k] for k in ("hand", "rule", "frames", "converged_fraction", "mean_keypoint_error_mm",
-                                           "max_keypoint_error_mm", "ms_per_frame", "scale")})
-    write_json(out / "summary.json", rows, indent=1)
+    _say("making the human grasp: the hand model's power grasp on a handle fitted to it", quiet)
+    grasp = handle_grasp(out)
+    opts = PipelineOptions(object_term=args.object_term, mujoco=not args.no_mujoco)
+    checks = "contacts, force closure, penetration" + (", MuJoCo" if opts.mujoco else "")
+    _say(f"mapping it with rules {' '.join(args.rules)} onto {', '.join(names)} and checking each grasp ({checks}) "
+         f"on {min(args.workers, len(names))} process(es)", quiet)
+    results: dict[str, tuple] = {}
+    if args.workers == 1 or len(names) == 1:
+        for name in names:
+            results[name] = demo_hand(name, args.rules, opts, grasp, out, not args.no_pictures)
+            _say(f"  {name} done ({time.perf_counter() - t0:.0f} s)", quiet)
+    else:
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor, as_completed
+
+        with ProcessPoolExecutor(min(args.workers, len(names)), mp_context=mp.get_context("spawn")) as pool:
+            futs = {pool.submit(demo_hand, n, args.rules, opts, grasp, out, not args.no_pictures): n for n in names}
+            for fut in as_completed(futs):
+                results[futs[fut]] = fut.result()
+                _say(f"  {futs[fut]} done ({time.perf_counter() - t0:.0f} s)", quiet)
+    rows = [r for n in names for r in results[n][0]]
+    pictures = [p for n in names for p in results[n][1]]
+    from hands.fileio import write_json
+
+    write_json(out / "summary.json", rows, indent=1, default=str)
     if args.json:
-        print(json.dumps(rows))
+        print(json.dumps({"rows": rows, "pictures": [str(p) for p in pictures], "seconds": time.perf_counter() - t0}))
         return 0
-    print(f"synthetic power grasp, {args.frames} frames, free wrist -> {out}/")
-    print(f"{'hand':<11} {'rule':<4} {'converged':>9} {'mean err mm':>11} {'max err mm':>10} {'ms/frame':>8} {'scale':>6}")
+    print(f"human power grasp on a {2 * _radius(grasp) * 1e3:.0f} mm handle -> {', '.join(names)}; results in {out}/")
+    print(f"{'hand':<11} {'rule':<4} {'conv':<5} {'err mm':>6} {'pen mm':>6} {'hull mm':>7} {'FC':<5} {'margin':>7} "
+          f"{'MuJoCo':<7} {'passed':<6} reason")
     for r in rows:
-        print(f"{r['hand']:<11} {r['rule']:<4} {r['converged_fraction']:>9.2f} {r['mean_keypoint_error_mm']:>11.2f} "
-              f"{r['max_keypoint_error_mm']:>10.2f} {r['ms_per_frame']:>8.3f} {r['scale']:>6.2f}")
+        mj = {True: "holds", False: "drops", None: "n/a"}[r["mujoco_passed"]]
+        print(f"{r['hand']:<11} {r['rule']:<4} {str(r['converged']):<5} {r['keypoint_error_mm']:>6.1f} "
+              f"{r['max_penetration_mm']:>6.1f} {r['hull_penetration_mm']:>7.1f} {str(r['force_closure']):<5} "
+              f"{r['fc_margin']:>7.4f} {mj:<7} {str(r['passed']):<6} {r['reason']}")
+    if pictures:
+        print("pictures:\n  " + "\n  ".join(str(p) for p in pictures))
+    print(f"({time.perf_counter() - t0:.0f} s)")
     return 0
+
+
+def _radius(grasp) -> float:
+    import numpy as np
+
+    from transfer.objects import load_object
+
+    v = np.asarray(load_object(grasp.object_path).mesh.vertices)
+    return float(np.linalg.norm(v[:, :2], axis=1).max())
