@@ -23,6 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
+from hands.fileio import write_json
+
 from .errors import TransferError
 from .grasp_synthesis import check_intent
 
@@ -112,11 +114,8 @@ def save_library(path, grasps) -> Path:
     """Write grasps (LibraryGrasp or HumanGrasp) as a library file (atomically: temp file, then rename)."""
     path = Path(path)
     entries = [g if isinstance(g, LibraryGrasp) else from_human_grasp(g) for g in grasps]
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps({"format": FORMAT, "version": VERSION, "grasps": [g.to_json() for g in entries]},
-                              indent=1))
-    tmp.replace(path)
-    return path
+    return write_json(path, {"format": FORMAT, "version": VERSION, "grasps": [g.to_json() for g in entries]},
+                      indent=1)
 
 
 def select(grasps, tool: str, intent: str = "use") -> LibraryGrasp:

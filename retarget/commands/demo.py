@@ -68,7 +68,10 @@ def hand_picture(path: Path, hand_name: str, grasp, scenes: list, rows: list[dic
         ax.set_title(f"{hand_name} rule {row['rule']}: {'converged' if row['converged'] else 'NOT converged'}\n"
                      f"penetration {row['max_penetration_mm']:.1f} mm, {fc}, {mj}", fontsize=7)
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
+    from hands.fileio import atomic_write
+
+    with atomic_write(path) as f:
+        fig.savefig(f, dpi=100, format="png")
     return path
 
 

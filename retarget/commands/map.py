@@ -23,6 +23,7 @@ import numpy as np
 from retarget.commands._args import (SCALE_RANGE, CommandInterrupted, frames_arg, number, out_path, pose_file,
                                      progress, read_pose_arg, scale_arg, select_frames)
 from retarget.errors import RetargetError
+from retarget.mapping.result import STATUS_NAMES
 
 CHUNK_FRAMES = 5000  # ~11 MB of solver state per chunk: memory stays flat however long the sequence
 SCALE_SAMPLE = 10000  # frames the scale is resolved on (all of them in shorter sequences)
@@ -156,7 +157,7 @@ def run(args: argparse.Namespace) -> int:
     from hands.fileio import NpzStream
     from hands.human.keypoints_io import open_keypoints
     from hands.robot import load_hand
-    from retarget.mapping.result import NPZ_CONSTANTS, STATUS_NAMES
+    from retarget.mapping.result import NPZ_CONSTANTS
 
     out = out_path(args.out, (".npz",), inputs=[args.keypoints, args.object, pose_file(args.object_pose)])
     if args.object and not args.object_pose:

@@ -138,12 +138,9 @@ def run(args: argparse.Namespace) -> int:
         summary.update({k: robot[k] for k in ("hold_fraction", "mean_fc_margin") if k in robot})
         arrays.update(robot_arrays)
     if args.out:
-        from pathlib import Path
+        from hands.fileio import save_npz
 
-        out = Path(args.out)
-        tmp = out.with_name(out.name + ".tmp.npz")
-        np.savez(tmp, **arrays)
-        tmp.replace(out)
+        save_npz(args.out, arrays)
     if args.json:
         print(json.dumps(summary))
     else:

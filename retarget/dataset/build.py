@@ -21,6 +21,8 @@ import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
+from hands.fileio import write_json
+
 from ..errors import RetargetError
 from ..study.grasps import GraspInput, load_grasps
 from ..study.pipeline import PipelineOptions
@@ -132,9 +134,7 @@ def _check_plan(out: Path, plan: dict) -> None:
                                f"its own inputs, or give a new --out")
     else:
         out.mkdir(parents=True, exist_ok=True)
-        tmp = out / ".plan.json.tmp"
-        tmp.write_text(json.dumps(plan, indent=1))
-        os.replace(tmp, path)
+        write_json(path, plan, indent=1)
     (out / "shards").mkdir(exist_ok=True)
 
 
@@ -251,7 +251,7 @@ def build_dataset(manifest, hands, out, *, rules=("C",), engine: str = "local", 
     report = BuildReport(str(out), len(tasks), len(done), state["built"], *count_rows(out),
                          time.perf_counter() - t0, interrupted)
     if report.complete:
-        (out / "dataset.json").write_text(json.dumps({**report.to_dict(), **info(out)}, indent=1, default=str))
+        write_json(out / "dataset.json", {**report.to_dict(), **info(out)}, indent=1, default=str)
     return report
 
 

@@ -86,6 +86,9 @@ def render_frame(hand, q, wrist_pose, path, *, targets=None, robot_keypoints=Non
     fig.tight_layout()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=dpi)
+    from hands.fileio import atomic_write
+
+    with atomic_write(path) as f:
+        fig.savefig(f, dpi=dpi, format="png")
     plt.close(fig)
     return path

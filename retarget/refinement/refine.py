@@ -157,8 +157,10 @@ class RefinementResult:
                              for x in g]) if g else np.zeros((0, *shape))
 
         checks = ("gravity", "disturbance", "lift", "stable")
-        np.savez(
-            path, q=stack("q", (n,)), joint_names=np.array(self.joint_names), wrist_pose=stack("wrist_pose", (4, 4)),
+        from hands.fileio import save_npz
+
+        save_npz(path, dict(
+            q=stack("q", (n,)), joint_names=np.array(self.joint_names), wrist_pose=stack("wrist_pose", (4, 4)),
             settled_q=stack("settled_q", (n,)), settled_wrist_pose=stack("settled_wrist_pose", (4, 4)),
             q_mapped=stack("q_mapped", (n,)), wrist_pose_mapped=stack("wrist_pose_mapped", (4, 4)),
             frame=np.array([-1 if x.frame is None else x.frame for x in g], int),
@@ -172,7 +174,7 @@ class RefinementResult:
             max_penetration=np.array([x.max_penetration_m for x in g], float),
             tip_displacement=np.array([x.tip_displacement_m for x in g], float),
             hand=np.array(self.hand), object=np.array(self.object),
-        )
+        ))
 
 
 # ---------------------------------------------------------------------------------------------------- inputs

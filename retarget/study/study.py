@@ -8,12 +8,13 @@ penetration into the mesh, the MuJoCo pass rate and the failures. Outputs: ``gra
 from __future__ import annotations
 
 import csv
-import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+from hands.fileio import atomic_write, write_json, write_text
 
 from .grasps import GraspInput
 from .pipeline import GraspPipeline, PipelineOptions
@@ -85,16 +86,16 @@ class StudyResult:
                  "json": out / "study.json"}
         _write_csv(paths["grasps"], self.rows, GRASP_COLUMNS)
         _write_csv(paths["table"], self.table, TABLE_COLUMNS)
-        paths["markdown"].write_text(self.markdown() + "\n")
-        paths["json"].write_text(json.dumps({"options": self.options.__dict__, "table": list(self.table),
-                                             "grasps": list(self.rows)}, indent=1, default=str) + "\n")
+        write_text(paths["markdown"], self.markdown() + "\n")
+        write_json(paths["json"], {"options": self.options.__dict__, "table": list(self.table),
+                                   "grasps": list(self.rows)}, indent=1, default=str)
         if plot:
             paths["plot"] = plot_study(self.table, out / "study.png")
         return paths
 
 
 def _write_csv(path: Path, rows, columns) -> None:
-    with open(path, "w", newline="") as f:
+    with atomic_write(path, "w", encoding="utf-8") as f:
         w = csv.DictWriter(f, fieldnames=list(columns), extrasaction="ignore")
         w.writeheader()
         w.writerows(rows)
@@ -127,7 +128,8 @@ def plot_study(table, path) -> Path:
     axes[0].legend(fontsize=8)
     fig.suptitle("mapping-rule study (dotted: the paper's drill numbers)", fontsize=10)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    with atomic_write(path) as f:
+        fig.savefig(f, dpi=110, format="png")
     return Path(path)
 
 

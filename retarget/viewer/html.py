@@ -141,11 +141,8 @@ def scene_html(scene: Scene, up=None) -> str:
 
 def write_html(scene: Scene, path, up=None) -> Path:
     """Write the page (atomically: a partial page is never left behind)."""
-    import os
+    from hands.fileio import write_text
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(scene_html(scene, up))
-    os.replace(tmp, path)
-    return path
+    return write_text(path, scene_html(scene, up))
