@@ -22,7 +22,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def sequence(n: int) -> np.ndarray:
-    from retarget.commands.demo import synthetic_grasp
+    from hands.human.poses import closing_motion as synthetic_grasp
 
     base = synthetic_grasp(60)
     cycle = np.concatenate([base, base[::-1]])  # close, reopen: continuous for the warm start

@@ -12,7 +12,7 @@ import pytest
 from _fs_support import tiny_tmpfs
 from conftest import shared_path
 from retarget.cli import EXIT_INTERRUPTED, EXIT_USAGE, EXIT_USER, main
-from retarget.commands.demo import synthetic_grasp
+from hands.human.poses import closing_motion as synthetic_grasp
 
 
 @pytest.fixture(scope="module")

@@ -102,7 +102,7 @@ def _fuzz(tmp_path, name: str, files, read, minimum: int = N_FILES) -> dict:
 
 @pytest.fixture(scope="module")
 def hand_kp():
-    from retarget.commands.demo import synthetic_grasp
+    from hands.human.poses import closing_motion as synthetic_grasp
 
     return synthetic_grasp(3)
 

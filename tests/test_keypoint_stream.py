@@ -6,7 +6,7 @@ import pytest
 
 import hands.human.keypoints_io as kio
 from hands.errors import InputError
-from retarget.commands.demo import synthetic_grasp
+from hands.human.poses import closing_motion as synthetic_grasp
 
 
 @pytest.fixture(scope="module")

@@ -19,7 +19,7 @@ STATUS_NAMES: tuple[str, ...] = (
     "keypoint_above_limit",
 )
 SOLVER_CONVERGED = (0, 1, 2)
-NPZ_CONSTANTS = ("joint_names", "keypoint_names", "rule", "hand", "scale")  # SequenceResult.npz_arrays
+NPZ_CONSTANTS = ("joint_names", "keypoint_names", "rule", "hand", "scale", "side", "status_names")  # SequenceResult.npz_arrays
 # A solved frame counts as converged when its mean keypoint error is at most the problem's error_tolerance
 # (20 mm) AND no keypoint of the rule is more than KEYPOINT_LIMIT (40 mm) off: a mean alone lets one keypoint be 70 mm
 # off in a "converged" frame.

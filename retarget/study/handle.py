@@ -12,23 +12,10 @@ from pathlib import Path
 
 import numpy as np
 
+from hands.human.poses import closed_hand  # noqa: F401  (re-exported: the grasp the handle is fitted to)
+
 FINGER_KEYPOINTS = (6, 7, 8, 10, 11, 12, 14, 15, 16, 18, 19, 20)  # PIP, DIP, tip of index..little
 PALM_KEYPOINTS = (0, 5, 9, 13, 17)
-
-
-def closed_hand(closure: float = 0.6, thumb_closure: float = 0.5) -> np.ndarray:
-    """(21,3) keypoints (m, canonical wrist frame) of the model with every flexion at that fraction of its range."""
-    from hands.human import HandParams, HumanHandModel
-    from hands.human.angles import K2J_ANGLE_NAMES
-
-    model = HumanHandModel()
-    lo, hi = model.angle_limits[:, 0], model.angle_limits[:, 1]
-    angles = np.clip(np.zeros(len(K2J_ANGLE_NAMES)), lo, hi)
-    for i, name in enumerate(K2J_ANGLE_NAMES):
-        if "flexion" in name:
-            f = thumb_closure if name.startswith("thumb") else closure
-            angles[i] = lo[i] + f * (hi[i] - lo[i])
-    return np.asarray(model.keypoints(HandParams(angles)))
 
 
 def largest_empty_circle(p2: np.ndarray, r: np.ndarray, step: float = 0.0005) -> tuple[np.ndarray, float]:
