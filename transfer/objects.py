@@ -426,6 +426,8 @@ def object_from_mesh(mesh, *, units: str = "m", name: str = "mesh", source: str 
         raise ObjectError(f"{name}: expected a trimesh.Trimesh or (vertices, faces), got {type(mesh).__name__}")
     else:
         mesh = mesh.copy()
+    if np.asarray(mesh.vertices).ndim != 2 or np.asarray(mesh.vertices).shape[1] != 3:
+        raise ObjectError(f"{name}: vertices must be 3-D points (V,3), got {np.asarray(mesh.vertices).shape}")
     if len(mesh.faces) == 0:
         raise ObjectError(f"{name}: the mesh has no faces (an empty or point/line file): nothing to grasp")
     if len(mesh.vertices) < 4:
