@@ -266,6 +266,20 @@ def check_output_path(path, suffixes: Iterable[str], inputs: Iterable = (), what
     return path
 
 
+def _copy_strings(src, dst, dtype, count: int, block: int = 4096) -> None:
+    """Length-prefixed UTF-8 strings from ``src`` to ``dst`` as ``dtype`` (fixed-width unicode), block by block."""
+    import numpy as np
+
+    while count > 0:
+        k = min(block, count)
+        vals = []
+        for _ in range(k):
+            size = int.from_bytes(src.read(4), "little")
+            vals.append(src.read(size).decode())
+        dst.write(np.array(vals, dtype=dtype).tobytes())
+        count -= k
+
+
 class NpzStream:
     """An ``.npz`` written chunk by chunk with bounded memory, committed atomically on a clean exit.
 
@@ -285,13 +299,20 @@ class NpzStream:
 
         for name, a in arrays.items():
             a = np.ascontiguousarray(a)
+            text = a.dtype.kind == "U"  # per-frame strings: their width is known only at the end
             if name not in self._rows:
                 self._rows[name] = [open(self._dir / f"{name}.raw", "wb"), a.dtype, a.shape[1:], 0]
             entry = self._rows[name]
-            if a.dtype != entry[1] or a.shape[1:] != entry[2]:
+            if (a.dtype.kind if text else a.dtype) != (entry[1].kind if text else entry[1]) or a.shape[1:] != entry[2]:
                 raise ValueError(f"NpzStream {name}: chunk {a.dtype}{a.shape} does not continue "
                                  f"{entry[1]}(..., {entry[2]})")
-            entry[0].write(a.tobytes())
+            if text:  # length-prefixed UTF-8, re-read at commit in the widest chunk's width
+                for v in a.ravel():
+                    b = str(v).encode()
+                    entry[0].write(len(b).to_bytes(4, "little") + b)
+                entry[1] = max(entry[1], a.dtype, key=lambda d: d.itemsize)
+            else:
+                entry[0].write(a.tobytes())
             entry[3] += a.shape[0]
 
     def put(self, **arrays) -> None:
@@ -312,7 +333,10 @@ class NpzStream:
                               "shape": (n, *tail)}
                     np.lib.format.write_array_header_2_0(e, header)
                     with open(self._dir / f"{name}.raw", "rb") as src:
-                        shutil.copyfileobj(src, e, 1 << 20)
+                        if dtype.kind == "U":
+                            _copy_strings(src, e, dtype, n * int(np.prod(tail, dtype=np.int64)))
+                        else:
+                            shutil.copyfileobj(src, e, 1 << 20)
             for name, a in self._const.items():
                 with z.open(f"{name}.npy", "w", force_zip64=True) as e:
                     np.lib.format.write_array(e, np.asarray(a), allow_pickle=False)
