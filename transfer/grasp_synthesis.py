@@ -34,7 +34,7 @@ from hands.human.model import HumanHandModel
 
 from .errors import TransferError
 from .objects import _ro
-from .hand_fit import FitWeights, HandObjectFit, HandObjectProblem, TOUCH_TOLERANCE, exp_so3
+from .hand_fit import FitWeights, HandObjectFit, HandObjectProblem, TOUCH_TOLERANCE
 from .metrics import capsule_penetration_volume
 
 GRASP_TYPES = ("power", "precision")
