@@ -22,7 +22,7 @@ HERE = Path(__file__).resolve().parent
 SHARED = HERE.parents[1] / "shared" / "data" / "human"
 
 from hands.human.angles import K2J_ANGLE_NAMES  # noqa: E402
-from hands.human.fit import _LO, _HI, _Problem, fit_hand_model  # noqa: E402
+from hands.human.fit import _HI, _LO, _Problem, fit_hand_model  # noqa: E402
 from hands.human.k2j import k2j  # noqa: E402
 from hands.human.model import BONE_NAMES, CAPSULES, HandParams, HumanHandModel  # noqa: E402
 from hands.human.render import project_points, render_depth  # noqa: E402

@@ -54,8 +54,14 @@ def main() -> int:
     from hands.human.k2j import k2j
     from hands.robot import load_hand
     from retarget.joint_mapping import (
-        DEFAULT_LAMBDA, LinearMap, angle_prediction_error, calibrate, default_mapping, fit_mapping,
-        keypoint_errors, self_calibration_pairs,
+        DEFAULT_LAMBDA,
+        LinearMap,
+        angle_prediction_error,
+        calibrate,
+        default_mapping,
+        fit_mapping,
+        keypoint_errors,
+        self_calibration_pairs,
     )
     from retarget.mapping import Retargeter
 

@@ -39,7 +39,7 @@ def run(n: int, hand: str, chunk: int, folder: Path) -> dict:
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     _, status, usage = os.wait4(proc.pid, 0)
     wall = time.perf_counter() - tic
-    stdout, stderr = proc.stdout.read(), proc.stderr.read()
+    _stdout, stderr = proc.stdout.read(), proc.stderr.read()
     if os.waitstatus_to_exitcode(status) != 0:
         raise SystemExit(f"retarget map failed on {n} frames: {stderr.strip()}")
     with np.load(out) as z:

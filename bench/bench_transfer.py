@@ -27,7 +27,7 @@ SHARED = Path(__file__).resolve().parents[2] / "shared"
 
 def _human_fc_margin(res, target) -> float:
     from retarget.validation.force_closure import force_closure
-    from transfer.hand_fit import HandObjectProblem, TOUCH_TOLERANCE
+    from transfer.hand_fit import TOUCH_TOLERANCE, HandObjectProblem
 
     prob = HandObjectProblem(lambda p: target.signed_distance(p))
     P = prob.sample_points(res.keypoints)

@@ -24,8 +24,12 @@ import tempfile
 from collections.abc import Iterable, Iterator
 from contextlib import contextmanager, suppress
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from .errors import HandsError, InputError
+
+if TYPE_CHECKING:  # numpy is imported where an array is read: the command line starts without it
+    import numpy as np
 
 TEMP_SUFFIX = ".part"
 

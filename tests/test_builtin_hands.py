@@ -8,8 +8,8 @@ import numpy as np
 import pinocchio as pin
 import pytest
 import trimesh
-from conftest import shared_path
 
+from conftest import shared_path
 from hands.errors import InputError, ModelError, UnknownNameError
 from hands.robot import load_urdf
 from hands.robot.builtin import BUILTIN_NAMES, TABLE_DIR, build, mirror_name_map, table, urdf_xml

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import shared_path
 from scipy.spatial.transform import Rotation
 
+from conftest import shared_path
 from hands import collision as hc
 from hands.errors import HandsError, InputError
 from hands.keypoints import FINGER_KEYPOINTS

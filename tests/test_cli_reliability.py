@@ -11,8 +11,8 @@ import pytest
 
 from _fs_support import tiny_tmpfs
 from conftest import shared_path
-from retarget.cli import EXIT_INTERRUPTED, EXIT_USAGE, EXIT_USER, main
 from hands.human.poses import closing_motion as synthetic_grasp
+from retarget.cli import EXIT_INTERRUPTED, EXIT_USAGE, EXIT_USER, main
 
 
 @pytest.fixture(scope="module")

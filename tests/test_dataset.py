@@ -17,8 +17,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from _dataset_support import handle_manifest
 
+from _dataset_support import handle_manifest
 from retarget.dataset import DatasetError, build_dataset, info, read_annotations, split_objects
 from retarget.study import PipelineOptions
 

@@ -8,8 +8,17 @@ import pytest
 
 from _fs_support import tiny_tmpfs
 from hands.errors import HandsError, InputError
-from hands.fileio import (NpzStream, OutputPathError, atomic_write, check_output_path, read_npy, read_npz,
-                          read_toml, save_npz, write_text)
+from hands.fileio import (
+    NpzStream,
+    OutputPathError,
+    atomic_write,
+    check_output_path,
+    read_npy,
+    read_npz,
+    read_toml,
+    save_npz,
+    write_text,
+)
 
 
 def _leftovers(folder):

@@ -17,7 +17,7 @@ import pytest
 
 from conftest import shared_path
 from hands.human.fit import fit_hand_model
-from hands.human.model import BONES, BONE_NAMES, HumanHandModel
+from hands.human.model import BONE_NAMES, BONES, HumanHandModel
 
 MODEL = HumanHandModel()
 

@@ -7,8 +7,7 @@ import pytest
 from conftest import shared_path
 from hands.errors import InputError
 from hands.human.model import HumanHandModel
-from hands.human.self_collision import (collision_radii, default_pair_weights, default_thresholds,
-                                        self_collision_loss)
+from hands.human.self_collision import collision_radii, default_pair_weights, default_thresholds, self_collision_loss
 
 MODEL = HumanHandModel()
 

@@ -15,9 +15,24 @@ from hands.human.angles import ABDUCTION_SIGN, ANGLE_INDEX, ANGLE_LIMITS, K2J_AN
 from hands.robot import load_hand
 from retarget.errors import RetargetError
 from retarget.joint_mapping import (
-    ANGLE_NAMES, CalibrationError, CalibrationPairs, CalibrationWarning, JointMapping, LinearMap, MappingFileError,
-    MappingShapeError, Row, SingularCalibrationError, angle_prediction_error, calibrate, default_mapping,
-    fit_mapping, holdout_mask, load_mapping, mapping_names, resolve_rows,
+    ANGLE_NAMES,
+    CalibrationError,
+    CalibrationPairs,
+    CalibrationWarning,
+    JointMapping,
+    LinearMap,
+    MappingFileError,
+    MappingShapeError,
+    Row,
+    SingularCalibrationError,
+    angle_prediction_error,
+    calibrate,
+    default_mapping,
+    fit_mapping,
+    holdout_mask,
+    load_mapping,
+    mapping_names,
+    resolve_rows,
 )
 from retarget.joint_mapping.matrix import MAPPING_DIR, mapping_from_dict
 from retarget.joint_mapping.toml_writer import dumps

@@ -9,8 +9,8 @@ import xml.etree.ElementTree as ET
 
 import numpy as np
 import pytest
-from conftest import shared_path
 
+from conftest import shared_path
 from hands.errors import UnknownNameError
 from hands.robot import load_hand
 from retarget.joint_mapping import Actuation, ActuatorRangeError, MappingShapeError

@@ -14,13 +14,20 @@ import json
 
 import numpy as np
 import pytest
-from conftest import shared_path
 
+from conftest import shared_path
 from hands.human.k2j import k2j
 from hands.robot import load_hand
 from retarget.joint_mapping import (
-    DEFAULT_LAMBDA, LinearMap, angle_prediction_error, calibrate, default_mapping, keypoint_errors, load_mapping,
-    map_sequence_linear, self_calibration_pairs,
+    DEFAULT_LAMBDA,
+    LinearMap,
+    angle_prediction_error,
+    calibrate,
+    default_mapping,
+    keypoint_errors,
+    load_mapping,
+    map_sequence_linear,
+    self_calibration_pairs,
 )
 
 pytestmark = pytest.mark.shared

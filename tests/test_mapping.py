@@ -3,8 +3,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from _mapping_support import fk_targets, rule_problem, solver_bounds
 
+from _mapping_support import fk_targets, rule_problem, solver_bounds
 from hands.keypoints import KEYPOINT_INDEX
 from hands.robot import load_hand
 from hands.robot.builtin import BUILTIN_NAMES
@@ -203,7 +203,6 @@ def test_ipopt_reference_agrees_with_the_compiled_lm(hands_by_name, mediapipe):
 
 def test_map_accepts_loaded_human_keypoints(hands_by_name):
     from conftest import shared_path
-
     from hands.human import load_keypoints
 
     hk = load_keypoints(shared_path("data", "human", "mediapipe_right_621.npz"))

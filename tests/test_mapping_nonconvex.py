@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
 from _mapping_support import fk_targets, rule_correspondences
 from conftest import shared_path
-
 from hands.robot import load_hand
 from retarget.mapping import ConvexParts, ProblemOptions, SolverOptions, build_problem
 from retarget.mapping.geometry import hand_spheres
@@ -156,7 +156,6 @@ def hammer_case():
     best = None
     for alpha in (0.45, 0.35, 0.25):
         q = hand.coupling.expand(hand.coupling.reduce(lo + alpha * (hi - lo))[0])
-        tgt = fk_targets(hand, corr, q, np.eye(4)).reshape(-1, 3)
         kf = mapping_spec(hand).keypoint_frames
 
         def at(name):

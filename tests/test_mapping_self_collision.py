@@ -12,8 +12,13 @@ from retarget.mapping.geometry import hand_spheres
 from retarget.mapping.problem import ProblemOptions, build_problem
 from retarget.mapping.retargeter import mapping_spec
 from retarget.mapping.rules import resolve_rule
-from retarget.mapping.self_collision import (affine_basis, link_pair_overlap, self_collision_pairs,
-                                              sphere_centres, sphere_gaps)
+from retarget.mapping.self_collision import (
+    affine_basis,
+    link_pair_overlap,
+    self_collision_pairs,
+    sphere_centres,
+    sphere_gaps,
+)
 from retarget.validation.self_collision import SelfCollisionChecker, rest_configuration
 
 

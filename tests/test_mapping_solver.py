@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from _mapping_support import fk_targets, rule_correspondences, solver_bounds
 
+from _mapping_support import fk_targets, rule_correspondences, solver_bounds
 from hands.robot import load_hand
 from retarget.errors import RetargetError
 from retarget.mapping import ProblemOptions, Retargeter, SolverOptions, build_problem
@@ -85,7 +85,7 @@ def inspire_object_problem():
     rng = np.random.default_rng(3)
     qs = hand.random_q(rng, 4, margin=0.15)
     tips = [i for i, c in enumerate(corr) if c.keypoint.endswith("_tip")]
-    frames, boxes = [], []
+    frames = []
     for q in qs:
         tgt = fk_targets(hand, corr, q, np.eye(4))
         T_wo = np.eye(4)
@@ -206,8 +206,8 @@ def test_shift_lengths_in_the_core_equal_numpy():
     parts with spheres inside, outside and between them."""
     import trimesh
 
-    from retarget.mapping import ConvexParts
     from hands import _core
+    from retarget.mapping import ConvexParts
     from retarget.mapping.contact import _fibonacci_directions, _shift_lengths, _shift_lengths_numpy
 
     a = trimesh.creation.box((0.04, 0.04, 0.1))

@@ -13,9 +13,9 @@ import json
 
 import numpy as np
 import pytest
-from conftest import shared_path
 
 from _validation_grasp_fit import dexmv_gravity_dir, fit_dexmv_grasp
+from conftest import shared_path
 from retarget.validation.mujoco_checks import CheckConfig
 from retarget.validation.report import validate_grasp
 

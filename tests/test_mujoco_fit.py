@@ -6,9 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 import pytest
-from conftest import shared_path
 
 from _validation_grasp_fit import HUMAN_INDICES, config_links, fit_dexmv_grasp, fit_keypoints, kabsch
+from conftest import shared_path
 
 HANDS = {"svh": ("schunk_svh", "schunk_svh_hand_right.yml"), "shadow": ("shadow", "shadow_hand_right.yml")}
 FRAME = 80

@@ -7,12 +7,12 @@ import numpy as np
 import pytest
 import trimesh
 from scipy.spatial.transform import Rotation
-from test_mujoco_checks import BOX_HALF, Q_CONTACT, gripper_hand, gripper_poses
 
 from hands.errors import InputError
 from hands.transforms import check_transform
 from retarget.validation.mujoco_checks import CheckConfig, disturbance_directions, run_mujoco_checks
-from retarget.validation.mujoco_scene import SceneConfig, SceneInputError, build_scene, gravity_frame
+from retarget.validation.mujoco_scene import SceneConfig, SceneInputError, gravity_frame
+from test_mujoco_checks import BOX_HALF, Q_CONTACT, gripper_hand, gripper_poses
 
 QUICK = CheckConfig.quick()
 R_TILT = Rotation.from_rotvec([0.7, -1.9, 0.4]).as_matrix()  # a camera-like world: z is nowhere near up
@@ -85,11 +85,10 @@ def test_wrong_gravity_for_the_world_is_visible(gripper):
 
 
 def test_one_transform_check_for_every_layer():
-    from transfer.errors import TransferError
-    from transfer.objects import check_transform as object_transform
-
     from hands.robot.hand import check_pose
     from retarget.validation.mujoco_scene import check_transform as scene_transform
+    from transfer.errors import TransferError
+    from transfer.objects import check_transform as object_transform
 
     T = np.eye(4)
     T[:3, :3] = R_TILT

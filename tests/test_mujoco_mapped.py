@@ -13,9 +13,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import shared_path
 
 from _validation_grasp_fit import dexmv_gravity_dir, dexmv_object_poses
+from conftest import shared_path
 from retarget.validation.hand_geometry import hand_geometry
 from retarget.validation.mujoco_checks import CheckConfig
 from retarget.validation.report import validate_grasp

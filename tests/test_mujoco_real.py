@@ -7,12 +7,13 @@ import json
 
 import numpy as np
 import pytest
-from conftest import shared_path
-from test_mujoco_checks import gripper_hand
+
 from _validation_grasp_fit import settle_on_object
+from conftest import shared_path
 from retarget.validation.mujoco_checks import CheckConfig, run_mujoco_checks
 from retarget.validation.mujoco_object import load_object
 from retarget.validation.mujoco_scene import SceneConfig, build_scene
+from test_mujoco_checks import gripper_hand
 
 QUICK = CheckConfig.quick()
 

@@ -6,9 +6,9 @@ import mujoco
 import numpy as np
 import pytest
 import trimesh
-from conftest import shared_path
 from scipy.spatial.transform import Rotation
 
+from conftest import shared_path
 from hands.robot import load_urdf
 from retarget.validation.mujoco_object import ObjectInputError, load_object, mass_properties_per_density
 from retarget.validation.mujoco_scene import (

@@ -16,6 +16,7 @@ import time
 from pathlib import Path
 
 import pytest
+
 from conftest import shared_path
 
 nbformat = pytest.importorskip("nbformat", reason="nbformat is a test dependency (pip install -e .[test])")

@@ -6,7 +6,6 @@ import subprocess
 import sys
 
 from conftest import shared_path
-
 from hands.robot import registered_names
 from hands.robot.registry import builtin_names
 from retarget.cli import main

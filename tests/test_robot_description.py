@@ -6,12 +6,18 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from _robot_support import THREE_FINGER_TOML, three_finger_urdf, write_three_finger
 
+from _robot_support import THREE_FINGER_TOML, three_finger_urdf, write_three_finger
 from hands.errors import CouplingError, DescriptionError, HandsError, UnknownNameError
 from hands.keypoints import KEYPOINT_NAMES, PIP_KEYPOINTS, TIP_KEYPOINTS
 from hands.robot import (
-    Coupling, MimicRelation, description_names, load_description, load_hand, load_urdf, registered_names,
+    Coupling,
+    MimicRelation,
+    description_names,
+    load_description,
+    load_hand,
+    load_urdf,
+    registered_names,
 )
 from hands.robot.description import S_HUMAN, estimate_wrist_pose, parse_description
 

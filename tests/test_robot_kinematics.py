@@ -7,9 +7,9 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 import pytest
+
 from _robot_support import VENDOR_MJCFS, VENDOR_URDFS
 from conftest import shared_path
-
 from hands.errors import InputError
 from hands.robot import load_hand
 

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
 from _robot_support import VENDOR_MJCFS
 from conftest import shared_path
-
 from hands.errors import CouplingError, ModelError
 from hands.robot import load_hand, load_mjcf
 

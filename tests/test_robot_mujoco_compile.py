@@ -3,9 +3,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
 from _robot_support import VENDOR_URDFS
 from conftest import shared_path
-
 from hands.errors import ModelError
 from hands.robot import load_hand
 from hands.robot.mujoco_compile import compile_hand, compile_urdf, strip_obj_texture

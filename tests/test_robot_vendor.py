@@ -11,9 +11,9 @@ import xml.etree.ElementTree as ET
 import numpy as np
 import pinocchio as pin
 import pytest
+
 from _robot_support import VENDOR_MJCFS, VENDOR_URDFS, tip_extent
 from conftest import shared_path
-
 from hands.errors import ModelError
 from hands.keypoints import FINGERS, TIP_KEYPOINTS
 from hands.robot import estimate_wrist_pose, load_hand, load_urdf

@@ -8,9 +8,9 @@ import math
 
 import numpy as np
 import pytest
+
 from _dataset_support import handle_manifest
 from conftest import shared_path
-
 from retarget.study import GraspInputError, PipelineOptions, aggregate, load_grasps, run_study
 from retarget.study.handle import closed_hand, handle_for
 
@@ -64,10 +64,11 @@ def test_handle_touches_the_hand_and_nothing_is_inside():
 
 
 def test_hull_penetration_is_zero_away_and_positive_inside():
+    import trimesh
+
     from hands.robot import load_hand
     from retarget.study.metrics import max_hull_penetration
     from transfer.objects import object_from_mesh
-    import trimesh
 
     hand = load_hand("inspire")
     box = object_from_mesh(trimesh.creation.box((0.04, 0.04, 0.04)), name="box")

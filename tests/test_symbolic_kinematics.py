@@ -8,9 +8,9 @@ import casadi as ca
 import numpy as np
 import pinocchio as pin
 import pytest
+
 from _robot_support import VENDOR_URDFS
 from conftest import SHARED, shared_path
-
 from hands.errors import CouplingError, HandsError, InputError, ModelError, UnknownNameError
 from hands.kinematics import (
     CodegenError,

@@ -4,8 +4,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import trimesh
-from conftest import shared_path
 
+from conftest import shared_path
 from hands.robot import load_urdf
 from retarget.validation.contacts import find_contacts
 from retarget.validation.errors import ValidationInputError

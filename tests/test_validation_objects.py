@@ -4,8 +4,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import trimesh
-from conftest import shared_path
 
+from conftest import shared_path
 from transfer.errors import ObjectError
 from transfer.objects import (
     check_transform,

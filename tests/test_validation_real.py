@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import shared_path
 
 from _validation_grasp_fit import finger_joints, fit_dexmv_grasp, open_fingers
+from conftest import shared_path
 from hands.robot import load_urdf
 from retarget.validation.penetration import penetration
 from retarget.validation.report import validate_grasp

@@ -33,9 +33,9 @@ from hands.human.angles import ANGLE_INDEX, N_ANGLES
 from hands.human.model import HumanHandModel
 
 from .errors import TransferError
-from .objects import _ro
-from .hand_fit import FitWeights, HandObjectFit, HandObjectProblem, TOUCH_TOLERANCE
+from .hand_fit import TOUCH_TOLERANCE, FitWeights, HandObjectFit, HandObjectProblem
 from .metrics import capsule_penetration_volume
+from .objects import _ro
 
 GRASP_TYPES = ("power", "precision")
 MAX_PENETRATION = 0.002  # m: deeper than this (exact distance) a synthesised grasp is reported as failed

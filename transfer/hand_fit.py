@@ -30,6 +30,7 @@ piecewise smooth). Not 'trf': its per-iteration SVD goes through the multithread
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+
 import numpy as np
 import scipy.optimize
 

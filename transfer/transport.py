@@ -26,11 +26,11 @@ from hands.human.model import HumanHandModel
 
 from .alignment import Alignment, align
 from .errors import TransferError
-from .objects import _ro
 from .hand_fit import TOUCH_TOLERANCE, FitWeights, HandObjectProblem, exp_so3
 from .interaction_maps import InteractionMap, interaction_map
 from .interpolation import shape_sequence
 from .metrics import capsule_penetration_volume, self_collides
+from .objects import _ro
 
 VARIANTS = ("copy", "transfer", "transfer+self")
 

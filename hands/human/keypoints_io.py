@@ -146,7 +146,7 @@ def _json_to_array(obj):
 
 
 def _read(path: Path, key: str, mmap: bool = False) -> np.ndarray:
-    from hands.fileio import check_input_file, reading, npz_names, read_npy, read_npz
+    from hands.fileio import check_input_file, npz_names, read_npy, read_npz, reading
 
     ext = path.suffix.lower()
     if ext not in _FILE_FORMATS:

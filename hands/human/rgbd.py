@@ -40,8 +40,8 @@ import numpy as np
 
 from hands.errors import InputError, UnknownNameError
 
-from .frames import palm_normal
 from ._ops import NP
+from .frames import palm_normal
 from .model import CAPSULES, HumanHandModel, keypoint_radii
 from .render import check_intrinsics, pixel_rays, ray_capsule_depth
 

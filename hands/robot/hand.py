@@ -396,9 +396,7 @@ def load_urdf(
     Mimic tags become the coupling (not Pinocchio's mimic joints). Every referenced mesh must exist (one error
     lists the missing ones); ``check_visual=False`` only requires the collision meshes.
     """
-    from .urdf import check_meshes, parse_urdf
-
-    from .urdf import read_urdf_source
+    from .urdf import check_meshes, parse_urdf, read_urdf_source
 
     xml, base, path = read_urdf_source(path, xml)
     pkg = [Path(p) for p in package_dirs] + [base, base.parent]

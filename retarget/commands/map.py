@@ -20,8 +20,18 @@ import sys
 
 import numpy as np
 
-from retarget.commands._args import (SCALE_RANGE, CommandInterrupted, frames_arg, number, out_path, pose_file,
-                                     progress, read_pose_arg, scale_arg, select_frames)
+from retarget.commands._args import (
+    SCALE_RANGE,
+    CommandInterrupted,
+    frames_arg,
+    number,
+    out_path,
+    pose_file,
+    progress,
+    read_pose_arg,
+    scale_arg,
+    select_frames,
+)
 from retarget.errors import RetargetError
 from retarget.mapping.result import STATUS_NAMES
 

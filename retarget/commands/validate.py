@@ -128,10 +128,10 @@ def match_joints(grasp: dict, hand, path) -> tuple:
 
 
 def _run(args: argparse.Namespace) -> int:
+    from hands.fileio import write_text
+
     from ..validation.batch import HandSpec, ObjectSpec, load_grasp_file, summarize, validate_frames
     from ..validation.errors import ValidationInputError
-
-    from hands.fileio import write_text
 
     out_file = out_path(args.out, (".json",), inputs=[args.grasp, args.object, pose_file(args.object_pose),
                                                     args.mujoco_object])

@@ -11,7 +11,6 @@ self-collision term uses to pair spheres of different fingers only.
 from __future__ import annotations
 
 import weakref
-
 from collections.abc import Mapping, Sequence
 
 import coal

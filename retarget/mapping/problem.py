@@ -20,6 +20,7 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
+from typing import TYPE_CHECKING
 
 import casadi as ca
 import numpy as np
@@ -30,6 +31,9 @@ from hands.kinematics.symbolic import FramePoint
 from ..errors import RetargetError
 from .costs import HingeCost, KeypointCost, RegularisationCost, ResidualGroup, Terms, kernel_code
 from .rules import Correspondence
+
+if TYPE_CHECKING:
+    from .runtime_terms import RuntimeTerms
 
 WRIST_MODES = ("fixed", "free")
 

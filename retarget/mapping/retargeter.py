@@ -192,6 +192,7 @@ class Retargeter:
         self.robot_length = self._robot_length()
         # One-time set-up belongs to construction: load what the per-frame path imports lazily.
         import scipy.spatial.transform  # noqa: F401
+
         import hands.human  # noqa: F401
         from hands import _core  # noqa: F401
 

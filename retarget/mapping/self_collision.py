@@ -128,8 +128,7 @@ def self_collision_pairs(
     if key in per_hand:
         return per_hand[key]
 
-    from ..validation.self_collision import (SelfCollisionChecker, rest_configuration,
-                                             single_joint_limit_configurations)
+    from ..validation.self_collision import SelfCollisionChecker, rest_configuration, single_joint_limit_configurations
 
     checker = SelfCollisionChecker(hand) if checker is None else checker
     checked = set(checker.checked_link_pairs)

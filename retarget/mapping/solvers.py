@@ -18,8 +18,8 @@ from __future__ import annotations
 
 import time
 import warnings
-from functools import lru_cache
 from dataclasses import dataclass
+from functools import lru_cache
 
 import casadi as ca
 import numpy as np

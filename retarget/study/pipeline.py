@@ -11,8 +11,8 @@ returning ``(q, T_world_wrist, info_dict)``; without one the mapped grasp is val
 from __future__ import annotations
 
 import time
-from pathlib import Path
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Callable
 
 import numpy as np

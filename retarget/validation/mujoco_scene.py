@@ -39,8 +39,8 @@ import mujoco
 import numpy as np
 
 from hands.robot import Hand
-from hands.transforms import check_transform as check_rigid
 from hands.robot.urdf import resolve_mesh_path
+from hands.transforms import check_transform as check_rigid
 
 from ..errors import RetargetError
 from ._arrays import read_only

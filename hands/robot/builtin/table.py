@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from ...errors import ModelError, UnknownNameError
-from .primitives import Primitive, Vec3, _FLIP_X, _vec3, from_table, matrix_to_rpy, rpy_to_matrix, to_table
+from .primitives import _FLIP_X, Primitive, Vec3, _vec3, from_table, matrix_to_rpy, rpy_to_matrix, to_table
 
 JOINT_TYPES = ("revolute", "prismatic", "fixed")
 TABLE_VERSION = 1
