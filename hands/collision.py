@@ -29,6 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import _core
+from .arrays import read_only
 from .errors import InputError
 
 __all__ = [
@@ -104,7 +105,7 @@ class CapsuleDistances:
             out = np.full(self.distance.shape[:-1], np.inf)
         else:
             out = self.distance.min(axis=-1)
-        return float(out) if out.ndim == 0 else _readonly(out)
+        return float(out) if out.ndim == 0 else read_only(out, None, copy=False)
 
 
 # ----------------------------------------------------------------------------------------------- public API
@@ -184,7 +185,7 @@ def non_adjacent_pairs(
     keep = (li != lj) & (par[li] != lj) & (par[lj] != li)
     if exclude_siblings:
         keep &= ~((par[li] == par[lj]) & (par[li] >= 0))
-    return _readonly(np.stack([i[keep], j[keep]], axis=1).astype(np.int64))
+    return read_only(np.stack([i[keep], j[keep]], axis=1), np.int64)
 
 
 # ------------------------------------------------------------------------------------ NumPy reference
@@ -345,10 +346,6 @@ def _reference_outputs(Ai, Bi, ri, Aj, Bj, rj, gradient, points):
 
 
 # ----------------------------------------------------------------------------------------------- helpers
-def _readonly(a: np.ndarray) -> np.ndarray:
-    a.setflags(write=False)
-    return a
-
 
 def _result(pairs: np.ndarray, out: tuple, batched: bool) -> CapsuleDistances:
     distance, s, t, points, witness, normal, flags, grad = out
@@ -361,10 +358,10 @@ def _result(pairs: np.ndarray, out: tuple, batched: bool) -> CapsuleDistances:
             x = x[0]
         if not x.flags.c_contiguous:
             x = np.ascontiguousarray(x)
-        return _readonly(x)
+        return read_only(x, None, copy=False)
 
     return CapsuleDistances(
-        pairs=_readonly(np.array(pairs, dtype=np.int64)),
+        pairs=read_only(pairs, np.int64),
         distance=fix(distance),
         s=fix(s),
         t=fix(t),

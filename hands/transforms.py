@@ -6,6 +6,7 @@ package's exception; the rules of what a rigid transform is live here once.
 from __future__ import annotations
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from .errors import InputError
 
@@ -50,3 +51,16 @@ def check_transform(
             "millimetres instead of metres?"
         )
     return T
+
+
+def quat_wxyz_from_matrix(R) -> np.ndarray:
+    """Unit quaternion [w, x, y, z] (w ≥ 0) of a rotation matrix (3,3)."""
+    x, y, z, w = Rotation.from_matrix(np.asarray(R, float)).as_quat()
+    q = np.array([w, x, y, z])
+    return -q if q[0] < 0 else q
+
+
+def matrix_from_quat_wxyz(q_wxyz) -> np.ndarray:
+    """The rotation matrix (3,3) of a quaternion [w, x, y, z] (normalised first)."""
+    w, x, y, z = np.asarray(q_wxyz, dtype=float)
+    return Rotation.from_quat([x, y, z, w]).as_matrix()

@@ -176,7 +176,7 @@ def test_palm_model_covers_the_real_palm_surface(name):
     import coal
     import trimesh
 
-    from retarget.mapping.geometry import _primitive_mesh
+    from hands.robot.meshes import primitive_mesh
 
     hand = load_hand(name)
     spec = mapping_spec(hand)
@@ -186,7 +186,7 @@ def test_palm_model_covers_the_real_palm_surface(name):
     for g in hand.collision_model.geometryObjects:
         frame = model.frames[g.parentFrame]
         mine = [s for s in spheres if s.link == frame.name]
-        mesh = _primitive_mesh(g.geometry)
+        mesh = primitive_mesh(g.geometry)
         if not mine or mesh is None or isinstance(g.geometry, coal.Sphere):
             continue
         M = frame.placement.inverse() * g.placement

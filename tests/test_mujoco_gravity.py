@@ -85,10 +85,15 @@ def test_wrong_gravity_for_the_world_is_visible(gripper):
 
 
 def test_one_transform_check_for_every_layer():
+    from functools import partial
+
     from hands.robot.hand import check_pose
-    from retarget.validation.mujoco_scene import check_transform as scene_transform
-    from transfer.errors import TransferError
-    from transfer.objects import check_transform as object_transform
+    from retarget.validation.mujoco_scene import MAX_TRANSLATION_M
+    from transfer.errors import ObjectError, TransferError
+
+    # each layer calls the one check with its own error class (transfer/objects.py, mujoco_scene.py)
+    object_transform = partial(check_transform, error=ObjectError)
+    scene_transform = partial(check_transform, error=SceneInputError, max_translation_m=MAX_TRANSLATION_M)
 
     T = np.eye(4)
     T[:3, :3] = R_TILT

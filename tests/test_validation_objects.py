@@ -8,12 +8,12 @@ import trimesh
 from conftest import shared_path
 from transfer.errors import ObjectError
 from transfer.objects import (
-    check_transform,
     load_object,
     nearest_rotation,
     object_from_mesh,
     read_pose,
     read_poses,
+    to_object_frame,
 )
 
 YCB = ("048_hammer", "035_power_drill", "025_mug", "065-a_cups", "065-d_cups", "043_phillips_screwdriver",
@@ -223,7 +223,7 @@ def test_pose_files_in_every_form(tmp_path):
     with pytest.raises(ObjectError, match="not a rotation"):
         read_poses(tmp_path / "bad.npy")
     with pytest.raises(ObjectError, match="proper rotation"):
-        check_transform(bad)
+        to_object_frame(np.zeros(3), bad)
 
 
 @pytest.mark.shared

@@ -34,8 +34,9 @@ import numpy as np
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
+from hands.arrays import read_only
+
 from .errors import TransferError
-from .objects import _ro
 
 SYMMETRY_TOLERANCE = 0.08
 TIE_TOLERANCE = 0.0005  # m
@@ -78,7 +79,7 @@ class Alignment:
     def __post_init__(self):
         for n in ("R", "t", "signs", "centroid_base", "centroid_target", "axes_base", "axes_target",
                   "variances_base", "variances_target"):
-            object.__setattr__(self, n, _ro(getattr(self, n)))
+            object.__setattr__(self, n, read_only(getattr(self, n)))
 
     @property
     def T_target_base(self) -> np.ndarray:

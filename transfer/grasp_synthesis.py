@@ -29,13 +29,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from hands.arrays import read_only
 from hands.human.angles import ANGLE_INDEX, N_ANGLES
 from hands.human.model import HumanHandModel
 
 from .errors import TransferError
 from .hand_fit import TOUCH_TOLERANCE, FitWeights, HandObjectFit, HandObjectProblem
 from .metrics import capsule_penetration_volume
-from .objects import _ro
 
 GRASP_TYPES = ("power", "precision")
 MAX_PENETRATION = 0.002  # m: deeper than this (exact distance) a synthesised grasp is reported as failed
@@ -125,7 +125,7 @@ class HumanGrasp:
     def __post_init__(self):
         for name in ("keypoints", "angles", "T_object_wrist", "T_world_object", "bone_lengths", "palm_angles",
                      "contact_points"):
-            object.__setattr__(self, name, _ro(getattr(self, name)))
+            object.__setattr__(self, name, read_only(getattr(self, name)))
 
     @property
     def success(self) -> bool:

@@ -34,13 +34,13 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.optimize
 
+from hands.arrays import read_only
 from hands.human.angles import N_ANGLES
 from hands.human.fit import frame_kinematics
 from hands.human.model import CAPSULES, HumanHandModel
 from hands.human.self_collision import default_pair_weights, default_thresholds, self_collision_loss
 
 from .errors import TransferError
-from .objects import _ro
 
 N_Z = 6 + N_ANGLES
 SAMPLE_SPACING = 0.008  # m: the largest gap between penetration samples along a capsule (hand_samples)
@@ -246,8 +246,8 @@ class HandObjectProblem:
         sc = self_collision_loss(kp, scale=self.scale)
         inside = bool(np.all(self.model.within_limits(z[6:], tol=1e-3)))
         return HandObjectFit(
-            z=_ro(z), T_object_wrist=_ro(self.pose(z, R0)), angles=_ro(z[6:]), keypoints=_ro(kp),
-            max_penetration=float(max(0.0, -gap.min())), contact_gap=_ro(gap[c]),
+            z=read_only(z), T_object_wrist=read_only(self.pose(z, R0)), angles=read_only(z[6:]), keypoints=read_only(kp),
+            max_penetration=float(max(0.0, -gap.min())), contact_gap=read_only(gap[c]),
             n_contacts=int(np.sum(np.abs(gap[c]) < TOUCH_TOLERANCE)), self_collision=float(sc.value),
             self_collision_depth=float(sc.max_penetration), within_limits=inside, cost=cost,
             converged=converged, reason=reason, nfev=nfev, contact_samples=tuple(int(i) for i in c))

@@ -15,10 +15,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hands.arrays import read_only
 from hands.human.model import CAPSULE_NAMES, CAPSULES, HumanHandModel
 
 from .errors import TransferError
-from .objects import _ro
 
 SIGMA = 0.005  # m
 CONTACT_LIKELIHOOD = 0.5  # O_c above this counts as contact
@@ -38,7 +38,7 @@ class InteractionMap:
 
     def __post_init__(self):
         for n, dt in (("points", float), ("normals", float), ("O_c", float), ("O_p", np.int64), ("O_d", float)):
-            object.__setattr__(self, n, _ro(getattr(self, n), dt))
+            object.__setattr__(self, n, read_only(getattr(self, n), dt))
 
     @property
     def contact_mask(self) -> np.ndarray:

@@ -27,6 +27,9 @@ from pathlib import Path
 
 import numpy as np
 
+from hands.arrays import read_only
+from hands.transforms import check_transform
+
 from .errors import ObjectError
 
 UNITS: dict[str, float] = {"m": 1.0, "cm": 0.01, "mm": 0.001}
@@ -37,12 +40,6 @@ DEFAULT_GRID_SPACING = 0.002
 DEFAULT_GRID_PADDING = 0.02
 # sample_on_grid: exact values where the coarse interpolation is within this many coarse spacings of the surface
 BAND_FACTOR_OF_COARSE = 1.25
-
-
-def _ro(a, dtype=float) -> np.ndarray:
-    a = np.array(a, dtype=dtype, copy=True)
-    a.setflags(write=False)
-    return a
 
 
 def _igl():
@@ -56,13 +53,6 @@ def _igl():
 
 
 # ---------------------------------------------------------------------------------------------------- poses
-def check_transform(T, name: str = "T_world_object") -> np.ndarray:
-    """A (4,4) homogeneous transform from a (4,4) or (3,4) [R | t] array; checks finiteness and R ∈ SO(3)
-    (:func:`hands.transforms.check_transform`, raising this package's ObjectError)."""
-    from hands.transforms import check_transform as check_rigid
-
-    return check_rigid(T, name, error=ObjectError, allow_3x4=True)
-
 
 MAX_ROTATION_DEVIATION = 0.02
 
@@ -83,20 +73,13 @@ def nearest_rotation(R, name: str = "rotation", max_deviation: float = MAX_ROTAT
     return U @ Vt
 
 
-def pose_from_rt(R, t) -> np.ndarray:
-    """T = [[R, t], [0, 1]] from a rotation (3,3) and a translation (3,)."""
-    T = np.eye(4)
-    T[:3, :3] = np.asarray(R, dtype=float)
-    T[:3, 3] = np.asarray(t, dtype=float)
-    return check_transform(T, "pose")
-
 
 def to_object_frame(points_world, T_world_object=None) -> np.ndarray:
     """p_object = Rᵀ (p_world − t) for points (..., 3)."""
     p = np.asarray(points_world, dtype=float)
     if T_world_object is None:
         return p
-    T = check_transform(T_world_object)
+    T = check_transform(T_world_object, "T_world_object", error=ObjectError)
     return (p - T[:3, 3]) @ T[:3, :3]
 
 
@@ -121,7 +104,7 @@ def _stack_poses(a: np.ndarray, source: str, project: bool = True) -> np.ndarray
         T = np.vstack([T, [0.0, 0.0, 0.0, 1.0]]) if T.shape == (3, 4) else np.array(T)
         if project and np.all(np.isfinite(T)):
             T[:3, :3] = nearest_rotation(T[:3, :3], f"{source}[{i}]")
-        out.append(check_transform(T, f"{source}[{i}]"))
+        out.append(check_transform(T, f"{source}[{i}]", error=ObjectError))
     return np.stack(out)
 
 
@@ -160,7 +143,7 @@ def read_poses(path, key: str | None = None, project: bool = True) -> np.ndarray
             raise ObjectError(f"{path}: the pose file is empty; it needs a 4x4 or 3x4 block, or rows of 12/16 numbers")
     else:
         raise ObjectError(f"{path}: unknown pose file type {suffix!r}; use .npy, .npz, .txt or .csv")
-    return _ro(_stack_poses(a, str(path), project))
+    return read_only(_stack_poses(a, str(path), project))
 
 
 def read_pose(path, frame: int | None = None, key: str | None = None, project: bool = True) -> np.ndarray:
@@ -189,8 +172,8 @@ class SdfGrid:
     values: np.ndarray = field(repr=False)  # (nx, ny, nz) m
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "origin", _ro(self.origin))
-        object.__setattr__(self, "values", _ro(self.values))
+        object.__setattr__(self, "origin", read_only(self.origin))
+        object.__setattr__(self, "values", read_only(self.values))
 
     @property
     def shape(self) -> tuple[int, int, int]:
@@ -282,19 +265,19 @@ class ToolObject:
     # -------------------------------------------------------------- properties
     @cached_property
     def vertices(self) -> np.ndarray:
-        return _ro(self.mesh.vertices)
+        return read_only(self.mesh.vertices)
 
     @cached_property
     def faces(self) -> np.ndarray:
-        return _ro(self.mesh.faces, np.int64)
+        return read_only(self.mesh.faces, np.int64)
 
     @property
     def extents(self) -> np.ndarray:
-        return _ro(self.mesh.extents)
+        return read_only(self.mesh.extents)
 
     @property
     def bounds(self) -> np.ndarray:
-        return _ro(self.mesh.bounds)
+        return read_only(self.mesh.bounds)
 
     @cached_property
     def volume(self) -> float:
@@ -304,7 +287,7 @@ class ToolObject:
     @cached_property
     def center_of_mass(self) -> np.ndarray:
         """Centre of mass for uniform density (object frame, m)."""
-        return _ro(self.mesh.center_mass)
+        return read_only(self.mesh.center_mass)
 
     def _V(self) -> np.ndarray:
         return np.ascontiguousarray(self.mesh.vertices, dtype=float)
@@ -342,7 +325,7 @@ class ToolObject:
         d2, face, c = igl.point_mesh_squared_distance(p, self._V(), self._F())
         n = np.asarray(self.mesh.face_normals)[face]
         if T_world_object is not None:
-            T = check_transform(T_world_object)
+            T = check_transform(T_world_object, "T_world_object", error=ObjectError)
             c = c @ T[:3, :3].T + T[:3, 3]
             n = n @ T[:3, :3].T
         return c, np.sqrt(np.maximum(d2, 0.0)), np.asarray(face, np.int64), n
@@ -371,7 +354,7 @@ class ToolObject:
         ok = dist > 1e-9
         grad[ok] = sign[ok, None] * diff[ok] / dist[ok, None]
         if T_world_object is not None:
-            grad = grad @ check_transform(T_world_object)[:3, :3].T
+            grad = grad @ check_transform(T_world_object, "T_world_object", error=ObjectError)[:3, :3].T
         return np.asarray(sd, dtype=float), grad
 
     # -------------------------------------------------------------- fast path
@@ -401,7 +384,7 @@ class ToolObject:
         p = self._points(points, T_world_object)
         val, grad = self.sdf_grid(spacing).value_and_gradient(p)
         if T_world_object is not None:
-            grad = grad @ check_transform(T_world_object)[:3, :3].T
+            grad = grad @ check_transform(T_world_object, "T_world_object", error=ObjectError)[:3, :3].T
         return val, grad
 
 

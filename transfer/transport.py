@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from tqdm.auto import tqdm
 
+from hands.arrays import read_only
 from hands.human.model import HumanHandModel
 
 from .alignment import Alignment, align
@@ -30,7 +31,6 @@ from .hand_fit import TOUCH_TOLERANCE, FitWeights, HandObjectProblem, exp_so3
 from .interaction_maps import InteractionMap, interaction_map
 from .interpolation import shape_sequence
 from .metrics import capsule_penetration_volume, self_collides
-from .objects import _ro
 
 VARIANTS = ("copy", "transfer", "transfer+self")
 
@@ -132,8 +132,8 @@ class TransferResult:
 
     def __post_init__(self):
         for n in ("keypoints", "angles", "T_object_wrist", "copy_keypoints", "sequence_keypoints", "contact_targets"):
-            object.__setattr__(self, n, _ro(getattr(self, n)))
-        object.__setattr__(self, "step_converged", _ro(self.step_converged, bool))
+            object.__setattr__(self, n, read_only(getattr(self, n)))
+        object.__setattr__(self, "step_converged", read_only(self.step_converged, bool))
 
     @property
     def converged(self) -> bool:

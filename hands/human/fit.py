@@ -33,6 +33,7 @@ from tqdm.auto import tqdm
 
 from hands.errors import InputError
 
+from ..arrays import read_only
 from ._ops import CA
 from .angles import ANGLE_DOMAIN, K2J_ANGLE_NAMES, N_ANGLES
 from .frames import to_wrist_frame, wrist_frame
@@ -45,13 +46,6 @@ N_SHAPE = N_BONES + N_PALM
 # Bounds of a frame's unknowns: the pose is free, the angles stay in their principal domain.
 _LO = np.concatenate([np.full(6, -np.inf), ANGLE_DOMAIN[:, 0]])
 _HI = np.concatenate([np.full(6, np.inf), ANGLE_DOMAIN[:, 1]])
-
-
-def _ro(a) -> np.ndarray:
-    a = np.array(a)
-    a = a if a.dtype == bool else a.astype(float)
-    a.setflags(write=False)
-    return a
 
 
 @dataclass(frozen=True)
@@ -405,9 +399,9 @@ def fit_hand_model(keypoints_seq, model: HumanHandModel | None = None, *, bone_l
     g = float(np.sum(L) / np.sum(model.template_bone_lengths))
     r_full = np.concatenate([(W * (pred - target)).ravel(), prob.angle_rows(angles)[0].ravel()])
     return HandFitResult(
-        bone_lengths=_ro(L), global_scale=g, bone_scale=_ro(L / (g * model.template_bone_lengths)),
-        palm_angles=_ro(pa), angles=_ro(angles), T_world_wrist=_ro(Tw), keypoints=_ro(fitted),
-        errors=_ro(errors), residual=_ro(residual), converged=_ro(converged),
-        within_limits=_ro(np.all(model.within_limits(angles), axis=1)),
+        bone_lengths=read_only(L), global_scale=g, bone_scale=read_only(L / (g * model.template_bone_lengths)),
+        palm_angles=read_only(pa), angles=read_only(angles), T_world_wrist=read_only(Tw), keypoints=read_only(fitted),
+        errors=read_only(errors), residual=read_only(residual), converged=read_only(converged, None),
+        within_limits=read_only(np.all(model.within_limits(angles), axis=1), None),
         shape_converged=shape_ok, status=status, message=message, nfev=nfev,
-        cost_initial=cost0, cost_final=0.5 * float(np.sum(r_full ** 2)), angle_limits=_ro(model.angle_limits))
+        cost_initial=cost0, cost_final=0.5 * float(np.sum(r_full ** 2)), angle_limits=read_only(model.angle_limits))

@@ -23,6 +23,7 @@ import numpy as np
 
 from hands.errors import InputError
 
+from ..arrays import read_only
 from ._ops import NP
 
 _W, _I, _M, _R, _P = 0, 5, 9, 13, 17  # wrist, index/middle/ring/pinky MCP
@@ -35,10 +36,6 @@ def _positions(keypoints) -> np.ndarray:
         raise InputError(f"keypoints must have shape (21, 3) or (T, 21, 3), got {pos.shape}")
     return pos
 
-
-def _readonly(a: np.ndarray) -> np.ndarray:
-    a.setflags(write=False)
-    return a
 
 
 def wrist_frame(keypoints) -> np.ndarray:
@@ -68,7 +65,7 @@ def wrist_frame(keypoints) -> np.ndarray:
     T = np.zeros(pos.shape[:-2] + (4, 4))
     T[..., :3, 0], T[..., :3, 1], T[..., :3, 2], T[..., :3, 3] = x, y, z, w
     T[..., 3, 3] = 1.0
-    return _readonly(T)
+    return read_only(T, copy=False)
 
 
 def to_wrist_frame(keypoints) -> tuple[np.ndarray, np.ndarray]:
@@ -80,7 +77,7 @@ def to_wrist_frame(keypoints) -> tuple[np.ndarray, np.ndarray]:
     T = wrist_frame(pos)
     R, t = T[..., :3, :3], T[..., :3, 3]
     local = np.einsum("...ji,...kj->...ki", R, pos - t[..., None, :])
-    return _readonly(local), T
+    return read_only(local, copy=False), T
 
 
 def palm_centre(ops, wrist, index_mcp, middle_mcp, ring_mcp, pinky_mcp):

@@ -43,6 +43,8 @@ import numpy as np
 from hands.errors import InputError, UnknownNameError
 from hands.keypoints import KEYPOINT_NAMES, keypoint_index
 
+from ..arrays import read_only
+
 # canonical[i] = input[ORDER[i]]
 MANO_TO_MEDIAPIPE: tuple[int, ...] = (0, 13, 14, 15, 16, 1, 2, 3, 17, 4, 5, 6, 18, 10, 11, 12, 19, 7, 8, 9, 20)
 JOINT_ORDERS: dict[str, tuple[int, ...]] = {
@@ -59,11 +61,6 @@ MIRROR: np.ndarray = np.diag([-1.0, 1.0, 1.0])
 MIRROR.setflags(write=False)
 HAND_SIZE_RANGE_M: tuple[float, float] = (0.04, 0.20)  # median wrist-to-MCP distance of a human hand
 _FILE_FORMATS = (".npy", ".npz", ".json")
-
-
-def _ro(a: np.ndarray) -> np.ndarray:
-    a.setflags(write=False)
-    return a
 
 
 @dataclass(frozen=True)
@@ -358,7 +355,7 @@ class KeypointStream:
 
     def keypoints(self) -> HumanKeypoints:
         far = self.outliers
-        return HumanKeypoints(_ro(self.frames(0, len(self))), self.valid, self.side, _ro(np.array(self.mirror)),
+        return HumanKeypoints(read_only(self.frames(0, len(self)), None, copy=False), self.valid, self.side, read_only(self.mirror, None),
                               self.order, self.units, self.single, self.source, far if far.any() else None)
 
 

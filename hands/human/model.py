@@ -28,6 +28,7 @@ import numpy as np
 
 from hands.errors import InputError
 
+from ..arrays import read_only
 from ._ops import CA, NP
 from .angles import ABDUCTION_SIGN, ANGLE_LIMITS, FINGERS4, K2J_ANGLE_NAMES, N_ANGLES
 from .digits import finger_chain, thumb_chain
@@ -117,11 +118,6 @@ def hand_keypoints_base(ops, angles, lengths, palm_angles):
     return points
 
 
-def _readonly(a) -> np.ndarray:
-    a = np.array(a, dtype=float)
-    a.setflags(write=False)
-    return a
-
 
 def _check(name: str, a, shape_tail: tuple[int, ...], allow_batch: bool) -> np.ndarray:
     a = np.asarray(a, dtype=float)
@@ -131,7 +127,7 @@ def _check(name: str, a, shape_tail: tuple[int, ...], allow_batch: bool) -> np.n
         raise InputError(f"{name} must have shape {batch}{', '.join(map(str, shape_tail))}), got {a.shape}")
     if not np.all(np.isfinite(a)):
         raise InputError(f"{name} contains NaN or infinite values")
-    return _readonly(a)
+    return read_only(a)
 
 
 @dataclass(frozen=True)
@@ -200,7 +196,7 @@ class HumanHandModel:
     def bone_lengths(self, params: HandParams) -> np.ndarray:
         """(20,) m: template x global_scale x bone_scale."""
         b = 1.0 if params.bone_scale is None else params.bone_scale
-        return _readonly(self.template_bone_lengths * params.global_scale * b)
+        return read_only(self.template_bone_lengths * params.global_scale * b)
 
     def palm_angles(self, params: HandParams) -> np.ndarray:
         return self.template_palm_angles if params.palm_angles is None else params.palm_angles
@@ -232,7 +228,7 @@ class HumanHandModel:
         if params.T_world_wrist is not None:
             T = params.T_world_wrist
             p = np.einsum("...ij,...kj->...ki", T[..., :3, :3], p) + T[..., None, :3, 3]
-        return _readonly(p)
+        return read_only(p)
 
     def capsules(self, params: HandParams, keypoints=None) -> tuple[np.ndarray, np.ndarray]:
         """(segments (..., C, 2, 3), radii (C,)): one capsule per bone plus the palm (:data:`CAPSULES`).
@@ -244,11 +240,11 @@ class HumanHandModel:
         a = np.array([c[1] for c in CAPSULES])
         b = np.array([c[2] for c in CAPSULES])
         seg = np.stack([kp[..., a, :], kp[..., b, :]], axis=-2)
-        return _readonly(seg), _readonly(self.capsule_radii * params.global_scale)
+        return read_only(seg), read_only(self.capsule_radii * params.global_scale)
 
     def keypoint_radii(self, global_scale: float = 1.0) -> np.ndarray:
         """(21,) per-keypoint radius (see :func:`keypoint_radii`), scaled."""
-        return _readonly(keypoint_radii(self.capsule_radii) * global_scale)
+        return read_only(keypoint_radii(self.capsule_radii) * global_scale)
 
     # -- symbolic --------------------------------------------------------------------------------------
     @cached_property

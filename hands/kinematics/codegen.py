@@ -33,6 +33,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from ..arrays import read_only
 from ..errors import HandsError, InputError
 
 CFLAGS: tuple[str, ...] = ("-O3", "-shared", "-fPIC")
@@ -357,7 +358,7 @@ class CompiledKinematics:
             if check and not (np.isfinite(x).all() and np.isfinite(T).all()):
                 raise InputError("x or T contains NaN or inf")
             outs = [np.asarray(o).ravel() for o in self.sym.kernel_fn.call([x, T.ravel()])]
-            return tuple(_ro(o.reshape(s)) for o, s in zip(outs, self._shapes))
+            return tuple(read_only(o.reshape(s), None, copy=False) for o, s in zip(outs, self._shapes))
         x = np.asarray(x, dtype=float)
         if x.shape != (self.n_var,):
             raise InputError(f"x must have shape ({self.n_var},) = [{', '.join(self.variable_names)}], got {x.shape}")
@@ -374,7 +375,7 @@ class CompiledKinematics:
         self._kernel.run()
         if not copy:
             return self._views
-        return tuple(_ro(v.copy()) if v.size else v for v in self._views)
+        return tuple(read_only(v, None) if v.size else v for v in self._views)
 
     def batch(self, X, T=None):
         """(p (N,3k), J (N,3k,n_var), R (N,m,3,3), J_w (N,3m,n_var)) for X (N, n_var); one T for all."""
@@ -390,13 +391,10 @@ class CompiledKinematics:
             outs = [np.asarray(o).T for o in mapped.call([X.T, T.ravel()])]
         else:
             outs = self._kernel.batch([X, T.ravel()], n)
-        return tuple(_ro(o.reshape((n,) + s)) for o, s in zip(outs, self._shapes))
+        return tuple(read_only(o.reshape((n,) + s), None, copy=False) for o, s in zip(outs, self._shapes))
 
     def __repr__(self) -> str:
         where = self.library.path if self.library else f"fallback: {self.fallback_reason}"
         return f"CompiledKinematics({self.sym.name!r}, backend={self.backend!r}, {where})"
 
 
-def _ro(a: np.ndarray) -> np.ndarray:
-    a.setflags(write=False)
-    return a

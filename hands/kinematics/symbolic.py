@@ -39,6 +39,7 @@ import casadi as ca
 import numpy as np
 import pinocchio as pin
 
+from ..arrays import read_only
 from ..errors import CouplingError, InputError, ModelError, UnknownNameError
 
 WRIST_MODES = ("fixed", "free")
@@ -52,12 +53,6 @@ _MAX_OFFSET_M = 0.5
 # Below this θ² the rotation-vector exponential uses its Taylor series (exact formula is 0/0 at θ = 0);
 # the truncation error there is θ⁶/5040 < 1e-22.
 _EXP_TAYLOR_THETA2 = 1e-6
-
-
-def _ro(a) -> np.ndarray:
-    a = np.array(a, dtype=float)
-    a.setflags(write=False)
-    return a
 
 
 # ---------------------------------------------------------------------------------------------- SX algebra
@@ -397,7 +392,7 @@ class SymbolicFK:
         self.n_var = len(self.variable_names)
         self.n_points = len(self.points)
         self.n_frames = len(self.orientation_frames)
-        self.A, self.b = _ro(A), _ro(b)
+        self.A, self.b = read_only(A), read_only(b)
 
         self.x = ca.SX.sym("x", self.n_var)
         # T enters through a row-major flat symbol so that a C-ordered NumPy (4,4) is the compiled input as is.
@@ -512,19 +507,19 @@ class SymbolicFK:
     def positions(self, x, T=None, *, parallelization: str = "serial") -> np.ndarray:
         """World positions (k,3) of the points; batched x (N, n_var) -> (N,k,3) via Function.map."""
         (p,) = self._call(self.positions_fn, x, T, parallelization)
-        return _ro(p.reshape(p.shape[:-2] + (self.n_points, 3)))
+        return read_only(p.reshape(p.shape[:-2] + (self.n_points, 3)))
 
     def positions_jacobian(self, x, T=None, *, parallelization: str = "serial") -> tuple[np.ndarray, np.ndarray]:
         """(p (k,3), J (k,3,n_var)); batched x (N, n_var) -> (N,k,3), (N,k,3,n_var)."""
         p, J = self._call(self.jacobian_fn, x, T, parallelization)
         lead = p.shape[:-2]
-        return _ro(p.reshape(lead + (self.n_points, 3))), _ro(J.reshape(lead + (self.n_points, 3, self.n_var)))
+        return read_only(p.reshape(lead + (self.n_points, 3))), read_only(J.reshape(lead + (self.n_points, 3, self.n_var)))
 
     def orientations(self, x, T=None, *, parallelization: str = "serial") -> tuple[np.ndarray, np.ndarray]:
         """(R_world_frame (m,3,3), J_w (m,3,n_var)) of the orientation frames; batched as positions."""
         R, Jw = self._call(self.orientations_fn, x, T, parallelization)
         lead = R.shape[:-2]
-        return _ro(R.reshape(lead + (self.n_frames, 3, 3))), _ro(Jw.reshape(lead + (self.n_frames, 3, self.n_var)))
+        return read_only(R.reshape(lead + (self.n_frames, 3, 3))), read_only(Jw.reshape(lead + (self.n_frames, 3, self.n_var)))
 
     @property
     def n_ops(self) -> int:

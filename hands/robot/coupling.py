@@ -11,13 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..arrays import read_only
 from ..errors import CouplingError, InputError, UnknownNameError
-
-
-def _readonly(a: np.ndarray) -> np.ndarray:
-    a = np.array(a, dtype=float)
-    a.setflags(write=False)
-    return a
 
 
 @dataclass(frozen=True)
@@ -51,8 +46,8 @@ class Coupling:
         missing = [j for j in self.independent_names if j not in self.joint_names]
         if missing:
             raise UnknownNameError("joint", missing[0], self.joint_names, "the coupling's independent joints")
-        object.__setattr__(self, "A", _readonly(A))
-        object.__setattr__(self, "b", _readonly(b))
+        object.__setattr__(self, "A", read_only(A))
+        object.__setattr__(self, "b", read_only(b))
 
     @property
     def n_joints(self) -> int:

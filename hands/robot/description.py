@@ -32,8 +32,10 @@ from typing import Any
 
 import numpy as np
 
+from ..arrays import read_only
 from ..errors import CouplingError, DescriptionError, UnknownNameError
 from ..keypoints import FINGERS, KEYPOINT_NAMES, PIP_KEYPOINTS, TIP_KEYPOINTS
+from ..transforms import matrix_from_quat_wxyz, quat_wxyz_from_matrix
 from .coupling import MimicRelation
 
 DESCRIPTION_DIR = Path(__file__).resolve().parent / "descriptions"
@@ -44,12 +46,6 @@ TOP_KEYS = ("name", "side", "urdf", "mjcf", "builtin", "package_dirs", "vendor",
 WRIST_KEYS = ("frame", "offset", "rotation_wxyz", "rotation_matrix", "translation", "joints")
 MAX_OFFSET_M = 0.3  # no keypoint is 30 cm from its frame: larger values are millimetres
 MAX_TRANSLATION_M = 0.6
-
-
-def _ro(a: Any, dtype=float) -> np.ndarray:
-    a = np.array(a, dtype=dtype)
-    a.setflags(write=False)
-    return a
 
 
 # ---------------------------------------------------------------------------------------------- parts
@@ -154,13 +150,13 @@ class HandDescription:
             for r, a in enumerate(self.actuators):
                 for j, c in zip(a.joints, a.coefficients):
                     C[r, col[j]] += c
-            self._cache["C"] = _ro(C)
+            self._cache["C"] = read_only(C)
         return self._cache["C"]
 
     @property
     def actuator_range(self) -> np.ndarray:
         """(n_actuators, 2) lower/upper actuator values (NaN where not known before binding)."""
-        return _ro([a.range if a.range is not None else (np.nan, np.nan) for a in self.actuators])
+        return read_only([a.range if a.range is not None else (np.nan, np.nan) for a in self.actuators])
 
     @property
     def T_humanwrist_root(self) -> np.ndarray:
@@ -174,12 +170,12 @@ class HandDescription:
             )
         T = np.eye(4)
         T[:3, :3], T[:3, 3] = self.R_humanwrist_root, self.p_humanwrist_root
-        return _ro(T)
+        return read_only(T)
 
     @property
     def rotation_wxyz(self) -> np.ndarray:
         """R_humanwrist_root as a unit quaternion [w, x, y, z] (w ≥ 0)."""
-        return _ro(quat_wxyz_from_matrix(self.T_humanwrist_root[:3, :3]))
+        return read_only(quat_wxyz_from_matrix(self.T_humanwrist_root[:3, :3]))
 
     def T_world_root(self, T_world_humanwrist: np.ndarray) -> np.ndarray:
         """Robot root pose for a human wrist pose: T_world_root = T_world_humanwrist · T_humanwrist_root."""
@@ -190,7 +186,7 @@ class HandDescription:
     def root_reflection(self) -> np.ndarray:
         """S_r = Rᵀ S_h R: the reflection (in root coordinates) that mirrors this hand into the other side."""
         R = self.T_humanwrist_root[:3, :3]
-        return _ro(R.T @ S_HUMAN @ R)
+        return read_only(R.T @ S_HUMAN @ R)
 
     def keypoint_frames(self, names: Sequence[str] | None = None) -> tuple[list[str], np.ndarray]:
         """Frames and offsets (k,3) of the named keypoints (default: all described, canonical order)."""
@@ -329,7 +325,7 @@ class HandDescription:
             actuators, source = tuple(hand.model_actuators), "model"
         elif not actuators:
             actuators = tuple(
-                Actuator(j, (j,), _ro([1.0])) for j in hand.independent_names
+                Actuator(j, (j,), read_only([1.0])) for j in hand.independent_names
             )
             source = "joints"
         lo, hi = dict(zip(hand.joint_names, hand.lower)), dict(zip(hand.joint_names, hand.upper))
@@ -346,11 +342,11 @@ class HandDescription:
         R, rot_est = self.R_humanwrist_root, self.rotation_estimated
         if R is None:
             R, _ = estimate_wrist_pose(hand, self)
-            R, rot_est = _ro(R), True
+            R, rot_est = read_only(R), True
         p = self.p_humanwrist_root
         if p is None:
             p_root_wrist = _point_at(hand, hand.neutral_q(), self.wrist_frame, self.wrist_offset)
-            p = _ro(-R @ p_root_wrist)
+            p = read_only(-R @ p_root_wrist)
         return replace(
             self, actuators=tuple(bound_acts), joint_names=tuple(hand.joint_names), bound_to=hand.name,
             R_humanwrist_root=R, p_humanwrist_root=p, actuators_from=source, rotation_estimated=rot_est,
@@ -373,17 +369,17 @@ class HandDescription:
         S_r = R.T @ S_HUMAN @ R
         rn = (lambda n: rename.get(n, n)) if rename else (lambda n: n)
         kps = {
-            k: KeypointFrame(k, rn(v.frame), _ro(S_r @ v.offset)) for k, v in self.keypoints.items()
+            k: KeypointFrame(k, rn(v.frame), read_only(S_r @ v.offset)) for k, v in self.keypoints.items()
         }
-        p = None if self.p_humanwrist_root is None else _ro(S_HUMAN @ self.p_humanwrist_root)
+        p = None if self.p_humanwrist_root is None else read_only(S_HUMAN @ self.p_humanwrist_root)
         side = "left" if self.side == "right" else "right"
         return replace(
             self,
             side=side,
             wrist_frame=rn(self.wrist_frame),
-            wrist_offset=_ro(S_r @ self.wrist_offset),
+            wrist_offset=read_only(S_r @ self.wrist_offset),
             wrist_joints=tuple(map(rn, self.wrist_joints)),
-            R_humanwrist_root=_ro(S_HUMAN @ R @ S_r),
+            R_humanwrist_root=read_only(S_HUMAN @ R @ S_r),
             p_humanwrist_root=p,
             keypoints=MappingProxyType(kps),
             fingers=MappingProxyType({f: tuple(map(rn, js)) for f, js in self.fingers.items()}),
@@ -419,41 +415,11 @@ class HandDescription:
 
 
 # ---------------------------------------------------------------------------------------------- formulas
-def quat_wxyz_from_matrix(R: np.ndarray) -> np.ndarray:
-    """Unit quaternion [w, x, y, z] (w ≥ 0) of a rotation matrix."""
-    from scipy.spatial.transform import Rotation
-
-    x, y, z, w = Rotation.from_matrix(np.asarray(R, float)).as_quat()
-    q = np.array([w, x, y, z])
-    return -q if q[0] < 0 else q
-
-
-def matrix_from_quat_wxyz(q_wxyz: Sequence[float]) -> np.ndarray:
-    from scipy.spatial.transform import Rotation
-
-    w, x, y, z = q_wxyz
-    return Rotation.from_quat([x, y, z, w]).as_matrix()
-
 
 def _point_at(hand, q: np.ndarray, frame: str, offset: np.ndarray) -> np.ndarray:
     T = hand.fk(q, [frame])[0]
     return T[:3, :3] @ offset + T[:3, 3]
 
-
-def human_wrist_axes(p_wrist: np.ndarray, p_index_mcp: np.ndarray, p_ulnar_mcp: np.ndarray,
-                     finger_direction: np.ndarray | None = None) -> np.ndarray:
-    """Axes [x y z] (columns) of the canonical human wrist frame from points in any frame.
-
-    As in :mod:`hands.keypoints`: x = unit((p_index_mcp − p_wrist) × (p_ulnar_mcp − p_wrist)) (palmar), z distal
-    (towards the MCP midpoint, or along ``finger_direction`` when given) made orthogonal to x, y = z × x (radial).
-    ``p_ulnar_mcp`` is the pinky MCP, or the most ulnar finger's MCP on hands with fewer fingers.
-    """
-    x = np.cross(p_index_mcp - p_wrist, p_ulnar_mcp - p_wrist)
-    x /= np.linalg.norm(x)
-    z = (0.5 * (p_index_mcp + p_ulnar_mcp) - p_wrist) if finger_direction is None else np.asarray(finger_direction)
-    z = z - (z @ x) * x
-    z /= np.linalg.norm(z)
-    return np.column_stack([x, np.cross(z, x), z])
 
 
 def _snap_rotation(R: np.ndarray, max_deg: float) -> np.ndarray:
@@ -597,7 +563,7 @@ def parse_description(data: Mapping[str, Any], source: Path | None = None) -> Ha
         if k not in KEYPOINT_NAMES:
             raise UnknownNameError("keypoint", k, KEYPOINT_NAMES, f"{where} [keypoints]")
         if isinstance(v, str):
-            kps[k] = KeypointFrame(k, v, _ro([0.0, 0.0, 0.0]))
+            kps[k] = KeypointFrame(k, v, read_only([0.0, 0.0, 0.0]))
         elif isinstance(v, Mapping):
             extra = [x for x in v if x not in ("frame", "offset")]
             if extra or "frame" not in v:
@@ -742,7 +708,7 @@ def _parse_rotation(wrist, fail) -> np.ndarray | None:
         n = float(np.linalg.norm(q))
         if abs(n - 1.0) > 1e-3:
             raise fail(f"[wrist] rotation_wxyz must be a unit quaternion [w, x, y, z]; its norm is {n:.6g}")
-        return _ro(matrix_from_quat_wxyz(q / n))
+        return read_only(matrix_from_quat_wxyz(q / n))
     if "rotation_matrix" in wrist:
         try:
             M = np.array(wrist["rotation_matrix"], dtype=float)
@@ -755,7 +721,7 @@ def _parse_rotation(wrist, fail) -> np.ndarray | None:
             raise fail(f"[wrist] rotation_matrix is not a rotation (|RᵀR − I| = {err:.3g}, det = "
                        f"{np.linalg.det(M):.3g}); rows are the human x, y, z axes in root coordinates")
         U, _, Vt = np.linalg.svd(M)
-        return _ro(U @ Vt)
+        return read_only(U @ Vt)
     return None
 
 
@@ -845,4 +811,4 @@ def _vec(v, n, what, fail, max_norm) -> np.ndarray:
     if max_norm is not None and np.linalg.norm(a) > max_norm:
         raise fail(f"{what} = {v!r} is {np.linalg.norm(a):.3g} m long: descriptions are in metres (millimetres "
                    f"given?), the limit is {max_norm} m")
-    return _ro(a)
+    return read_only(a)

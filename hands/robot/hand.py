@@ -17,13 +17,9 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
+from ..arrays import read_only
 from ..errors import InputError, ModelError, UnknownNameError
 from .coupling import Coupling
-
-
-def _ro(a: np.ndarray) -> np.ndarray:
-    a.setflags(write=False)
-    return a
 
 
 def check_pose(T: np.ndarray | None, name: str = "T_world_wrist") -> np.ndarray | None:
@@ -75,11 +71,11 @@ class Hand:
             raise ModelError(
                 f"{name}: coupling joints {self.coupling.joint_names} differ from the model's {self.joint_names}"
             )
-        self.lower = _ro(np.array(model.lowerPositionLimit, dtype=float))
-        self.upper = _ro(np.array(model.upperPositionLimit, dtype=float))
+        self.lower = read_only(model.lowerPositionLimit)
+        self.upper = read_only(model.upperPositionLimit)
         idx = self.coupling.independent_index
-        self.lower_independent = _ro(self.lower[idx].copy())
-        self.upper_independent = _ro(self.upper[idx].copy())
+        self.lower_independent = read_only(self.lower[idx])
+        self.upper_independent = read_only(self.upper[idx])
         self.frame_names: tuple[str, ...] = tuple(f.name for f in model.frames)
         self.link_names: tuple[str, ...] = tuple(
             f.name for f in model.frames if f.type == pin.FrameType.BODY
@@ -180,7 +176,7 @@ class Hand:
     def neutral_q(self) -> np.ndarray:
         """The open pose: independent joints at zero clipped into their limits, expanded, clipped (read-only)."""
         q_ind = np.clip(np.zeros(self.n_independent), self.lower_independent, self.upper_independent)
-        return _ro(np.clip(self.coupling.expand(q_ind), self.lower, self.upper))
+        return read_only(np.clip(self.coupling.expand(q_ind), self.lower, self.upper), copy=False)
 
     # ------------------------------------------------------------------ inputs
     def check_q(self, q: np.ndarray, name: str = "q") -> np.ndarray:

@@ -81,7 +81,8 @@ def mjcf_joint_relations(m) -> tuple[MimicRelation, ...]:
 
 def mjcf_actuators(m) -> tuple:
     """Actuators of a compiled MuJoCo model as Actuator couplings (value = gear · Σ coef · q_joint)."""
-    from .description import Actuator, _ro
+    from ..arrays import read_only
+    from .description import Actuator
 
     mujoco = _mujoco()
     J = mujoco.mjtObj.mjOBJ_JOINT
@@ -103,7 +104,7 @@ def mjcf_actuators(m) -> tuple:
         servo = (int(m.actuator_biastype[a]) == int(mujoco.mjtBias.mjBIAS_AFFINE)
                  and np.isclose(m.actuator_biasprm[a][1], -m.actuator_gainprm[a][0]))
         rng = tuple(float(x) for x in m.actuator_ctrlrange[a]) if (servo and m.actuator_ctrllimited[a]) else None
-        out.append(Actuator(name, tuple(joints), _ro(coef), rng))
+        out.append(Actuator(name, tuple(joints), read_only(coef), rng))
     return tuple(out)
 
 

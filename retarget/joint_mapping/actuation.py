@@ -27,18 +27,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hands.arrays import read_only
 from hands.errors import UnknownNameError
 
 from .errors import ActuatorRangeError, JointMappingError, MappingShapeError
 
 OUT_OF_RANGE = ("raise", "clip")
 RANGE_TOL = 1e-9
-
-
-def _ro(a) -> np.ndarray:
-    a = np.array(a, dtype=a.dtype if isinstance(a, np.ndarray) else None)
-    a.setflags(write=False)
-    return a
 
 
 @dataclass(frozen=True)
@@ -55,7 +50,7 @@ class ActuatorCommand:
 
     def __post_init__(self) -> None:
         for name in ("u", "q", "residual", "out_of_range"):
-            object.__setattr__(self, name, _ro(getattr(self, name)))
+            object.__setattr__(self, name, read_only(getattr(self, name), None))
 
     @property
     def max_residual(self) -> np.ndarray:
@@ -85,8 +80,8 @@ class Actuation:
         self.hand = hand
         self.actuator_names: tuple[str, ...] = tuple(d.actuator_names)
         self.joint_names: tuple[str, ...] = tuple(hand.joint_names)
-        self.C = _ro(np.asarray(d.C, float))
-        self.range = _ro(np.asarray(d.actuator_range, float))
+        self.C = read_only(d.C)
+        self.range = read_only(d.actuator_range)
         A, b = np.asarray(hand.coupling.A, float), np.asarray(hand.coupling.b, float)
         CA = self.C @ A
         rank = np.linalg.matrix_rank(CA)
@@ -95,8 +90,8 @@ class Actuation:
                 f"the actuators of {hand.name!r} are not independent through the joint coupling (rank of C·A is "
                 f"{rank} for {self.C.shape[0]} actuators): two actuators command the same motion"
             )
-        self.A_u = _ro(A @ np.linalg.pinv(CA))
-        self.b_u = _ro(b - self.A_u @ (self.C @ b))
+        self.A_u = read_only(A @ np.linalg.pinv(CA))
+        self.b_u = read_only(b - self.A_u @ (self.C @ b))
         self._P = np.linalg.pinv(self.A_u)  # least-squares actuators of a joint vector
         self.nullity = int(hand.n_independent - rank)  # joint directions no actuator commands
 

@@ -26,6 +26,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from hands.arrays import read_only
+
 from .errors import CalibrationError, CalibrationWarning, MappingShapeError, SingularCalibrationError
 from .evaluate import AngleError, angle_prediction_error, keypoint_errors
 from .linear import LinearMap, check_angles
@@ -37,12 +39,6 @@ DEFAULT_LAMBDA = 1e-2  # rad²
 MIN_ANGLE_STD = 1e-3  # rad: an input varying less than this over the frames cannot be fitted
 MIN_CORRELATION_EIG = 1e-6  # smallest eigenvalue of a row's input correlation matrix
 DEFAULT_HOLDOUT_EVERY = 5
-
-
-def _ro(a, dtype=None) -> np.ndarray:
-    a = np.array(a, dtype=dtype)
-    a.setflags(write=False)
-    return a
 
 
 # ---------------------------------------------------------------------------------------------- pairs
@@ -73,7 +69,7 @@ class CalibrationPairs:
                      "rule_keypoint_error"):
             v = getattr(self, name)
             if v is not None:
-                object.__setattr__(self, name, _ro(v))
+                object.__setattr__(self, name, read_only(v, None))
 
     def __len__(self) -> int:
         return int(self.theta.shape[0])

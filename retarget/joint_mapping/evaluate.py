@@ -12,13 +12,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hands.arrays import read_only
+
 from .errors import MappingShapeError
-
-
-def _ro(a) -> np.ndarray:
-    a = np.array(a, dtype=float)
-    a.setflags(write=False)
-    return a
 
 
 @dataclass(frozen=True)
@@ -31,7 +27,7 @@ class AngleError:
     frames: int
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "per_joint_deg", _ro(self.per_joint_deg))
+        object.__setattr__(self, "per_joint_deg", read_only(self.per_joint_deg))
 
     def as_dict(self) -> dict:
         return {"overall_deg": self.overall_deg, "frames": self.frames,

@@ -14,16 +14,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hands.arrays import read_only
+
 from .errors import MappingShapeError
 from .matrix import ANGLE_NAMES, N_ANGLES, JointMapping, load_mapping
 
 MAX_ANGLE_RAD = 2 * math.pi  # larger human angles are degrees
-
-
-def _ro(a) -> np.ndarray:
-    a = np.asarray(a)
-    a.setflags(write=False)
-    return a
 
 
 @dataclass(frozen=True)
@@ -42,7 +38,7 @@ class LinearMapResult:
         for name in ("theta", "q_independent", "q", "clipped"):
             a = getattr(self, name)
             # θ may be the caller's own array: freeze a copy, never the caller's
-            object.__setattr__(self, name, _ro(np.array(a) if name == "theta" else a))
+            object.__setattr__(self, name, read_only(a, None))
 
     def __len__(self) -> int:
         return int(self.q.shape[0])

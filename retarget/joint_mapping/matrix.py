@@ -37,6 +37,7 @@ from types import MappingProxyType
 import numpy as np
 
 import hands.robot
+from hands.arrays import read_only
 from hands.errors import UnknownNameError
 from hands.human.angles import K2J_ANGLE_NAMES
 
@@ -49,12 +50,6 @@ MAPPING_DIR = Path(hands.robot.__file__).resolve().parent / "mappings"  # shippe
 TOP_KEYS = ("hand", "angles", "notes", "rows", "calibration")
 ROW_KEYS = ("joint", "inputs", "coefficients", "bias")
 MAX_BIAS_RAD = 2 * math.pi  # a larger bias is degrees
-
-
-def _ro(a, dtype=float) -> np.ndarray:
-    a = np.array(a, dtype=dtype)
-    a.setflags(write=False)
-    return a
 
 
 def hand_key(hand) -> str:
@@ -101,9 +96,9 @@ class JointMapping:
                     f"mapping of {self.hand!r}: {name} must have shape {shape} (rows: the {m} independent joints "
                     f"{', '.join(self.joint_names)}; columns: the {N_ANGLES} K2J angles), got {np.shape(a)}"
                 )
-        object.__setattr__(self, "M", _ro(self.M))
-        object.__setattr__(self, "b", _ro(self.b))
-        object.__setattr__(self, "pattern", _ro(self.pattern, bool))
+        object.__setattr__(self, "M", read_only(self.M))
+        object.__setattr__(self, "b", read_only(self.b))
+        object.__setattr__(self, "pattern", read_only(self.pattern, bool))
         if not (np.all(np.isfinite(self.M)) and np.all(np.isfinite(self.b))):
             raise MappingShapeError(f"mapping of {self.hand!r}: M and b must be finite")
         outside = np.argwhere((self.M != 0) & ~self.pattern)
@@ -180,7 +175,7 @@ class JointMapping:
             rows = [i for i in range(self.n_joints) if self.pattern[i, cols].any()]
             if rows:
                 out[f] = (tuple(self.joint_names[i] for i in rows), tuple(self.angle_names[k] for k in cols),
-                          _ro(self.M[np.ix_(rows, cols)]))
+                          read_only(self.M[np.ix_(rows, cols)]))
         return out
 
     def describe(self) -> str:

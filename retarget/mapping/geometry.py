@@ -17,6 +17,8 @@ import coal
 import numpy as np
 import pinocchio as pin
 
+from hands.robot.meshes import primitive_mesh
+
 from .problem import Sphere
 
 
@@ -121,7 +123,7 @@ def _hand_spheres(hand, fingers, *, spacing, mesh_points, max_per_axis, exclude_
             pts = np.vstack([c + r * _COVER_DIRS for c, r in local])
             cover.setdefault(frame.name, []).append(pts @ R.T + t)
         # palms only, and only where they are regridded (merge_finger_links)
-        prim = _primitive_mesh(geom) if merge_finger_links and link_finger.get(frame.name) is None else None
+        prim = primitive_mesh(geom) if merge_finger_links and link_finger.get(frame.name) is None else None
         if prim is not None:
             surface.setdefault(frame.name, []).append(_surface_grid(prim, 0.008) @ R.T + t)
         for c, r in local:
@@ -229,20 +231,6 @@ def _uncovered_points(spheres: list[Sphere], points: np.ndarray | None, slack: f
     s0 = spheres[0]
     return [Sphere(s0.frame, tuple(float(v) for v in p), 0.0, None, s0.link) for p in chosen]
 
-
-def _primitive_mesh(geom):
-    """A trimesh of a Coal primitive (box, cylinder, capsule, sphere) in its own frame; None for meshes."""
-    import trimesh
-
-    if isinstance(geom, coal.Box):
-        return trimesh.creation.box(extents=2 * np.asarray(geom.halfSide, float))
-    if isinstance(geom, coal.Cylinder):
-        return trimesh.creation.cylinder(radius=float(geom.radius), height=2 * float(geom.halfLength), sections=24)
-    if isinstance(geom, coal.Capsule):
-        return trimesh.creation.capsule(height=2 * float(geom.halfLength), radius=float(geom.radius), count=[12, 12])
-    if isinstance(geom, coal.Sphere):
-        return trimesh.creation.icosphere(subdivisions=2, radius=float(geom.radius))
-    return None
 
 
 def _surface_grid(mesh, spacing: float) -> np.ndarray:

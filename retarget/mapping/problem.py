@@ -25,7 +25,8 @@ from typing import TYPE_CHECKING
 import casadi as ca
 import numpy as np
 
-from hands.kinematics import symbolic_fk
+from hands.arrays import read_only
+from hands.kinematics import WRIST_MODES, symbolic_fk
 from hands.kinematics.symbolic import FramePoint
 
 from ..errors import RetargetError
@@ -35,7 +36,6 @@ from .rules import Correspondence
 if TYPE_CHECKING:
     from .runtime_terms import RuntimeTerms
 
-WRIST_MODES = ("fixed", "free")
 
 
 @dataclass(frozen=True)
@@ -454,7 +454,7 @@ def build_problem(
     upper = np.concatenate([q_hi, np.full(x.numel() - n_ind, np.inf)])
     return MappingProblem(
         hand_name=hand.name, correspondences=corr, options=options, variable_names=sym.variable_names,
-        lower=_ro(lower), upper=_ro(upper), n_params=int(p.numel()), param_layout=layout,
+        lower=read_only(lower), upper=read_only(upper), n_params=int(p.numel()), param_layout=layout,
         groups=tuple(groups), spheres=spheres if use_spheres else (), self_pairs=pairs,
         has_object=object_parts is not None, n_independent=n_ind, kernel_fn=kernel_fn, runtime=runtime,
         symbolic=symbolic,
@@ -505,7 +505,3 @@ def independent_bounds(hand) -> tuple[np.ndarray, np.ndarray]:
     return lo, np.maximum(hi, lo)
 
 
-def _ro(a: np.ndarray) -> np.ndarray:
-    a = np.array(a, dtype=float)
-    a.setflags(write=False)
-    return a

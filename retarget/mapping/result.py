@@ -5,6 +5,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from hands.arrays import read_only
+
 # Status codes shared by every solver (the C++ LM kernel returns the same integers).
 STATUS_NAMES: tuple[str, ...] = (
     "converged_gradient",
@@ -56,7 +58,7 @@ def classify_frames(solver_status, keypoint_error, finite, mean_tolerance: float
     converged = mean_only & within_each
     status[solver_ok & ~within_mean] = STATUS_NAMES.index("error_above_tolerance")
     status[solver_ok & within_mean & ~within_each] = STATUS_NAMES.index("keypoint_above_limit")
-    return Convergence(_ro(converged), _ro(mean_only), _ro(status))
+    return Convergence(read_only(converged, None), read_only(mean_only, None), read_only(status, None))
 
 
 def frame_reason(status: int, keypoint_error, keypoint_names, mean_tolerance: float | None,
@@ -72,12 +74,6 @@ def frame_reason(status: int, keypoint_error, keypoint_names, mean_tolerance: fl
         return (f"{name}: {keypoint_names[worst]} {err[worst] * 1e3:.1f} mm off > {keypoint_limit * 1e3:.0f} mm"
                 + (f" ({n} keypoints beyond)" if n > 1 else ""))
     return name
-
-
-def _ro(a) -> np.ndarray:
-    a = np.array(a, copy=True)
-    a.setflags(write=False)
-    return a
 
 
 @dataclass(frozen=True)
@@ -107,7 +103,7 @@ class MappingResult:
         for name in ("q", "q_independent", "actuators", "T_world_wrist", "keypoint_error"):
             v = getattr(self, name)
             if v is not None:
-                object.__setattr__(self, name, _ro(v))
+                object.__setattr__(self, name, read_only(v, None))
 
     @property
     def mean_keypoint_error(self) -> float:
@@ -152,7 +148,7 @@ class SequenceResult:
                      "capture_error", "converged_mean_only", "targets", "human_keypoints"):
             v = getattr(self, name)
             if v is not None:
-                object.__setattr__(self, name, _ro(v))
+                object.__setattr__(self, name, read_only(v, None))
 
     def __len__(self) -> int:
         return int(self.q.shape[0])

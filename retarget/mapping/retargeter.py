@@ -461,7 +461,7 @@ class Retargeter:
         })
 
     def map(self, keypoints, T_world_object=None, *, scale: float | None = None) -> MappingResult:
-        """Map one (21,3) frame (cold start unless ``warm`` was set in the solver options)."""
+        """Map one (21,3) frame: a one-frame :meth:`map_sequence`, so it starts cold from the initial guess."""
         return self.map_sequence(np.asarray(keypoints)[None] if np.ndim(keypoints) == 2 else keypoints,
                                  T_world_object, scale=scale).frame(0)
 

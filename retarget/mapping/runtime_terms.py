@@ -21,11 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-
-def _ro(a, dtype=float) -> np.ndarray:
-    a = np.ascontiguousarray(a, dtype=dtype)
-    a.setflags(write=False)
-    return a
+from hands.arrays import read_only
 
 
 @dataclass(frozen=True, eq=False)
@@ -68,12 +64,12 @@ class RuntimeTerms:
                     b.append(j)
                     grp.append(k)
         return cls(
-            links=tuple(links), sphere_link=_ro(link, np.int32), sphere_offset=_ro([s.offset for s in spheres]).reshape(-1, 3),
-            sphere_radius=_ro([s.radius for s in spheres]), n_generated=int(n_generated),
+            links=tuple(links), sphere_link=read_only(link, np.int32), sphere_offset=read_only([s.offset for s in spheres]).reshape(-1, 3),
+            sphere_radius=read_only([s.radius for s in spheres]), n_generated=int(n_generated),
             penetration_rows=int(penetration_rows), penetration_margin=float(penetration_margin),
-            object_param=int(object_param), plane_normal=_ro(normals), plane_offset=_ro(offsets),
-            part_start=_ro(starts, np.int32), pair_a=_ro(a, np.int32), pair_b=_ro(b, np.int32),
-            pair_group=_ro(grp, np.int32), n_pair_groups=(max(grp) + 1) if grp else 0, self_margin=float(self_margin),
+            object_param=int(object_param), plane_normal=read_only(normals), plane_offset=read_only(offsets),
+            part_start=read_only(starts, np.int32), pair_a=read_only(a, np.int32), pair_b=read_only(b, np.int32),
+            pair_group=read_only(grp, np.int32), n_pair_groups=(max(grp) + 1) if grp else 0, self_margin=float(self_margin),
         )
 
     @property

@@ -21,6 +21,8 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from hands.arrays import read_only
+
 from ..errors import RetargetError
 from .problem import Sphere
 
@@ -167,9 +169,9 @@ def self_collision_pairs(
     close &= deepest
     pairs = cand[close]
     out = SelfCollisionPairs(
-        pairs=_ro(pairs, int),
+        pairs=read_only(pairs, int),
         link_pairs=tuple(tuple(sorted((spheres[a].link, spheres[b].link))) for a, b in pairs),
-        rest_gap_m=_ro(rest_gap[close]), min_gap_m=_ro(min_gap[close]),
+        rest_gap_m=read_only(rest_gap[close]), min_gap_m=read_only(min_gap[close]),
         n_candidates=n_candidates, n_overlap_at_rest=n_overlap, n_never_close=n_never_close, n_never_deepest=int(np.count_nonzero(~close)) - n_never_close,
         n_checked_link_pairs=len(checked), margin_m=float(margin), reach_m=float(reach),
         n_samples=int(n_samples), seed=int(seed),
@@ -275,7 +277,3 @@ def _moving_columns(jacobians, rows) -> set[int]:
     return {c for c in range(sub.shape[1]) if any(not sub[i, c].is_zero() for i in range(sub.shape[0]))}
 
 
-def _ro(a, dtype=float) -> np.ndarray:
-    a = np.array(a, dtype=dtype)
-    a.setflags(write=False)
-    return a

@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
-from retarget.validation._arrays import read_only
+from hands.arrays import read_only
 from retarget.validation.mujoco_checks import (
     CheckConfig,
     ExecutionResult,

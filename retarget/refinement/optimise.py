@@ -33,8 +33,8 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
+from hands.arrays import read_only
 from retarget.mapping.problem import ConvexParts
-from retarget.validation._arrays import read_only
 
 from .errors import RefinementInputError
 from .intent import ContactIntent

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from retarget.validation._arrays import read_only
+from hands.arrays import read_only
 
 from .errors import RefinementInputError
 from .execute import ExecuteOptions, ExecutionOutcome, execute_refined

@@ -1,11 +1,6 @@
-"""The read-only array copy every validation result stores (results handed to users must not be mutable)."""
-from __future__ import annotations
+"""The read-only array helper's former home: it lives in :mod:`hands.arrays` (one helper for every layer).
 
-import numpy as np
+Kept as a re-export so that code written against the old path (refinement work in flight) still imports."""
+from hands.arrays import read_only
 
-
-def read_only(a, dtype=float) -> np.ndarray:
-    """A read-only copy of ``a`` as ``dtype`` (None: keep ``a``'s dtype, e.g. for bool/int result arrays)."""
-    a = np.array(a, dtype=dtype, copy=True)
-    a.setflags(write=False)
-    return a
+__all__ = ["read_only"]

@@ -13,7 +13,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ._arrays import read_only
+from hands.arrays import read_only
+
 from .errors import ValidationInputError
 from .hand_geometry import DEFAULT_SAMPLE_SPACING, hand_geometry, object_box_world
 

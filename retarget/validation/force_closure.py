@@ -35,7 +35,8 @@ from functools import lru_cache
 
 import numpy as np
 
-from ._arrays import read_only
+from hands.arrays import read_only
+
 from .errors import SolverError, ValidationInputError
 
 DEFAULT_K = 6
@@ -73,10 +74,6 @@ def _check_mu_k(mu, k) -> tuple[float, int]:
 
 
 # ------------------------------------------------------------------------------------------------ formulas
-def friction_cone_half_angle(mu: float) -> float:
-    """Friction-cone half-angle α = arctan μ (UniFucGrasp)."""
-    return float(np.arctan(mu))
-
 
 def tangent_basis(normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Tangent basis (t₁, t₂) of each unit normal n: t₁ = (a × n)/‖a × n‖, t₂ = n × t₁.

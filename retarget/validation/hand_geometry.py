@@ -12,6 +12,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from hands.robot.meshes import primitive_mesh
+
 from .errors import ValidationInputError
 
 DEFAULT_SAMPLE_SPACING = 0.002  # m between surface samples (about; area / spacing² samples per geometry)
@@ -56,19 +58,13 @@ def _shape_of(index: int, gobj, link: str, spacing: float, rng: np.random.Genera
 
     G = gobj.geometry
     tn = type(G).__name__
+    mesh = primitive_mesh(G, "fine")
     if tn == "Box":
-        he = np.asarray(G.halfSide, dtype=float)
-        kind, params, mesh = "box", {"half_extents": he}, trimesh.creation.box(extents=2 * he)
+        kind, params = "box", {"half_extents": np.asarray(G.halfSide, dtype=float)}
     elif tn == "Sphere":
-        kind, params, mesh = "sphere", {"radius": float(G.radius)}, trimesh.creation.icosphere(3, float(G.radius))
-    elif tn == "Capsule":
-        r, hl = float(G.radius), float(G.halfLength)
-        kind, params = "capsule", {"radius": r, "half_length": hl}
-        mesh = trimesh.creation.capsule(height=2 * hl, radius=r, count=[24, 24])
-    elif tn == "Cylinder":
-        r, hl = float(G.radius), float(G.halfLength)
-        kind, params = "cylinder", {"radius": r, "half_length": hl}
-        mesh = trimesh.creation.cylinder(radius=r, height=2 * hl, sections=32)
+        kind, params = "sphere", {"radius": float(G.radius)}
+    elif tn in ("Capsule", "Cylinder"):
+        kind, params = tn.lower(), {"radius": float(G.radius), "half_length": float(G.halfLength)}
     elif hasattr(G, "vertices") and hasattr(G, "num_tris"):
         V = np.asarray(G.vertices(), dtype=float)
         F = np.array([[G.tri_indices(i)[j] for j in range(3)] for i in range(G.num_tris)], dtype=np.int64)

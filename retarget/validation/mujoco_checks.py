@@ -46,17 +46,18 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from hands.arrays import read_only
 from hands.robot import Hand
+from hands.transforms import check_transform
 
-from ._arrays import read_only
 from .mujoco_object import ObjectGeometry
 from .mujoco_scene import (
+    MAX_TRANSLATION_M,
     GraspScene,
     MujocoContacts,
     SceneConfig,
     SceneInputError,
     build_scene,
-    check_transform,
     gravity_frame,
     rotation_angle_deg,
 )
@@ -491,8 +492,9 @@ def execute_grasp(
     state. ``on_pregrasp(scene)`` is called at the pregrasp (used for the "before" render)."""
     cfg = cfg or CheckConfig()
     q = scene.check_q(q, "q")
-    T_ww = check_transform(T_world_wrist, "T_world_wrist")
-    T_wo = check_transform(T_world_object, "T_world_object")
+    pose = {"error": SceneInputError, "max_translation_m": MAX_TRANSLATION_M}
+    T_ww = check_transform(T_world_wrist, "T_world_wrist", **pose)
+    T_wo = check_transform(T_world_object, "T_world_object", **pose)
     q_open = open_configuration(scene) if q_pregrasp is None else scene.check_q(q_pregrasp, "q_pregrasp")
     if approach_dir_world is None:
         n = approach_direction(scene, q, T_ww, T_wo)

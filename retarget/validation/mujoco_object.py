@@ -25,8 +25,9 @@ from pathlib import Path
 
 import numpy as np
 
+from hands.arrays import read_only
+
 from ..errors import RetargetError
-from ._arrays import read_only
 
 VHACD_SIBLING = "collision_vhacd.stl"
 COACD_THRESHOLD = 0.05

@@ -38,12 +38,13 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from hands.arrays import read_only
 from hands.robot import Hand
 from hands.robot.urdf import resolve_mesh_path
-from hands.transforms import check_transform as check_rigid
+from hands.transforms import check_transform, matrix_from_quat_wxyz, quat_wxyz_from_matrix
 
 from ..errors import RetargetError
-from ._arrays import read_only
+from .gravity import unit_gravity_dir
 from .mujoco_object import ObjectGeometry, load_object
 
 
@@ -139,28 +140,12 @@ class SceneConfig:
             raise SceneInputError(f"SceneConfig.object_mass must be positive (kg), got {self.object_mass!r}")
         if self.kp is not None and not (np.isfinite(self.kp) and self.kp > 0):
             raise SceneInputError(f"SceneConfig.kp must be positive (N·m/rad), got {self.kp!r}")
-        object.__setattr__(self, "gravity_dir", unit_gravity_dir(self.gravity_dir, "SceneConfig.gravity_dir"))
+        object.__setattr__(self, "gravity_dir", unit_gravity_dir(self.gravity_dir, "SceneConfig.gravity_dir", SceneInputError))
 
     @property
     def up(self) -> np.ndarray:
         """Unit world vector opposite to gravity."""
         return -np.asarray(self.gravity_dir)
-
-
-def unit_gravity_dir(g, name: str = "gravity_dir") -> tuple[float, float, float]:
-    """g / |g| as a tuple of floats; raises SceneInputError for a wrong shape, NaN/inf or a (near) zero vector."""
-    try:
-        v = np.asarray(g, dtype=float)
-    except (TypeError, ValueError):
-        raise SceneInputError(f"{name} must be a 3-vector (gx, gy, gz), got {g!r}") from None
-    if v.shape != (3,):
-        raise SceneInputError(f"{name} must be a 3-vector (gx, gy, gz), got shape {v.shape}")
-    if not np.all(np.isfinite(v)):
-        raise SceneInputError(f"{name} contains NaN or inf: {v.tolist()}")
-    n = float(np.linalg.norm(v))
-    if n < 1e-9:
-        raise SceneInputError(f"{name} must be non-zero (the direction gravity pulls in), got {v.tolist()}")
-    return tuple(float(x) for x in v / n)
 
 
 def gravity_frame(gravity_dir) -> np.ndarray:
@@ -169,7 +154,7 @@ def gravity_frame(gravity_dir) -> np.ndarray:
     x_g is the world axis least parallel to z_g (the first of x, y, z on ties) made orthogonal to z_g
     (Gram–Schmidt), y_g = z_g × x_g. With gravity (0, 0, −1) it is the identity: the world axes.
     """
-    z = -np.asarray(unit_gravity_dir(gravity_dir))
+    z = -np.asarray(unit_gravity_dir(gravity_dir, error=SceneInputError))
     e = np.eye(3)[int(np.argmin(np.abs(z) + 1e-12 * np.arange(3)))]
     x = e - (e @ z) * z
     x /= np.linalg.norm(x)
@@ -553,7 +538,8 @@ class GraspScene:
     # ------------------------------------------------------------------------------------------ state
     def set_wrist_pose(self, T_world_wrist: np.ndarray, *, move_hand: bool = True) -> None:
         """Set the mocap (wrist target) to T_world_wrist and, with ``move_hand``, the hand's root there too."""
-        T = check_transform(T_world_wrist, "T_world_wrist")
+        T = check_transform(T_world_wrist, "T_world_wrist", error=SceneInputError,
+                            max_translation_m=MAX_TRANSLATION_M)
         quat = quat_wxyz_from_matrix(T[:3, :3])
         self.data.mocap_pos[self._mocap] = T[:3, 3]
         self.data.mocap_quat[self._mocap] = quat
@@ -578,7 +564,8 @@ class GraspScene:
         return T
 
     def set_object_pose(self, T_world_object: np.ndarray) -> None:
-        T = check_transform(T_world_object, "T_world_object")
+        T = check_transform(T_world_object, "T_world_object", error=SceneInputError,
+                            max_translation_m=MAX_TRANSLATION_M)
         a = self._obj_qadr
         self.data.qpos[a:a + 3] = T[:3, 3]
         self.data.qpos[a + 3:a + 7] = quat_wxyz_from_matrix(T[:3, :3])
@@ -740,23 +727,6 @@ def build_scene(
 
 
 # ---------------------------------------------------------------------------------------------------- poses
-def check_transform(T, name: str) -> np.ndarray:
-    """(4,4) rigid transform from (4,4) or (3,4) input, translation within 50 m (metres, not millimetres);
-    :func:`hands.transforms.check_transform` raising :class:`SceneInputError`."""
-    return check_rigid(T, name, error=SceneInputError, allow_3x4=True, max_translation_m=MAX_TRANSLATION_M)
-
-
-def quat_wxyz_from_matrix(R: np.ndarray) -> np.ndarray:
-    q = np.empty(4)
-    mujoco.mju_mat2Quat(q, np.ascontiguousarray(R, dtype=float).ravel())
-    return q
-
-
-def matrix_from_quat_wxyz(quat_wxyz: np.ndarray) -> np.ndarray:
-    R = np.empty(9)
-    mujoco.mju_quat2Mat(R, np.asarray(quat_wxyz, dtype=float))
-    return R.reshape(3, 3)
-
 
 def rotation_angle_deg(R_a: np.ndarray, R_b: np.ndarray) -> float:
     """Angle (degrees) of the relative rotation R_a R_bᵀ: θ = arccos((tr(R_a R_bᵀ) − 1) / 2)."""

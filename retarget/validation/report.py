@@ -18,6 +18,7 @@ import numpy as np
 from .contacts import DEFAULT_CONTACT_THRESHOLD, ContactSet, find_contacts
 from .errors import ValidationInputError
 from .force_closure import DEFAULT_K, ForceClosureResult, force_closure
+from .gravity import unit_gravity_dir
 from .hand_geometry import DEFAULT_SAMPLE_SPACING
 from .penetration import DEFAULT_VOXEL, PenetrationResult, penetration
 from .self_collision import SelfCollisionResult, self_collision
@@ -186,11 +187,7 @@ def validate_grasp(
 def _unit_or_default(gravity_dir) -> tuple[float, float, float]:
     if gravity_dir is None:
         return (0.0, 0.0, -1.0)
-    v = np.asarray(gravity_dir, dtype=float)
-    n = np.linalg.norm(v) if v.shape == (3,) else 0.0
-    if v.shape != (3,) or not np.all(np.isfinite(v)) or not n > 1e-9:
-        raise ValidationInputError(f"gravity_dir must be a finite non-zero 3-vector (gx, gy, gz), got {gravity_dir!r}")
-    return tuple(float(x) for x in v / n)
+    return unit_gravity_dir(gravity_dir, "gravity_dir", error=ValidationInputError)
 
 
 def resolve_gravity_dir(gravity_dir, mujoco_kwargs: dict) -> tuple[float, float, float]:
