@@ -20,7 +20,12 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
+import struct
 import tempfile
+import tokenize
+import tomllib
+import zipfile
 from collections.abc import Iterable, Iterator
 from contextlib import contextmanager, suppress
 from pathlib import Path
@@ -72,9 +77,6 @@ def _npy_stream(f, size: int, where: str, error, mmap_path=None, base: int = 0) 
 def reading(path: Path, kind: str, error):
     """Context of one read: every parser failure becomes ``error`` naming the file (why: numpy, zipfile and
     json raise a dozen unrelated types on damaged files, and the user needs the file name, not a traceback)."""
-    import tokenize
-    import zipfile
-
     @contextmanager
     def ctx():
         try:
@@ -110,9 +112,6 @@ def read_npy(path, error=InputError, what: str = "file", mmap: bool = False) -> 
 def read_npz(path, keys=None, error=InputError, what: str = "file", mmap: bool = False) -> dict:
     """Arrays of a ``.npz`` file by name (all of them, or those in ``keys`` that exist), read defensively;
     ``mmap``: arrays stored uncompressed (np.savez) are memory-mapped in place, the others read."""
-    import struct
-    import zipfile
-
     path = Path(path)
     check_input_file(path, what, error)
     with reading(path, "a NumPy .npz archive", error), zipfile.ZipFile(path) as z:
@@ -140,8 +139,6 @@ def read_npz(path, keys=None, error=InputError, what: str = "file", mmap: bool =
 
 def npz_names(path, error=InputError, what: str = "file") -> list[str]:
     """The array names in a ``.npz`` file (without reading them)."""
-    import zipfile
-
     path = Path(path)
     check_input_file(path, what, error)
     with reading(path, "a NumPy .npz archive", error), zipfile.ZipFile(path) as z:
@@ -153,8 +150,6 @@ MAX_TOML_BYTES = 4 << 20  # hand descriptions and mappings are a few kB; a bigge
 
 def read_toml(path, error=InputError, what: str = "TOML file") -> dict:
     """A TOML file as a dict; missing, binary, huge, deeply nested or invalid files raise ``error`` naming it."""
-    import tomllib
-
     path = Path(path)
     check_input_file(path, what, error)
     size = path.stat().st_size
@@ -323,9 +318,6 @@ class NpzStream:
         self._const.update(arrays)
 
     def _commit(self) -> None:
-        import shutil
-        import zipfile
-
         import numpy as np
 
         for f, *_ in self._rows.values():
@@ -346,8 +338,6 @@ class NpzStream:
                     np.lib.format.write_array(e, np.asarray(a), allow_pickle=False)
 
     def _cleanup(self) -> None:
-        import shutil
-
         for f, *_ in self._rows.values():
             with suppress(OSError):
                 f.close()

@@ -11,6 +11,8 @@ index and thumb). Left hands are mirrored onto the right-hand model before this 
 """
 from __future__ import annotations
 
+from .errors import UnknownNameError
+
 FINGERS: tuple[str, ...] = ("thumb", "index", "middle", "ring", "pinky")
 
 KEYPOINT_NAMES: tuple[str, ...] = (
@@ -42,8 +44,6 @@ PIP_KEYPOINTS: dict[str, str] = {
 
 def keypoint_index(name: str) -> int:
     """Index of a keypoint name in the canonical order; raises UnknownNameError listing the names."""
-    from .errors import UnknownNameError
-
     try:
         return KEYPOINT_INDEX[name]
     except KeyError:

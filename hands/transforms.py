@@ -64,3 +64,10 @@ def matrix_from_quat_wxyz(q_wxyz) -> np.ndarray:
     """The rotation matrix (3,3) of a quaternion [w, x, y, z] (normalised first)."""
     w, x, y, z = np.asarray(q_wxyz, dtype=float)
     return Rotation.from_quat([x, y, z, w]).as_matrix()
+
+
+def check_pose(T, name: str = "T_world_wrist") -> np.ndarray | None:
+    """None, or T checked as a (4,4) rigid transform (a hand's pose: InputError, tolerance 1e-6, no (3,4))."""
+    if T is None:
+        return None
+    return check_transform(T, name, error=InputError, allow_3x4=False, tol=1e-6)

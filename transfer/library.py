@@ -27,6 +27,7 @@ from hands.fileio import write_json
 
 from .errors import TransferError
 from .grasp_synthesis import check_intent
+from .transport import BaseHand
 
 FORMAT = "retarget.grasp_library"
 VERSION = 1
@@ -49,8 +50,6 @@ class LibraryGrasp:
         return all(v is not None for v in (self.T_object_wrist, self.angles, self.bone_lengths, self.palm_angles))
 
     def base_hand(self):
-        from .transport import BaseHand
-
         if self.has_model:
             return BaseHand(self.T_object_wrist, self.angles, self.bone_lengths, self.palm_angles, self.keypoints)
         return BaseHand.from_keypoints(self.keypoints)

@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from hands.arrays import read_only
+from hands.fileio import check_input_file, read_npy, read_npz, reading
 from hands.transforms import check_transform
 
 from .errors import ObjectError
@@ -114,8 +115,6 @@ def read_poses(path, key: str | None = None, project: bool = True) -> np.ndarray
 
     ``project``: replace each rotation block by the nearest rotation when it is off by at most
     :data:`MAX_ROTATION_DEVIATION` (estimated poses); otherwise every block must be a rotation to 1e-5."""
-    from hands.fileio import check_input_file, read_npy, read_npz, reading
-
     path = Path(path)
     check_input_file(path, "pose file", ObjectError)
     suffix = path.suffix.lower()
@@ -466,8 +465,6 @@ def load_object(path, *, units: str = "m", name: str | None = None) -> ToolObjec
     for that unit raises :class:`ObjectError` naming the likely unit.
     """
     import trimesh
-
-    from hands.fileio import check_input_file
 
     path = Path(path)
     check_input_file(path, "object mesh", ObjectError)

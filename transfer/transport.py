@@ -23,6 +23,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from hands.arrays import read_only
+from hands.human import fit_hand_model
 from hands.human.model import HumanHandModel
 
 from .alignment import Alignment, align
@@ -57,8 +58,6 @@ class BaseHand:
     def from_keypoints(cls, keypoints, T_world_object=None, model: HumanHandModel | None = None) -> "BaseHand":
         """From captured keypoints (21,3) in the world (camera) frame with the base tool's pose: the hand model
         is fitted (:func:`hands.human.fit_hand_model`: bone lengths, palm and angles of this frame)."""
-        from hands.human import fit_hand_model
-
         kp = np.asarray(getattr(keypoints, "positions", keypoints), float)
         if kp.shape != (21, 3):
             raise TransferError(f"a base grasp is one frame of 21 keypoints (21, 3), got {kp.shape}; pick a frame")

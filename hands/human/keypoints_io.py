@@ -41,9 +41,11 @@ from pathlib import Path
 import numpy as np
 
 from hands.errors import InputError, UnknownNameError
+from hands.fileio import check_input_file, npz_names, read_npy, read_npz, reading
 from hands.keypoints import KEYPOINT_NAMES, keypoint_index
 
 from ..arrays import read_only
+from .frames import to_wrist_frame, wrist_frame
 
 # canonical[i] = input[ORDER[i]]
 MANO_TO_MEDIAPIPE: tuple[int, ...] = (0, 13, 14, 15, 16, 1, 2, 3, 17, 4, 5, 6, 18, 10, 11, 12, 19, 7, 8, 9, 20)
@@ -121,13 +123,9 @@ class HumanKeypoints:
         return S @ T @ S
 
     def wrist_frame(self) -> np.ndarray:
-        from .frames import wrist_frame
-
         return wrist_frame(self)
 
     def to_wrist_frame(self):
-        from .frames import to_wrist_frame
-
         return to_wrist_frame(self)
 
 
@@ -143,8 +141,6 @@ def _json_to_array(obj):
 
 
 def _read(path: Path, key: str, mmap: bool = False) -> np.ndarray:
-    from hands.fileio import check_input_file, npz_names, read_npy, read_npz, reading
-
     ext = path.suffix.lower()
     if ext not in _FILE_FORMATS:
         raise UnknownNameError("keypoint file format", ext or path.name, _FILE_FORMATS, where=str(path))

@@ -24,6 +24,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from functools import cached_property
 
+import casadi as ca
 import numpy as np
 
 from hands.errors import InputError
@@ -251,8 +252,6 @@ class HumanHandModel:
     def casadi_keypoints(self):
         """CasADi Function (angles[21], lengths[20], palm[7]) -> keypoints[63] (base frame, x y z per
         keypoint), the same expressions as :meth:`keypoints_base`, for exact derivatives."""
-        import casadi as ca
-
         a, L, pa = ca.SX.sym("angles", N_ANGLES), ca.SX.sym("lengths", N_BONES), ca.SX.sym("palm", 7)
         pts = hand_keypoints_base(CA, [a[i] for i in range(N_ANGLES)], [L[i] for i in range(N_BONES)],
                                   [pa[i] for i in range(7)])

@@ -3,13 +3,13 @@ from __future__ import annotations
 
 import numpy as np
 
+from .angles import K2J_ANGLE_NAMES
+from .model import HandParams, HumanHandModel
+
 
 def _flexion_angles(closure: float, thumb_closure: float) -> tuple[np.ndarray, np.ndarray]:
     """(open, closed) angle vectors: open = every angle at 0 (clipped to its range), closed = every flexion at
     ``closure`` (the thumb's at ``thumb_closure``) of its range."""
-    from .angles import K2J_ANGLE_NAMES
-    from .model import HumanHandModel
-
     lo, hi = HumanHandModel().angle_limits.T
     open_pose = np.clip(np.zeros(len(K2J_ANGLE_NAMES)), lo, hi)
     closed = open_pose.copy()
@@ -22,15 +22,11 @@ def _flexion_angles(closure: float, thumb_closure: float) -> tuple[np.ndarray, n
 
 def closed_hand(closure: float = 0.6, thumb_closure: float = 0.5) -> np.ndarray:
     """(21,3) keypoints (m, canonical wrist frame) of the model with every flexion at that fraction of its range."""
-    from .model import HandParams, HumanHandModel
-
     return np.asarray(HumanHandModel().keypoints(HandParams(_flexion_angles(closure, thumb_closure)[1])))
 
 
 def closing_motion(frames: int, closure: float = 0.6, thumb_closure: float = 0.5) -> np.ndarray:
     """(T,21,3) keypoints of the model closing from an open hand into :func:`closed_hand` (cosine schedule)."""
-    from .model import HandParams, HumanHandModel
-
     open_pose, closed = _flexion_angles(closure, thumb_closure)
     s = 0.5 - 0.5 * np.cos(np.linspace(0, np.pi, frames))
     return np.asarray(HumanHandModel().keypoints(HandParams(open_pose + s[:, None] * (closed - open_pose))))

@@ -42,7 +42,7 @@ from hands.errors import InputError, UnknownNameError
 
 from ._ops import NP
 from .frames import palm_normal
-from .model import CAPSULES, HumanHandModel, keypoint_radii
+from .model import BONES, CAPSULES, HumanHandModel, keypoint_radii
 from .render import check_intrinsics, pixel_rays, ray_capsule_depth
 
 SURFACE_OFFSETS = ("capsule", "radius")
@@ -190,8 +190,6 @@ _CHAINS = ((0, 1, 2, 3, 4), (5, 6, 7, 8), (9, 10, 11, 12), (13, 14, 15, 16), (17
 
 
 def _chain_lengths(model, global_scale, chain):
-    from .model import BONES
-
     by_pair = {(i, j): b for b, (_, i, j) in enumerate(BONES)}
     return [model.template_bone_lengths[by_pair[(i, j)]] * global_scale for i, j in zip(chain[:-1], chain[1:])]
 

@@ -41,6 +41,9 @@ import pinocchio as pin
 
 from ..arrays import read_only
 from ..errors import CouplingError, InputError, ModelError, UnknownNameError
+from ..robot.hand import Hand
+from ..transforms import check_pose
+from .codegen import CompiledKinematics
 
 WRIST_MODES = ("fixed", "free")
 WRIST_VARIABLE_NAMES = ("wrist_dtx", "wrist_dty", "wrist_dtz", "wrist_drx", "wrist_dry", "wrist_drz")
@@ -318,8 +321,6 @@ def compose_wrist_pose(T_ref: np.ndarray, delta: np.ndarray) -> np.ndarray:
 
 def _check_T(T, name: str) -> np.ndarray:
     """A checked (4,4) pose; None means the identity."""
-    from ..robot.hand import check_pose
-
     return np.eye(4) if T is None else check_pose(T, name)
 
 
@@ -464,8 +465,6 @@ class SymbolicFK:
         Without a working C compiler it falls back to the SX functions when ``fallback`` (warning, and
         ``.backend == "sx"`` with ``.fallback_reason``), else raises CodegenError.
         """
-        from .codegen import CompiledKinematics
-
         return CompiledKinematics(self, cache_dir=cache_dir, compiler=compiler, fallback=fallback)
 
     # ---------------------------------------------------------------- numeric evaluation (reference path)
@@ -550,8 +549,6 @@ def symbolic_fk(
     independent: variable q = independent joints (q_full = A q + b inside), else the full joint vector.
     wrist: "fixed" (T = T_world_wrist, a parameter) or "free" (x gets [δt, δθ], T = T_ref; module doc).
     """
-    from ..robot.hand import Hand
-
     if wrist not in WRIST_MODES:
         raise UnknownNameError("wrist mode", wrist, WRIST_MODES, "symbolic_fk")
     if isinstance(orientation_frames, str):

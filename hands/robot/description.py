@@ -23,6 +23,7 @@ T_left = S_h T_right S_r: its rotation S_h R S_r = R is unchanged and its transl
 """
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
@@ -32,10 +33,12 @@ from typing import Any
 
 import numpy as np
 
+from hands.fileio import read_toml
+
 from ..arrays import read_only
 from ..errors import CouplingError, DescriptionError, UnknownNameError
 from ..keypoints import FINGERS, KEYPOINT_NAMES, PIP_KEYPOINTS, TIP_KEYPOINTS
-from ..transforms import matrix_from_quat_wxyz, quat_wxyz_from_matrix
+from ..transforms import check_pose, matrix_from_quat_wxyz, quat_wxyz_from_matrix
 from .coupling import MimicRelation
 
 DESCRIPTION_DIR = Path(__file__).resolve().parent / "descriptions"
@@ -179,8 +182,6 @@ class HandDescription:
 
     def T_world_root(self, T_world_humanwrist: np.ndarray) -> np.ndarray:
         """Robot root pose for a human wrist pose: T_world_root = T_world_humanwrist · T_humanwrist_root."""
-        from .hand import check_pose
-
         return check_pose(T_world_humanwrist, "T_world_humanwrist") @ self.T_humanwrist_root
 
     def root_reflection(self) -> np.ndarray:
@@ -424,8 +425,6 @@ def _point_at(hand, q: np.ndarray, frame: str, offset: np.ndarray) -> np.ndarray
 
 def _snap_rotation(R: np.ndarray, max_deg: float) -> np.ndarray:
     """The nearest signed-permutation rotation if within ``max_deg`` of R, else R."""
-    import itertools
-
     best, best_ang = R, np.inf
     for perm in itertools.permutations(range(3)):
         for signs in itertools.product((1.0, -1.0), repeat=3):
@@ -520,8 +519,6 @@ def load_description(path_or_name: str | Path) -> HandDescription:
     p = Path(path_or_name)
     if isinstance(path_or_name, str) and p.suffix != ".toml" and "/" not in path_or_name:
         p = description_path(path_or_name)
-    from hands.fileio import read_toml
-
     data = read_toml(p, DescriptionError, "hand description")  # missing, binary, huge, nested: one error
     return parse_description(data, source=p.resolve())
 

@@ -19,16 +19,10 @@ import pinocchio as pin
 
 from ..arrays import read_only
 from ..errors import InputError, ModelError, UnknownNameError
+from ..transforms import check_pose
 from .coupling import Coupling
-
-
-def check_pose(T: np.ndarray | None, name: str = "T_world_wrist") -> np.ndarray | None:
-    """None, or T checked as a (4,4) rigid transform (:func:`hands.transforms.check_transform`)."""
-    from ..transforms import check_transform
-
-    if T is None:
-        return None
-    return check_transform(T, name, error=InputError, allow_3x4=False, tol=1e-6)
+from .description import HandDescription, as_description
+from .urdf import check_meshes, parse_urdf, read_urdf_source
 
 
 class Hand:
@@ -111,8 +105,6 @@ class Hand:
         the model's own mimic joints is a CouplingError), then the description is validated against the hand and
         bound to it (its actuator matrix gets the hand's joint order). One clear error per problem.
         """
-        from .description import HandDescription
-
         if not isinstance(description, HandDescription):
             raise InputError(f"with_description takes a HandDescription, got {type(description).__name__}")
         description.validate(self, check_couplings=False)
@@ -377,6 +369,13 @@ def _skew(p: np.ndarray) -> np.ndarray:
     return np.array([[0, -z, y], [z, 0, -x], [-y, x, 0]])
 
 
+def closing_directions(hand: Hand) -> np.ndarray:
+    """+1 / −1 per independent joint that closes towards its far limit (the joint range lies mostly on one
+    side of the open value 0: flexion), 0 for joints open in mid-range (abduction, thumb rotation)."""
+    lo, hi = hand.lower_independent, hand.upper_independent
+    return np.where(hi > 3 * np.maximum(-lo, 0), 1.0, np.where(-lo > 3 * np.maximum(hi, 0), -1.0, 0.0))
+
+
 def load_urdf(
     path: str | Path | None = None,
     *,
@@ -392,8 +391,6 @@ def load_urdf(
     Mimic tags become the coupling (not Pinocchio's mimic joints). Every referenced mesh must exist (one error
     lists the missing ones); ``check_visual=False`` only requires the collision meshes.
     """
-    from .urdf import check_meshes, parse_urdf, read_urdf_source
-
     xml, base, path = read_urdf_source(path, xml)
     pkg = [Path(p) for p in package_dirs] + [base, base.parent]
     info = parse_urdf(xml, base, pkg)
@@ -407,8 +404,6 @@ def load_urdf(
             collision = pin.buildGeomFromUrdfString(model, xml, pin.COLLISION, package_dirs=[str(p) for p in pkg])
     except (RuntimeError, ValueError) as exc:
         raise ModelError(f"Pinocchio could not load {path or 'the URDF string'}: {exc}") from None
-    from .coupling import Coupling
-
     joint_names = tuple(model.names[i] for i in range(1, model.njoints))
     coupling = Coupling.from_mimic(joint_names, info.mimic)
     if side is None:
@@ -420,6 +415,4 @@ def load_urdf(
     )
     if description is None:
         return hand
-    from .description import as_description
-
     return hand.with_description(as_description(description))

@@ -16,14 +16,17 @@ millimetre Shadow meshes and the Allegro's box offsets):
 """
 from __future__ import annotations
 
+import xml.etree.ElementTree as ET
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 
+from ..arrays import read_only
 from ..errors import CouplingError, ModelError
 from .coupling import Coupling, MimicRelation
+from .description import Actuator, as_description
 from .hand import Hand
 
 FK_CHECK_TOL = 1e-9
@@ -81,9 +84,6 @@ def mjcf_joint_relations(m) -> tuple[MimicRelation, ...]:
 
 def mjcf_actuators(m) -> tuple:
     """Actuators of a compiled MuJoCo model as Actuator couplings (value = gear · Σ coef · q_joint)."""
-    from ..arrays import read_only
-    from .description import Actuator
-
     mujoco = _mujoco()
     J = mujoco.mjtObj.mjOBJ_JOINT
     out = []
@@ -220,8 +220,6 @@ def load_mjcf(
     collision = mjcf_collision_model(m, model)
     joint_names = tuple(model.names[i] for i in range(1, model.njoints))
     coupling = Coupling.from_mimic(joint_names, mjcf_joint_relations(m))
-    import xml.etree.ElementTree as ET
-
     name = name or ET.parse(path).getroot().get("model") or path.stem
     if side is None:
         side = "left" if "left" in (name + " " + path.name).lower() else "right"
@@ -231,8 +229,6 @@ def load_mjcf(
     )
     if description is None:
         return hand
-    from .description import as_description
-
     return hand.with_description(as_description(description))
 
 

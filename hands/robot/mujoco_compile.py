@@ -27,7 +27,7 @@ from types import MappingProxyType
 import numpy as np
 
 from ..errors import InputError, ModelError
-from .urdf import check_meshes, parse_urdf, resolve_mesh_path
+from .urdf import check_meshes, parse_urdf, read_urdf_source, resolve_mesh_path
 
 MUJOCO_MESH_FORMATS = (".stl", ".obj", ".msh")
 
@@ -98,8 +98,6 @@ def compile_urdf(
     ``hand.joint_names`` to index with a Hand's q).
     """
     import mujoco
-
-    from .urdf import read_urdf_source
 
     xml, base, path = read_urdf_source(path, xml)
     source = str(path or "<xml>")

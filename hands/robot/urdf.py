@@ -10,7 +10,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..errors import ModelError
+from ..errors import InputError, ModelError
 from .coupling import MimicRelation
 
 MOVABLE_TYPES = ("revolute", "prismatic")
@@ -44,8 +44,6 @@ def resolve_mesh_path(filename: str, urdf_dir: Path, package_dirs: Sequence[Path
 
 def read_urdf_source(path, xml) -> tuple[str, Path, "Path | None"]:
     """(xml text, folder relative paths resolve against, path) from exactly one of a file path or an XML string."""
-    from ..errors import InputError
-
     if (path is None) == (xml is None):
         raise InputError("give exactly one of path= or xml=")
     if path is None:

@@ -25,7 +25,7 @@ from hands.fileio import write_json
 
 from ..errors import RetargetError
 from ..study.grasps import GraspInput, load_grasps
-from ..study.pipeline import PipelineOptions
+from ..study.pipeline import PipelineOptions, check_setup
 from .schema import SCHEMA_VERSION, annotation_row, arrow_schema
 from .split import split_objects
 
@@ -216,8 +216,6 @@ def build_dataset(manifest, hands, out, *, rules=("C",), engine: str = "local", 
         raise DatasetError(f"workers and shard_size must be >= 1, got {workers} and {shard_size}")
     if not hands or not rules:
         raise DatasetError("give at least one hand and one rule")
-    from ..study.pipeline import check_setup
-
     check_setup(hands, rules)  # one clear error for a bad hand or rule before any worker starts
     t0 = time.perf_counter()
     manifest, out = Path(manifest), Path(out)

@@ -29,6 +29,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..study.pipeline import wxyz_from_matrix
+
 SCHEMA_VERSION = 1
 
 
@@ -52,8 +54,6 @@ def arrow_schema():
 
 def annotation_row(row: dict, grasp, joint_names, split: str) -> dict:
     """A pipeline row (:meth:`GraspPipeline.run`) as a schema row: ids, split, the pose in the object frame."""
-    from ..study.pipeline import wxyz_from_matrix
-
     out = {k: row.get(k) for k in arrow_schema().names}
     out.update(annotation_id=f"{row['hand']}/{row['rule']}/{row['grasp']}", split=split,
                joint_names=list(joint_names), object_wrist_quat_wxyz=None, object_wrist_pos=None)

@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import hashlib
 
+from ..errors import RetargetError
+
 TEST_FRACTION = 0.15
 
 
@@ -10,8 +12,6 @@ def split_objects(objects, test_fraction: float = TEST_FRACTION, seed: str = "re
     """object -> "train" | "test". Objects are ordered by a seeded hash of their name (the same split on every
     machine and for every order of the manifest); the first round(test_fraction · n) are test, at least one when
     there are two or more objects. One object: train."""
-    from ..errors import RetargetError
-
     if not 0.0 <= test_fraction < 1.0:
         raise RetargetError(f"test_fraction must be in [0, 1), got {test_fraction}")
     names = sorted(set(objects))

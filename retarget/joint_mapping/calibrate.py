@@ -20,6 +20,7 @@ term alone decides them).
 """
 from __future__ import annotations
 
+import time
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -27,6 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from hands.arrays import read_only
+from hands.human.k2j import k2j
 
 from .errors import CalibrationError, CalibrationWarning, MappingShapeError, SingularCalibrationError
 from .evaluate import AngleError, angle_prediction_error, keypoint_errors
@@ -114,10 +116,6 @@ def self_calibration_pairs(hand, sequences, *, names: Sequence[str] | None = Non
 
     Each sequence gets its own scale (``scale``: a number, "auto" or "optimise", as the keypoint mapping).
     """
-    import time
-
-    from hands.human.k2j import k2j
-
     from ..mapping import Retargeter
     from ..mapping.result import SOLVER_CONVERGED, STATUS_NAMES
 

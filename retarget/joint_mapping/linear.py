@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from hands.arrays import read_only
+from hands.human.k2j import k2j
 
 from .errors import MappingShapeError
 from .matrix import ANGLE_NAMES, N_ANGLES, JointMapping, load_mapping
@@ -133,8 +134,6 @@ class LinearMap:
 
     def map_keypoints(self, keypoints, palm_centre=None) -> LinearMapResult:
         """K2J then the map: keypoints (21, 3) or (T, 21, 3) in metres, any rigid frame."""
-        from hands.human.k2j import k2j
-
         tic = time.perf_counter()
         k = np.asarray(getattr(keypoints, "positions", keypoints), dtype=float)
         theta = k2j(k if k.ndim == 3 else k[None], palm_centre).angles

@@ -39,6 +39,7 @@ import numpy as np
 import hands.robot
 from hands.arrays import read_only
 from hands.errors import UnknownNameError
+from hands.fileio import read_toml, write_text
 from hands.human.angles import K2J_ANGLE_NAMES
 
 from .errors import MappingFileError, MappingShapeError
@@ -206,8 +207,6 @@ class JointMapping:
 
     def save(self, path, header: str = "") -> Path:
         """Write the mapping as TOML (rows over the independent joints; floats exact)."""
-        from hands.fileio import write_text
-
         return write_text(path, dumps(self.to_dict(), header or f"Joint-space mapping q = M·θ + b for {self.hand} "
                                                                 "(retarget.joint_mapping)"))
 
@@ -368,8 +367,6 @@ def load_mapping(spec, hand) -> JointMapping:
         if str(spec) not in mapping_names():
             raise UnknownNameError("mapping", str(spec), mapping_names() + ("<path to a mapping .toml>",))
         p = MAPPING_DIR / f"{spec}.toml"
-    from hands.fileio import read_toml
-
     data = read_toml(p, MappingFileError, "mapping file")  # missing, binary, huge, nested: one error each
     return mapping_from_dict(data, hand, source=p.resolve(), where=f"mapping {p}")
 

@@ -15,6 +15,8 @@ import time
 
 import numpy as np
 
+from hands.human.k2j import k2j
+
 from ..errors import RetargetError
 from .evaluate import keypoint_errors
 from .linear import LinearMap
@@ -23,8 +25,6 @@ from .linear import LinearMap
 def map_sequence_linear(hand, keypoints, *, mapping=None, rule="C", scale="auto", thumb_pip: str | None = None,
                         retargeter=None):
     """SequenceResult of the linear map of (T, 21, 3) keypoints (metres, any frame); see the module docstring."""
-    from hands.human.k2j import k2j
-
     from ..mapping import Retargeter
     from ..mapping.result import STATUS_NAMES, SequenceResult
 

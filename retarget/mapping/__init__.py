@@ -1,6 +1,7 @@
 """Kinematic mapping: human keypoints -> robot joint angles (keypoint optimisation, rules A/B/C)."""
 from .costs import KeypointCost
-from .problem import ConvexParts, MappingProblem, ProblemOptions, Sphere, build_problem
+from .geometry import Sphere
+from .problem import ConvexParts, MappingProblem, ProblemOptions, build_problem
 from .result import STATUS_NAMES, MappingResult, SequenceResult
 from .retargeter import Retargeter
 from .rules import BUILTIN_RULES, Correspondence, Rule, RuleError, builtin_rule, custom_rule, resolve_rule

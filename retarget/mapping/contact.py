@@ -26,8 +26,11 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from hands import _core
+
 from ..errors import RetargetError
-from .problem import ConvexParts, Sphere
+from .geometry import Sphere
+from .problem import ConvexParts
 from .self_collision import sphere_centres
 
 # wrist, thumb CMC and MCP, the finger MCPs and PIPs (MediaPipe indices): the joints that carry the fingers. A
@@ -154,8 +157,6 @@ def _shift_lengths(c: np.ndarray, goal: np.ndarray, parts: ConvexParts, U: np.nd
     """α(u) (D,) for spheres c (N,3) that must reach sd ≥ goal (N,), exact at its minimum (entries above it may
     be lower bounds): the closed form of :func:`palm_shift`, in the C++ core (``hands._core.shift_lengths``, which skips the parts every sphere clears; it was 95 % of the
     mapping's per-frame time with an object in NumPy). :func:`_shift_lengths_numpy` is its reference."""
-    from hands import _core
-
     n, d, starts = parts.stacked_planes()
     # prune: palm_shift only takes the argmin, and a direction stops once it cannot beat the best before it
     return _core.shift_lengths(np.ascontiguousarray(c, float), np.ascontiguousarray(goal, float), n, d, starts,

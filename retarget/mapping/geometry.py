@@ -12,14 +12,27 @@ from __future__ import annotations
 
 import weakref
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 
 import coal
 import numpy as np
 import pinocchio as pin
+import trimesh
 
+from hands.robot.builtin.fit import fit_capsule
 from hands.robot.meshes import primitive_mesh
 
-from .problem import Sphere
+
+@dataclass(frozen=True)
+class Sphere:
+    """A collision sphere on link frame ``frame``: centre ``offset`` (m, in that frame), ``radius`` (m), the finger
+    its link belongs to (None: palm), the link's name."""
+
+    frame: str
+    offset: tuple[float, float, float]
+    radius: float
+    finger: str | None = None
+    link: str = ""
 
 
 def finger_of_links(hand, fingers: Mapping[str, Sequence[str]]) -> dict[str, str]:
@@ -144,8 +157,6 @@ _COVER_DIRS = np.vstack([np.eye(3), -np.eye(3),
 def _box_grid(sps: list[Sphere], per_side: int) -> list[Sphere]:
     """Spheres on the mid-plane of the oriented bounding box of a link's spheres (radius: half its thickness), at
     least ``per_side`` per side and at most 0.7 r apart."""
-    import trimesh
-
     dirs = np.vstack([np.eye(3), -np.eye(3)])
     pts = np.vstack([np.asarray(sp.offset) + sp.radius * dirs for sp in sps])
     if len(sps) <= per_side:
@@ -181,8 +192,6 @@ def _merge_finger_links(spheres: list[Sphere], spacing: float, max_per_axis: int
     oriented bounding box. ``cover`` holds points bounding each link's real geometry (box corners, sampled
     sphere/capsule surfaces, mesh vertices), so the capsule encloses the geometry, not just its spheres.
     """
-    from hands.robot.builtin.fit import fit_capsule
-
     dirs = np.vstack([np.eye(3), -np.eye(3), np.zeros((1, 3))])
     by_link: dict[str, list[Sphere]] = {}
     palm: dict[str, list[Sphere]] = {}
@@ -236,8 +245,6 @@ def _uncovered_points(spheres: list[Sphere], points: np.ndarray | None, slack: f
 def _surface_grid(mesh, spacing: float) -> np.ndarray:
     """Deterministic surface samples, one per ``spacing``² of area (area-weighted, fixed seed), plus the vertices
     (a box's corners are where sphere grids miss most)."""
-    import trimesh
-
     n = max(8, int(np.ceil(mesh.area / spacing ** 2)))
     pts, _ = trimesh.sample.sample_surface(mesh, n, seed=0)
     return np.vstack([np.asarray(pts, float), np.asarray(mesh.vertices, float)])

@@ -17,21 +17,28 @@ bound of the distance, so the penalty is conservative.
 """
 from __future__ import annotations
 
+import hashlib
+import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 import casadi as ca
 import numpy as np
+import trimesh
 
 from hands.arrays import read_only
 from hands.kinematics import WRIST_MODES, symbolic_fk
-from hands.kinematics.symbolic import FramePoint
+from hands.kinematics.symbolic import FramePoint, skew_sx
 
 from ..errors import RetargetError
-from .costs import HingeCost, KeypointCost, RegularisationCost, ResidualGroup, Terms, kernel_code
+from ..validation.mujoco_object import VHACD_SIBLING, load_object
+from .costs import HingeCost, KeypointCost, RegularisationCost, ResidualGroup, Terms, kernel_code, kernel_value
+from .geometry import Sphere
 from .rules import Correspondence
+from .runtime_terms import RuntimeTerms
 
 if TYPE_CHECKING:
     from .runtime_terms import RuntimeTerms
@@ -75,8 +82,6 @@ class ConvexParts:
         """From pieces given as (vertices (k,3), faces) pairs, e.g. ``ObjectGeometry.parts`` (a decomposition:
         with bounding-box planes, see :meth:`from_meshes`); each piece's convex hull is taken unless ``convex``
         says they are hulls already."""
-        import trimesh
-
         meshes = [trimesh.Trimesh(np.asarray(v, float), np.asarray(f), process=False) for v, f in parts]
         return cls.from_meshes(meshes, max_faces=max_faces, convex=convex, box_planes=box_planes)
 
@@ -86,18 +91,11 @@ class ConvexParts:
         (:func:`retarget.validation.mujoco_object.load_object`: a given collision file, a
         ``collision_vhacd.stl`` beside the mesh, a mesh that is already convex pieces, CoACD, else the hull
         with a warning). A single hull fills every concavity: a finger could not enter a mug's handle."""
-        import warnings
-        from pathlib import Path
-
-        from ..validation.mujoco_object import load_object
-
         # one decomposition per file and arguments in a process (a dataset maps many grasps of one object)
         key = tuple((str(Path(f).resolve()), Path(f).stat().st_mtime_ns) if isinstance(f, (str, Path)) and
                     Path(f).is_file() else repr(f) for f in (mesh, collision)) + (decompose, max_faces)
         if key in _LOADED:
             return _LOADED[key]
-        from ..validation.mujoco_object import VHACD_SIBLING
-
         sibling = Path(mesh).with_name(VHACD_SIBLING) if collision is None and isinstance(mesh, (str, Path)) else None
         if sibling is not None and sibling.is_file() and sibling.resolve() != Path(mesh).resolve():
             # the shipped decomposition alone: the scan itself (16k faces) is not needed for the mapping
@@ -190,15 +188,6 @@ def _merge_planes(n: np.ndarray, d: np.ndarray, max_faces: int, vertices: np.nda
 
 
 @dataclass(frozen=True)
-class Sphere:
-    frame: str
-    offset: tuple[float, float, float]
-    radius: float
-    finger: str | None = None
-    link: str = ""
-
-
-@dataclass(frozen=True)
 class ProblemOptions:
     """Everything that shapes the problem (not the solver). Immutable: building never changes it."""
 
@@ -286,8 +275,6 @@ class MappingProblem:
 
     def objective(self, r: np.ndarray) -> float:
         """Σ_g w_g ρ_g(‖r_g‖) for a residual vector r (what the solvers minimise, without smoothness)."""
-        from .costs import kernel_value
-
         total, k = 0.0, 0
         for g in self.groups:
             u2 = float(np.dot(r[k:k + g.size], r[k:k + g.size]))
@@ -382,8 +369,6 @@ def build_problem(
 
         selection = self_collision_pairs(hand, spheres, margin=options.self_collision_margin)
     pairs = np.asarray(selection.pairs) if selection is not None else np.zeros((0, 2), int)
-    from .runtime_terms import RuntimeTerms
-
     obj_at = 3 * K + 16
     runtime = RuntimeTerms.build(
         spheres if use_spheres else (), links, n_generated, len(spheres) if object_parts is not None else 0,
@@ -404,8 +389,6 @@ def build_problem(
     # Names that are the same in every process (str hashes are salted per process), so that the compiled
     # library's cache key, which includes the generated source, hits across runs. The kernel's name depends on
     # the hand, the rule, the wrist mode, the keypoint cost and which links carry spheres: nothing else.
-    import hashlib
-
     kernel_ident = repr((hand.name, hand.joint_names, corr, options.wrist, options.keypoint_cost,
                          options.wrist_regularisation, links))
     ktag = "mapk_" + hashlib.sha1(kernel_ident.encode()).hexdigest()[:10]
@@ -464,8 +447,6 @@ def build_problem(
 def _sphere_centres_sx(spheres, links, frames_out, frame_jac):
     """Sphere centres (S, 3) and point Jacobians (3S, n) in SX from the link poses the kernel outputs:
     c = t_l + R_l o, J = Jv_l − [R_l o]× Jω_l (the same algebra as the C++ kernel and the NumPy twin)."""
-    from hands.kinematics.symbolic import skew_sx
-
     if not spheres:
         return ca.SX(0, 3), ca.SX(0, frame_jac.shape[1])
     rows, jrows = [], []

@@ -8,7 +8,10 @@ from pathlib import Path
 
 import numpy as np
 
+from hands.fileio import atomic_write
+
 from ..errors import RetargetError
+from ..validation.hand_geometry import hand_geometry
 
 
 def _view_directions(wrist_pose: np.ndarray) -> list[tuple[str, np.ndarray]]:
@@ -29,8 +32,6 @@ def render_frame(hand, q, wrist_pose, path, *, targets=None, robot_keypoints=Non
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
-
-    from ..validation.hand_geometry import hand_geometry
 
     q = hand.check_q(q)
     T = np.asarray(wrist_pose, float)
@@ -86,8 +87,6 @@ def render_frame(hand, q, wrist_pose, path, *, targets=None, robot_keypoints=Non
     fig.tight_layout()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    from hands.fileio import atomic_write
-
     with atomic_write(path) as f:
         fig.savefig(f, dpi=dpi, format="png")
     plt.close(fig)

@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from hands.arrays import read_only
+from hands.fileio import save_npz
 
 # Status codes shared by every solver (the C++ LM kernel returns the same integers).
 STATUS_NAMES: tuple[str, ...] = (
@@ -240,6 +241,4 @@ class SequenceResult:
 
     def save_npz(self, path) -> None:
         """Write :meth:`npz_arrays` to exactly ``path``, atomically (hands.fileio: the old file survives a fault)."""
-        from hands.fileio import save_npz
-
         save_npz(path, self.npz_arrays())

@@ -15,13 +15,17 @@ import time
 from dataclasses import dataclass, replace
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from hands.keypoints import FINGERS, KEYPOINT_INDEX
 
 from ..errors import RetargetError
+from .contact import PROXIMAL_KEYPOINTS, lift_targets, palm_shift, snap_to_surface
+from .morphology import assess
 from .problem import ConvexParts, ProblemOptions, build_problem
 from .result import KEYPOINT_LIMIT, MappingResult, SequenceResult, classify_frames
 from .rules import PIP_KEYPOINTS, Rule, resolve_rule
+from .self_collision import sphere_centres
 from .sides import left_keypoints, left_wrist_frames
 from .solvers import CompiledProblem, IpoptSolver, SolverOptions, solve_lm
 
@@ -74,8 +78,6 @@ def human_hand_length(keypoints: np.ndarray) -> float:
 
 def compose_wrist_poses(T_ref: np.ndarray, delta: np.ndarray) -> np.ndarray:
     """Batched :func:`hands.kinematics.compose_wrist_pose`: T = [Exp(δθ)·R_ref, t_ref + δt] for (T,4,4), (T,6)."""
-    from scipy.spatial.transform import Rotation
-
     out = np.array(T_ref, dtype=float, copy=True)
     if len(out):
         out[:, :3, :3] = Rotation.from_rotvec(delta[:, 3:]).as_matrix() @ out[:, :3, :3]
@@ -136,8 +138,6 @@ class Retargeter:
             raise RetargetError(f"keypoint_limit must be > 0 (m), got {keypoint_limit}")
         self.keypoint_limit = float(keypoint_limit)
         self.side = hand.description.side  # a left hand matches left-hand keypoints (retarget.mapping.sides)
-        from .morphology import assess
-
         # "auto": the fixed wrist unless the hand's thumb cannot stand where a human's does (morphology.assess)
         self.morphology = assess(hand)
         if wrist == "auto":
@@ -191,11 +191,7 @@ class Retargeter:
         self._ipopt = IpoptSolver(self.problem) if solver == "ipopt" else None
         self.robot_length = self._robot_length()
         # One-time set-up belongs to construction: load what the per-frame path imports lazily.
-        import scipy.spatial.transform  # noqa: F401
-
         import hands.human  # noqa: F401
-        from hands import _core  # noqa: F401
-
         if self.solver == "lm":  # a skipped (NaN) frame: runs the whole call path once, solves nothing
             solve_lm(self.problem, np.full((1, self.problem.n_params), np.nan), self.x0, self.solver_options,
                      self._compiled)
@@ -205,8 +201,6 @@ class Retargeter:
         """Centres (root frame, zero pose) and radii of the spheres on no finger: the palm and what carries it."""
         hand = self.hand
         q0 = np.clip(hand.coupling.expand(np.zeros(hand.n_independent)), hand.lower, hand.upper)
-        from .self_collision import sphere_centres
-
         sel = [s for s in spheres if s.finger is None]
         if not sel:
             return np.zeros((0, 3)), np.zeros(0)
@@ -309,8 +303,6 @@ class Retargeter:
 
     def _contact_targets(self, keypoints, scale, T_world_root, T_wo, T_ow):
         """Corrected targets (T, K, 3) and root reference poses (see :mod:`retarget.mapping.contact`)."""
-        from .contact import PROXIMAL_KEYPOINTS, lift_targets, palm_shift, snap_to_surface
-
         m = self.problem_options.penetration_margin
         T_root = T_world_root.copy()
 

@@ -24,7 +24,8 @@ import numpy as np
 from hands.arrays import read_only
 
 from ..errors import RetargetError
-from .problem import Sphere
+from ..validation.self_collision import SelfCollisionChecker, rest_configuration, single_joint_limit_configurations
+from .geometry import Sphere
 
 DEFAULT_REACH_M = 0.010
 DEFAULT_SAMPLES = 2000
@@ -129,8 +130,6 @@ def self_collision_pairs(
     per_hand = _CACHE.setdefault(hand, {})
     if key in per_hand:
         return per_hand[key]
-
-    from ..validation.self_collision import SelfCollisionChecker, rest_configuration, single_joint_limit_configurations
 
     checker = SelfCollisionChecker(hand) if checker is None else checker
     checked = set(checker.checked_link_pairs)

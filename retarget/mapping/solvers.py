@@ -24,9 +24,13 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
+from hands import _core
+from hands.kinematics.codegen import CodegenError, compile_library
+
 from ..errors import RetargetError
 from .costs import kernel_value
 from .problem import MappingProblem
+from .runtime_terms import evaluate
 
 SOLVERS = ("lm", "ipopt")
 
@@ -81,8 +85,6 @@ class CompiledProblem:
     """
 
     def __init__(self, problem: MappingProblem, *, compiler: str | None = None):
-        from hands.kinematics.codegen import CodegenError, compile_library
-
         self.problem = problem
         fn = problem.kernel_fn
         self.name = fn.name()
@@ -105,8 +107,6 @@ class CompiledProblem:
 
     def core_problem(self, lo, hi, smooth, starts):
         """The C++ kernel's LMProblem (bounds, groups, run-time terms), built once per problem."""
-        from hands import _core
-
         pr, rt = self.problem, self.problem.runtime
         sizes, kernels, gparams, weights = pr.group_arrays()
         c = _core.LMProblem()
@@ -166,8 +166,6 @@ def solve_lm(
 
 def evaluate_problem(problem: MappingProblem, x: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """r (m,) and J (m, n) as the LM solvers see them: the kernel's rows, then the run-time rows (NumPy)."""
-    from .runtime_terms import evaluate
-
     r0, J0, frames, fjac = problem.kernel_fn(x, p[:problem.kernel_fn.nnz_in(1)])
     r1, J1 = evaluate(problem.runtime, p, np.asarray(frames).ravel(), np.asarray(fjac))
     return np.concatenate([np.asarray(r0).ravel(), r1]), np.vstack([np.asarray(J0).reshape(-1, problem.n_var), J1])

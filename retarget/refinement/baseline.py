@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
+from hands.robot.hand import closing_directions
 from retarget.validation.hand_geometry import hand_geometry
 
 from .execute import actuated_geoms
@@ -184,13 +185,6 @@ def _touching_geoms(scene) -> set[int]:
             if scene._hand_geom[g] and scene._obj_geom[other] and c.dist < 0:
                 hits.add(int(g))
     return hits
-
-
-def closing_directions(hand) -> np.ndarray:
-    """+1 / −1 per independent joint that closes towards its far limit (the joint range lies mostly on one
-    side of the open value 0: flexion), 0 for joints open in mid-range (abduction, thumb rotation)."""
-    lo, hi = hand.lower_independent, hand.upper_independent
-    return np.where(hi > 3 * np.maximum(-lo, 0), 1.0, np.where(-lo > 3 * np.maximum(hi, 0), -1.0, 0.0))
 
 
 def settle_on_object(scene, hand, q, T_world_wrist, T_world_object, step=0.01, max_steps=300, frozen=(),

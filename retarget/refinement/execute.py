@@ -23,6 +23,7 @@ import mujoco
 import numpy as np
 
 from hands.arrays import read_only
+from hands.robot.hand import closing_directions
 from retarget.validation.mujoco_checks import (
     CheckConfig,
     ExecutionResult,
@@ -118,13 +119,11 @@ def actuated_geoms(scene: GraspScene) -> np.ndarray:
 
 def _flexion(scene: GraspScene) -> np.ndarray:
     """(nu,) 1 for actuators of flexion joints (range mostly on one side of 0, as
-    :func:`.baseline.closing_directions`), 0 otherwise; every actuator counts as flexion without a Hand."""
+    :func:`hands.robot.hand.closing_directions`), 0 otherwise; every actuator counts as flexion without a Hand."""
     m = scene.model
     out = np.ones(m.nu)
     if scene.hand is None:
         return out
-    from .baseline import closing_directions
-
     flex = dict(zip(scene.hand.independent_names, closing_directions(scene.hand) != 0))
     for a in range(m.nu):
         if m.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_JOINT:

@@ -11,8 +11,12 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+from scipy.spatial import Delaunay
 
+from hands.human.model import keypoint_radii
 from hands.human.poses import closed_hand  # noqa: F401  (re-exported: the grasp the handle is fitted to)
+
+from .grasps import GraspInput
 
 FINGER_KEYPOINTS = (6, 7, 8, 10, 11, 12, 14, 15, 16, 18, 19, 20)  # PIP, DIP, tip of index..little
 PALM_KEYPOINTS = (0, 5, 9, 13, 17)
@@ -21,8 +25,6 @@ PALM_KEYPOINTS = (0, 5, 9, 13, 17)
 def largest_empty_circle(p2: np.ndarray, r: np.ndarray, step: float = 0.0005) -> tuple[np.ndarray, float]:
     """Centre (2,) inside the convex hull of the 2-D points ``p2`` and radius of the largest circle that keeps
     every point's disc (radius ``r``) outside it (a grid search at ``step`` m: deterministic, no local optima)."""
-    from scipy.spatial import Delaunay
-
     lo, hi = p2.min(0), p2.max(0)
     gx, gy = np.meshgrid(np.arange(lo[0], hi[0], step), np.arange(lo[1], hi[1], step))
     c = np.column_stack([gx.ravel(), gy.ravel()])
@@ -34,8 +36,6 @@ def largest_empty_circle(p2: np.ndarray, r: np.ndarray, step: float = 0.0005) ->
 
 def handle_for(keypoints: np.ndarray) -> tuple[float, np.ndarray]:
     """(radius m, T_world_object (4,4)) of the handle in the grasp (object frame: cylinder axis = z)."""
-    from hands.human.model import keypoint_radii
-
     k = np.asarray(keypoints, float)
     axis = k[5] - k[17]
     axis /= np.linalg.norm(axis)
@@ -59,8 +59,6 @@ def handle_for(keypoints: np.ndarray) -> tuple[float, np.ndarray]:
 def handle_grasp(out_dir, closure: float = 0.6, length: float = 0.14, name: str = "handle"):
     """A GraspInput of the model's power grasp on a handle; writes the handle mesh to ``out_dir/<name>.obj``."""
     import trimesh
-
-    from .grasps import GraspInput
 
     k = closed_hand(closure)
     radius, T = handle_for(k)

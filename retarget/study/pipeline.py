@@ -17,6 +17,8 @@ from typing import Callable
 
 import numpy as np
 
+from hands.keypoints import FINGERS
+
 from ..errors import RetargetError
 from .grasps import GraspInput
 from .metrics import hull_object, max_hull_penetration
@@ -59,7 +61,6 @@ class PipelineOptions:
 def check_setup(hands, rules) -> list:
     """The loaded hands; raises one clear error for an unknown hand or a rule a hand does not have, before any
     grasp runs (a typo must not become a dataset of failed rows)."""
-    from hands.keypoints import FINGERS
     from hands.robot import load_hand
 
     from ..mapping.retargeter import mapping_spec

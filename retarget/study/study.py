@@ -17,7 +17,7 @@ import numpy as np
 from hands.fileio import atomic_write, write_json, write_text
 
 from .grasps import GraspInput
-from .pipeline import GraspPipeline, PipelineOptions
+from .pipeline import GraspPipeline, PipelineOptions, check_setup
 
 # the paper's table (drill, rule study): rule -> (average maximum penetration mm, convergence rate)
 PAPER_REFERENCE = {"A": (29.2, 0.0), "B": (4.2, 1.0), "C": (3.1, 1.0)}
@@ -137,8 +137,6 @@ def run_study(hands, rules, grasps: list[GraspInput], options: PipelineOptions =
               refine=None, progress: bool = True) -> StudyResult:
     """Every hand (Hand objects or names for ``load_hand``) × rule × grasp, with a tqdm bar (stderr)."""
     from tqdm import tqdm
-
-    from .pipeline import check_setup
 
     hands = check_setup(hands, rules)
     rows = []

@@ -6,13 +6,18 @@ safe to fork), load the hand and the object once, and return each frame's :meth:
 from __future__ import annotations
 
 import os
+import signal
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from hands.fileio import read_npz
+from hands.robot import load_hand
+
 from .errors import ValidationInputError
+from .report import validate_grasp
 
 
 @dataclass(frozen=True)
@@ -24,8 +29,6 @@ class HandSpec:
     vendor_dir: str | None = None
 
     def load(self):
-        from hands.robot import load_hand
-
         return load_hand(self.name_or_path, model=self.model, vendor_dir=self.vendor_dir)
 
 
@@ -59,8 +62,6 @@ def mp_current_is_child() -> bool:
 
 
 def _init_worker(hand_spec: HandSpec, object_spec: ObjectSpec) -> None:
-    import signal
-
     if mp_current_is_child():  # Ctrl-C is the parent's to handle: workers stop with the pool, no tracebacks
         signal.signal(signal.SIGINT, signal.SIG_IGN)
     os.environ.setdefault("MUJOCO_GL", "osmesa")
@@ -69,8 +70,6 @@ def _init_worker(hand_spec: HandSpec, object_spec: ObjectSpec) -> None:
 
 
 def _validate_one(task: FrameTask) -> dict:
-    from .report import validate_grasp
-
     try:
         rep = validate_grasp(_WORKER["hand"], task.q, task.T_world_wrist, _WORKER["object"], task.T_world_object,
                              frame=task.frame, **task.options)
@@ -166,8 +165,6 @@ def load_grasp_file(path) -> dict:
 
     ``finite`` (T,) is added: False for frames whose q or wrist_pose hold NaN/inf (failed mappings), which are
     refused per frame by the caller, not for the whole file."""
-    from hands.fileio import read_npz
-
     path = Path(path)
     out = read_npz(path, error=ValidationInputError, what="grasp file")
     missing = [k for k in ("q", "wrist_pose") if k not in out]

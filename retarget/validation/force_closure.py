@@ -34,6 +34,7 @@ from dataclasses import dataclass, field
 from functools import lru_cache
 
 import numpy as np
+from scipy.spatial import ConvexHull, QhullError
 
 from hands.arrays import read_only
 
@@ -249,8 +250,6 @@ def ferrari_canny_hull(W: np.ndarray) -> float:
 
     ε > 0 iff the origin is strictly inside. A flat hull (rank < 6, Qhull refuses it) returns 0.0.
     """
-    from scipy.spatial import ConvexHull, QhullError
-
     try:
         hull = ConvexHull(np.asarray(W, dtype=float).T)
     except QhullError:

@@ -11,6 +11,7 @@ import weakref
 from dataclasses import dataclass, field
 
 import numpy as np
+import trimesh
 
 from hands.robot.meshes import primitive_mesh
 
@@ -54,8 +55,6 @@ class GeometryShape:
 
 
 def _shape_of(index: int, gobj, link: str, spacing: float, rng: np.random.Generator) -> GeometryShape:
-    import trimesh
-
     G = gobj.geometry
     tn = type(G).__name__
     mesh = primitive_mesh(G, "fine")

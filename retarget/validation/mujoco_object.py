@@ -24,8 +24,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import trimesh
 
 from hands.arrays import read_only
+from hands.fileio import read_npz, save_npz
 
 from ..errors import RetargetError
 
@@ -65,8 +67,6 @@ class ObjectGeometry:
 
 
 def _load_trimesh(path: Path):
-    import trimesh
-
     if not path.is_file():
         raise ObjectInputError(f"object mesh not found: {path}")
     try:
@@ -87,8 +87,6 @@ def _split(mesh) -> list:
 
 
 def _hull_part(vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    import trimesh
-
     try:
         h = trimesh.Trimesh(vertices=np.asarray(vertices, float), process=True).convex_hull
     except Exception as exc:  # qhull raises on flat or degenerate input
@@ -99,8 +97,6 @@ def _hull_part(vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def mass_properties_per_density(parts: Sequence[tuple[np.ndarray, np.ndarray]]) -> tuple[float, np.ndarray, np.ndarray]:
     """Volume V = Σ V_i, centroid c = Σ V_i c_i / V and inertia about c per unit density
     I = Σ [I_i + V_i (|d_i|² E − d_i d_iᵀ)], d_i = c_i − c (parallel-axis theorem), of closed convex parts."""
-    import trimesh
-
     vols, cents, inerts = [], [], []
     for V, F in parts:
         t = trimesh.Trimesh(vertices=V, faces=F, process=False)
@@ -151,8 +147,6 @@ def coacd_parts(vertices: np.ndarray, faces: np.ndarray, threshold: float = COAC
         mcts_max_depth=2, mcts_nodes=10, seed=0,
     )
     parts = [(np.asarray(v, float), np.asarray(f, np.int32)) for v, f in res]
-    from hands.fileio import save_npz
-
     try:  # atomic (hands.fileio): a failed write leaves neither a partial entry nor a temporary file
         path.parent.mkdir(parents=True, exist_ok=True)
         save_npz(path, {"n": len(parts), **{f"v{k}": v for k, (v, _) in enumerate(parts)},
@@ -165,8 +159,6 @@ def coacd_parts(vertices: np.ndarray, faces: np.ndarray, threshold: float = COAC
 
 def _read_cached_parts(path: Path) -> list | None:
     """The parts of a cache entry, or None (entry deleted, reported) when it is corrupt: rebuilt by the caller."""
-    from hands.fileio import read_npz
-
     try:
         z = read_npz(path, error=ObjectInputError)
         parts = [(z[f"v{k}"], z[f"f{k}"]) for k in range(int(z["n"]))]

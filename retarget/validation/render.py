@@ -15,6 +15,10 @@ from pathlib import Path
 
 import mujoco
 import numpy as np
+from mujoco import osmesa
+from mujoco.rendering.classic import gl_context
+
+from hands.fileio import atomic_write
 
 from .mujoco_scene import GraspScene, SimulationError, gravity_frame
 
@@ -22,12 +26,8 @@ from .mujoco_scene import GraspScene, SimulationError, gravity_frame
 def _ensure_offscreen_backend() -> None:
     """Switch mujoco's renderer to OSMesa when mujoco was imported without MUJOCO_GL and there is no display
     (its GLFW default then fails); the Renderer looks the context class up at each construction."""
-    from mujoco.rendering.classic import gl_context
-
     if getattr(gl_context, "_MUJOCO_GL", "") in ("osmesa", "egl") or os.environ.get("DISPLAY"):
         return
-    from mujoco import osmesa
-
     gl_context.GLContext = osmesa.GLContext
 
 
@@ -98,8 +98,6 @@ def _gravity_aligned_eyes(scn: mujoco.MjvScene, cam: mujoco.MjvCamera, R_world_g
 def render_png(scene: GraspScene, path: str | Path, **kwargs) -> Path:
     """Write :func:`render_image` of the current state to ``path`` (PNG); returns the path."""
     from PIL import Image
-
-    from hands.fileio import atomic_write
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)

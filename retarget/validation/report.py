@@ -11,7 +11,7 @@ AND no self-collision AND (the MuJoCo checks passed, when they ran).
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -193,8 +193,6 @@ def _unit_or_default(gravity_dir) -> tuple[float, float, float]:
 def resolve_gravity_dir(gravity_dir, mujoco_kwargs: dict) -> tuple[float, float, float]:
     """The gravity direction of the MuJoCo checks; puts it into ``mujoco_kwargs["scene_config"]`` (in place).
     Raises when ``gravity_dir`` contradicts a given scene or scene_config."""
-    from dataclasses import replace
-
     from .mujoco_scene import SceneConfig
 
     scene, cfg = mujoco_kwargs.get("scene"), mujoco_kwargs.get("scene_config")

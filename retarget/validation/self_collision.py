@@ -35,6 +35,7 @@ import weakref
 from dataclasses import dataclass
 
 import numpy as np
+import pinocchio as pin
 
 from .errors import ValidationInputError
 
@@ -179,8 +180,6 @@ class SelfCollisionChecker:
 
     @staticmethod
     def _geometry(gm0, pairs):
-        import pinocchio as pin
-
         gm = gm0.copy()
         gm.removeAllCollisionPairs()
         for a, b in pairs:
@@ -193,8 +192,6 @@ class SelfCollisionChecker:
 
     def _depths(self, q: np.ndarray) -> dict[int, float]:
         """Index into ``self._pairs`` -> penetration depth (NaN: intersecting, depth unknown) of intersecting pairs."""
-        import pinocchio as pin
-
         pin.computeCollisions(self.hand.model, self._data, self._gm, self._gd, q, False)
         out = {}
         for k in range(len(self._pairs)):

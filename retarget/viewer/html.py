@@ -6,6 +6,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from hands.fileio import write_text
+
 from .scene import Scene
 
 _PAGE = """<!DOCTYPE html>
@@ -141,8 +143,6 @@ def scene_html(scene: Scene, up=None) -> str:
 
 def write_html(scene: Scene, path, up=None) -> Path:
     """Write the page (atomically: a partial page is never left behind)."""
-    from hands.fileio import write_text
-
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     return write_text(path, scene_html(scene, up))

@@ -16,6 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
+from hands.fileio import write_text
+
 from ...errors import ModelError, UnknownNameError
 from .primitives import _FLIP_X, Primitive, Vec3, _vec3, from_table, matrix_to_rpy, rpy_to_matrix, to_table
 
@@ -276,8 +278,6 @@ def write_table(t: HandTable, path: str | Path) -> None:
     back = table_from_dict(tomllib.loads(text), str(path))
     if back != replace(t, header=""):  # the format must round-trip exactly before it is committed
         raise ModelError(f"table for {t.name} does not read back identically; not writing {path}")
-    from hands.fileio import write_text
-
     write_text(path, text)
 
 
