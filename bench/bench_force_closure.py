@@ -1,7 +1,7 @@
 """Force closure: the QP verdict + hull-free margin against scipy's ConvexHull Ferrari–Canny, same wrenches, one run.
 
 Input: N random contact sets (3–5 contacts on a 5 cm sphere or in a box, perturbed inward normals, μ ∈ [0.1, 1],
-6-edge cones), the generator of tests/test_validation_force_closure.py. Every method gets the same wrench
+6-edge cones), the generator of tests/retarget/validation/test_validation_force_closure.py. Every method gets the same wrench
 matrices. Times are per grasp (best of ``--repeat`` runs for the fast methods); ratio = ConvexHull / method.
 
 Run: .venv/bin/python bench/bench_force_closure.py [--n 1000] [--repeat 3]
@@ -15,7 +15,9 @@ import time
 
 import numpy as np
 
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "tests"))
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "tests", "retarget", "validation"))
+
+from test_validation_force_closure import EPS_BOUNDARY, random_contact_set  # noqa: E402
 
 from retarget.validation.force_closure import (  # noqa: E402
     batch_wrenches,
@@ -24,7 +26,6 @@ from retarget.validation.force_closure import (  # noqa: E402
     force_closure_batch,
     force_closure_wrenches_batch,
 )
-from test_validation_force_closure import EPS_BOUNDARY, random_contact_set  # noqa: E402
 
 
 def best_of(fn, repeat):

@@ -1,6 +1,8 @@
-"""The grasp-fitting helpers of the tests, from the library (retarget.refinement.baseline / .dexmv / .gripper)."""
+"""The grasp-fitting helpers of the tests, from the library (retarget.refinement.baseline / .dexmv / .gripper), and
+the test gripper as a Hand."""
 from __future__ import annotations
 
+from hands.robot import load_urdf
 from retarget.refinement.baseline import (  # noqa: F401
     HUMAN_INDICES,
     back_off,
@@ -21,3 +23,9 @@ from retarget.refinement.dexmv import (  # noqa: F401
     fit_dexmv_grasp,
 )
 from retarget.refinement.gripper import BOX_HALF, GRIPPER_URDF, Q_CONTACT, gripper_poses  # noqa: F401
+
+
+def gripper_hand(tmp_path):
+    p = tmp_path / "test_gripper.urdf"
+    p.write_text(GRIPPER_URDF)
+    return load_urdf(p)

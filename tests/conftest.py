@@ -6,6 +6,8 @@ from pathlib import Path
 
 import pytest
 
+REPO = Path(__file__).resolve().parents[1]  # the checkout (tests/ mirror its packages: tests/hands/robot/...)
+TEST_DATA = Path(__file__).resolve().parent / "data"  # small files the tests ship
 SHARED = Path(os.environ.get("RETARGET_SHARED", Path(__file__).resolve().parents[2] / "shared"))
 
 

@@ -2,8 +2,8 @@
 
 Penetration volume (the paper's metric, cm³): the volume of the union of the hand's capsules
 (:data:`hands.human.model.CAPSULES`) that lies inside the object, by voxel counting: lattice points of spacing h
-inside any capsule and with signed distance < 0 each count h³. With h = 1 mm its error on a sphere of known
-overlap is measured in tests/test_transfer_metrics.py.
+inside any capsule and with signed distance < 0 each count h³. With h = 1 mm its error against a Monte Carlo
+estimate (the whole hand; a half-space cut through it) is measured in tests/transfer/test_transfer_synthesis.py.
 
 Self-collision of a grasp: the L_self loss of :mod:`hands.human.self_collision`; a grasp *self-collides* when its
 deepest finger–finger overlap exceeds :data:`SELF_COLLISION_DEPTH` (1 mm; below that the capsule radii, which are

@@ -9,7 +9,7 @@ consistently oriented mesh w is exactly 1 inside and 0 outside, so this is the u
 YCB scans, which are not watertight (a few non-manifold edges, small holes), w stays ≈ 1 inside and ≈ 0
 outside away from the defects and degrades gracefully near them, where ray-parity tests (trimesh ``contains``)
 flip whole rays and a convex hull would fill the concavities (mug handle, drill grip). Its error on watertight
-meshes is measured in tests/test_validation_objects.py (sign against trimesh's exact containment, volume against
+meshes is measured in tests/transfer/test_transfer_objects.py (sign against trimesh's exact containment, volume against
 the divergence theorem).
 
 The fast path for optimisers (:meth:`ToolObject.sdf_grid`): the signed distance sampled on a regular grid

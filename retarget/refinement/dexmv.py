@@ -7,7 +7,7 @@ The bottle stands upright on the table in frames 0–39 (before the hand reaches
 (mesh z, 191 mm; the cap, 23 mm wide, is at +z, the 97 × 67 mm base at −z) is the table normal: up =
 normalise(Σ_f R_f e_z) over those frames (the mean damps the ~5° frame-to-frame noise of the pose estimate),
 gravity = −up. Check against the motion: the hand lifts the bottle by ~12 cm along this up between frames 70
-and 85 and sets it down again by frame 115 (tests/test_mujoco_fit.py asserts the lift).
+and 85 and sets it down again by frame 115 (tests/retarget/refinement/test_mujoco_fit.py asserts the lift).
 
 Grasp frames (:data:`DEXMV_GRASP_FRAMES`): the frames where a finger part (tip, DIP or PIP keypoint) of at least
 three fingers is within 20 mm of the bottle (inside counts): 41–52 (index..little on the bottle, thumb 55–84 mm

@@ -39,7 +39,7 @@ from .optimise import OptimiseOptions, OptimiseResult, refine_contacts
 STATUSES = ("held", "refined", "not_held", "no_contact", "mapping_not_converged", "invalid_object", "invalid_input")
 # Planes of the object's convex hull kept for the refinement: the mapping's 32 enlarge the DexMV bottle's hull by
 # up to ~10 mm at its rounded edges (a plane dropped enlarges the polytope), enough to stop fingers short of the
-# surface; 400 keep it within ~1 mm (sphere gaps against real link gaps, tests/test_refinement.py).
+# surface; 400 keep it within ~1 mm (sphere gaps against real link gaps, tests/retarget/refinement/test_refinement.py).
 OBJECT_PLANES = 400
 DEFAULT_MU = 1.0  # the MuJoCo scene's friction (SceneConfig.friction): the geometric verdict matches the simulation
 

@@ -21,7 +21,7 @@ The verdict and the margin:
   6-variable LP max uᵀy over P° (active-set method) gives a vertex of P°, then a climb moves to the adjacent
   vertex of largest norm while the norm grows (adjacent vertices of P° = adjacent facets of the hull).
   ``margin = r`` = 1/‖y_best‖: an upper bound on ε that equals ε when the climb reaches the nearest facet —
-  in all 376 inside cases of the 1000 random sets of tests/test_validation_force_closure.py, to 2e-13.
+  in all 376 inside cases of the 1000 random sets of tests/retarget/validation/test_validation_force_closure.py, to 2e-13.
 
 Torque reference (the issue leaves it open): c is the object's centre of mass when given (the contact module
 passes it), else the contacts' centroid; ρ = max_i ‖p_i − c‖ unless ``torque_scale`` is given, so the verdict and

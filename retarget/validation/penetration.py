@@ -8,8 +8,8 @@ signed distance of :class:`transfer.objects.ToolObject` (winding-number sign: va
 Volume: voxel intersection on a world-aligned lattice of pitch ``voxel`` (1 mm default): lattice centres inside
 at least one penetrating hand geometry (analytic tests for primitives, winding number for meshes) AND inside
 the object (winding number > ½), counted once even where hand geometries overlap; volume = count · voxel³.
-Its discretisation error is measured in tests/test_validation_penetration.py (analytic sphere-box overlaps,
-and 2/1/0.5 mm on a real grasp). A geometry is tested for volume only when one of its surface samples is
+Its discretisation error is measured in tests/retarget/validation/test_validation_checks.py (sphere caps against
+their analytic volume, and the convergence as the voxel shrinks). A geometry is tested for volume only when one of its surface samples is
 inside the object: an object feature thinner than the sample spacing that pierces a link is missed.
 """
 from __future__ import annotations

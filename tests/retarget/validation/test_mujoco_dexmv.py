@@ -1,8 +1,8 @@
 """End to end on real data: DexMV mustard-bottle grasps on the vendor Schunk SVH and Shadow URDFs, validated by
-``validate_grasp`` with MuJoCo in the data's own camera frame (gravity from the data: bench/_grasp_fit.py
-``dexmv_gravity_dir``), and once through ``retarget validate --json``.
+``validate_grasp`` with MuJoCo in the data's own camera frame (gravity from the data:
+``retarget.refinement.dexmv.dexmv_gravity_dir``), and once through ``retarget validate --json``.
 
-The grasp of a frame is fitted by bench/_grasp_fit.py (keypoint DLS, fingers opened, wrist backed out of the
+The grasp of a frame is fitted by retarget.refinement.dexmv.fit_dexmv_grasp (keypoint DLS, fingers opened, wrist backed out of the
 bottle, fingers closed to 2 mm). The thresholds are the issue's: 2 cm / 15° disturbance, 10 cm lift (8 cm kept).
 The deliberately broken grasp (same wrist, fingers opened) must fail every MuJoCo check. Numbers are printed
 (pytest -s).

@@ -1,6 +1,6 @@
 """Gravity direction of the MuJoCo checks: the same physical grasp expressed in a rotated world (as DexMV's camera
 frame is) with gravity rotated alike must give the same numbers as in the z-up world; lift and disturbance follow
-gravity, not world z. Synthetic: the test gripper on a 4 cm box (tests/test_mujoco_checks.py)."""
+gravity, not world z. Synthetic: the test gripper on a 4 cm box (tests/retarget/validation/test_mujoco_checks.py)."""
 from __future__ import annotations
 
 import numpy as np
@@ -8,11 +8,11 @@ import pytest
 import trimesh
 from scipy.spatial.transform import Rotation
 
+from _validation_grasp_fit import BOX_HALF, Q_CONTACT, gripper_hand, gripper_poses
 from hands.errors import InputError
 from hands.transforms import check_transform
 from retarget.validation.mujoco_checks import CheckConfig, disturbance_directions, run_mujoco_checks
 from retarget.validation.mujoco_scene import SceneConfig, SceneInputError, gravity_frame
-from test_mujoco_checks import BOX_HALF, Q_CONTACT, gripper_hand, gripper_poses
 
 QUICK = CheckConfig.quick()
 R_TILT = Rotation.from_rotvec([0.7, -1.9, 0.4]).as_matrix()  # a camera-like world: z is nowhere near up

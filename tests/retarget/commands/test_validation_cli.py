@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 import trimesh
 
+from _validation_support import PROBE_URDF, R_TIP
 from retarget.cli import main
-from test_validation_checks import PROBE_URDF, R_TIP
 
 
 @pytest.fixture

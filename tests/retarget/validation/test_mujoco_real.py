@@ -1,6 +1,6 @@
 """MuJoCo checks on real data: the DexMV mustard bottle (its scan, decomposed by CoACD: it ships no V-HACD),
 held by the test gripper. The DexMV human grasps on the vendor SVH and Shadow URDFs are in
-tests/test_mujoco_dexmv.py. Numbers are printed (pytest -s)."""
+tests/retarget/validation/test_mujoco_dexmv.py. Numbers are printed (pytest -s)."""
 from __future__ import annotations
 
 import json
@@ -8,12 +8,11 @@ import json
 import numpy as np
 import pytest
 
-from _validation_grasp_fit import settle_on_object
+from _validation_grasp_fit import gripper_hand, settle_on_object
 from conftest import shared_path
 from retarget.validation.mujoco_checks import CheckConfig, run_mujoco_checks
 from retarget.validation.mujoco_object import load_object
 from retarget.validation.mujoco_scene import SceneConfig, build_scene
-from test_mujoco_checks import gripper_hand
 
 QUICK = CheckConfig.quick()
 

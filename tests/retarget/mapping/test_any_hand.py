@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import shared_path
+from conftest import REPO, TEST_DATA, shared_path
 from hands.errors import DescriptionError, ModelError
 from hands.human import as_keypoints, load_keypoints
 from hands.robot import load_hand
@@ -20,7 +20,7 @@ from hands.robot.mirror_urdf import mirror_urdf
 from retarget.mapping import Retargeter
 from retarget.mapping.result import KEYPOINT_LIMIT, STATUS_NAMES, classify_frames
 
-DATA = Path(__file__).resolve().parent / "data" / "hands"
+DATA = TEST_DATA / "hands"
 THREE_FINGER = ("tri_centre", "claw3")
 
 
@@ -69,7 +69,7 @@ def test_left_vendor_urdf_mirrored_from_the_right_maps_as_the_right(tmp_path, me
     with a left description that gives the wrist rotation and one that leaves it to the estimate."""
     src = shared_path("data", "hands", "shadow", "shadow_hand_right.urdf")
     urdf = mirror_urdf(src, tmp_path / "shadow_hand_left.urdf", robot_name="shadow_hand_left")
-    toml = (Path(__file__).resolve().parents[1] / "hands/robot/descriptions/shadow.toml").read_text()
+    toml = (REPO / "hands/robot/descriptions/shadow.toml").read_text()
     toml = toml.replace('side = "right"', 'side = "left"').replace('builtin = "shadow"', f'urdf = "{urdf}"')
     toml = re.sub(r"\[vendor\]\nurdf = .*\n", "", toml)
     (tmp_path / "given.toml").write_text(toml)

@@ -8,11 +8,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from _validation_support import PROBE_URDF
 from conftest import shared_path
 from hands.robot import load_urdf
 from retarget.validation.errors import ValidationInputError
 from retarget.validation.self_collision import SelfCollisionChecker, rest_configuration
-from test_validation_checks import PROBE_URDF
 
 R = 0.01  # every sphere's radius
 L = 0.03  # tip sphere centre from its joint

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 import trimesh
 
+from _validation_support import PROBE_URDF, R_TIP
 from conftest import shared_path
 from hands.robot import load_urdf
 from retarget.validation.contacts import find_contacts
@@ -13,19 +14,6 @@ from retarget.validation.penetration import penetration
 from retarget.validation.report import validate_grasp
 from retarget.validation.self_collision import SelfCollisionChecker, self_collision
 from transfer.objects import object_from_mesh
-
-R_TIP = 0.01
-# base box at the origin; "tip" sphere 5 cm above it on a prismatic z joint; "tip2" sphere at x = 5 cm that
-# slides along −x towards the tip (siblings: their pair is checked; each with the base is adjacent)
-PROBE_URDF = f"""<robot name="probe">
-  <link name="base"><collision><geometry><box size="0.02 0.02 0.02"/></geometry></collision></link>
-  <link name="tip"><collision><geometry><sphere radius="{R_TIP}"/></geometry></collision></link>
-  <link name="tip2"><collision><geometry><sphere radius="{R_TIP}"/></geometry></collision></link>
-  <joint name="lift" type="prismatic"><parent link="base"/><child link="tip"/><origin xyz="0 0 0.05"/>
-    <axis xyz="0 0 1"/><limit lower="-0.02" upper="0.04" effort="1" velocity="1"/></joint>
-  <joint name="slide" type="prismatic"><parent link="base"/><child link="tip2"/><origin xyz="0.05 0 0.05"/>
-    <axis xyz="-1 0 0"/><limit lower="0" upper="0.06" effort="1" velocity="1"/></joint>
-</robot>"""
 
 
 @pytest.fixture(scope="module")

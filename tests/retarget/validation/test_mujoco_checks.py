@@ -7,8 +7,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from _validation_grasp_fit import BOX_HALF, GRIPPER_URDF, Q_CONTACT, gripper_poses  # noqa: F401 (shared)
-from hands.robot import load_urdf
+from _validation_grasp_fit import BOX_HALF, GRIPPER_URDF, Q_CONTACT, gripper_hand, gripper_poses  # noqa: F401
 from retarget.validation.mujoco_checks import (
     DIRECTION_LABELS,
     CheckConfig,
@@ -18,12 +17,6 @@ from retarget.validation.mujoco_checks import (
     squeeze_targets,
 )
 from retarget.validation.mujoco_scene import SceneConfig, SceneInputError, build_scene
-
-
-def gripper_hand(tmp_path):
-    p = tmp_path / "test_gripper.urdf"
-    p.write_text(GRIPPER_URDF)
-    return load_urdf(p)
 
 
 @pytest.fixture(scope="module")

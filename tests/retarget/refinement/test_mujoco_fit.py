@@ -1,5 +1,5 @@
-"""The grasp fit that stands in for the mapping on the DexMV mustard grasp (bench/_grasp_fit.py, loaded through
-tests/_validation_grasp_fit.py): its DLS step's wrist Jacobian against finite differences of the update it makes,
+"""The grasp fit that stands in for the mapping on the DexMV mustard grasp (retarget.refinement.baseline and
+.dexmv, through tests/_validation_grasp_fit.py): its DLS step's wrist Jacobian against finite differences of the update it makes,
 the fitted fingertips on the human ones (camera frame), and the closing that brings the fingers to the bottle."""
 from __future__ import annotations
 
