@@ -1,8 +1,49 @@
-"""retarget: human functional grasps to dexterous robot hands."""
-from transfer.transport import transfer_grasp  # the human side of intra-class transfer (transfer/transport.py)
+"""retarget: human functional grasps to dexterous robot hands. The front door: the few calls a planner needs.
+
+    import retarget
+    hand = retarget.load_hand("shadow")
+    keypoints = retarget.load_keypoints("capture.npz")                  # (T,21,3) metres, validated
+    obj = retarget.load_object("bottle.obj")
+    mapped = retarget.map_keypoints(hand, keypoints, obj, T_world_object)
+    refined = retarget.refine(hand, mapped, obj, T_world_object)
+    report = retarget.validate(hand, q, T_world_wrist, obj, T_world_object)
+
+The calls live in :mod:`retarget.api`; every name loads on first use, so ``import retarget`` (and the command
+line) starts without NumPy, Pinocchio, CasADi or MuJoCo.
+"""
+from __future__ import annotations
+
+import importlib
 
 from .errors import RetargetError
-from .validation.force_closure import force_closure
 
-__all__ = ["RetargetError", "force_closure", "transfer_grasp"]
+_LAZY = {
+    # the calls (retarget/api.py)
+    "load_hand": "retarget.api", "load_keypoints": "retarget.api", "load_object": "retarget.api",
+    "read_poses": "retarget.api", "map_keypoints": "retarget.api", "refine": "retarget.api",
+    "validate": "retarget.api", "transfer": "retarget.api",
+    # the result and option types they take and give
+    "Hand": "hands.robot", "HumanKeypoints": "hands.human", "ToolObject": "transfer.objects",
+    "ConvexParts": "retarget.mapping", "MappingResult": "retarget.mapping", "SequenceResult": "retarget.mapping",
+    "RefineOptions": "retarget.refinement", "RefinedGrasp": "retarget.refinement",
+    "RefinementResult": "retarget.refinement", "GraspReport": "retarget.validation",
+    "BaseHand": "transfer.transport", "TransferOptions": "transfer.transport", "TransferResult": "transfer.transport",
+    # older names of the front door, kept
+    "force_closure": "retarget.validation.force_closure", "transfer_grasp": "transfer.transport",
+}
+
+__all__ = ["RetargetError", *_LAZY]
 __version__ = "0.1.0"
+
+
+def __getattr__(name: str):
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'retarget' has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value  # loaded once
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))
