@@ -54,11 +54,8 @@ def load_object(path: str | Path, *, units: str = "m", name: str | None = None) 
 def _convex_parts(obj, decompose: str) -> ConvexParts:
     if isinstance(obj, ConvexParts):
         return obj
-    if isinstance(obj, ToolObject):
-        if obj.source and Path(obj.source).is_file() and obj.units == "m":
-            return ConvexParts.load(obj.source, decompose=decompose)
-        return ConvexParts.from_meshes([obj.mesh])
-    return ConvexParts.load(obj, decompose=decompose)
+    tool = obj if isinstance(obj, ToolObject) else _load_object(obj)
+    return ConvexParts.from_object(tool, decompose=decompose)
 
 
 def map_keypoints(hand: Hand, keypoints, obj=None, T_world_object=None, *, rule: str = "C", wrist: str = "free",

@@ -1,4 +1,5 @@
-"""Tools/objects: mesh loading with unit checks, signed distance valid for open scans, poses.
+"""Objects (the one object type of every stage): mesh loading with unit checks, signed distance valid for open
+scans, convex parts (decomposition) and mass properties, poses.
 
 Signed distance (method and why): sd(p) = s(p) · ‖p − c(p)‖, c(p) the closest point of the triangle mesh (exact,
 libigl's AABB tree), s = −1 inside, +1 outside, where *inside* means the generalized winding number
@@ -16,6 +17,9 @@ The fast path for optimisers (:meth:`ToolObject.sdf_grid`): the signed distance 
 (2 mm default, padded 2 cm around the bounding box) with trilinear interpolation and its analytic gradient; its
 error against the exact value is measured in the tests (and is below the grid spacing near the surface).
 
+Convex parts (:meth:`ToolObject.convex_decomposition`, :mod:`transfer.parts`): what the mapping's penetration term
+and the MuJoCo scenes collide with, found once per object and kept on it.
+
 Frames: a ToolObject lives in its mesh frame ("object"); ``T_world_object`` (4,4) places it in the world, and
 every query takes world points with an optional ``T_world_object`` (p_object = Rᵀ (p_world − t)).
 """
@@ -32,6 +36,7 @@ from hands.fileio import check_input_file, read_npy, read_npz, reading
 from hands.transforms import check_transform
 
 from .errors import ObjectError
+from .parts import ConvexDecomposition, convex_decomposition
 
 UNITS: dict[str, float] = {"m": 1.0, "cm": 0.01, "mm": 0.001}
 # A hand-held tool is between a few millimetres and a couple of metres across; outside that the unit is wrong.
@@ -287,6 +292,25 @@ class ToolObject:
     def center_of_mass(self) -> np.ndarray:
         """Centre of mass for uniform density (object frame, m)."""
         return read_only(self.mesh.center_mass)
+
+    def convex_decomposition(self, *, collision=None, decompose: str = "auto") -> ConvexDecomposition:
+        """The object's convex parts and their mass properties (:func:`transfer.parts.convex_decomposition`), once
+        per arguments. A mesh file in metres is decomposed as a file (a ``collision_vhacd.stl`` beside it, its own
+        convex pieces, CoACD (cached on disk), else its hull); a mesh read in other units or made in memory is
+        its convex hull unless ``collision`` (a file or (vertices, faces) parts, metres) gives the parts."""
+        given = collision is not None and not isinstance(collision, (str, Path))  # parts in memory: not kept
+        key = None if given else (None if collision is None else str(collision), decompose)
+        cache = self.__dict__.setdefault("_decompositions", {})  # a frozen dataclass: the cache is not a field
+        if key in cache:
+            return cache[key]
+        if self.source and self.units == "m" and Path(self.source).is_file():
+            out = convex_decomposition(self.source, collision=collision, decompose=decompose)
+        else:
+            out = convex_decomposition(collision if collision is not None else [(self.vertices, self.faces)],
+                                       decompose=decompose)
+        if key is not None:
+            cache[key] = out
+        return out
 
     def _V(self) -> np.ndarray:
         return np.ascontiguousarray(self.mesh.vertices, dtype=float)

@@ -190,7 +190,7 @@ def run(args: argparse.Namespace) -> int:
         if args.object_units == "m":
             parts = ConvexParts.load(args.object)  # the real shape: its convex decomposition
         else:  # decomposed after scaling to metres
-            from retarget.validation.mujoco_object import coacd_parts
+            from transfer.parts import coacd_parts
 
             pieces = coacd_parts(np.asarray(obj.vertices), np.asarray(obj.faces))
             parts = ConvexParts.from_parts(pieces or [(obj.vertices, obj.faces)])

@@ -32,9 +32,9 @@ import trimesh
 from hands.arrays import read_only
 from hands.kinematics import WRIST_MODES, symbolic_fk
 from hands.kinematics.symbolic import FramePoint, skew_sx
+from transfer.parts import VHACD_SIBLING, convex_decomposition
 
 from ..errors import RetargetError
-from ..validation.mujoco_object import VHACD_SIBLING, load_object
 from .costs import HingeCost, KeypointCost, RegularisationCost, ResidualGroup, Terms, kernel_code, kernel_value
 from .geometry import Sphere
 from .rules import Correspondence
@@ -66,7 +66,7 @@ class ConvexParts:
         0.825, LEAP 0.875 → 0.900, bench/RESULTS.md), so a single hull keeps the model of before."""
         normals, offsets = [], []
         for m in meshes:
-            hull = m if convex else m.convex_hull  # convex: the meshes are hulls already (ObjectGeometry.parts)
+            hull = m if convex else m.convex_hull  # convex: the meshes are hulls already (ConvexDecomposition.parts)
             n = np.asarray(hull.face_normals, float)
             d = np.einsum("ij,ij->i", n, hull.vertices[hull.faces[:, 0]])
             n, d = _merge_planes(n, d, max_faces, hull.vertices)
@@ -79,7 +79,7 @@ class ConvexParts:
 
     @classmethod
     def from_parts(cls, parts, max_faces: int = 32, *, convex: bool = False, box_planes: bool = True) -> "ConvexParts":
-        """From pieces given as (vertices (k,3), faces) pairs, e.g. ``ObjectGeometry.parts`` (a decomposition:
+        """From pieces given as (vertices (k,3), faces) pairs, e.g. ``ConvexDecomposition.parts`` (a decomposition:
         with bounding-box planes, see :meth:`from_meshes`); each piece's convex hull is taken unless ``convex``
         says they are hulls already."""
         meshes = [trimesh.Trimesh(np.asarray(v, float), np.asarray(f), process=False) for v, f in parts]
@@ -88,7 +88,7 @@ class ConvexParts:
     @classmethod
     def load(cls, mesh, *, collision=None, decompose: str = "auto", max_faces: int = 32) -> "ConvexParts":
         """The object's real shape for the mapping: its convex decomposition, found as the validation finds it
-        (:func:`retarget.validation.mujoco_object.load_object`: a given collision file, a
+        (:func:`transfer.parts.convex_decomposition`: a given collision file, a
         ``collision_vhacd.stl`` beside the mesh, a mesh that is already convex pieces, CoACD, else the hull
         with a warning). A single hull fills every concavity: a finger could not enter a mug's handle."""
         # one decomposition per file and arguments in a process (a dataset maps many grasps of one object)
@@ -99,15 +99,25 @@ class ConvexParts:
         sibling = Path(mesh).with_name(VHACD_SIBLING) if collision is None and isinstance(mesh, (str, Path)) else None
         if sibling is not None and sibling.is_file() and sibling.resolve() != Path(mesh).resolve():
             # the shipped decomposition alone: the scan itself (16k faces) is not needed for the mapping
-            geom, method = load_object(collision=sibling, decompose=decompose), "sibling-vhacd"
+            geom, method = convex_decomposition(collision=sibling, decompose=decompose), "sibling-vhacd"
         else:
-            geom = load_object(mesh, collision=collision, decompose=decompose)
+            geom = convex_decomposition(mesh, collision=collision, decompose=decompose)
             method = geom.method
         for w in geom.warnings:
             warnings.warn(w, RuntimeWarning, stacklevel=2)
-        out = cls.from_parts(geom.parts, max_faces=max_faces, convex=True)  # load_object's parts are hulls
+        out = cls.from_parts(geom.parts, max_faces=max_faces, convex=True)  # the decomposition's parts are hulls
         _LOADED[key] = cls(out.normals, out.offsets, method)
         return _LOADED[key]
+
+    @classmethod
+    def from_object(cls, obj, *, decompose: str = "auto", max_faces: int = 32) -> "ConvexParts":
+        """The planes of a :class:`~transfer.objects.ToolObject`'s convex parts
+        (:meth:`~transfer.objects.ToolObject.convex_decomposition`, found once per object)."""
+        geom = obj.convex_decomposition(decompose=decompose)
+        for w in geom.warnings:
+            warnings.warn(w, RuntimeWarning, stacklevel=2)
+        out = cls.from_parts(geom.parts, max_faces=max_faces, convex=True)
+        return cls(out.normals, out.offsets, geom.method)
 
     @property
     def n_parts(self) -> int:

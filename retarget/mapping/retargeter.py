@@ -18,6 +18,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from hands.keypoints import FINGERS, KEYPOINT_INDEX
+from transfer.objects import ToolObject
 
 from ..errors import RetargetError
 from .contact import PROXIMAL_KEYPOINTS, lift_targets, palm_shift, snap_to_surface
@@ -95,7 +96,8 @@ class Retargeter:
     ``scale`` a number, "auto" (robot length / human length, measured per sequence; with an object, 1 is often
     better: see bench/RESULTS.md, mapping study) or "optimise"
     (the scale minimising the keypoint error over a subsample of the sequence, once per sequence);
-    ``object_parts``: the object's convex parts (object frame) to penalise penetration; ``self_collision``:
+    ``object_parts``: the object's convex parts (object frame) to penalise penetration, or the object itself (a
+    :class:`~transfer.objects.ToolObject`: its :meth:`ConvexParts.from_object`); ``self_collision``:
     penalise finger–finger sphere overlaps; ``solver``: "lm" (compiled, fast) or "ipopt" (cold, reference);
     ``correspondences``: explicit (keypoint, frame, offset, weight) pairs instead of a rule; ``contact_targets``
     (with an object, default True): correct the captured targets before aiming at them — the hand translated out
@@ -114,7 +116,7 @@ class Retargeter:
         scale: float | str = "auto",
         thumb_pip: str = PIP_KEYPOINTS["thumb"],
         kernel: str = "norm",
-        object_parts: ConvexParts | None = None,
+        object_parts: ConvexParts | ToolObject | None = None,
         self_collision: bool = False,
         solver: str = "lm",
         solver_options: SolverOptions = SolverOptions(),
@@ -159,6 +161,8 @@ class Retargeter:
         self.problem_options = replace(
             base, wrist=wrist, keypoint_cost=replace(base.keypoint_cost, kernel=kernel)
         )
+        if isinstance(object_parts, ToolObject):
+            object_parts = ConvexParts.from_object(object_parts)
         spheres = ()
         if object_parts is not None or self_collision:
             from .geometry import hand_spheres

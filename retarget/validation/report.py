@@ -124,9 +124,7 @@ def run_mujoco(hand, q, T_world_wrist, obj, T_world_object, mujoco_object=None, 
         from .mujoco_checks import run_mujoco_checks
     except ImportError as exc:
         return None, f"MuJoCo checks unavailable: {exc}"
-    target = mujoco_object
-    if target is None:
-        target = obj.source if obj.source and obj.units == "m" else [(np.asarray(obj.vertices), np.asarray(obj.faces))]
+    target = obj if mujoco_object is None else mujoco_object  # the object's own convex parts (ToolObject.convex_decomposition)
     T_wo = np.eye(4) if T_world_object is None else T_world_object
     return run_mujoco_checks(hand, q, T_world_wrist, target, T_wo, **kwargs), ""
 
