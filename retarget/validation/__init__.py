@@ -1,5 +1,5 @@
 """Grasp validation: contacts, force closure, penetration, self-collision, reports, batches (MuJoCo checks in
-:mod:`.mujoco_checks`). Heavy dependencies (Pinocchio, Coal, libigl, trimesh) load on first use."""
+:mod:`.mujoco_checks`, which loads MuJoCo; libigl loads on first use, for open meshes' winding numbers)."""
 from .contacts import ContactSet, contacts_from_mujoco, find_contacts
 from .force_closure import ForceClosureBatch, ForceClosureResult, force_closure, force_closure_batch
 from .penetration import PenetrationResult, penetration
