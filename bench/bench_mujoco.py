@@ -29,8 +29,8 @@ import trimesh  # noqa: E402
 
 from hands.robot import load_hand, load_urdf  # noqa: E402
 from retarget.validation.mujoco_checks import CheckConfig, run_mujoco_checks  # noqa: E402
-from retarget.validation.mujoco_object import load_object  # noqa: E402
 from retarget.validation.mujoco_scene import SceneConfig, build_scene  # noqa: E402
+from transfer.parts import convex_decomposition  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 SHARED = Path(os.environ.get("RETARGET_SHARED", HERE.parents[1] / "shared"))
@@ -45,7 +45,7 @@ def cases(tmp: Path):
     T_ww, T_wo = gf.gripper_poses()
     yield "gripper_box", gripper, [(box.vertices, box.faces)], SceneConfig(), np.full(2, gf.Q_CONTACT), T_ww, T_wo
 
-    bottle = load_object(SHARED / "data/human/dexmv_mustard_bottle_centered.obj")
+    bottle = convex_decomposition(SHARED / "data/human/dexmv_mustard_bottle_centered.obj")
     T_wo = np.eye(4)
     T_wo[2, 3] = 0.2
     T_ww = np.eye(4)
@@ -65,7 +65,7 @@ def cases(tmp: Path):
             hand, SHARED / "data/reference/dex_retargeting_configs/offline" / yml, npz, tool, 80)
         yield f"{name.split('_')[-1]}_bottle", hand, bottle, cam, q, T_ww, T_wo
 
-    mug = load_object(SHARED / "data/objects/ycb/025_mug/textured.obj")
+    mug = convex_decomposition(SHARED / "data/objects/ycb/025_mug/textured.obj")
     mjcf = SHARED / "data/hands_mjcf/shadow_hand/right_hand.xml"
     sc = build_scene(mjcf, mug)
     T_ww = np.eye(4)

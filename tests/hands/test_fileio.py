@@ -147,7 +147,7 @@ def test_decomposition_cache_heals_a_corrupt_entry(tmp_path, monkeypatch):
 
     import trimesh
 
-    from retarget.validation.mujoco_object import coacd_parts
+    from transfer.parts import coacd_parts
 
     monkeypatch.setenv("RETARGET_CACHE_DIR", str(tmp_path / "cache"))  # only the decomposition cache is used here
     m = trimesh.creation.box(extents=(0.04, 0.03, 0.02))

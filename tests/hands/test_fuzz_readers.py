@@ -202,8 +202,8 @@ def test_fuzz_toml_readers(tmp_path):
 def test_fuzz_mesh_readers(tmp_path):
     import trimesh
 
-    from retarget.validation.mujoco_object import load_object as load_collision_object
     from transfer.objects import load_object
+    from transfer.parts import convex_decomposition
 
     rng = np.random.default_rng(15)
     box = trimesh.creation.box(extents=(0.05, 0.05, 0.05))
@@ -222,7 +222,7 @@ def test_fuzz_mesh_readers(tmp_path):
                   load_object, minimum=N_FILES // 3)
         counts = {k: counts[k] + o[k] for k in counts}
     assert sum(counts.values()) >= N_FILES and counts["error"] > N_FILES // 2
-    _fuzz(tmp_path, "c.obj", _corpus(rng, [valid[".obj"]], mesh), lambda p: load_collision_object(p, decompose="hull"))
+    _fuzz(tmp_path, "c.obj", _corpus(rng, [valid[".obj"]], mesh), lambda p: convex_decomposition(p, decompose="hull"))
 
 
 @pytest.mark.parametrize("case", ["empty_npz", "not_zip", "object_npy", "deep_json", "binary_toml", "empty_pose",

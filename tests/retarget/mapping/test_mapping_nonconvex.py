@@ -21,9 +21,9 @@ from retarget.mapping.solvers import CompiledProblem, solve_lm
 
 
 def _parts(name):
-    from retarget.validation.mujoco_object import load_object
+    from transfer.parts import convex_decomposition
 
-    geom = load_object(shared_path("data", "objects", "ycb", name, "textured.obj"))
+    geom = convex_decomposition(shared_path("data", "objects", "ycb", name, "textured.obj"))
     assert geom.method == "sibling-vhacd"
     return geom.parts
 

@@ -11,15 +11,15 @@ import pytest
 from _validation_grasp_fit import gripper_hand, settle_on_object
 from conftest import shared_path
 from retarget.validation.mujoco_checks import CheckConfig, run_mujoco_checks
-from retarget.validation.mujoco_object import load_object
 from retarget.validation.mujoco_scene import SceneConfig, build_scene
+from transfer.parts import convex_decomposition
 
 QUICK = CheckConfig.quick()
 
 
 @pytest.fixture(scope="module")
 def bottle():
-    return load_object(shared_path("data", "human", "dexmv_mustard_bottle_centered.obj"))
+    return convex_decomposition(shared_path("data", "human", "dexmv_mustard_bottle_centered.obj"))
 
 
 def _summary(r) -> dict:

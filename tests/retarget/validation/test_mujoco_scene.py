@@ -10,7 +10,6 @@ from scipy.spatial.transform import Rotation
 
 from conftest import shared_path
 from hands.robot import load_urdf
-from retarget.validation.mujoco_object import ObjectInputError, load_object, mass_properties_per_density
 from retarget.validation.mujoco_scene import (
     SceneConfig,
     SceneInputError,
@@ -19,6 +18,8 @@ from retarget.validation.mujoco_scene import (
     capture_mujoco_warnings,
     kp_for_hand,
 )
+from transfer.errors import ObjectError
+from transfer.parts import convex_decomposition, mass_properties_per_density
 
 VENDOR = {
     "allegro": "allegro_hand_right.urdf",
@@ -31,7 +32,7 @@ VENDOR = {
 
 @pytest.fixture(scope="module")
 def mug():
-    return load_object(shared_path("data", "objects", "ycb", "025_mug", "textured.obj"))
+    return convex_decomposition(shared_path("data", "objects", "ycb", "025_mug", "textured.obj"))
 
 
 def _l_prism(a=0.10, w=0.02, h=0.02) -> trimesh.Trimesh:
@@ -189,25 +190,25 @@ def test_object_without_decomposition_is_decomposed_or_hulled(tmp_path):
     assert L.is_watertight and not L.is_convex
     path = tmp_path / "L.stl"
     L.export(path)
-    hull = load_object(path, decompose="hull")
+    hull = convex_decomposition(path, decompose="hull")
     assert hull.method == "convex-hull" and hull.warnings and "convex hull" in hull.warnings[0]
     pytest.importorskip("coacd")
-    dec = load_object(path, decompose="coacd")
+    dec = convex_decomposition(path, decompose="coacd")
     assert dec.method in ("coacd", "mesh-parts") and len(dec.parts) >= 2
     assert dec.volume_m3 < 0.8 * hull.volume_m3  # the hull fills the L's inner corner
 
 
 def test_bad_objects_raise_clear_errors(tmp_path):
-    with pytest.raises(ObjectInputError, match="not found"):
-        load_object(tmp_path / "missing.obj")
+    with pytest.raises(ObjectError, match="not found"):
+        convex_decomposition(tmp_path / "missing.obj")
     big = trimesh.creation.box(extents=[50.0, 40.0, 190.0])  # millimetres
-    with pytest.raises(ObjectInputError, match="millimetres"):
-        load_object([(big.vertices, big.faces)])
+    with pytest.raises(ObjectError, match="millimetres"):
+        convex_decomposition([(big.vertices, big.faces)])
     flat = np.array([[0, 0, 0], [0.1, 0, 0], [0, 0.1, 0], [0.1, 0.1, 0]], float)
-    with pytest.raises(ObjectInputError, match="no volume"):
-        load_object([(flat, np.array([[0, 1, 2], [1, 3, 2]]))])
-    with pytest.raises(ObjectInputError, match="decompose must be"):
-        load_object(_box_parts(), decompose="vhacd")
+    with pytest.raises(ObjectError, match="no volume"):
+        convex_decomposition([(flat, np.array([[0, 1, 2], [1, 3, 2]]))])
+    with pytest.raises(ObjectError, match="decompose must be"):
+        convex_decomposition(_box_parts(), decompose="vhacd")
 
 
 def test_bad_hands_and_configs_raise_clear_errors(tmp_path):
