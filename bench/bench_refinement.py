@@ -133,9 +133,10 @@ def main() -> None:
     frames = list(args.frames)
     T_wo = T_all[frames]
     records = {}
-    print("| hand | grasps | mapped converged | refined | held (every MuJoCo check) | FC margin > 0 | mean FC margin "
-          "| max pen. mm | self-coll. | mean tip displ. mm | ms/grasp (median) | vendor held | vendor hull pen. mm |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    print("| hand | grasps | mapped converged | refined | held (every MuJoCo check) | held by re-seat | FC margin > 0 "
+          "(refined q) | FC margin > 0 (settled, held) | max pen. mm (refined q) | max pen. mm (settled, held) "
+          "| self-coll. | mean tip displ. mm | ms/grasp (median) | vendor held | vendor hull pen. mm |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for name in args.hands:
         hand = load_hand(name)
         t0 = time.perf_counter()
@@ -154,16 +155,21 @@ def main() -> None:
         sc = sum(x["self_collision"] for x in s["per_frame"])
         vh = "-" if v_held is None else f"{sum(v_held)}/{len(v_held)}"
         vp = "-" if not v_pen else f"{1000 * max(v_pen):.2f}"
-        mfc = "-" if s["mean_fc_margin"] is None else f"{s['mean_fc_margin']:.3f}"
         mp = "-" if s["max_penetration_mm"] is None else f"{s['max_penetration_mm']:.2f}"
+        smp = "-" if s["settled_max_penetration_mm"] is None else f"{s['settled_max_penetration_mm']:.2f}"
         td = "-" if s["mean_tip_displacement_mm"] is None else f"{s['mean_tip_displacement_mm']:.1f}"
+        held = [x for x in s["per_frame"] if x["status"] == "held"]
+        by_seat = sum(x["strategy"] != "refined" for x in held)
+        s_fc = sum((x["settled_fc_margin"] or 0) > 0 for x in held)
         print(f"| {name} | {n} | {conv}/{n} | {round(s['refined_fraction'] * n)}/{n} | "
-              f"{round(s['hold_fraction'] * n)}/{n} ({100 * s['hold_fraction']:.0f} %) | {fc_pos}/{n} | {mfc} | {mp} | "
-              f"{sc} | {td} | {s['ms_per_grasp']:.0f} | {vh} | {vp} |", flush=True)
+              f"{round(s['hold_fraction'] * n)}/{n} ({100 * s['hold_fraction']:.0f} %) | {by_seat} | {fc_pos}/{n} | "
+              f"{s_fc}/{len(held)} | {mp} | {smp} | {sc} | {td} | {s['ms_per_grasp']:.0f} | {vh} | {vp} |", flush=True)
         for x in s["per_frame"]:
-            print(f"    {x['dexmv_frame']}: {x['status']}: {x['reason']} (fc {x['fc_margin']}, pen "
-                  f"{x['max_penetration_mm']} mm, tips {x['tip_displacement_mm']} mm, {x['ms']:.0f} ms; mapping "
-                  f"{t_map:.0f} s for the set)", flush=True)
+            print(f"    {x['dexmv_frame']}: {x['status']} [{x['strategy']}, {x['attempts']} attempts]: {x['reason']} "
+                  f"(fc {x['fc_margin']}, settled fc {x['settled_fc_margin']}, pen {x['max_penetration_mm']} mm, "
+                  f"settled pen {x['settled_max_penetration_mm']} mm, tips {x['tip_displacement_mm']} mm, wrist "
+                  f"{x['wrist_turn_deg']}° {x['wrist_shift_mm']} mm, {x['ms']:.0f} ms)", flush=True)
+        print(f"    (mapping {t_map:.0f} s for the set, cached after the first run)", flush=True)
     if args.json:
         Path(args.json).write_text(json.dumps(records, indent=1))
 

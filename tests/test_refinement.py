@@ -144,11 +144,19 @@ def test_every_bad_grasp_gets_a_status_and_a_reason(inspire):
     far[:3, 3] += [1.0, 0.0, 0.0]  # a metre away: out of reach
     mapped = {"q": np.stack([q0, q0, q0]), "wrist_pose": np.stack([np.eye(4)] * 3),
               "converged": np.array([True, True, False])}
-    opts = RefineOptions(mujoco=False, progress=False)
+    opts = RefineOptions(mujoco=False, progress=False, refine_unconverged=False)
     res = refine_grasps(inspire, mapped, obj, np.stack([T_wo, far, T_wo]), options=opts)
     st = [g.status for g in res.grasps]
     assert st[0] in ("refined", "not_held") and st[1] == "no_contact" and st[2] == "mapping_not_converged"
     assert "out of reach" in res.grasps[1].reason and "did not converge" in res.grasps[2].reason
+    # by default the flagged frame is refined too, and says so
+    res = refine_grasps(inspire, mapped, obj, np.stack([T_wo, far, T_wo]), options=RefineOptions(mujoco=False,
+                                                                                               progress=False))
+    g = res.grasps[2]
+    assert g.status in ("refined", "not_held") and not g.mapping_converged and res.grasps[0].mapping_converged
+    assert g.reason.startswith("mapping did not converge") and res.summary()["per_frame"][2]["mapping_converged"] is False
+    with pytest.raises(RefinementInputError, match="max_reseats"):
+        RefineOptions(max_reseats=-1)
     flat = (np.array([[0, 0, 0], [0.05, 0, 0], [0, 0.05, 0], [0.05, 0.05, 0.0]]), np.array([[0, 1, 2], [1, 3, 2]]))
     res = refine_grasps(inspire, mapped, flat, T_wo, options=opts)
     assert [g.status for g in res.grasps] == ["invalid_object"] * 3  # nothing dropped
@@ -187,9 +195,48 @@ def test_closed_loop_without_intended_links_stays_short_and_drops(gripper_box):
     hand, scene = gripper_box
     T_ww, T_wo = gripper_poses()
     out = execute_refined(scene, np.full(2, Q_CONTACT - 0.005), T_ww, T_wo, (),
-                          ExecuteOptions(checks=CheckConfig.quick()))
+                          ExecuteOptions(checks=CheckConfig.quick(), close_all_fingers=False))
     assert not out.frozen.any() and not out.passed
     assert not out.report.gravity.passed
+
+
+def test_closed_loop_closes_every_finger_by_default(gripper_box):
+    """Without intended links every flexion actuator still closes on towards its limit until it presses (a finger
+    the refinement left short is not left in the air)."""
+    hand, scene = gripper_box
+    T_ww, T_wo = gripper_poses()
+    out = execute_refined(scene, np.full(2, Q_CONTACT - 0.005), T_ww, T_wo, (),
+                          ExecuteOptions(checks=CheckConfig.quick()))
+    assert out.frozen.all() and out.passed, out.report.to_dict()
+    np.testing.assert_allclose(out.settled_q, Q_CONTACT, atol=0.002)
+
+
+# ------------------------------------------------------------------------------------------------ re-seating
+def test_reseat_candidates_face_the_object_at_the_standoff(inspire):
+    from retarget.refinement.optimise import hand_model
+    from retarget.refinement.reseat import _palm_frame, reseat_candidates
+
+    q0 = inspire.coupling.expand(0.3 * inspire.upper_independent + 0.7 * inspire.lower_independent)
+    box = trimesh.creation.box(extents=[0.06, 0.06, 0.18])  # a tall box: long axis z
+    obj = object_from_mesh(box, name="tall_box")
+    p, n, _ = _palm_frame(inspire, q0, np.eye(4))
+    T_wo = np.eye(4)
+    T_wo[:3, 3] = p - 0.12 * n + [0.0, 0.0, 0.02]  # 12 cm behind the palm: the back of the hand faces it
+    parts = ConvexParts.from_meshes([obj.mesh], max_faces=64)
+    cands = reseat_candidates(inspire, q0, np.eye(4), obj, parts, T_wo, standoff_m=0.004)
+    assert 3 <= len(cands) <= 6
+    costs = [c.turn_deg + 1000 * c.shift_m for c in cands]
+    assert costs == sorted(costs)
+    spheres, _ = hand_model(inspire)
+    for c in cands:
+        p_c, n_c, _ = _palm_frame(inspire, c.q, c.T_world_wrist)
+        sd, grad = obj.signed_distance_and_gradient(p_c[None], T_wo)
+        assert sd[0] > 0 and n_c @ grad[0] < -0.7, c.label  # the palm faces the object
+        F = inspire.fk(c.q, [s.frame for s in spheres], c.T_world_wrist)
+        pts = np.array([f[:3, :3] @ s.offset + f[:3, 3] for f, s in zip(F, spheres)])
+        gap = np.min(obj.signed_distance(pts, T_wo) - [s.radius for s in spheres])
+        assert 0.0 < gap < 0.012, (c.label, gap)  # at the standoff (the sphere cover against the exact mesh)
+    assert cands[0].turn_deg > 90  # the palm turned round from facing away
 
 
 # ------------------------------------------------------------------------------------------------ command line
@@ -211,9 +258,50 @@ def test_refine_command_json_and_npz(tmp_path, inspire, capsys):
     for k in ("frames", "refined_fraction", "hold_fraction", "mean_fc_margin", "max_penetration_mm",
               "mean_tip_displacement_mm", "ms_per_grasp"):
         assert k in d
-    assert d["frames"] == 2 and d["per_frame"][1]["status"] == "mapping_not_converged"
+    assert d["frames"] == 2 and d["per_frame"][1]["status"] in ("refined", "not_held")
+    assert d["per_frame"][1]["reason"].startswith("mapping did not converge")
     z = np.load(out)
     assert z["q"].shape == (2, inspire.n_joints) and list(z["joint_names"]) == list(inspire.joint_names)
     assert z["wrist_pose"].shape == (2, 4, 4) and z["checks"].shape == (2, 4)
-    assert list(z["status"]) == [d["per_frame"][0]["status"], "mapping_not_converged"]
+    assert list(z["status"]) == [d["per_frame"][0]["status"], d["per_frame"][1]["status"]]
+    assert list(z["mapping_converged"]) == [True, False] and z["strategy"].shape == (2,)
     assert ContactIntent  # the intent type is part of the public API
+
+
+@pytest.fixture(scope="module")
+def shadow_dexmv_mapped(shadow_dexmv):
+    """Shadow mapped onto DexMV frames 42 and 46 (object-aware, as bench/bench_refinement.py), camera frame."""
+    from retarget.mapping import Retargeter
+
+    hand, kp, T_wo, bottle = shadow_dexmv
+    frames = [42, 46]
+    parts = ConvexParts.from_meshes([bottle.mesh])
+    seq = Retargeter(hand, "C", wrist="free", object_parts=parts).map_sequence(kp[frames], T_wo[frames])
+    return hand, kp[frames], T_wo[frames], bottle, seq
+
+
+def test_reseat_makes_dexmv_grasps_hold_that_the_refined_pose_drops(shadow_dexmv_mapped):
+    """The DexMV capture's hand is beside the bottle (thumb 55 mm off): refined in place, Shadow drops it on both
+    frames; re-seated (palm on the bottle) at least one holds, passing every check, with the settled state
+    re-checked and every attempt logged."""
+    from retarget.refinement.dexmv import dexmv_gravity_dir
+
+    hand, kp, T_wo, bottle, seq = shadow_dexmv_mapped
+    g = dexmv_gravity_dir(shared_path("data", "human", "dexmv_relocate_mustard.npz"))
+    plain = refine_grasps(hand, seq, bottle, T_wo, keypoints=kp, gravity_dir=g,
+                          options=RefineOptions(progress=False, max_reseats=0))
+    assert not any(x.held for x in plain.grasps)
+    assert all(x.attempts == 1 and x.strategy == "refined" for x in plain.grasps)
+    res = refine_grasps(hand, seq, bottle, T_wo, keypoints=kp, gravity_dir=g, options=RefineOptions(progress=False))
+    held = [x for x in res.grasps if x.held]
+    assert held, [x.attempt_log for x in res.grasps]
+    for x in held:
+        assert x.strategy != "refined" and x.attempts >= 2 and len(x.attempt_log) == x.attempts
+        assert x.attempt_log[-1][1] == "held" and x.attempt_log[0][0] == "refined"
+        assert all(x.checks[k] for k in ("gravity", "disturbance", "lift"))
+        assert x.max_penetration_m <= 0.001 and not x.self_collision
+        assert np.isfinite(x.settled_fc_margin) and x.settled_max_penetration_m < 0.005
+        assert np.isfinite(x.tip_displacement_m) and x.wrist_turn_deg > 0
+    for x in res.grasps:
+        if not x.held:
+            assert "re-seats tried, none held" in x.reason

@@ -40,7 +40,12 @@ def add_refine_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--gravity-dir", type=float, nargs=3, metavar=("GX", "GY", "GZ"),
                    help="direction of gravity in the world frame (default 0 0 -1)")
     p.add_argument("--no-mujoco", action="store_true", help="refine only; skip the closed-loop MuJoCo execution")
-    p.add_argument("--refine-unconverged", action="store_true", help="also refine frames the mapping flagged")
+    p.add_argument("--skip-unconverged", action="store_true",
+                   help="do not refine frames the mapping flagged (status mapping_not_converged); default: refine "
+                        "them and say so in their reason")
+    p.add_argument("--max-reseats", type=int, default=6, metavar="N",
+                   help="re-seats (palm placed on the object) tried when the refined pose does not hold (default 6; "
+                        "0: none)")
 
 
 def parse_frames(spec, n: int) -> list[int] | None:
@@ -65,8 +70,12 @@ def refine_from_args(hand, mapped, obj_path: str, T_world_object, args, frames=N
     """Run :func:`retarget.refinement.refine_grasps` with the shared refine options of ``args``."""
     from retarget.refinement import RefineOptions, refine_grasps
 
+    from retarget.errors import RetargetError
+
+    if args.max_reseats < 0:
+        raise RetargetError(f"--max-reseats must be 0 or more, got {args.max_reseats}")
     opts = RefineOptions(grasp_type=args.grasp_type, mujoco=not args.no_mujoco,
-                         refine_unconverged=args.refine_unconverged)
+                         refine_unconverged=not args.skip_unconverged, max_reseats=args.max_reseats)
     return refine_grasps(hand, mapped, obj_path, T_world_object, keypoints=keypoints, frames=frames,
                          gravity_dir=args.gravity_dir, options=opts)
 

@@ -25,7 +25,9 @@ import numpy as np
 from retarget.validation._arrays import read_only
 from retarget.validation.mujoco_checks import (
     CheckConfig,
+    DisturbanceResult,
     ExecutionResult,
+    LiftResult,
     MujocoReport,
     _run,
     approach_direction,
@@ -51,6 +53,13 @@ class ExecuteOptions:
     control_period_s: float = 0.01
     squeeze_rad: float = 0.3  # kp·δ = 0.9–1.5 N·m per joint at the built-in hands' kp (mujoco_scene.KP_PER_HAND)
     squeeze_m: float = 0.005
+    # Close every finger (not only the intended links') on to its joint limit unless it presses first: a finger
+    # the refinement left short of the surface closes until it touches, as a real hand's grasp controller does.
+    close_to_limit: bool = True
+    close_all_fingers: bool = True
+    # A grasp that drops the object under gravity fails the disturbance and lift checks too: they are then not
+    # simulated (reported not run, failed), two thirds of a failing attempt's simulated time.
+    stop_at_first_failure: bool = True
     checks: CheckConfig = field(default_factory=CheckConfig)
 
     def __post_init__(self) -> None:
@@ -76,6 +85,8 @@ class ExecutionOutcome:
     frozen: np.ndarray
     report: MujocoReport
     phase_contacts: dict = field(default_factory=dict)
+    settled_object_pose: np.ndarray | None = None  # T_world_object (4,4) at the settled state
+    not_run: tuple[str, ...] = ()  # checks skipped after the gravity check failed (``stop_at_first_failure``)
 
     @property
     def passed(self) -> bool:
@@ -116,19 +127,20 @@ def actuated_geoms(scene: GraspScene) -> np.ndarray:
     return out
 
 
-def _flexion(scene: GraspScene) -> np.ndarray:
-    """(nu,) 1 for actuators of flexion joints (range mostly on one side of 0, as
-    :func:`.baseline.closing_directions`), 0 otherwise; every actuator counts as flexion without a Hand."""
+def _closing(scene: GraspScene) -> np.ndarray:
+    """(nu,) +1 / −1 for actuators of flexion joints (the sign that closes them, as
+    :func:`.baseline.closing_directions`), 0 otherwise; NaN for every actuator without a Hand (the sign of the
+    refined target against the open one decides there)."""
     m = scene.model
-    out = np.ones(m.nu)
+    out = np.full(m.nu, np.nan)
     if scene.hand is None:
         return out
     from .baseline import closing_directions
 
-    flex = dict(zip(scene.hand.independent_names, closing_directions(scene.hand) != 0))
+    flex = dict(zip(scene.hand.independent_names, closing_directions(scene.hand)))
     for a in range(m.nu):
         if m.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_JOINT:
-            out[a] = float(flex.get(mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, int(m.actuator_trnid[a, 0])), True))
+            out[a] = float(flex.get(mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, int(m.actuator_trnid[a, 0])), np.nan))
     return out
 
 
@@ -148,6 +160,19 @@ def _geom_forces(scene: GraspScene) -> np.ndarray:
     return f
 
 
+def _limit_in_direction(scene: GraspScene, direction: np.ndarray) -> np.ndarray:
+    """(nu,) the joint limit each joint actuator closes towards (``direction`` its sign; NaN: no joint limit)."""
+    m = scene.model
+    out = np.full(m.nu, np.nan)
+    for a in range(m.nu):
+        if m.actuator_trntype[a] != mujoco.mjtTrn.mjTRN_JOINT or direction[a] == 0:
+            continue
+        j = int(m.actuator_trnid[a, 0])
+        if m.jnt_limited[j]:
+            out[a] = m.jnt_range[j, 1] if direction[a] > 0 else m.jnt_range[j, 0]
+    return out
+
+
 def execute_refined(
     scene: GraspScene, q: np.ndarray, T_world_wrist: np.ndarray, T_world_object: np.ndarray,
     links: tuple[str, ...] = (), options: ExecuteOptions | None = None, approach_dir_world=None,
@@ -164,7 +189,8 @@ def execute_refined(
     q_open = open_configuration(scene)
     q_pre, alpha, T_pre, mode, grasp_pen = plan_pregrasp(scene, q, q_open, T_ww, T_wo, n, cfg)
     ctrl_pre, ctrl_ref = scene.actuator_targets(q_pre), scene.actuator_targets(q)
-    direction = np.sign(ctrl_ref - scene.actuator_targets(q_open))
+    closes = _closing(scene)
+    direction = np.where(np.isnan(closes), np.sign(ctrl_ref - scene.actuator_targets(q_open)), closes)
     aff = actuated_geoms(scene)
     body_link = {}
     for g in np.flatnonzero(scene._hand_geom):
@@ -175,8 +201,12 @@ def execute_refined(
                       and m.jnt_type[m.actuator_trnid[a, 0]] == mujoco.mjtJoint.mjJNT_SLIDE for a in range(m.nu)])
     # Only flexion closes on beyond the refined q: abduction and thumb rotation (range around 0) stay where the
     # refinement put them, or they would swing the fingers sideways into the object.
-    flex = _flexion(scene)
-    over = np.where(slide, o.overshoot_m, o.overshoot_rad) * direction * intended * flex
+    flex = (direction != 0).astype(float)
+    closing = (intended | o.close_all_fingers) * flex
+    over = np.where(slide, o.overshoot_m, o.overshoot_rad) * direction * closing
+    if o.close_to_limit:
+        to_limit = _limit_in_direction(scene, direction) - ctrl_ref
+        over = np.where(np.isfinite(to_limit) & (to_limit * direction > np.abs(over)), to_limit, over) * closing
     squeeze = np.where(slide, o.squeeze_m, o.squeeze_rad) * direction * flex
 
     scene.reset(q_pre, T_pre, T_wo)
@@ -203,7 +233,7 @@ def execute_refined(
             break
         pressing = aff @ _geom_forces(scene) >= o.contact_force_n
         frozen |= pressing & (direction != 0)
-        if i >= n_ctrl and (frozen | ~intended | (direction == 0)).all():
+        if i >= n_ctrl and (frozen | (closing == 0) | (direction == 0)).all():
             break
     ctrl_close = target.copy()
     phases["close"] = scene.contacts().count
@@ -214,7 +244,7 @@ def execute_refined(
     phases["hold"] = scene.contacts().count
     mujoco.mj_forward(m, d)
     com1, R1 = scene.object_com(), scene.object_pose()[:3, :3]
-    settled_q, settled_T = scene.hand_q(), scene.wrist_pose()
+    settled_q, settled_T, settled_obj = scene.hand_q(), scene.wrist_pose(), scene.object_pose()
     contacts = scene.contacts()
     forces: dict[str, float] = {}
     for link, f in zip(contacts.links, contacts.normal_forces):
@@ -230,11 +260,17 @@ def execute_refined(
     )
     grasped = scene.save_state()
     grav = gravity_test(scene, grasped, cfg)
-    dist = disturbance_test(scene, grasped, cfg)
-    lift = lift_test(scene, grasped, cfg)
+    not_run: tuple[str, ...] = ()
+    if o.stop_at_first_failure and not grav.passed:
+        dist, lift, not_run = _not_run(scene, cfg), LiftResult(0.0, -np.inf, np.inf, 0, cfg.lift_success_m, False,
+                                                               True), ("disturbance", "lift")
+        sim_time = ex.sim_time_s + grav.duration_s
+    else:
+        dist = disturbance_test(scene, grasped, cfg)
+        lift = lift_test(scene, grasped, cfg)
+        sim_time = ex.sim_time_s + grav.duration_s + 6 * dist.duration_s + cfg.lift_s + cfg.lift_hold_s
     stable = ex.stable and grav.stable and dist.stable and lift.stable
     passed = bool(stable and dist.passed and lift.passed and grav.passed)
-    sim_time = ex.sim_time_s + grav.duration_s + 6 * dist.duration_s + cfg.lift_s + cfg.lift_hold_s
     report = MujocoReport(
         hand=scene.hand_name, object_source=scene.object.source, object_method=scene.object.method,
         object_mass_kg=scene.object_mass, friction=scene.config.friction, timestep_s=scene.config.timestep,
@@ -243,4 +279,15 @@ def execute_refined(
         wall_time_s=time.perf_counter() - t_wall, check_config=cfg, object_warnings=scene.object.warnings,
     )
     return ExecutionOutcome(read_only(settled_q), read_only(settled_T), forces, read_only(frozen, bool), report,
-                            phases)
+                            phases, read_only(settled_obj), not_run)
+
+
+def _not_run(scene: GraspScene, cfg: CheckConfig) -> DisturbanceResult:
+    """The disturbance check's record when it was not simulated: every direction failed, displacement inf."""
+    from retarget.validation.mujoco_checks import DIRECTION_LABELS, disturbance_directions
+
+    F = cfg.disturbance_force_n if cfg.disturbance_force_n is not None else scene.object_mass * scene.config.gravity
+    inf = read_only(np.full(6, np.inf))
+    return DisturbanceResult(DIRECTION_LABELS, read_only(disturbance_directions(scene.config.gravity_dir)), float(F),
+                             0.0, inf, inf, read_only(np.zeros(6, bool), bool), False, cfg.max_translation_m,
+                             cfg.max_rotation_deg, True)

@@ -2,14 +2,19 @@
 
 Per grasp: contact intent (:mod:`.intent`) → contact refinement (:mod:`.optimise`) → geometric checks of the refined
 q (:func:`retarget.validation.report.validate_grasp`: contacts, QP force-closure margin, penetration, self-collision)
-→ closed-loop execution and the MuJoCo checks (:mod:`.execute`). Every grasp gets a :class:`RefinedGrasp` with a
-``status`` and a ``reason``; none is dropped:
+→ closed-loop execution and the MuJoCo checks (:mod:`.execute`). When that pose does not hold (or breaks the
+penetration / self-collision limit), up to ``max_reseats`` re-seats (:mod:`.reseat`: the palm placed on the
+object) are refined and executed the same way; the first that holds is kept, with its ``strategy`` named. A held
+grasp's settled state (the annotation) is checked geometrically again (``settled_fc_margin``,
+``settled_max_penetration_m``). Every grasp gets a :class:`RefinedGrasp` with a ``status`` and a ``reason``;
+none is dropped:
 
 * ``held``: every MuJoCo check passed, penetration ≤ ``max_penetration_m``, no self-collision;
 * ``refined``: the refinement made the intended contacts (MuJoCo not run: ``mujoco=False``);
 * ``not_held``: refined, but a MuJoCo check (named in the reason) or the penetration / self-collision limit failed;
 * ``no_contact``: fewer than two intended links come within ``reach_tolerance_m`` of the object (out of reach);
-* ``mapping_not_converged``: the mapping flagged the frame (refined anyway only with ``refine_unconverged``);
+* ``mapping_not_converged``: the mapping flagged the frame and ``refine_unconverged`` is off (by default such a
+  frame is refined, ``mapping_converged`` False and its reason starting "mapping did not converge");
 * ``invalid_object``: the object cannot be grasped (no volume, unreadable): every grasp says why;
 * ``invalid_input``: non-finite pose or keypoints of that frame.
 """
@@ -18,7 +23,7 @@ from __future__ import annotations
 import sys
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -53,11 +58,22 @@ class RefineOptions:
     optimise: OptimiseOptions = field(default_factory=OptimiseOptions)
     execute: ExecuteOptions = field(default_factory=ExecuteOptions)
     mujoco: bool = True
-    refine_unconverged: bool = False
+    # A frame the mapping flagged (keypoint error above its tolerance) is still a pose near the human's: refined,
+    # with the mapping's verdict in its reason and ``mapping_converged``; False gives it the status
+    # ``mapping_not_converged`` instead.
+    refine_unconverged: bool = True
+    # Re-seats (:mod:`.reseat`) tried, in order, when the refined pose does not hold; 0: none.
+    max_reseats: int = 6
+    reseat_optimise: OptimiseOptions = field(default_factory=lambda: OptimiseOptions(max_wrist_shift_m=0.03,
+                                                                                     max_wrist_turn_rad=0.3))
     reach_tolerance_m: float = 0.015
     max_penetration_m: float = 0.001
     mu: float = DEFAULT_MU
     progress: bool = True
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.max_reseats, (int, np.integer)) and self.max_reseats >= 0):
+            raise RefinementInputError(f"RefineOptions.max_reseats must be an integer ≥ 0, got {self.max_reseats!r}")
 
 
 @dataclass(frozen=True)
@@ -89,6 +105,18 @@ class RefinedGrasp:
     checks: dict = field(default_factory=dict)
     optimisation: OptimiseResult | None = None
     execution: ExecutionOutcome | None = None
+    strategy: str = ""  # "refined" (the mapped pose refined) or the re-seat that held (:mod:`.reseat`)
+    attempts: int = 0  # poses refined (each executed in MuJoCo unless over a geometric limit)
+    attempt_log: tuple[tuple[str, str, str], ...] = ()  # (strategy, status, reason) of every attempt, in order
+    mapping_converged: bool = True
+    wrist_turn_deg: float = float("nan")  # the final wrist rotation from the mapped pose
+    wrist_shift_m: float = float("nan")
+    # the settled state (the annotation: MuJoCo's hand after release and hold, object where it settled) checked
+    # geometrically as the refined q is: its QP force-closure margin, deepest penetration, touching links
+    settled_object_pose: np.ndarray | None = None
+    settled_fc_margin: float = float("nan")
+    settled_max_penetration_m: float = float("nan")
+    settled_touching_links: tuple[str, ...] = ()
 
     @property
     def refined(self) -> bool:
@@ -112,6 +140,12 @@ class RefinedGrasp:
             "tip_displacement_mm": num(self.tip_displacement_m, 1000), "iterations": self.iterations,
             "optimise_ms": round(1000 * self.optimise_seconds, 1), "mujoco_ms": round(1000 * self.mujoco_seconds, 1),
             "ms": round(1000 * self.seconds, 1), "checks": dict(self.checks),
+            "strategy": self.strategy, "attempts": self.attempts,
+            "attempt_log": [{"strategy": a, "status": b, "reason": c} for a, b, c in self.attempt_log], "mapping_converged": bool(self.mapping_converged),
+            "wrist_turn_deg": num(self.wrist_turn_deg, 1, 1), "wrist_shift_mm": num(self.wrist_shift_m, 1000, 1),
+            "settled_fc_margin": num(self.settled_fc_margin, 1, 5),
+            "settled_max_penetration_mm": num(self.settled_max_penetration_m, 1000),
+            "settled_touching_links": list(self.settled_touching_links),
             "solver": None if self.optimisation is None else self.optimisation.solver_message,
         }
 
@@ -131,6 +165,8 @@ class RefinementResult:
         refined = [x for x in g if x.refined]
         fc = [x.fc_margin for x in refined if np.isfinite(x.fc_margin)]
         pen = [x.max_penetration_m for x in refined if np.isfinite(x.max_penetration_m)]
+        held = [x for x in g if x.held]
+        s_pen = [x.settled_max_penetration_m for x in held if np.isfinite(x.settled_max_penetration_m)]
         tips = [x.tip_displacement_m for x in refined if np.isfinite(x.tip_displacement_m)]
         return {
             "hand": self.hand, "object": self.object, "frames": n,
@@ -138,6 +174,8 @@ class RefinementResult:
             "hold_fraction": sum(x.held for x in g) / n if n else 0.0,
             "fc_positive_fraction": sum(x.fc_margin > 0 for x in refined) / n if n else 0.0,
             "mean_fc_margin": float(np.mean(fc)) if fc else None,
+            "settled_fc_positive_fraction": sum(x.settled_fc_margin > 0 for x in held) / n if n else 0.0,
+            "settled_max_penetration_mm": 1000 * float(np.max(s_pen)) if s_pen else None,
             "max_penetration_mm": 1000 * float(np.max(pen)) if pen else None,
             "self_collision_fraction": sum(x.self_collision for x in refined) / n if n else 0.0,
             "mean_tip_displacement_mm": 1000 * float(np.mean(tips)) if tips else None,
@@ -173,6 +211,11 @@ class RefinementResult:
             fc_margin=np.array([x.fc_margin for x in g], float),
             max_penetration=np.array([x.max_penetration_m for x in g], float),
             tip_displacement=np.array([x.tip_displacement_m for x in g], float),
+            strategy=np.array([x.strategy for x in g]), attempts=np.array([x.attempts for x in g], int),
+            settled_object_pose=stack("settled_object_pose", (4, 4)),
+            settled_fc_margin=np.array([x.settled_fc_margin for x in g], float),
+            settled_max_penetration=np.array([x.settled_max_penetration_m for x in g], float),
+            mapping_converged=np.array([x.mapping_converged for x in g], bool),
             hand=np.array(self.hand), object=np.array(self.object),
         ))
 
@@ -312,8 +355,12 @@ def refine_grasps(
             out.append(RefinedGrasp(status="mapping_not_converged", intent=None,
                                     reason=f"the mapping did not converge on this frame ({why}); not refined", **base))
             continue
-        out.append(refine_one(hand, q_all[f], W_all[f], tool, parts, poses[f], keypoints=kps[f], intent=given[f],
-                              frame=f, options=o, scene=scene))
+        g = refine_one(hand, q_all[f], W_all[f], tool, parts, poses[f], keypoints=kps[f], intent=given[f],
+                       frame=f, options=o, scene=scene)
+        if not conv[f]:
+            g = replace(g, mapping_converged=False,
+                        reason=f"mapping did not converge ({reasons[f] or 'not converged'}), refined anyway: {g.reason}")
+        out.append(g)
     return RefinementResult(hand.name, name, tuple(hand.joint_names), tuple(out))
 
 
@@ -325,10 +372,22 @@ def _scene(hand, tool, gravity_dir):
     return build_scene(hand, target, cfg)
 
 
+def _displacement(hand, q, T, q0, T0) -> tuple[float, float, float]:
+    """(mean fingertip displacement m, wrist turn deg, wrist shift m) of (q, T) from (q0, T0)."""
+    tips = _tips(hand)
+    disp = np.linalg.norm(hand.keypoints(q, tips, T) - hand.keypoints(q0, tips, T0), axis=1)
+    R = np.asarray(T)[:3, :3] @ np.asarray(T0)[:3, :3].T
+    turn = float(np.degrees(np.arccos(np.clip((np.trace(R) - 1) / 2, -1.0, 1.0))))
+    return float(disp.mean()), turn, float(np.linalg.norm(np.asarray(T)[:3, 3] - np.asarray(T0)[:3, 3]))
+
+
 def refine_one(hand, q, T_world_wrist, tool, parts, T_world_object, *, keypoints=None, intent=None, frame=None,
                options: RefineOptions | None = None, scene=None) -> RefinedGrasp:
-    """Refine and check one grasp (see :func:`refine_grasps`; ``parts`` the object's ConvexParts)."""
-    from retarget.validation.report import validate_grasp
+    """Refine and check one grasp (see :func:`refine_grasps`; ``parts`` the object's ConvexParts): the mapped pose
+    refined towards the intent first; when that does not hold, up to ``max_reseats`` re-seats (:mod:`.reseat`:
+    the palm placed on the object, then the same refinement with the grasp type's intent), the first that holds
+    kept. Numbers (displacement, times) are from the mapped pose and over every attempt."""
+    from .reseat import reseat_candidates
 
     t0 = time.perf_counter()
     o = options or RefineOptions()
@@ -336,15 +395,41 @@ def refine_one(hand, q, T_world_wrist, tool, parts, T_world_object, *, keypoints
     if intent is None:
         intent = (intent_from_capture(hand, keypoints, tool, T_wo, o.capture_tolerance_m) if keypoints is not None
                   else intent_for_grasp_type(hand, o.grasp_type))
+    first = _attempt(hand, q, T_world_wrist, tool, parts, T_wo, intent, o, o.optimise, scene, frame)
+    tried, t_opt, t_mj = 1, first.optimise_seconds, first.mujoco_seconds
+    log = [("refined", first.status, first.reason)]
+    best = replace(first, strategy="refined")
+    if not first.held and o.mujoco and o.max_reseats > 0:
+        seat_intent = intent_for_grasp_type(hand, intent.grasp_type or o.grasp_type)
+        for cand in reseat_candidates(hand, q, T_world_wrist, tool, parts, T_wo, max_candidates=o.max_reseats):
+            g = _attempt(hand, q, cand.T_world_wrist, tool, parts, T_wo, seat_intent, o, o.reseat_optimise, scene,
+                         frame)
+            tried += 1
+            t_opt, t_mj = t_opt + g.optimise_seconds, t_mj + g.mujoco_seconds
+            log.append((cand.label, g.status, g.reason))
+            if g.held:
+                best = replace(g, strategy=cand.label, reason=f"held after {cand.label} (the refined pose: {first.reason})")
+                break
+        else:
+            if tried > 1:
+                best = replace(best, reason=f"{first.reason}; {tried - 1} re-seats tried, none held")
+    disp, turn, shift = _displacement(hand, best.q, best.wrist_pose, q, T_world_wrist)
+    return replace(best, q_mapped=read_only(q), wrist_pose_mapped=read_only(T_world_wrist), tip_displacement_m=disp,
+                   wrist_turn_deg=turn, wrist_shift_m=shift, attempts=tried, attempt_log=tuple(log), optimise_seconds=t_opt,
+                   mujoco_seconds=t_mj, seconds=time.perf_counter() - t0)
+
+
+def _attempt(hand, q, T_world_wrist, tool, parts, T_wo, intent, o: RefineOptions, opt_options, scene, frame
+             ) -> RefinedGrasp:
+    """One refinement from (q, T_world_wrist) with ``intent``, its geometric checks and its MuJoCo execution."""
+    from retarget.validation.report import validate_grasp
+
+    t0 = time.perf_counter()
     com = T_wo[:3, :3] @ tool.center_of_mass + T_wo[:3, 3]
-    opt = refine_contacts(hand, q, T_world_wrist, intent, parts, T_wo, com, o.optimise)
-    tips = _tips(hand)
-    disp = np.linalg.norm(hand.keypoints(opt.q, tips, opt.T_world_wrist) - hand.keypoints(q, tips, T_world_wrist),
-                          axis=1)
+    opt = refine_contacts(hand, q, T_world_wrist, intent, parts, T_wo, com, opt_options)
     base = dict(frame=frame, intent=intent, q_mapped=read_only(q), wrist_pose_mapped=read_only(T_world_wrist),
                 q=opt.q, wrist_pose=opt.T_world_wrist, contact_gaps_m=opt.contact_gaps_m, contact_links=opt.links,
-                tip_displacement_m=float(disp.mean()), iterations=opt.iterations, optimise_seconds=opt.seconds,
-                optimisation=opt)
+                iterations=opt.iterations, optimise_seconds=opt.seconds, optimisation=opt)
     far = [f"{l} {1000 * g:.0f} mm" for l, g in zip(opt.links, opt.contact_gaps_m) if g > o.reach_tolerance_m]
     if len(opt.links) - len(far) < 2:  # one touching link cannot oppose anything: no grasp is possible
         return RefinedGrasp(status="no_contact", reason=f"out of reach: intended links stay off the object ({', '.join(far)})",
@@ -358,19 +443,26 @@ def refine_one(hand, q, T_world_wrist, tool, parts, T_world_object, *, keypoints
         problems.append(f"penetration {1000 * rep.penetration.max_depth_m:.2f} mm > {1000 * o.max_penetration_m:.1f} mm")
     if rep.self_collision.in_collision:
         problems.append("self-collision")
-    if not o.mujoco:
+    if not o.mujoco or problems:  # a pose over a limit is not executed: it could not be the annotation
         status = "not_held" if problems else "refined"
         return RefinedGrasp(status=status, reason="; ".join(problems) or f"refined: {opt.solver_message}",
                             seconds=time.perf_counter() - t0, **base, **geo)
     t1 = time.perf_counter()
     ex = execute_refined(scene, opt.q, opt.T_world_wrist, T_wo, opt.links, o.execute)
     checks = ex.checks_dict()
-    failed = [k for k, v in checks.items() if not v]
-    problems = [f"MuJoCo {k} failed" for k in failed] + problems
-    status = "held" if not problems else "not_held"
-    return RefinedGrasp(status=status, reason="; ".join(problems) or "held: every MuJoCo check passed",
-                        settled_q=ex.settled_q, settled_wrist_pose=ex.settled_wrist_pose, checks=checks,
+    failed = [f"MuJoCo {k} {'not run' if k in ex.not_run else 'failed'}" for k, v in checks.items() if not v]
+    status = "held" if not failed else "not_held"
+    # MuJoCo's joint limits are soft: a squeezed joint settles up to a few hundredths of a radian past its limit.
+    # The annotation is the settled configuration clipped into the limits (the raw one stays in ``execution``).
+    settled_q = read_only(np.clip(ex.settled_q, hand.lower, hand.upper))
+    settled = {}
+    if status == "held":
+        s_rep = validate_grasp(hand, settled_q, ex.settled_wrist_pose, tool, ex.settled_object_pose, mu=o.mu,
+                               max_penetration=o.max_penetration_m)
+        settled = dict(settled_object_pose=ex.settled_object_pose, settled_fc_margin=s_rep.fc_margin,
+                       settled_max_penetration_m=s_rep.penetration.max_depth_m,
+                       settled_touching_links=tuple(sorted(set(s_rep.contacts.links))))
+    return RefinedGrasp(status=status, reason="; ".join(failed) or "held: every MuJoCo check passed",
+                        settled_q=settled_q, settled_wrist_pose=ex.settled_wrist_pose, checks=checks,
                         mujoco_seconds=time.perf_counter() - t1, seconds=time.perf_counter() - t0, execution=ex,
-                        **base, **geo)
-
-
+                        **base, **geo, **settled)
