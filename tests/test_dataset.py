@@ -194,3 +194,30 @@ def test_cli_info_show_and_bad_input(built, capsys):
     assert len(out) == 2 and all("failed" in line for line in out)
     assert main(["dataset", "info", str(root / "nothing")]) == 1
     assert "not a dataset folder" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_refined_build_rows_carry_the_settled_annotation_and_resume_the_same(tmp_path):
+    """``refine=True``: each row is the refined grasp (settled configuration, the closed-loop MuJoCo verdict,
+    refine_* columns); a rebuild from a half-finished folder gives the same rows."""
+    manifest = handle_manifest(tmp_path / "in", closures=(0.6, 0.7), frames=1)
+    opts = PipelineOptions(object_term=False, mujoco=True, refine=True)
+    rep = build_dataset(manifest, ["allegro"], tmp_path / "ref", rules=["C"], workers=1, options=opts, shard_size=1,
+                        progress=False)
+    assert rep.complete and rep.annotations == 2
+    rows = _rows(tmp_path / "ref")
+    for r in rows:
+        assert r["refined"] is True and r["refine_status"] in ("held", "not_held", "no_contact"), r["reason"]
+        assert r["refine_held"] == (r["refine_status"] == "held") and r["refine_attempts"] >= 1
+        assert r["mujoco_passed"] == r["refine_held"]  # the refinement's execution is the MuJoCo verdict
+        assert r["refine_strategy"] and np.isfinite(r["refine_tip_displacement_mm"])
+        if r["refine_held"]:
+            assert np.isfinite(r["refine_settled_fc_margin"]) and r["passed"] in (True, False)
+    assert any(r["refine_held"] for r in rows), [r["reason"] for r in rows]
+    # a half-finished folder (one shard removed) resumes to the same rows
+    shards = sorted((tmp_path / "ref" / "shards").glob("*.parquet"))
+    shards[-1].unlink()
+    rep2 = build_dataset(manifest, ["allegro"], tmp_path / "ref", rules=["C"], workers=1, options=opts,
+                         shard_size=1, progress=False)
+    assert rep2.skipped == 1 and rep2.built == 1
+    assert_same_rows(rows, _rows(tmp_path / "ref"))

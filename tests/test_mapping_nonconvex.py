@@ -217,3 +217,23 @@ def test_hammer_handle_grasp_maps_as_without_the_object(hammer_case):
     assert conv >= 0.95, out
     assert err <= out["free"][1] + 0.005, out
     assert depth <= 1e-3, out
+
+
+def test_convex_distance_in_the_core_matches_numpy():
+    """ConvexParts.distance_and_normal (C++ core) against its NumPy reference on a three-part union, points
+    inside, between and far outside the parts: the same distances to 1e-12 and the same attaining normals."""
+    import trimesh
+
+    rng = np.random.default_rng(3)
+    meshes = [trimesh.creation.icosphere(subdivisions=2, radius=0.03 + 0.01 * k).apply_translation([0.05 * k, 0, 0])
+              for k in range(3)]
+    parts = ConvexParts.from_meshes(meshes, max_faces=64)
+    p = rng.uniform(-0.1, 0.2, size=(2000, 3)) * [1, 0.6, 0.6]
+    sd, n = parts.distance_and_normal(p)
+    sd0, n0 = parts.distance_and_normal_numpy(p)
+    np.testing.assert_allclose(sd, sd0, atol=1e-12)
+    np.testing.assert_allclose(n, n0, atol=1e-12)
+    assert (sd < 0).any() and (sd > 0.05).any()  # both sides covered
+    sd2, n2 = parts.distance_and_normal(p.reshape(40, 50, 3))  # any leading shape
+    assert sd2.shape == (40, 50) and n2.shape == (40, 50, 3)
+    np.testing.assert_allclose(sd2.ravel(), sd0, atol=1e-12)

@@ -239,3 +239,25 @@ def test_dexmv_object_poses_are_projected_onto_rotations():
     np.testing.assert_allclose(nearest_rotation(R[0]), R[0], atol=1e-12)
     with pytest.raises(ObjectError, match="millimetres|not a rotation|proper"):
         nearest_rotation(np.eye(3) * 2)
+
+
+def test_hull_lower_bound_and_the_culled_distance_are_exact_where_they_must_be():
+    """hull_lower_bound ≤ the exact signed distance everywhere (a non-convex mesh: a torus); signed_distance_below
+    equals the exact one wherever either is ≤ the level, and stays above the level elsewhere."""
+    from transfer.objects import object_from_mesh
+
+    obj = object_from_mesh(trimesh.creation.torus(0.05, 0.015), name="torus")
+    rng = np.random.default_rng(7)
+    p = rng.uniform(-0.09, 0.09, size=(3000, 3)) * [1, 1, 0.4]
+    T = np.eye(4)
+    T[:3, 3] = [0.3, -0.1, 0.2]
+    pw = p @ T[:3, :3].T + T[:3, 3]
+    exact = obj.signed_distance(pw, T)
+    lb = obj.hull_lower_bound(pw, T)
+    assert np.all(lb <= exact + 1e-9)
+    for level in (0.0, 0.005):
+        cut = obj.signed_distance_below(pw, level, T)
+        sel = (exact <= level) | (cut <= level)
+        np.testing.assert_allclose(cut[sel], exact[sel], atol=1e-12)
+        assert np.all(cut[~sel] > level)
+    assert (exact < 0).any() and ((exact > 0) & (lb < 0)).any()  # the hole: outside the torus, inside its hull

@@ -268,6 +268,9 @@ def sample_on_grid(sd, origin, spacing: float, shape, band_factor: int = 4) -> n
 
 
 # ---------------------------------------------------------------------------------------------------- object
+HULL_BOUND_PLANES = 128  # planes of the hull kept for ToolObject.hull_lower_bound
+
+
 @dataclass(frozen=True, eq=False)
 class ToolObject:
     """An object mesh in metres, in its own frame, with signed-distance queries (see the module docstring)."""
@@ -350,6 +353,47 @@ class ToolObject:
     def signed_distance(self, points, T_world_object=None) -> np.ndarray:
         """Exact signed distance (N,) in m at world points, negative inside (winding-number sign)."""
         return self.signed_distance_and_gradient(points, T_world_object)[0]
+
+    @cached_property
+    def _hull_planes(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Up to HULL_BOUND_PLANES of the convex hull's face planes (normals (F,3), offsets (F,), part_start [0, F])
+        for the C++ core, chosen far apart in normal direction (greedy farthest point). Any subset of a convex
+        hull's planes bounds a polytope that contains the hull, so the bound stays a lower bound; a scan's hull
+        has thousands of faces, and the bound is evaluated per sample."""
+        hull = self.mesh.convex_hull
+        n = np.asarray(hull.face_normals, float)
+        d = np.einsum("ij,ij->i", n, hull.vertices[hull.faces[:, 0]])
+        if len(n) > HULL_BOUND_PLANES:
+            pick = [int(np.argmax(hull.area_faces))]
+            gap = np.full(len(n), np.inf)
+            for _ in range(HULL_BOUND_PLANES - 1):
+                gap = np.minimum(gap, 1.0 - n @ n[pick[-1]])
+                pick.append(int(np.argmax(gap)))
+            n, d = n[pick], d[pick]
+        return np.ascontiguousarray(n), np.ascontiguousarray(d), np.array([0, len(n)], np.int32)
+
+    def hull_lower_bound(self, points, T_world_object=None) -> np.ndarray:
+        """(N,) max over the convex hull's face planes of n·p − d: ≤ the distance to the hull ≤ the distance to the
+        object for a point outside the hull (the hull contains every vertex), ≤ 0 inside it. Microseconds per
+        thousand points (C++ core), against the exact query's tenths of a second."""
+        from hands import _core
+
+        p = np.ascontiguousarray(self._points(points, T_world_object), float)
+        if len(p) == 0:
+            return np.zeros(0)
+        return _core.convex_distance_and_normal(p, *self._hull_planes)[0]
+
+    def signed_distance_below(self, points, level: float, T_world_object=None) -> np.ndarray:
+        """(N,) the exact signed distance where it can be ≤ ``level`` (m) and a lower bound above ``level``
+        elsewhere: points whose :meth:`hull_lower_bound` exceeds ``level`` are not queried. For checks that only
+        look at distances up to a level (penetration: 0, contacts: their threshold)."""
+        p = self._points(points, T_world_object)
+        lb = self.hull_lower_bound(p)
+        out = lb.copy()
+        near = np.flatnonzero(lb <= level)
+        if len(near):
+            out[near] = self.signed_distance(p[near])
+        return out
 
     def signed_distance_and_gradient(self, points, T_world_object=None) -> tuple[np.ndarray, np.ndarray]:
         """(sd (N,), ∇sd (N,3) world frame): ∇sd = s (p − c)/‖p − c‖, the outward surface normal direction;

@@ -78,6 +78,47 @@ NumpyArray<double> shift_lengths(CArr2 c, CArr1 goal, CArr2 normals, CArr1 offse
     return alpha;
 }
 
+// sd_i = min over parts k of max over faces f of part k of (n_f.p_i - d_f) and the normal of the attaining face:
+// ConvexParts.distance_and_normal (retarget/mapping/problem.py, its NumPy reference) for the refinement's
+// thousands of points per evaluation, without the (N, F) intermediate.
+nb::tuple distance_and_normal(CArr2 p, CArr2 normals, CArr1 offsets, IArr1 part_start) {
+    const size_t N = p.shape(0), F = normals.shape(0), K = part_start.shape(0);
+    if (p.shape(1) != 3 || normals.shape(1) != 3) throw std::invalid_argument("p and normals must be (.., 3)");
+    if (offsets.shape(0) != F) throw std::invalid_argument("offsets must have one entry per plane");
+    if (K < 2 || part_start(0) != 0 || part_start(K - 1) != static_cast<std::int32_t>(F))
+        throw std::invalid_argument("part_start must run from 0 to the number of planes");
+    for (size_t k = 0; k + 1 < K; ++k)
+        if (part_start(k + 1) <= part_start(k)) throw std::invalid_argument("every part needs a plane");
+    double *sd, *nrm;
+    NumpyArray<double> sd_arr = new_array<double>({N}, sd);
+    NumpyArray<double> n_arr = new_array<double>({N, 3}, nrm);
+    const double inf = std::numeric_limits<double>::infinity();
+    for (size_t i = 0; i < N; ++i) {
+        const double x = p(i, 0), y = p(i, 1), z = p(i, 2);
+        double best = inf;
+        int best_f = 0;
+        for (size_t k = 0; k + 1 < K; ++k) {
+            double m = -inf;
+            int mf = part_start(k);
+            for (int f = part_start(k); f < part_start(k + 1); ++f) {
+                const double s = normals(f, 0) * x + normals(f, 1) * y + normals(f, 2) * z - offsets(f);
+                if (s > m) {
+                    m = s;
+                    mf = f;
+                }
+                if (m >= best) break;  // this part cannot beat the best one any more
+            }
+            if (m < best) {
+                best = m;
+                best_f = mf;
+            }
+        }
+        sd[i] = best;
+        for (int a = 0; a < 3; ++a) nrm[3 * i + a] = normals(best_f, a);
+    }
+    return nb::make_tuple(sd_arr, n_arr);
+}
+
 }  // namespace
 
 void bind_convex_shift(nb::module_& m) {
@@ -88,6 +129,11 @@ void bind_convex_shift(nb::module_& m) {
           "part_start[k]:part_start[k+1] of normals (F,3), offsets (F,)); inf where no such length exists.\n"
           "prune=True: only the minimum is wanted; a direction stops as soon as it cannot beat the smallest\n"
           "alpha before it, so entries above the minimum are lower bounds (argmin and min are exact).");
+    m.def("convex_distance_and_normal", &distance_and_normal, nb::arg("p"), nb::arg("normals"), nb::arg("offsets"),
+          nb::arg("part_start"),
+          "(sd (N,), normal (N,3)): per point p (N,3) the min over convex parts of the max over the part's planes\n"
+          "(rows part_start[k]:part_start[k+1] of normals (F,3), offsets (F,)) of n.p - d, and the unit normal\n"
+          "of the attaining plane (exact inside, a lower bound outside).");
 }
 
 }  // namespace retarget_core

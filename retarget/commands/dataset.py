@@ -37,6 +37,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     b.add_argument("--mapping-only", action="store_true", help="no checks at all: the mapping's rows alone")
     b.add_argument("--no-object-term", action="store_true",
                    help="map the keypoints alone (no object penalty: no per-object compile of the problem)")
+    b.add_argument("--refine", action="store_true",
+                   help="refine every mapped grasp onto its object (closed-loop MuJoCo): rows hold the settled "
+                        "annotation and the refine_* columns")
     b.add_argument("--json", action="store_true", help="print the build report as JSON")
     i = sub.add_parser("info", help="counts of a dataset")
     i.add_argument("dir")
@@ -59,7 +62,7 @@ def _build(args) -> int:
 
     opts = PipelineOptions(mujoco=not args.no_mujoco, validate=not (args.no_validate or args.mapping_only),
                            hull=not args.mapping_only,
-                           object_term=not args.no_object_term)
+                           object_term=not args.no_object_term, refine=args.refine)
     rep = build_dataset(args.manifest, args.hands, args.out, rules=args.rules, engine=args.engine,
                         workers=args.workers, options=opts, shard_size=args.shard_size, progress=True)
     if args.json:

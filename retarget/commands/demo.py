@@ -8,9 +8,11 @@ keypoint error, penetration, force-closure margin and the MuJoCo result per hand
 output): OUT/<hand>.png, the human grasp beside each rule's robot grasp, and OUT/<hand>_<rule>.html,
 a 3-D viewer of the robot grasp with the human keypoints. OUT/summary.json holds every number.
 
-The first run compiles each hand's and rule's mapping problem (seconds each; cached in ~/.cache/retarget; with
---object-term minutes each). The mapping aims at the human keypoints only, so a robot hand larger than the human's
-can go into the handle: the table says so (penetration, passed); closing the hand onto the tool is refinement's job.
+Each mapped grasp is then refined onto the handle (retarget.refinement: contact refinement, closed-loop MuJoCo
+execution with force feedback, re-seating the palm when the refined pose drops the handle; --no-refine validates
+the mapped poses as mapped): the table's pose, penetration, force closure and MuJoCo verdict are the settled grasp's.
+
+The first run compiles each hand's mapping kernels (seconds each; cached in ~/.cache/retarget).
 
 Example:
   retarget demo                       # every built-in hand, rules A B C, pictures in out/demo
@@ -34,6 +36,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="keep the handle out of the hand while mapping (compiles a problem per hand and rule: "
                         "minutes each on the first run)")
     p.add_argument("--no-mujoco", action="store_true", help="skip the MuJoCo checks and renders")
+    p.add_argument("--no-refine", action="store_true",
+                   help="validate the mapped poses as mapped (default: each is refined onto the handle and executed "
+                        "in MuJoCo, the settled grasp validated)")
     p.add_argument("--no-pictures", action="store_true", help="no PNG/HTML pictures")
     p.add_argument("--workers", type=int, default=2, help="processes, one hand each (default 2)")
     p.add_argument("--json", action="store_true", help="print the rows as JSON (machine-readable)")
@@ -45,8 +50,8 @@ def _say(msg: str, quiet: bool) -> None:
 
 
 def hand_picture(path: Path, hand_name: str, grasp, scenes: list, rows: list[dict]) -> Path:
-    """OUT/<hand>.png: the human grasp on the handle, then each rule's robot grasp (the mapped pose, drawn from the
-    same viewpoint) with its numbers."""
+    """OUT/<hand>.png: the human grasp on the handle, then each rule's robot grasp (the row's pose: the settled
+    one when refined), drawn from the same viewpoint, with its numbers."""
     import numpy as np
     from matplotlib.figure import Figure  # no pyplot: no backend switch, no global figure state
 
@@ -129,9 +134,11 @@ def run(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     _say("making the human grasp: the hand model's power grasp on a handle fitted to it", quiet)
     grasp = handle_grasp(out)
-    opts = PipelineOptions(object_term=args.object_term, mujoco=not args.no_mujoco)
+    opts = PipelineOptions(object_term=args.object_term, mujoco=not args.no_mujoco,
+                           refine=not (args.no_refine or args.no_mujoco))
     checks = "contacts, force closure, penetration" + (", MuJoCo" if opts.mujoco else "")
-    _say(f"mapping it with rules {' '.join(args.rules)} onto {', '.join(names)} and checking each grasp ({checks}) "
+    step = "refining it onto the handle (closed-loop MuJoCo) and " if opts.refine else ""
+    _say(f"mapping it with rules {' '.join(args.rules)} onto {', '.join(names)}, {step}checking each grasp ({checks}) "
          f"on {min(args.workers, len(names))} process(es)", quiet)
     results: dict[str, tuple] = {}
     if args.workers == 1 or len(names) == 1:
@@ -156,13 +163,16 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps({"rows": rows, "pictures": [str(p) for p in pictures], "seconds": time.perf_counter() - t0}))
         return 0
     print(f"human power grasp on a {2 * _radius(grasp) * 1e3:.0f} mm handle -> {', '.join(names)}; results in {out}/")
-    print(f"{'hand':<11} {'rule':<4} {'conv':<5} {'err mm':>6} {'pen mm':>6} {'hull mm':>7} {'FC':<5} {'margin':>7} "
-          f"{'MuJoCo':<7} {'passed':<6} reason")
+    print(f"{'hand':<11} {'rule':<4} {'conv':<5} {'err mm':>6} {'refined':<9} {'tips mm':>7} {'pen mm':>6} "
+          f"{'hull mm':>7} {'FC':<5} {'margin':>7} {'MuJoCo':<7} {'passed':<6} reason")
     for r in rows:
         mj = {True: "holds", False: "drops", None: "n/a"}[r["mujoco_passed"]]
-        print(f"{r['hand']:<11} {r['rule']:<4} {str(r['converged']):<5} {r['keypoint_error_mm']:>6.1f} "
-              f"{r['max_penetration_mm']:>6.1f} {r['hull_penetration_mm']:>7.1f} {str(r['force_closure']):<5} "
-              f"{r['fc_margin']:>7.4f} {mj:<7} {str(r['passed']):<6} {r['reason']}")
+        ref = r.get("refine_status", "-") if r["refined"] else "-"
+        tips = r.get("refine_tip_displacement_mm", float("nan")) if r["refined"] else float("nan")
+        why = r["reason"] or (f"refine: {r.get('refine_strategy')}" if r["refined"] else "")
+        print(f"{r['hand']:<11} {r['rule']:<4} {str(r['converged']):<5} {r['keypoint_error_mm']:>6.1f} {ref:<9} "
+              f"{tips:>7.1f} {r['max_penetration_mm']:>6.1f} {r['hull_penetration_mm']:>7.1f} "
+              f"{str(r['force_closure']):<5} {r['fc_margin']:>7.4f} {mj:<7} {str(r['passed']):<6} {why}")
     if pictures:
         print("pictures:\n  " + "\n  ".join(str(p) for p in pictures))
     print(f"({time.perf_counter() - t0:.0f} s)")

@@ -26,6 +26,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--hands", nargs="+", default=["schunk_svh", "shadow"], help="hands (default schunk_svh shadow)")
     p.add_argument("--rules", nargs="+", default=["A", "B", "C"], help="mapping rules (default A B C)")
     p.add_argument("--keypoints", help="one keypoints file instead of a manifest")
+    p.add_argument("--refine", action="store_true",
+                   help="refine each mapped grasp onto its object (closed-loop MuJoCo) before the checks")
     p.add_argument("--key", default="keypoints", help="with --keypoints: the array inside an .npz")
     p.add_argument("--frames", help="with --keypoints: START:STOP frames (default all)")
     p.add_argument("--object", help="with --keypoints: the object mesh")
@@ -83,7 +85,7 @@ def run(args: argparse.Namespace) -> int:
     if scale != "auto" and not isinstance(scale, float):
         raise RetargetError(f"--scale must be a number or 'auto', got {args.scale!r}")
     opts = PipelineOptions(wrist=args.wrist, scale=scale, object_term=not args.no_object_term,
-                           validate=not args.no_validate, mujoco=not args.no_mujoco)
+                           validate=not args.no_validate, mujoco=not args.no_mujoco, refine=args.refine)
     print(f"retarget study: {len(args.hands)} hands x {len(args.rules)} rules x {len(grasps)} grasps "
           "(the first grasp of each hand and rule compiles its problem once; cached afterwards)", file=sys.stderr)
     res = run_study(args.hands, args.rules, grasps, opts, progress=sys.stderr.isatty() or not args.json)

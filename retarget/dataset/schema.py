@@ -14,7 +14,9 @@
 | actuators | list<double> | actuator commands C·q of the hand description (empty when it defines none) |
 | converged, map_reason | bool, string | the mapping's convergence and its solver status |
 | keypoint_error_mm, capture_error_mm, scale | double | mean keypoint error (against the corrected and the captured targets), human→robot scale |
-| refined | bool | whether a refinement step ran |
+| refined | bool | whether a refinement step ran (``--refine``): ``q`` and the wrist pose are then the settled annotation (MuJoCo's hand after release and hold, expressed against the object's pose before settling) |
+| refine_status, refine_strategy, refine_held, refine_attempts | string, string, bool, int | the refinement's status (retarget.refinement.refine.STATUSES), what held ("refined" or the re-seat), whether every MuJoCo check passed, poses tried (null without refinement) |
+| refine_tip_displacement_mm, refine_settled_fc_margin, refine_settled_max_penetration_mm | double | mean fingertip displacement from the mapped pose; the settled state's QP force-closure margin and deepest penetration |
 | hull_penetration_mm | double | maximum penetration into the object's convex hull (the paper's mapping metric) |
 | force_closure, fc_margin, n_contacts | bool, double, int | force closure of the contacts (mu 0.5), its QP margin, contact links |
 | max_penetration_mm, penetration_volume_cm3, self_collision | double, double, bool | the validation's penetration into the mesh and self-collision |
@@ -29,7 +31,7 @@ from __future__ import annotations
 
 import numpy as np
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2  # 2: the refine_* columns
 
 
 def arrow_schema():
@@ -46,6 +48,9 @@ def arrow_schema():
         ("n_contacts", pa.int32()), ("max_penetration_mm", f64), ("penetration_volume_cm3", f64),
         ("self_collision", b), ("mujoco_passed", b), ("mujoco_lift_passed", b), ("mujoco_disturbance_passed", b),
         ("mujoco_gravity_displacement_mm", f64), ("passed", b), ("seconds", f64),
+        ("refine_status", s), ("refine_strategy", s), ("refine_held", b), ("refine_attempts", pa.int32()),
+        ("refine_tip_displacement_mm", f64), ("refine_settled_fc_margin", f64),
+        ("refine_settled_max_penetration_mm", f64),
     ]
     return pa.schema(fields, metadata={"retarget_schema_version": str(SCHEMA_VERSION)})
 

@@ -130,7 +130,17 @@ class ConvexParts:
         return self.distance_and_normal(p)[0]
 
     def distance_and_normal(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """sd (…,) = min over parts of max over faces (n_f·p − d_f), and the unit normal of the attaining face."""
+        """sd (…,) = min over parts of max over faces (n_f·p − d_f), and the unit normal of the attaining face (the
+        C++ core's ``convex_distance_and_normal``; :meth:`distance_and_normal_numpy` is its reference)."""
+        from hands import _core
+
+        p = np.asarray(p, float)
+        flat = np.ascontiguousarray(p.reshape(-1, 3))
+        sd, nrm = _core.convex_distance_and_normal(flat, *self.stacked_planes())
+        return sd.reshape(p.shape[:-1]), nrm.reshape(p.shape)
+
+    def distance_and_normal_numpy(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`distance_and_normal` in NumPy (the reference of the C++ loop)."""
         p = np.asarray(p, float)
         best_sd = np.full(p.shape[:-1], np.inf)
         best_n = np.zeros(p.shape)

@@ -46,6 +46,7 @@ STATUSES = ("held", "refined", "not_held", "no_contact", "mapping_not_converged"
 # up to ~10 mm at its rounded edges (a plane dropped enlarges the polytope), enough to stop fingers short of the
 # surface; 400 keep it within ~1 mm (sphere gaps against real link gaps, tests/test_refinement.py).
 OBJECT_PLANES = 400
+RESEAT_STARTS = ("mapped", "preshape", "both")
 DEFAULT_MU = 1.0  # the MuJoCo scene's friction (SceneConfig.friction): the geometric verdict matches the simulation
 
 
@@ -64,6 +65,9 @@ class RefineOptions:
     refine_unconverged: bool = True
     # Re-seats (:mod:`.reseat`) tried, in order, when the refined pose does not hold; 0: none.
     max_reseats: int = 6
+    # the q a re-seat's refinement starts from: "mapped", "preshape" (flexion open: no finger starts on another),
+    # or "both" (each seat refined from each; the mapped start first among equals)
+    reseat_start: str = "both"
     reseat_optimise: OptimiseOptions = field(default_factory=lambda: OptimiseOptions(max_wrist_shift_m=0.03,
                                                                                      max_wrist_turn_rad=0.3))
     reach_tolerance_m: float = 0.015
@@ -74,6 +78,9 @@ class RefineOptions:
     def __post_init__(self) -> None:
         if not (isinstance(self.max_reseats, (int, np.integer)) and self.max_reseats >= 0):
             raise RefinementInputError(f"RefineOptions.max_reseats must be an integer ≥ 0, got {self.max_reseats!r}")
+        if self.reseat_start not in RESEAT_STARTS:
+            raise RefinementInputError(f"RefineOptions.reseat_start {self.reseat_start!r} unknown; valid: "
+                                       f"{', '.join(RESEAT_STARTS)}")
 
 
 @dataclass(frozen=True)
@@ -400,18 +407,37 @@ def refine_one(hand, q, T_world_wrist, tool, parts, T_world_object, *, keypoints
     log = [("refined", first.status, first.reason)]
     best = replace(first, strategy="refined")
     if not first.held and o.mujoco and o.max_reseats > 0:
+        # Every seat is refined first (tenths of a second each); the ones within the geometric limits are then
+        # executed, force closure of the refined q first (fewest degrees of turn among equals), until one holds.
         seat_intent = intent_for_grasp_type(hand, intent.grasp_type or o.grasp_type)
+        seats = []
+        starts = ("mapped", "preshape") if o.reseat_start == "both" else (o.reseat_start,)
         for cand in reseat_candidates(hand, q, T_world_wrist, tool, parts, T_wo, max_candidates=o.max_reseats):
-            g = _attempt(hand, q, cand.T_world_wrist, tool, parts, T_wo, seat_intent, o, o.reseat_optimise, scene,
-                         frame)
+            for k, start in enumerate(starts):
+                label = f"{cand.label} from {start}"
+                g = _attempt(hand, q if start == "mapped" else cand.q, cand.T_world_wrist, tool, parts, T_wo,
+                             seat_intent, o, o.reseat_optimise, scene, frame, run_mujoco=False)
+                t_opt += g.optimise_seconds
+                if g.status == "refined":
+                    seats.append((cand.turn_deg + 1000 * cand.shift_m, k, label, g))
+                else:
+                    tried += 1
+                    log.append((label, g.status, g.reason))
+        seats.sort(key=lambda x: (not x[3].fc_margin > 0, x[0], x[1]))
+        fallback = None
+        for _, _, label, g in seats:
+            g = _execute(hand, g, tool, T_wo, o, scene)
             tried += 1
-            t_opt, t_mj = t_opt + g.optimise_seconds, t_mj + g.mujoco_seconds
-            log.append((cand.label, g.status, g.reason))
+            t_mj += g.mujoco_seconds
+            log.append((label, g.status, g.reason))
             if g.held:
-                best = replace(g, strategy=cand.label, reason=f"held after {cand.label} (the refined pose: {first.reason})")
+                best = replace(g, strategy=label, reason=f"held after {label} (the refined pose: {first.reason})")
                 break
+            fallback = fallback or replace(g, strategy=label)
         else:
             if tried > 1:
+                if first.status == "no_contact" and fallback is not None:
+                    best = fallback  # a re-seat reached the object: its failure says more than "out of reach"
                 best = replace(best, reason=f"{first.reason}; {tried - 1} re-seats tried, none held")
     disp, turn, shift = _displacement(hand, best.q, best.wrist_pose, q, T_world_wrist)
     return replace(best, q_mapped=read_only(q), wrist_pose_mapped=read_only(T_world_wrist), tip_displacement_m=disp,
@@ -419,9 +445,10 @@ def refine_one(hand, q, T_world_wrist, tool, parts, T_world_object, *, keypoints
                    mujoco_seconds=t_mj, seconds=time.perf_counter() - t0)
 
 
-def _attempt(hand, q, T_world_wrist, tool, parts, T_wo, intent, o: RefineOptions, opt_options, scene, frame
-             ) -> RefinedGrasp:
-    """One refinement from (q, T_world_wrist) with ``intent``, its geometric checks and its MuJoCo execution."""
+def _attempt(hand, q, T_world_wrist, tool, parts, T_wo, intent, o: RefineOptions, opt_options, scene, frame,
+             run_mujoco: bool = True) -> RefinedGrasp:
+    """One refinement from (q, T_world_wrist) with ``intent``, its geometric checks and (``run_mujoco`` and
+    ``o.mujoco``) its MuJoCo execution; status "refined" when it was not executed but is within the limits."""
     from retarget.validation.report import validate_grasp
 
     t0 = time.perf_counter()
@@ -443,12 +470,20 @@ def _attempt(hand, q, T_world_wrist, tool, parts, T_wo, intent, o: RefineOptions
         problems.append(f"penetration {1000 * rep.penetration.max_depth_m:.2f} mm > {1000 * o.max_penetration_m:.1f} mm")
     if rep.self_collision.in_collision:
         problems.append("self-collision")
-    if not o.mujoco or problems:  # a pose over a limit is not executed: it could not be the annotation
-        status = "not_held" if problems else "refined"
-        return RefinedGrasp(status=status, reason="; ".join(problems) or f"refined: {opt.solver_message}",
-                            seconds=time.perf_counter() - t0, **base, **geo)
+    status = "not_held" if problems else "refined"
+    g = RefinedGrasp(status=status, reason="; ".join(problems) or f"refined: {opt.solver_message}",
+                     seconds=time.perf_counter() - t0, **base, **geo)
+    if not (o.mujoco and run_mujoco) or problems:  # a pose over a limit is not executed: it cannot be the annotation
+        return g
+    return _execute(hand, g, tool, T_wo, o, scene)
+
+
+def _execute(hand, g: RefinedGrasp, tool, T_wo, o: RefineOptions, scene) -> RefinedGrasp:
+    """The closed-loop MuJoCo execution of a refined grasp ``g``, its checks and the settled state's check."""
+    from retarget.validation.report import validate_grasp
+
     t1 = time.perf_counter()
-    ex = execute_refined(scene, opt.q, opt.T_world_wrist, T_wo, opt.links, o.execute)
+    ex = execute_refined(scene, g.q, g.wrist_pose, T_wo, g.contact_links, o.execute)
     checks = ex.checks_dict()
     failed = [f"MuJoCo {k} {'not run' if k in ex.not_run else 'failed'}" for k, v in checks.items() if not v]
     status = "held" if not failed else "not_held"
@@ -462,7 +497,7 @@ def _attempt(hand, q, T_world_wrist, tool, parts, T_wo, intent, o: RefineOptions
         settled = dict(settled_object_pose=ex.settled_object_pose, settled_fc_margin=s_rep.fc_margin,
                        settled_max_penetration_m=s_rep.penetration.max_depth_m,
                        settled_touching_links=tuple(sorted(set(s_rep.contacts.links))))
-    return RefinedGrasp(status=status, reason="; ".join(failed) or "held: every MuJoCo check passed",
-                        settled_q=settled_q, settled_wrist_pose=ex.settled_wrist_pose, checks=checks,
-                        mujoco_seconds=time.perf_counter() - t1, seconds=time.perf_counter() - t0, execution=ex,
-                        **base, **geo, **settled)
+    return replace(g, status=status, reason="; ".join(failed) or "held: every MuJoCo check passed",
+                   settled_q=settled_q, settled_wrist_pose=ex.settled_wrist_pose, checks=checks,
+                   mujoco_seconds=time.perf_counter() - t1, seconds=g.seconds + time.perf_counter() - t1, execution=ex,
+                   **settled)

@@ -5,8 +5,9 @@ joint angles, actuator commands, the mapping's status, and every check's numbers
 is still a row: ``status`` "failed" and ``reason`` naming the step and the error; nothing is raised for it.
 
 Refinement is a pluggable step: ``GraspPipeline(..., refine=f)`` with ``f(hand, q, T_world_wrist, grasp, obj)``
-returning ``(q, T_world_wrist, info_dict)``; without one the mapped grasp is validated as mapped
-(``refined`` False in the row).
+returning ``(q, T_world_wrist, info_dict)`` (:class:`retarget.refinement.step.RefineStep` is the project's: the
+settled pose and the closed-loop MuJoCo verdict, which then replaces the validation's open-loop MuJoCo run);
+without one the mapped grasp is validated as mapped (``refined`` False in the row).
 """
 from __future__ import annotations
 
@@ -46,6 +47,9 @@ class PipelineOptions:
     voxel: float = 0.004  # 4 mm: the volume coarser, far cheaper; depths come from surface samples too
     hull_voxel: float = 0.004
     render_dir: str | None = None  # with mujoco: before/grasped/after PNGs per grasp, "<hand>_<rule>_<grasp>_*"
+    # refine each mapped grasp onto its object (retarget.refinement.step.RefineStep, closed-loop MuJoCo with
+    # ``mujoco``): the row then holds the settled annotation and the refinement's numbers (refine_* columns)
+    refine: bool = False
 
     def __post_init__(self) -> None:
         if self.wrist not in ("fixed", "free"):
@@ -104,6 +108,11 @@ class GraspPipeline:
     def __init__(self, hand, options: PipelineOptions = PipelineOptions(), refine: Refiner | None = None):
         self.hand = hand
         self.options = options
+        if refine is None and options.refine:
+            from ..refinement import RefineOptions
+            from ..refinement.step import RefineStep
+
+            refine = RefineStep(RefineOptions(progress=False, mujoco=options.mujoco))
         self.refine = refine
         self._retargeters: dict = {}
         self._objects: dict = {}
@@ -161,16 +170,24 @@ class GraspPipeline:
                 row["actuators"] = [float(v) for v in seq.actuators[0]]
             if not (np.all(np.isfinite(q)) and np.all(np.isfinite(W))):
                 raise RetargetError(f"the mapping gave no finite pose ({seq.reasons[0]})")
+            mujoco_done = False
             if self.refine is not None:
                 step = "refine"
                 obj = self.object(grasp)[0] if grasp.object_path else None
                 q, W, info = self.refine(hand, q, W, grasp, obj)
-                row.update(refined=True, **{f"refine_{k}": v for k, v in dict(info).items()})
+                info = dict(info)
+                row.update(refined=True, **{f"refine_{k}": v for k, v in info.items()})
+                if info.get("mujoco_ran"):  # the refinement's closed-loop execution is the MuJoCo verdict
+                    mujoco_done = True
+                    row.update({k: info[k] for k in ("mujoco_passed", "mujoco_lift_passed",
+                                                     "mujoco_disturbance_passed", "mujoco_gravity_displacement_mm")})
             row.update(q=[float(v) for v in q], wrist_pos=[float(v) for v in W[:3, 3]],
                        wrist_quat_wxyz=wxyz_from_matrix(W[:3, :3]))
             if grasp.object_path:
                 step = "validate"
-                self._check(row, grasp, q, W)
+                self._check(row, grasp, q, W, mujoco=self.options.mujoco and not mujoco_done)
+                if mujoco_done:
+                    row["passed"] = bool(row["passed"] and row["mujoco_passed"])
             if not row["converged"]:
                 row.update(status="failed", reason=f"map: did not converge ({row['map_reason']})")
         except Exception as exc:  # a failed grasp is a row with its reason, never a lost batch
@@ -178,7 +195,7 @@ class GraspPipeline:
         row["seconds"] = time.perf_counter() - t0
         return row
 
-    def _check(self, row: dict, grasp: GraspInput, q: np.ndarray, W: np.ndarray) -> None:
+    def _check(self, row: dict, grasp: GraspInput, q: np.ndarray, W: np.ndarray, mujoco: bool = True) -> None:
         o = self.options
         obj, hull, _ = self.object(grasp)
         if o.hull:
@@ -189,12 +206,12 @@ class GraspPipeline:
         from ..validation import validate_grasp
 
         kw = {}
-        if o.mujoco and o.render_dir:
+        if mujoco and o.render_dir:
             prefix = f"{self.hand.name}_{row['rule']}_{grasp.id}".replace("/", "_")
             kw = {"render_dir": o.render_dir, "render_prefix": prefix}
             row["render_prefix"] = str(Path(o.render_dir) / prefix)
         rep = validate_grasp(self.hand, q, W, obj, grasp.T_world_object, mu=o.mu,
-                             contact_threshold=o.contact_threshold, voxel=o.voxel, mujoco=o.mujoco,
+                             contact_threshold=o.contact_threshold, voxel=o.voxel, mujoco=mujoco,
                              gravity_dir=grasp.gravity_dir, mujoco_kwargs=kw)
         d = rep.to_dict()
         row.update(force_closure=d["force_closure"], fc_margin=float("nan") if d["fc_margin"] is None
@@ -202,7 +219,7 @@ class GraspPipeline:
                    max_penetration_mm=float(d["max_penetration_mm"]),
                    penetration_volume_cm3=float(d["penetration_volume_cm3"]),
                    self_collision=d["self_collision"], passed=d["passed"])
-        mj = d.get("mujoco")
+        mj = d.get("mujoco") if mujoco else None
         if mj:
             row.update(mujoco_passed=bool(mj["passed"]), mujoco_lift_passed=bool(mj["lift_passed"]),
                        mujoco_disturbance_passed=bool(mj["disturbance_passed"]),

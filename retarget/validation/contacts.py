@@ -54,6 +54,26 @@ class ContactSet:
         }
 
 
+PER_LINK_EXACT = 16
+
+
+def _link_distances(obj, pts, links, threshold, T_world_object) -> np.ndarray:
+    """Signed distances of the samples: exact where the hull's lower bound allows a contact (≤ ``threshold``) and,
+    per link, at its ``PER_LINK_EXACT`` samples of smallest lower bound (so ``min_distance_per_link`` is an exact
+    sample distance); the hull's lower bound elsewhere (those samples cannot be contacts)."""
+    lb = obj.hull_lower_bound(pts, T_world_object)
+    need = lb <= threshold
+    for link in dict.fromkeys(links):
+        sel = np.flatnonzero(links == link)
+        if not need[sel].any():
+            need[sel[np.argsort(lb[sel])[:PER_LINK_EXACT]]] = True
+    sd = lb.copy()
+    idx = np.flatnonzero(need)
+    if len(idx):
+        sd[idx] = obj.signed_distance(pts[idx], T_world_object)
+    return sd, need
+
+
 def find_contacts(
     hand,
     q,
@@ -77,12 +97,12 @@ def find_contacts(
                        sample_spacing)
     if len(pts) == 0:
         return empty
-    sd = obj.signed_distance(pts, T_world_object)
     links = np.array([geo.shapes[g].link for g in gid])
+    sd, exact = _link_distances(obj, pts, links, threshold, T_world_object)
     per_link = {}
     best = []
     for link in dict.fromkeys(links):
-        sel = np.flatnonzero(links == link)
+        sel = np.flatnonzero((links == link) & exact)
         j = sel[np.argmin(sd[sel])]
         per_link[str(link)] = float(sd[j])
         if sd[j] <= threshold:

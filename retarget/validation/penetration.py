@@ -95,7 +95,8 @@ def penetration(
     lo, hi = object_box_world(obj, T_world_object)
     which = geo.near(poses, lo, hi, 0.0)
     pts, gid = geo.surface_points(poses, which)
-    sd = obj.signed_distance(pts, T_world_object) if len(pts) else np.zeros(0)
+    # only sd < 0 is used below: points outside the hull (sd > 0 for sure) are not queried exactly
+    sd = obj.signed_distance_below(pts, 0.0, T_world_object) if len(pts) else np.zeros(0)
     depth_link: dict[str, float] = {}
     for g in np.unique(gid[sd < 0]) if len(sd) else []:
         link = geo.shapes[g].link
