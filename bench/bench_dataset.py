@@ -6,7 +6,7 @@
                  three hands, --mapping-only): the driver's and the workers' resident memory sampled every second
                  while the build runs, to show it does not grow with the number of annotations.
 
-    .venv/bin/python bench/bench_dataset.py --case dexmv [--no-mujoco] [--engines local ray]
+    .venv/bin/python bench/bench_dataset.py --case dexmv [--no-mujoco] [--engines local ray] [--refine] [--with-ycb]
     .venv/bin/python bench/bench_dataset.py --case scale --annotations 10000
 """
 from __future__ import annotations
@@ -99,6 +99,40 @@ intent = "hold"
     return path
 
 
+YCB = ("021_bleach_cleanser", "022_windex_bottle", "025_mug", "035_power_drill", "048_hammer", "044_flat_screwdriver")
+YCB_CACHE = Path("/tmp/retarget_refine_cache")  # bench_refinement.py's synthesised human grasps, shared
+
+
+def ycb_entries(folder: Path) -> str:
+    """Manifest entries of the refinement issue's human grasps: the hand model fitted onto six YCB scans (power and
+    precision, transfer.grasp_synthesis; cached as bench_refinement.py caches them), each in its object's frame."""
+    from transfer.grasp_synthesis import synthesize_grasp
+    from transfer.objects import load_object
+
+    YCB_CACHE.mkdir(exist_ok=True)
+    out = []
+    for oid in YCB:
+        mesh = SHARED / "objects" / "ycb" / oid / "textured.obj"
+        for gt in ("power", "precision"):
+            cached = YCB_CACHE / f"human_{oid}_{gt}.npz"
+            if not cached.is_file():
+                g = synthesize_grasp(load_object(mesh), gt)
+                np.savez(cached, keypoints=g.keypoints, success=g.success, summary=g.summary())
+            kp = folder / f"{oid}_{gt}.npy"
+            np.save(kp, np.load(cached)["keypoints"][None])
+            np.save(folder / "identity.npy", np.eye(4))
+            out.append(f'''[[grasp]]
+name = "{oid}_{gt}"
+keypoints = "{kp}"
+object = "{mesh}"
+object_pose = "{folder / 'identity.npy'}"
+gravity_dir = [0.0, 0.0, -1.0]
+category = "{oid.split('_', 1)[1]}"
+intent = "use"
+''')
+    return "\n".join(out)
+
+
 def handle_manifest(folder: Path, entries: int, frames: int) -> Path:
     sys.path.insert(0, str(ROOT))
     from retarget.study.handle import closed_hand, handle_grasp
@@ -125,6 +159,9 @@ def main() -> None:
     ap.add_argument("--no-mujoco", action="store_true")
     ap.add_argument("--no-object-term", action="store_true")
     ap.add_argument("--annotations", type=int, default=10000)
+    ap.add_argument("--refine", action="store_true", help="dexmv case: refine every grasp (closed-loop MuJoCo)")
+    ap.add_argument("--with-ycb", action="store_true",
+                    help="dexmv case: add the human grasps synthesised on six YCB scans (power + precision)")
     ap.add_argument("--out", default=str(ROOT / "bench" / "out"))
     args = ap.parse_args()
     work = Path(tempfile.mkdtemp(prefix="bench_dataset_"))
@@ -132,9 +169,11 @@ def main() -> None:
     try:
         if args.case == "dexmv":
             manifest = dexmv_manifest(work)
+            if args.with_ycb:
+                manifest.write_text(manifest.read_text() + "\n" + ycb_entries(work))
             flags = [str(manifest), "--hands", *HANDS, "--rules", "C", "--workers", str(args.workers),
                      "--shard-size", "2"] + (["--no-mujoco"] if args.no_mujoco else []) + \
-                    (["--no-object-term"] if args.no_object_term else [])
+                    (["--no-object-term"] if args.no_object_term else []) + (["--refine"] if args.refine else [])
             for engine in args.engines:
                 rep = run_build(flags + ["--engine", engine], work / f"ds_{engine}")
                 rep.pop("samples")

@@ -118,10 +118,15 @@ def main() -> None:
     ap.add_argument("--no-vendor", action="store_true")
     ap.add_argument("--json", help="write every per-frame record here")
     ap.add_argument("--ycb", action="store_true", help="the synthesised human grasps on six YCB objects instead")
+    ap.add_argument("--table-from", metavar="JSON", help="print the YCB table of a --ycb --json run again")
     args = ap.parse_args()
     from retarget.mapping import ConvexParts
     from transfer.objects import load_object, object_from_mesh
 
+    if args.table_from:
+        for name, rec in json.loads(Path(args.table_from).read_text()).items():
+            print(ycb_row(name, rec))
+        return None
     if args.ycb:
         return main_ycb(args)
     kp = np.load(NPZ)["keypoints_cam"]
@@ -174,12 +179,28 @@ def main() -> None:
         Path(args.json).write_text(json.dumps(records, indent=1))
 
 
+def ycb_row(name: str, rec: list[dict]) -> str:
+    """The YCB table's row of one hand from its per-grasp records."""
+    n = len(rec)
+    ref = [x for x in rec if x["status"] in ("held", "refined", "not_held")]
+    held = [x for x in rec if x["status"] == "held"]
+    pen = [x["max_penetration_mm"] for x in ref if x["max_penetration_mm"] is not None]
+    spen = [x["settled_max_penetration_mm"] for x in held if x["settled_max_penetration_mm"] is not None]
+    tips = [x["tip_displacement_mm"] for x in ref if x["tip_displacement_mm"] is not None]
+    return (f"| {name} | {n} | {len(ref)}/{n} | {len(held)}/{n} ({100 * len(held) / n:.0f} %) | "
+            f"{sum(x['strategy'] != 'refined' for x in held)} | {sum((x['fc_margin'] or 0) > 0 for x in rec)}/{n} | "
+            f"{sum((x['settled_fc_margin'] or 0) > 0 for x in held)}/{len(held)} | "
+            f"{max(pen) if pen else '-'} | {max(spen) if spen else '-'} | {sum(x['self_collision'] for x in rec)} | "
+            f"{np.mean(tips) if tips else float('nan'):.1f} | {np.median([x['ms'] for x in rec]):.0f} |")
+
+
 def main_ycb(args) -> None:
     grasps = ycb_grasps()
     print(f"human grasps: {sum(g[4] for g in grasps)}/{len(grasps)} usable (synthesis verdict)")
-    print("| hand | grasps | refined | held (every MuJoCo check) | FC margin > 0 | max pen. mm | self-coll. "
+    print("| hand | grasps | refined | held (every MuJoCo check) | held by re-seat | FC margin > 0 (refined q) "
+          "| FC margin > 0 (settled, held) | max pen. mm (refined q) | max pen. mm (settled, held) | self-coll. "
           "| mean tip displ. mm | ms/grasp (median) |")
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     records = {}
     for name in args.hands:
         rec = ycb_rows(name, grasps)
@@ -188,13 +209,12 @@ def main_ycb(args) -> None:
         ref = [x for x in rec if x["status"] in ("held", "refined", "not_held")]
         pen = [x["max_penetration_mm"] for x in ref if x["max_penetration_mm"] is not None]
         tips = [x["tip_displacement_mm"] for x in ref if x["tip_displacement_mm"] is not None]
-        print(f"| {name} | {n} | {len(ref)}/{n} | {sum(x['status'] == 'held' for x in rec)}/{n} | "
-              f"{sum((x['fc_margin'] or 0) > 0 for x in rec)}/{n} | {max(pen) if pen else '-'} | "
-              f"{sum(x['self_collision'] for x in rec)} | {np.mean(tips) if tips else float('nan'):.1f} | "
-              f"{np.median([x['ms'] for x in rec]):.0f} |", flush=True)
+        print(ycb_row(name, rec), flush=True)
         for x in rec:
-            print(f"    {x['object']} {x['grasp_type']}: {x['status']}: {x['reason']} (fc {x['fc_margin']}, pen "
-                  f"{x['max_penetration_mm']} mm, tips {x['tip_displacement_mm']} mm, {x['ms']:.0f} ms)", flush=True)
+            print(f"    {x['object']} {x['grasp_type']}: {x['status']} [{x['strategy']}, {x['attempts']} attempts]: "
+                  f"{x['reason']} (fc {x['fc_margin']}, settled fc {x['settled_fc_margin']}, pen "
+                  f"{x['max_penetration_mm']} mm, settled pen {x['settled_max_penetration_mm']} mm, tips "
+                  f"{x['tip_displacement_mm']} mm, {x['ms']:.0f} ms)", flush=True)
     if args.json:
         Path(args.json).write_text(json.dumps(records, indent=1))
 

@@ -10,6 +10,7 @@ force-closure margin of the human contacts (touching samples' closest target poi
 when not in closure). Timing: one transfer (alignment + shape sequence + refinement) end to end, median.
 
     .venv/bin/python bench/bench_transfer.py [--seeds 3] [--frames 42:53] [--json out.json]
+        [--hands schunk_svh shadow inspire allegro leap --robot-frames 44,48,52]
 """
 from __future__ import annotations
 
@@ -45,6 +46,11 @@ def main(argv=None) -> int:
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--frames", default="42:53")
     ap.add_argument("--json")
+    ap.add_argument("--hands", nargs="*", default=[],
+                    help="also map, refine and execute each full-pipeline (transfer+self) grasp on these robot hands "
+                         "(retarget.commands.transfer.robot_grasp: rule C, the target as object, refine_grasps)")
+    ap.add_argument("--robot-frames", default=None,
+                    help="DexMV frames whose transfers go to the robot hands (default: all of --frames), e.g. 44,48,52")
     args = ap.parse_args(argv)
     if not SHARED.exists():
         print(f"needs the real data in {SHARED}", file=sys.stderr)
@@ -65,6 +71,7 @@ def main(argv=None) -> int:
         return ycb[name]
 
     cases = []  # (pair label, base object, target name, BaseHand)
+    label_frame = {}  # id(BaseHand) -> DexMV frame
     mustard = load_object(H / "dexmv_mustard_bottle_centered.obj")
     z = np.load(H / "dexmv_relocate_mustard.npz")
     a, b = (int(v) for v in args.frames.split(":"))
@@ -73,6 +80,7 @@ def main(argv=None) -> int:
         T[:3, :] = z["mustard_pose_cam"][f]
         T[:3, :3] = nearest_rotation(T[:3, :3])
         bh = BaseHand.from_keypoints(z["keypoints_cam"][f], T)
+        label_frame[id(bh)] = f
         for tgt in ("021_bleach_cleanser", "022_windex_bottle"):
             cases.append((f"dexmv_mustard->{tgt}", mustard, tgt, bh))
     synth_seconds = []
@@ -86,6 +94,8 @@ def main(argv=None) -> int:
 
     cache = {}
     rows = []
+    robot_rows = []
+    robot_frames = None if args.robot_frames is None else {int(f) for f in args.robot_frames.split(",")}
     one_transfer = []
     for label, base, tgt, bh in cases:
         key = (id(base), tgt)
@@ -99,6 +109,22 @@ def main(argv=None) -> int:
             r = transfer_grasp(base, obj(tgt), bh, TransferOptions(variant=v), alignment=al, sequence=seq)
             if v == "transfer+self":
                 one_transfer.append(setup_s + r.seconds)
+                frame = int(label_frame[id(bh)]) if id(bh) in label_frame else None
+                if args.hands and (frame is None or robot_frames is None or frame in robot_frames):
+                    from retarget.commands.transfer import robot_grasp
+
+                    for hname in args.hands:
+                        t_r = time.perf_counter()
+                        out, _ = robot_grasp(hname, r.keypoints, obj(tgt))
+                        g0 = out["per_frame"][0]
+                        robot_rows.append({"pair": label, "frame": frame, "hand": hname, "status": g0["status"],
+                                           "strategy": g0["strategy"], "reason": g0["reason"],
+                                           "max_penetration_mm": g0["max_penetration_mm"],
+                                           "settled_fc_margin": g0["settled_fc_margin"],
+                                           "tip_displacement_mm": g0["tip_displacement_mm"],
+                                           "seconds": time.perf_counter() - t_r})
+                        print(f"  robot {hname} {label} {frame}: {g0['status']} [{g0['strategy']}] {g0['reason']}",
+                              file=sys.stderr, flush=True)
             rows.append({"pair": label, "variant": v, "penetration_volume_cm3": 1e6 * r.penetration_volume,
                          "max_penetration_mm": 1e3 * r.max_penetration, "self_collides": bool(r.self_collides),
                          "contact_agreement": r.contact_agreement, "fc_margin": _human_fc_margin(r, obj(tgt)),
@@ -141,8 +167,22 @@ def main(argv=None) -> int:
     print(f"\none transfer, cold (alignment + shape sequence + 4 refinement steps): {cold:.2f} s; median with "
           f"cached set-up counted: {result['seconds_transfer_median_with_setup']:.2f} s; synthesis median "
           f"{result['seconds_synthesis_median']:.2f} s")
+    if robot_rows:
+        print("\n| hand | transferred grasps | held (every MuJoCo check) | held by re-seat | max pen. mm (refined q) | "
+              "FC > 0 (settled, held) | mean tip displ. mm | s/grasp (median) |")
+        print("|---|---|---|---|---|---|---|---|")
+        for hname in args.hands:
+            rs = [r for r in robot_rows if r["hand"] == hname]
+            held = [r for r in rs if r["status"] == "held"]
+            pen = [r["max_penetration_mm"] for r in rs if r["max_penetration_mm"] is not None]
+            tips = [r["tip_displacement_mm"] for r in rs if r["tip_displacement_mm"] is not None]
+            print(f"| {hname} | {len(rs)} | {len(held)}/{len(rs)} ({100 * len(held) / max(len(rs), 1):.0f} %) | "
+                  f"{sum(r['strategy'] != 'refined' for r in held)} | {max(pen) if pen else '-'} | "
+                  f"{sum((r['settled_fc_margin'] or 0) > 0 for r in held)}/{len(held)} | "
+                  f"{np.mean(tips) if tips else float('nan'):.1f} | "
+                  f"{statistics.median([r['seconds'] for r in rs]):.1f} |")
     if args.json:
-        Path(args.json).write_text(json.dumps({"summary": result, "rows": rows}, indent=1))
+        Path(args.json).write_text(json.dumps({"summary": result, "rows": rows, "robot": robot_rows}, indent=1))
     return 0
 
 

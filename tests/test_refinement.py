@@ -157,6 +157,9 @@ def test_every_bad_grasp_gets_a_status_and_a_reason(inspire):
     assert g.reason.startswith("mapping did not converge") and res.summary()["per_frame"][2]["mapping_converged"] is False
     with pytest.raises(RefinementInputError, match="max_reseats"):
         RefineOptions(max_reseats=-1)
+    # with MuJoCo (re-seating on), an object a metre away is still out of reach: no seat travels that far
+    res = refine_grasps(inspire, {k: v[1:2] for k, v in mapped.items()}, obj, far, options=RefineOptions(progress=False))
+    assert res.grasps[0].status == "no_contact" and res.grasps[0].attempts == 1
     flat = (np.array([[0, 0, 0], [0.05, 0, 0], [0, 0.05, 0], [0.05, 0.05, 0.0]]), np.array([[0, 1, 2], [1, 3, 2]]))
     res = refine_grasps(inspire, mapped, flat, T_wo, options=opts)
     assert [g.status for g in res.grasps] == ["invalid_object"] * 3  # nothing dropped

@@ -157,3 +157,20 @@ def test_demo_shows_and_names_its_pictures(tmp_path, capsys):
     named = [line.strip() for line in out.splitlines() if line.startswith("  ")]
     assert named and all((tmp_path / p.split("/")[-1]).exists() for p in named)
     assert (tmp_path / "inspire.png").stat().st_size > 10_000 and (tmp_path / "inspire_C.html").exists()
+
+
+@pytest.mark.slow
+def test_demo_refines_each_grasp_onto_the_handle(tmp_path, capsys):
+    """By default the demo refines the mapped grasp (closed-loop MuJoCo) and reports the settled grasp; the JSON
+    rows carry the refinement's status, strategy and verdict."""
+    import json
+
+    from retarget.cli import main
+
+    assert main(["demo", "--hands", "allegro", "--rules", "C", "--no-pictures", "--json", "--out",
+                 str(tmp_path)]) == 0
+    rows = json.loads(capsys.readouterr().out)["rows"]
+    assert len(rows) == 1 and rows[0]["refined"] is True
+    r = rows[0]
+    assert r["refine_status"] in ("held", "not_held", "no_contact") and r["refine_reason"]
+    assert r["mujoco_passed"] == r["refine_held"] and r["refine_attempts"] >= 1

@@ -117,7 +117,7 @@ class RefinedGrasp:
     attempt_log: tuple[tuple[str, str, str], ...] = ()  # (strategy, status, reason) of every attempt, in order
     mapping_converged: bool = True
     wrist_turn_deg: float = float("nan")  # the final wrist rotation from the mapped pose
-    wrist_shift_m: float = float("nan")
+    wrist_shift_m: float = float("nan")  # the palm centre's move from the mapped pose
     # the settled state (the annotation: MuJoCo's hand after release and hold, object where it settled) checked
     # geometrically as the refined q is: its QP force-closure margin, deepest penetration, touching links
     settled_object_pose: np.ndarray | None = None
@@ -380,12 +380,17 @@ def _scene(hand, tool, gravity_dir):
 
 
 def _displacement(hand, q, T, q0, T0) -> tuple[float, float, float]:
-    """(mean fingertip displacement m, wrist turn deg, wrist shift m) of (q, T) from (q0, T0)."""
+    """(mean fingertip displacement m, wrist turn deg, palm shift m) of (q, T) from (q0, T0); the palm's shift is
+    its centre's (wrist and finger-base keypoints: a root link can sit far from the hand, Shadow's at the forearm)."""
+    from .reseat import PALM_KEYPOINTS
+
     tips = _tips(hand)
     disp = np.linalg.norm(hand.keypoints(q, tips, T) - hand.keypoints(q0, tips, T0), axis=1)
     R = np.asarray(T)[:3, :3] @ np.asarray(T0)[:3, :3].T
     turn = float(np.degrees(np.arccos(np.clip((np.trace(R) - 1) / 2, -1.0, 1.0))))
-    return float(disp.mean()), turn, float(np.linalg.norm(np.asarray(T)[:3, 3] - np.asarray(T0)[:3, 3]))
+    palm = [k for k in PALM_KEYPOINTS if k in hand.keypoint_names] or list(tips)
+    shift = np.linalg.norm(hand.keypoints(q, palm, T).mean(0) - hand.keypoints(q0, palm, T0).mean(0))
+    return float(disp.mean()), turn, float(shift)
 
 
 def refine_one(hand, q, T_world_wrist, tool, parts, T_world_object, *, keypoints=None, intent=None, frame=None,

@@ -15,7 +15,9 @@ can and gives the hand what it needs to hold:
      vertices), n = ∓e_k and l = ±e1, at the mapped pose's height along e1: a wrap round the long axis.
 3. Preshape: the mapped q with every flexion joint open (abduction and thumb rotation kept); the wrist slides
    along the seat's direction until the hand's collision spheres are ``standoff_m`` off the object.
-4. Ordered by wrist turn (degrees) + 1000 × palm travel (m): 1 cm of travel weighs as 10° of turn.
+4. Seats whose palm centre travels more than ``max_palm_travel_m`` (25 cm) are dropped (the object is then out of
+   reach of this grasp, not a seat away); the rest ordered by wrist turn (degrees) + 1000 × palm travel (m): 1 cm
+   of travel weighs as 10° of turn.
 
 The caller (:func:`.refine.refine_one`) refines each seat with the grasp type's intent (all fingertips + palm for
 a power grasp) from the mapped q at the seat's wrist pose and executes it, keeping the first that holds.
@@ -108,8 +110,12 @@ def object_axes(tool, T_world_object) -> tuple[np.ndarray, np.ndarray, np.ndarra
     return T[:3, :3] @ c + T[:3, 3], T[:3, :3] @ E, half
 
 
+MAX_PALM_TRAVEL_M = 0.25  # a seat further from the mapped palm is not a refinement of it: the object is out of reach
+
+
 def reseat_candidates(hand, q, T_world_wrist, tool, parts, T_world_object, *, rolls_deg=(0.0,),
-                      standoff_m: float = 0.004, max_candidates: int = 6) -> list[ReseatCandidate]:
+                      standoff_m: float = 0.004, max_candidates: int = 6,
+                      max_palm_travel_m: float = MAX_PALM_TRAVEL_M) -> list[ReseatCandidate]:
     """Pregrasps facing the object (module doc), fewest degrees of wrist turn first; [] for a hand without a
     palm axis in its description. Families: the palm turned to the nearest surface (``rolls_deg`` about its
     normal), and the palm on each side of the object across its long axis (±second and ±third principal axis,
@@ -167,6 +173,8 @@ def reseat_candidates(hand, q, T_world_wrist, tool, parts, T_world_object, *, ro
         T[:3, 3] += lo * towards
         turn = float(np.degrees(np.arccos(np.clip((np.trace(R) - 1) / 2, -1, 1))))
         shift = float(np.linalg.norm(start + lo * towards - p))
+        if shift > max_palm_travel_m:
+            continue
         out.append(ReseatCandidate(label, read_only(q_pre), read_only(T), turn, shift))
     out.sort(key=lambda cand: cand.turn_deg + 1000 * cand.shift_m)  # 1 cm of palm travel ~ 10° of turn
     return out[:max_candidates]
