@@ -205,10 +205,6 @@ def main_ycb(args) -> None:
     for name in args.hands:
         rec = ycb_rows(name, grasps)
         records[name] = rec
-        n = len(rec)
-        ref = [x for x in rec if x["status"] in ("held", "refined", "not_held")]
-        pen = [x["max_penetration_mm"] for x in ref if x["max_penetration_mm"] is not None]
-        tips = [x["tip_displacement_mm"] for x in ref if x["tip_displacement_mm"] is not None]
         print(ycb_row(name, rec), flush=True)
         for x in rec:
             print(f"    {x['object']} {x['grasp_type']}: {x['status']} [{x['strategy']}, {x['attempts']} attempts]: "

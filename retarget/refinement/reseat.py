@@ -164,10 +164,15 @@ def reseat_candidates(hand, q, T_world_wrist, tool, parts, T_world_object, *, ro
             pts = (cs + s * towards - T_wo[:3, 3]) @ T_wo[:3, :3]
             return float(np.min(parts.signed_distance(pts) - rad))
 
-        lo, hi = -0.15, 0.25  # slide along ``towards``: lo away from the object, hi into it
-        if gap(lo) < standoff_m:
-            continue  # even backed off 15 cm the preshape touches: no seat from this side
-        for _ in range(40):
+        # slide along ``towards`` (negative: away from the object): the first touch from 15 cm back, on a 1 cm
+        # grid and then by bisection (a slide too far would pass through a thin object and out of it again)
+        grid = np.arange(-0.15, max_palm_travel_m + 1e-9, 0.01)
+        gaps = np.array([gap(v) for v in grid])
+        if gaps[0] < standoff_m or not (gaps <= standoff_m).any():
+            continue  # touching even backed off, or the object beyond the palm's reach from this side
+        k = int(np.argmax(gaps <= standoff_m))
+        lo, hi = grid[k - 1], grid[k]
+        for _ in range(30):
             mid = 0.5 * (lo + hi)
             lo, hi = (mid, hi) if gap(mid) > standoff_m else (lo, mid)
         T[:3, 3] += lo * towards
