@@ -6,7 +6,7 @@
 | grasp, hand, rule | string | the human grasp id ("<manifest name>/<frame>"), the robot hand, the mapping rule |
 | object, category, intent | string | the object's mesh name, its category and the grasp's intent (from the manifest) |
 | split | string | "train" or "test": by object, 8.5 : 1.5 (:func:`retarget.dataset.split.split_objects`) |
-| status, reason | string | "ok" or "failed"; for a failure, the step ("map", "refine", "validate") and why |
+| status, reason | string | "ok" or "failed"; for a failure, the step ("map", "refine", "validate") and why; a refined row (MuJoCo on) is "ok" when the refinement held it, whatever the mapping's tolerance said (``converged``, ``map_reason``) |
 | wrist_quat_wxyz, wrist_pos | list<double> (4), (3) | the hand's root link in the grasp's world (keypoint) frame: R as a unit quaternion w x y z (w >= 0), T in m |
 | object_wrist_quat_wxyz, object_wrist_pos | list<double> (4), (3) | the same pose in the object's frame (T_object_wrist; null without an object) |
 | joint_names | list<string> | the hand's joints, the order of ``q`` |

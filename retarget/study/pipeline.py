@@ -189,7 +189,13 @@ class GraspPipeline:
                 self._check(row, grasp, q, W, mujoco=self.options.mujoco and not mujoco_done)
                 if mujoco_done:
                     row["passed"] = bool(row["passed"] and row["mujoco_passed"])
-            if not row["converged"]:
+            if row["refined"] and row.get("refine_mujoco_ran"):
+                # a refined grasp is judged by what the refinement made of it: held, or the reason it is not
+                # (a mapping that missed its tolerance but was refined into a holding grasp is a good annotation;
+                # map_reason keeps the mapping's verdict)
+                if not row["refine_held"]:
+                    row.update(status="failed", reason=f"refine: {row['refine_status']}: {row['refine_reason']}")
+            elif not row["converged"]:
                 row.update(status="failed", reason=f"map: did not converge ({row['map_reason']})")
         except Exception as exc:  # a failed grasp is a row with its reason, never a lost batch
             row.update(status="failed", reason=f"{step}: {type(exc).__name__}: {exc}")

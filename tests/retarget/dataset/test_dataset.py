@@ -210,6 +210,9 @@ def test_refined_build_rows_carry_the_settled_annotation_and_resume_the_same(tmp
         assert r["refined"] is True and r["refine_status"] in ("held", "not_held", "no_contact"), r["reason"]
         assert r["refine_held"] == (r["refine_status"] == "held") and r["refine_attempts"] >= 1
         assert r["mujoco_passed"] == r["refine_held"]  # the refinement's execution is the MuJoCo verdict
+        # the row's status is the refinement's: ok when held (whatever the mapping's tolerance said)
+        assert (r["status"] == "ok") == r["refine_held"], (r["status"], r["reason"])
+        assert r["status"] == "ok" or r["reason"].startswith("refine: ")
         assert r["refine_strategy"] and np.isfinite(r["refine_tip_displacement_mm"])
         if r["refine_held"]:
             assert np.isfinite(r["refine_settled_fc_margin"]) and r["passed"] in (True, False)
