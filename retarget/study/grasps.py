@@ -36,6 +36,9 @@ class GraspInputError(RetargetError):
     """A manifest or grasp input that cannot be used (names the file, the entry and the valid choices)."""
 
 
+GENERIC_MESH_STEMS = ("textured", "nontextured", "collision_vhacd", "google_16k", "model", "mesh")
+
+
 @dataclass(frozen=True)
 class GraspInput:
     """One human grasp: (21,3) keypoints (metres, MediaPipe order, right hand) in a world frame, the object mesh
@@ -60,7 +63,12 @@ class GraspInput:
 
     @property
     def object_name(self) -> str:
-        return Path(self.object_path).stem if self.object_path else ""
+        """The mesh's name: its stem, or its folder's name for a dataset's generic file name (YCB's
+        ``<id>/textured.obj``), so the split by object and the tables tell objects apart."""
+        if not self.object_path:
+            return ""
+        p = Path(self.object_path)
+        return p.parent.name if p.stem in GENERIC_MESH_STEMS and p.parent.name else p.stem
 
 
 def _frames(spec, n: int, where: str) -> list[int]:

@@ -175,3 +175,12 @@ def test_demo_refines_each_grasp_onto_the_handle(tmp_path, capsys):
     r = rows[0]
     assert r["refine_status"] in ("held", "not_held", "no_contact") and r["refine_reason"]
     assert r["mujoco_passed"] == r["refine_held"] and r["refine_attempts"] >= 1
+
+
+def test_object_name_of_a_generic_mesh_file_is_its_folder():
+    from retarget.study.grasps import GraspInput
+
+    kp = np.zeros((21, 3))
+    assert GraspInput("a", kp, "/data/ycb/025_mug/textured.obj").object_name == "025_mug"
+    assert GraspInput("b", kp, "/data/bottle.obj").object_name == "bottle"
+    assert GraspInput("c", kp).object_name == ""
