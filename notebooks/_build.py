@@ -203,7 +203,8 @@ def grasp_validation() -> nbformat.NotebookNode:
 2. a Schunk SVH grasp (vendor URDF) of the DexMV mustard bottle at frame 80, checked by `validate_grasp`:
    contacts, force-closure margin, penetration, self-collision and the MuJoCo checks (disturbance, lift,
    gravity), with renders before and after;
-3. the same wrist pose with the fingers opened, which must fail."""),
+3. the same wrist pose with the fingers opened, which must fail;
+4. refinement: Shadow's mapped DexMV frame 42 drops the bottle; `retarget.refine` makes it hold."""),
         ("code", SETUP + '''
 
 import json
@@ -333,6 +334,51 @@ print(json.dumps({k: d[k] for k in ("passed", "force_closure", "fc_margin", "fc_
 show_renders(opened.mujoco.renders, "fingers opened: the bottle is not held")
 mo = opened.mujoco
 assert not (opened.passed or mo.passed or mo.lift.passed or mo.disturbance.passed or mo.gravity.passed)'''),
+        ("md", """\
+## 4. Refinement: a mapped grasp that drops the bottle, made to hold
+
+Shadow mapped onto DexMV frame 42 with the object-aware mapping (`retarget.map_keypoints`): faithful to the
+capture, but the captured hand is beside the bottle (thumb 55 mm off), so the pose does not hold.
+`retarget.refine` (contact intent from the capture → contact optimisation → closed-loop MuJoCo execution, then
+re-seating the palm on the bottle when the refined pose drops it) returns a grasp with its status, the strategy
+that held, every attempt and why it failed, and the settled configuration (the annotation). Renders: the
+mapped pose, and the settled grasp after release and hold."""),
+        ("code", '''\
+import retarget
+from retarget.refinement.dexmv import dexmv_object_poses
+from retarget.validation.mujoco_scene import SceneConfig, build_scene
+from retarget.validation.render import render_image
+
+shadow = retarget.load_hand("shadow")
+kp_all = retarget.load_keypoints(dexmv, key="keypoints_cam").positions
+T_bottle = dexmv_object_poses(dexmv)
+F2 = 42
+mapped = retarget.map_keypoints(shadow, kp_all[F2], bottle, T_bottle[F2])
+refined = retarget.refine(shadow, mapped, bottle, T_bottle[F2], keypoints=kp_all[F2], gravity_dir=gravity_dir)
+g = refined.grasps[0]
+print(f"mapping converged {bool(mapped.converged[0])}; refinement: {g.status} by {g.strategy!r} after "
+      f"{g.attempts} attempts ({g.seconds:.1f} s)")
+for strategy, status, why in g.attempt_log:
+    print(f"  {strategy:40s} {status:9s} {why[:90]}")
+print(f"settled grasp: force-closure margin {g.settled_fc_margin:.3f}, refined-q penetration "
+      f"{g.max_penetration_m * 1e3:.2f} mm, fingertips moved {g.tip_displacement_m * 1e3:.0f} mm, wrist turned "
+      f"{g.wrist_turn_deg:.0f} deg")
+
+scene = build_scene(shadow, [(np.asarray(bottle.vertices), np.asarray(bottle.faces))],
+                    SceneConfig(gravity_dir=tuple(gravity_dir)))
+views = []
+scene.reset(np.asarray(mapped.q[0]), np.asarray(mapped.wrist_pose[0]), T_bottle[F2])
+views.append(("mapped (does not hold)", render_image(scene, width=360, height=300)))
+scene.reset(np.asarray(g.settled_q), np.asarray(g.settled_wrist_pose), np.asarray(g.settled_object_pose))
+views.append((f"refined: {g.strategy} ({g.status})", render_image(scene, width=360, height=300)))
+fig, axes = plt.subplots(1, 2, figsize=(9, 3.6))
+for ax, (title, image) in zip(axes, views):
+    ax.imshow(image)
+    ax.set_title(title, fontsize=9)
+    ax.axis("off")
+plt.tight_layout()
+plt.show()
+assert g.held and g.attempts >= 2'''),
     ])
 
 

@@ -224,3 +224,69 @@ def test_refined_build_rows_carry_the_settled_annotation_and_resume_the_same(tmp
                          shard_size=1, progress=False)
     assert rep2.skipped == 1 and rep2.built == 1
     assert_same_rows(rows, _rows(tmp_path / "ref"))
+
+
+@pytest.mark.slow
+@pytest.mark.shared
+def test_refined_real_grasps_interrupted_and_resumed_give_the_uninterrupted_rows(tmp_path):
+    """The issue's set in small: DexMV contact frames (the bottle at its captured pose) and a human grasp the
+    refinement stage makes with the hand model on a YCB scan, refined (closed-loop MuJoCo) on a built-in hand.
+    SIGINT after the first of five shards, then the same command again: the rows of an uninterrupted build."""
+    from conftest import shared_path
+
+    human = shared_path("data", "human")
+    mug = shared_path("data", "objects", "ycb", "025_mug", "textured.obj")
+    from transfer.grasp_synthesis import synthesize_grasp
+    from transfer.objects import load_object
+
+    g = synthesize_grasp(load_object(mug), "power")
+    np.save(tmp_path / "mug_kp.npy", np.asarray(g.keypoints)[None])
+    np.save(tmp_path / "eye.npy", np.eye(4))
+    manifest = tmp_path / "real.toml"
+    manifest.write_text(f'''[[grasp]]
+name = "dexmv_mustard"
+keypoints = "{human / 'dexmv_relocate_mustard.npz'}"
+key = "keypoints_cam"
+frames = "44:48"
+object = "{human / 'dexmv_mustard_bottle_centered.obj'}"
+object_pose = "{human / 'dexmv_relocate_mustard.npz'}:mustard_pose_cam"
+gravity_dir = "-object_z"
+category = "bottle"
+intent = "hold"
+
+[[grasp]]
+name = "mug_power"
+keypoints = "{tmp_path / 'mug_kp.npy'}"
+object = "{mug}"
+object_pose = "{tmp_path / 'eye.npy'}"
+gravity_dir = [0.0, 0.0, -1.0]
+category = "mug"
+intent = "use"
+''')
+    base = [sys.executable, "-m", "retarget.cli", "dataset", "build", str(manifest), "--hands", "allegro", "--rules",
+            "C", "--workers", "1", "--shard-size", "1", "--refine"]
+    env = {**os.environ, "MUJOCO_GL": "osmesa"}
+    full = subprocess.run(base + ["--out", str(tmp_path / "full"), "--json"], env=env, capture_output=True,
+                          text=True, timeout=900)
+    assert full.returncode == 0, full.stderr[-2000:]
+    rows = _rows(tmp_path / "full")
+    assert len(rows) == 5 and all(r["refined"] for r in rows)
+    assert {r["object"] for r in rows} == {"dexmv_mustard_bottle_centered", "025_mug"}
+    assert sum(r["status"] == "ok" for r in rows) >= 4, [r["reason"] for r in rows]
+    out = tmp_path / "interrupted"
+    proc = subprocess.Popen(base + ["--out", str(out)], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    log = out / "done.log"
+    deadline = time.time() + 600
+    while time.time() < deadline and not (log.exists() and log.read_text().count("\n") >= 1):
+        time.sleep(0.2)
+    assert proc.poll() is None, "the build ended before it could be interrupted"
+    proc.send_signal(signal.SIGINT)
+    _, stderr = proc.communicate(timeout=600)
+    assert proc.returncode == 130 and "Traceback" not in stderr, stderr[-2000:]
+    assert 0 < read_annotations(out).num_rows < 5  # the pool's queued shards finish, the rest are left
+    resumed = subprocess.run(base + ["--out", str(out), "--json"], env=env, capture_output=True, text=True,
+                             timeout=900)
+    assert resumed.returncode == 0, resumed.stderr[-2000:]
+    assert json.loads(resumed.stdout.strip().splitlines()[-1])["complete"]
+    assert_same_rows(_rows(out), rows)
