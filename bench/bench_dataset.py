@@ -99,32 +99,23 @@ intent = "hold"
     return path
 
 
-YCB = ("021_bleach_cleanser", "022_windex_bottle", "025_mug", "035_power_drill", "048_hammer", "044_flat_screwdriver")
-YCB_CACHE = Path("/tmp/retarget_refine_cache")  # bench_refinement.py's synthesised human grasps, shared
-
-
 def ycb_entries(folder: Path) -> str:
     """Manifest entries of the refinement issue's human grasps: the hand model fitted onto six YCB scans (power and
-    precision, transfer.grasp_synthesis; cached as bench_refinement.py caches them), each in its object's frame."""
-    from transfer.grasp_synthesis import synthesize_grasp
-    from transfer.objects import load_object
+    precision), exactly bench_refinement.py's set and cache (:func:`bench_refinement.ycb_grasps`), each in its
+    object's frame."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from bench_refinement import SHARED as DATA
+    from bench_refinement import ycb_grasps
 
-    YCB_CACHE.mkdir(exist_ok=True)
+    np.save(folder / "identity.npy", np.eye(4))
     out = []
-    for oid in YCB:
-        mesh = SHARED / "objects" / "ycb" / oid / "textured.obj"
-        for gt in ("power", "precision"):
-            cached = YCB_CACHE / f"human_{oid}_{gt}.npz"
-            if not cached.is_file():
-                g = synthesize_grasp(load_object(mesh), gt)
-                np.savez(cached, keypoints=g.keypoints, success=g.success, summary=g.summary())
-            kp = folder / f"{oid}_{gt}.npy"
-            np.save(kp, np.load(cached)["keypoints"][None])
-            np.save(folder / "identity.npy", np.eye(4))
-            out.append(f'''[[grasp]]
+    for oid, _, gt, keypoints, _ in ycb_grasps():
+        kp = folder / f"{oid}_{gt}.npy"
+        np.save(kp, np.asarray(keypoints)[None])
+        out.append(f'''[[grasp]]
 name = "{oid}_{gt}"
 keypoints = "{kp}"
-object = "{mesh}"
+object = "{DATA / "objects" / "ycb" / oid / "textured.obj"}"
 object_pose = "{folder / 'identity.npy'}"
 gravity_dir = [0.0, 0.0, -1.0]
 category = "{oid.split('_', 1)[1]}"

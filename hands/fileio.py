@@ -43,6 +43,16 @@ class OutputPathError(HandsError, ValueError):
     """An output path that cannot be written: wrong suffix, a folder, an input file, a missing folder."""
 
 
+def cache_root(path=None) -> Path:
+    """The project's cache folder (compiled kernels, convex decompositions): ``path``, else $RETARGET_CACHE_DIR,
+    else $XDG_CACHE_HOME/retarget, else ~/.cache/retarget."""
+    if path is not None:
+        return Path(path)
+    if os.environ.get("RETARGET_CACHE_DIR"):
+        return Path(os.environ["RETARGET_CACHE_DIR"])
+    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "retarget"
+
+
 def _npy_header(f, size: int, where: str, error):
     """(shape, fortran, dtype, bytes) of the .npy stream at f, checked against the ``size`` bytes it may use."""
     import numpy as np

@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
-import os
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -117,11 +116,9 @@ def mass_properties_per_density(parts: Sequence[tuple[np.ndarray, np.ndarray]]) 
 
 
 def _cache_dir() -> Path:
-    # the same root as the compiled kernels (hands.kinematics.codegen): $RETARGET_CACHE_DIR or ~/.cache/retarget
-    base = os.environ.get("RETARGET_CACHE_DIR") or os.path.join(
-        os.environ.get("XDG_CACHE_HOME", os.path.expanduser("~/.cache")), "retarget"
-    )
-    return Path(base) / "coacd"
+    from hands.fileio import cache_root  # the same root as the compiled kernels (hands.kinematics.codegen)
+
+    return cache_root() / "coacd"
 
 
 def coacd_parts(vertices: np.ndarray, faces: np.ndarray, threshold: float = COACD_THRESHOLD) -> list | None:

@@ -46,11 +46,10 @@ class CodegenError(HandsError):
 
 
 def cache_dir(path: str | os.PathLike | None = None) -> Path:
-    """Where compiled libraries live: ``path``, else $RETARGET_CACHE_DIR, else ~/.cache/retarget; + /casadi."""
-    base = Path(path) if path is not None else Path(
-        os.environ.get("RETARGET_CACHE_DIR") or Path.home() / ".cache" / "retarget"
-    )
-    return base / "casadi"
+    """Where compiled libraries live: :func:`hands.fileio.cache_root` (``path`` when given) + /casadi."""
+    from hands.fileio import cache_root
+
+    return cache_root(path) / "casadi"
 
 
 def find_compiler(compiler: str | None = None) -> str | None:

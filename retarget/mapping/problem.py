@@ -23,7 +23,6 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import casadi as ca
 import numpy as np
@@ -39,10 +38,6 @@ from .costs import HingeCost, KeypointCost, RegularisationCost, ResidualGroup, T
 from .geometry import Sphere
 from .rules import Correspondence
 from .runtime_terms import RuntimeTerms
-
-if TYPE_CHECKING:
-    from .runtime_terms import RuntimeTerms
-
 
 
 @dataclass(frozen=True)

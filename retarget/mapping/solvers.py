@@ -148,7 +148,6 @@ def solve_lm(
     if compiled is None:
         compiled = CompiledProblem(problem)
     if compiled.library is not None:
-        from hands import _core
 
         key = (options.smoothness, options.restarts)
         if compiled._core_problem is None or compiled._core_problem[0] != key:

@@ -25,6 +25,7 @@ import numpy as np
 from hands.arrays import read_only
 from hands.robot.hand import closing_directions
 from retarget.validation.mujoco_checks import (
+    DIRECTION_LABELS,
     CheckConfig,
     DisturbanceResult,
     ExecutionResult,
@@ -32,6 +33,7 @@ from retarget.validation.mujoco_checks import (
     MujocoReport,
     _run,
     approach_direction,
+    disturbance_directions,
     disturbance_test,
     gravity_test,
     lift_test,
@@ -283,8 +285,6 @@ def execute_refined(
 
 def _not_run(scene: GraspScene, cfg: CheckConfig) -> DisturbanceResult:
     """The disturbance check's record when it was not simulated: every direction failed, displacement inf."""
-    from retarget.validation.mujoco_checks import DIRECTION_LABELS, disturbance_directions
-
     F = cfg.disturbance_force_n if cfg.disturbance_force_n is not None else scene.object_mass * scene.config.gravity
     inf = read_only(np.full(6, np.inf))
     return DisturbanceResult(DIRECTION_LABELS, read_only(disturbance_directions(scene.config.gravity_dir)), float(F),

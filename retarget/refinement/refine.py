@@ -40,6 +40,7 @@ from .intent import (
     intent_from_capture,
 )
 from .optimise import OptimiseOptions, OptimiseResult, refine_contacts
+from .reseat import PALM_KEYPOINTS, reseat_candidates
 
 STATUSES = ("held", "refined", "not_held", "no_contact", "mapping_not_converged", "invalid_object", "invalid_input")
 # Planes of the object's convex hull kept for the refinement: the mapping's 32 enlarge the DexMV bottle's hull by
@@ -113,7 +114,6 @@ class RefinedGrasp:
     optimisation: OptimiseResult | None = None
     execution: ExecutionOutcome | None = None
     strategy: str = ""  # "refined" (the mapped pose refined) or the re-seat that held (:mod:`.reseat`)
-    attempts: int = 0  # poses refined (each executed in MuJoCo unless over a geometric limit)
     attempt_log: tuple[tuple[str, str, str], ...] = ()  # (strategy, status, reason) of every attempt, in order
     mapping_converged: bool = True
     wrist_turn_deg: float = float("nan")  # the final wrist rotation from the mapped pose
@@ -124,6 +124,11 @@ class RefinedGrasp:
     settled_fc_margin: float = float("nan")
     settled_max_penetration_m: float = float("nan")
     settled_touching_links: tuple[str, ...] = ()
+
+    @property
+    def attempts(self) -> int:
+        """Poses refined (each executed in MuJoCo unless over a geometric limit): the attempt log's length."""
+        return len(self.attempt_log)
 
     @property
     def refined(self) -> bool:
@@ -337,9 +342,7 @@ def refine_grasps(
     name = tool.name if tool is not None else str(getattr(obj, "name", obj))[:60]
     out: list[RefinedGrasp] = []
     if tool is not None:
-        from retarget.mapping.problem import ConvexParts
-
-        parts = ConvexParts.from_meshes([tool.mesh], max_faces=OBJECT_PLANES)
+        parts = object_parts(tool)
         if o.mujoco and scene is None:
             scene = _scene(hand, tool, gravity_dir)
     iterator = idx
@@ -371,6 +374,13 @@ def refine_grasps(
     return RefinementResult(hand.name, name, tuple(hand.joint_names), tuple(out))
 
 
+def object_parts(tool):
+    """The object geometry the refinement keeps the hand out of: its convex hull's ``OBJECT_PLANES`` planes."""
+    from retarget.mapping.problem import ConvexParts
+
+    return ConvexParts.from_meshes([tool.mesh], max_faces=OBJECT_PLANES)
+
+
 def _scene(hand, tool, gravity_dir):
     from retarget.validation.mujoco_scene import SceneConfig, build_scene
 
@@ -382,12 +392,11 @@ def _scene(hand, tool, gravity_dir):
 def _displacement(hand, q, T, q0, T0) -> tuple[float, float, float]:
     """(mean fingertip displacement m, wrist turn deg, palm shift m) of (q, T) from (q0, T0); the palm's shift is
     its centre's (wrist and finger-base keypoints: a root link can sit far from the hand, Shadow's at the forearm)."""
-    from .reseat import PALM_KEYPOINTS
+    from retarget.validation.mujoco_scene import rotation_angle_deg
 
     tips = _tips(hand)
     disp = np.linalg.norm(hand.keypoints(q, tips, T) - hand.keypoints(q0, tips, T0), axis=1)
-    R = np.asarray(T)[:3, :3] @ np.asarray(T0)[:3, :3].T
-    turn = float(np.degrees(np.arccos(np.clip((np.trace(R) - 1) / 2, -1.0, 1.0))))
+    turn = rotation_angle_deg(np.asarray(T)[:3, :3], np.asarray(T0)[:3, :3])
     palm = [k for k in PALM_KEYPOINTS if k in hand.keypoint_names] or list(tips)
     shift = np.linalg.norm(hand.keypoints(q, palm, T).mean(0) - hand.keypoints(q0, palm, T0).mean(0))
     return float(disp.mean()), turn, float(shift)
@@ -399,8 +408,6 @@ def refine_one(hand, q, T_world_wrist, tool, parts, T_world_object, *, keypoints
     refined towards the intent first; when that does not hold, up to ``max_reseats`` re-seats (:mod:`.reseat`:
     the palm placed on the object, then the same refinement with the grasp type's intent), the first that holds
     kept. Numbers (displacement, times) are from the mapped pose and over every attempt."""
-    from .reseat import reseat_candidates
-
     t0 = time.perf_counter()
     o = options or RefineOptions()
     T_wo = np.asarray(T_world_object, float)
@@ -408,7 +415,7 @@ def refine_one(hand, q, T_world_wrist, tool, parts, T_world_object, *, keypoints
         intent = (intent_from_capture(hand, keypoints, tool, T_wo, o.capture_tolerance_m) if keypoints is not None
                   else intent_for_grasp_type(hand, o.grasp_type))
     first = _attempt(hand, q, T_world_wrist, tool, parts, T_wo, intent, o, o.optimise, scene, frame)
-    tried, t_opt, t_mj = 1, first.optimise_seconds, first.mujoco_seconds
+    t_opt, t_mj = first.optimise_seconds, first.mujoco_seconds
     log = [("refined", first.status, first.reason)]
     best = replace(first, strategy="refined")
     if not first.held and o.mujoco and o.max_reseats > 0:
@@ -424,15 +431,13 @@ def refine_one(hand, q, T_world_wrist, tool, parts, T_world_object, *, keypoints
                              seat_intent, o, o.reseat_optimise, scene, frame, run_mujoco=False)
                 t_opt += g.optimise_seconds
                 if g.status == "refined":
-                    seats.append((cand.turn_deg + 1000 * cand.shift_m, k, label, g))
+                    seats.append((cand.cost, k, label, g))
                 else:
-                    tried += 1
                     log.append((label, g.status, g.reason))
         seats.sort(key=lambda x: (not x[3].fc_margin > 0, x[0], x[1]))
         fallback = None
         for _, _, label, g in seats:
             g = _execute(hand, g, tool, T_wo, o, scene)
-            tried += 1
             t_mj += g.mujoco_seconds
             log.append((label, g.status, g.reason))
             if g.held:
@@ -440,13 +445,13 @@ def refine_one(hand, q, T_world_wrist, tool, parts, T_world_object, *, keypoints
                 break
             fallback = fallback or replace(g, strategy=label)
         else:
-            if tried > 1:
+            if len(log) > 1:
                 if first.status == "no_contact" and fallback is not None:
                     best = fallback  # a re-seat reached the object: its failure says more than "out of reach"
-                best = replace(best, reason=f"{first.reason}; {tried - 1} re-seats tried, none held")
+                best = replace(best, reason=f"{first.reason}; {len(log) - 1} re-seats tried, none held")
     disp, turn, shift = _displacement(hand, best.q, best.wrist_pose, q, T_world_wrist)
     return replace(best, q_mapped=read_only(q), wrist_pose_mapped=read_only(T_world_wrist), tip_displacement_m=disp,
-                   wrist_turn_deg=turn, wrist_shift_m=shift, attempts=tried, attempt_log=tuple(log), optimise_seconds=t_opt,
+                   wrist_turn_deg=turn, wrist_shift_m=shift, attempt_log=tuple(log), optimise_seconds=t_opt,
                    mujoco_seconds=t_mj, seconds=time.perf_counter() - t0)
 
 

@@ -29,6 +29,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from hands.arrays import read_only
+from hands.robot.hand import closing_directions
+from retarget.validation.mujoco_scene import rotation_angle_deg
+
+from .optimise import hand_model
 
 PALM_KEYPOINTS = ("wrist", "index_mcp", "middle_mcp", "ring_mcp", "pinky_mcp")
 
@@ -44,6 +48,11 @@ class ReseatCandidate:
     turn_deg: float
     shift_m: float
 
+    @property
+    def cost(self) -> float:
+        """The order seats are tried in: degrees of wrist turn + 1000 × metres of palm travel."""
+        return self.turn_deg + 1000 * self.shift_m
+
 
 def _rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """The smallest rotation taking unit a to unit b (Rodrigues; half-turn about any axis ⟂ a when b = −a)."""
@@ -57,14 +66,13 @@ def _rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def _axis_angle(axis: np.ndarray, angle: float) -> np.ndarray:
-    K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
-    return np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * K @ K
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_rotvec(np.asarray(axis, float) * angle).as_matrix()
 
 
 def preshape(hand, q) -> np.ndarray:
     """The mapped q with every flexion joint (:func:`.baseline.closing_directions`) at its open value."""
-    from .baseline import closing_directions
-
     q_ind = hand.coupling.reduce(np.asarray(q, float))[0]
     flex = closing_directions(hand) != 0
     q_ind = np.where(flex, np.clip(0.0, hand.lower_independent, hand.upper_independent), q_ind)
@@ -120,8 +128,6 @@ def reseat_candidates(hand, q, T_world_wrist, tool, parts, T_world_object, *, ro
     palm axis in its description. Families: the palm turned to the nearest surface (``rolls_deg`` about its
     normal), and the palm on each side of the object across its long axis (±second and ±third principal axis,
     lateral palm axis along the long axis both ways: a wrap round the long axis)."""
-    from .optimise import hand_model
-
     T0 = np.asarray(T_world_wrist, float)
     pf = _palm_frame(hand, q, T0)
     if pf is None:
@@ -160,14 +166,18 @@ def reseat_candidates(hand, q, T_world_wrist, tool, parts, T_world_object, *, ro
         F = hand.fk(q_pre, frames, T)[fidx]
         cs = np.einsum("kij,kj->ki", F[:, :3, :3], off) + F[:, :3, 3]
 
+        def gaps_at(slides):
+            """(len(slides),) smallest sphere clearance with the wrist slid by each amount, in one core call."""
+            pts = (cs[None] + np.asarray(slides, float)[:, None, None] * towards - T_wo[:3, 3]) @ T_wo[:3, :3]
+            return (parts.signed_distance(pts) - rad).min(axis=1)
+
         def gap(s):
-            pts = (cs + s * towards - T_wo[:3, 3]) @ T_wo[:3, :3]
-            return float(np.min(parts.signed_distance(pts) - rad))
+            return float(gaps_at([s])[0])
 
         # slide along ``towards`` (negative: away from the object): the first touch from 15 cm back, on a 1 cm
         # grid and then by bisection (a slide too far would pass through a thin object and out of it again)
         grid = np.arange(-0.15, max_palm_travel_m + 1e-9, 0.01)
-        gaps = np.array([gap(v) for v in grid])
+        gaps = gaps_at(grid)
         if gaps[0] < standoff_m or not (gaps <= standoff_m).any():
             continue  # touching even backed off, or the object beyond the palm's reach from this side
         k = int(np.argmax(gaps <= standoff_m))
@@ -176,10 +186,10 @@ def reseat_candidates(hand, q, T_world_wrist, tool, parts, T_world_object, *, ro
             mid = 0.5 * (lo + hi)
             lo, hi = (mid, hi) if gap(mid) > standoff_m else (lo, mid)
         T[:3, 3] += lo * towards
-        turn = float(np.degrees(np.arccos(np.clip((np.trace(R) - 1) / 2, -1, 1))))
+        turn = rotation_angle_deg(R, np.eye(3))
         shift = float(np.linalg.norm(start + lo * towards - p))
         if shift > max_palm_travel_m:
             continue
         out.append(ReseatCandidate(label, read_only(q_pre), read_only(T), turn, shift))
-    out.sort(key=lambda cand: cand.turn_deg + 1000 * cand.shift_m)  # 1 cm of palm travel ~ 10° of turn
+    out.sort(key=lambda cand: cand.cost)  # 1 cm of palm travel ~ 10° of turn
     return out[:max_candidates]

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from .errors import RefinementInputError
-from .refine import OBJECT_PLANES, RefinedGrasp, RefineOptions, refine_one
+from .refine import RefinedGrasp, RefineOptions, _scene, object_parts, refine_one
 
 
 class RefineStep:
@@ -23,13 +23,9 @@ class RefineStep:
         self._scenes: dict = {}
 
     def _setup(self, hand, obj, gravity_dir):
-        from retarget.mapping.problem import ConvexParts
-
-        from .refine import _scene
-
-        key = id(obj)
+        key = id(obj)  # the object is kept beside its parts, so its id is not reused while cached
         if key not in self._parts:
-            self._parts[key] = (obj, ConvexParts.from_meshes([obj.mesh], max_faces=OBJECT_PLANES))
+            self._parts[key] = (obj, object_parts(obj))
         skey = (hand.name, key, tuple(np.round(np.asarray(gravity_dir, float), 9)))
         if self.options.mujoco and skey not in self._scenes:
             self._scenes[skey] = _scene(hand, obj, gravity_dir)
