@@ -4,7 +4,7 @@ Per grasp: contact intent (:mod:`.intent`) → contact refinement (:mod:`.optimi
 q (:func:`retarget.validation.report.validate_grasp`: contacts, QP force-closure margin, penetration, self-collision)
 → closed-loop execution and the MuJoCo checks (:mod:`.execute`). When that pose does not hold (or breaks the
 penetration / self-collision limit), up to ``max_reseats`` re-seats (:mod:`.reseat`: the palm placed on the
-object) are refined and executed the same way; the first that holds is kept, with its ``strategy`` named. A held
+object; then as many again with the thumb opposed, when none of those held) are refined and executed the same way; the first that holds is kept, with its ``strategy`` named. A held
 grasp's settled state (the annotation) is checked geometrically again (``settled_fc_margin``,
 ``settled_max_penetration_m``). Every grasp gets a :class:`RefinedGrasp` with a ``status`` and a ``reason``;
 none is dropped:
@@ -64,7 +64,8 @@ class RefineOptions:
     # with the mapping's verdict in its reason and ``mapping_converged``; False gives it the status
     # ``mapping_not_converged`` instead.
     refine_unconverged: bool = True
-    # Re-seats (:mod:`.reseat`) tried, in order, when the refined pose does not hold; 0: none.
+    # Re-seats (:mod:`.reseat`) tried, in order, when the refined pose does not hold, per round (thumb open,
+    # then opposed: up to twice this many); 0: none.
     max_reseats: int = 6
     # the q a re-seat's refinement starts from: "mapped", "preshape" (flexion open: no finger starts on another),
     # or "both" (each seat refined from each; the mapped start first among equals)
@@ -406,8 +407,8 @@ def refine_one(hand, q, T_world_wrist, tool, parts, T_world_object, *, keypoints
                options: RefineOptions | None = None, scene=None) -> RefinedGrasp:
     """Refine and check one grasp (see :func:`refine_grasps`; ``parts`` the object's ConvexParts): the mapped pose
     refined towards the intent first; when that does not hold, up to ``max_reseats`` re-seats (:mod:`.reseat`:
-    the palm placed on the object, then the same refinement with the grasp type's intent), the first that holds
-    kept. Numbers (displacement, times) are from the mapped pose and over every attempt."""
+    the palm placed on the object, then the same refinement with the grasp type's intent; a second round with the
+    thumb opposed when none held), the first that holds kept. Numbers (displacement, times) are from the mapped pose and over every attempt."""
     t0 = time.perf_counter()
     o = options or RefineOptions()
     T_wo = np.asarray(T_world_object, float)
@@ -421,29 +422,34 @@ def refine_one(hand, q, T_world_wrist, tool, parts, T_world_object, *, keypoints
     if not first.held and o.mujoco and o.max_reseats > 0:
         # Every seat is refined first (tenths of a second each); the ones within the geometric limits are then
         # executed, force closure of the refined q first (fewest degrees of turn among equals), until one holds.
+        # Round two, only when no seat of round one held, seats the hand again with its thumb opposed.
         seat_intent = intent_for_grasp_type(hand, intent.grasp_type or o.grasp_type)
-        seats = []
         starts = ("mapped", "preshape") if o.reseat_start == "both" else (o.reseat_start,)
-        for cand in reseat_candidates(hand, q, T_world_wrist, tool, parts, T_wo, max_candidates=o.max_reseats):
-            for k, start in enumerate(starts):
-                label = f"{cand.label} from {start}"
-                g = _attempt(hand, q if start == "mapped" else cand.q, cand.T_world_wrist, tool, parts, T_wo,
-                             seat_intent, o, o.reseat_optimise, scene, frame, run_mujoco=False)
-                t_opt += g.optimise_seconds
-                if g.status == "refined":
-                    seats.append((cand.cost, k, label, g))
-                else:
-                    log.append((label, g.status, g.reason))
-        seats.sort(key=lambda x: (not x[3].fc_margin > 0, x[0], x[1]))
         fallback = None
-        for _, _, label, g in seats:
-            g = _execute(hand, g, tool, T_wo, o, scene)
-            t_mj += g.mujoco_seconds
-            log.append((label, g.status, g.reason))
-            if g.held:
-                best = replace(g, strategy=label, reason=f"held after {label} (the refined pose: {first.reason})")
+        for thumb in ("open", "opposed"):
+            seats = []
+            for cand in reseat_candidates(hand, q, T_world_wrist, tool, parts, T_wo, max_candidates=o.max_reseats,
+                                          thumb=thumb):
+                for k, start in enumerate(starts):
+                    label = f"{cand.label} from {start}" + (", thumb opposed" if thumb == "opposed" else "")
+                    g = _attempt(hand, q if start == "mapped" else cand.q, cand.T_world_wrist, tool, parts, T_wo,
+                                 seat_intent, o, o.reseat_optimise, scene, frame, run_mujoco=False)
+                    t_opt += g.optimise_seconds
+                    if g.status == "refined":
+                        seats.append((cand.cost, k, label, g))
+                    else:
+                        log.append((label, g.status, g.reason))
+            seats.sort(key=lambda x: (not x[3].fc_margin > 0, x[0], x[1]))
+            for _, _, label, g in seats:
+                g = _execute(hand, g, tool, T_wo, o, scene)
+                t_mj += g.mujoco_seconds
+                log.append((label, g.status, g.reason))
+                if g.held:
+                    best = replace(g, strategy=label, reason=f"held after {label} (the refined pose: {first.reason})")
+                    break
+                fallback = fallback or replace(g, strategy=label)
+            if best.held:
                 break
-            fallback = fallback or replace(g, strategy=label)
         else:
             if len(log) > 1:
                 if first.status == "no_contact" and fallback is not None:

@@ -15,6 +15,9 @@ can and gives the hand what it needs to hold:
      vertices), n = ∓e_k and l = ±e1, at the mapped pose's height along e1: a wrap round the long axis.
 3. Preshape: the mapped q with every flexion joint open (abduction and thumb rotation kept); the wrist slides
    along the seat's direction until the hand's collision spheres are ``standoff_m`` off the object.
+   A second round (:func:`opposed_preshape`, tried by the caller only when no seat of the first held) turns the
+   thumb to face the fingers first: a thumb mapped alongside the index (a transferred grasp of a large bottle
+   on Inspire, its yaw near 0) cannot swing across the palm by the local refinement.
 4. Seats whose palm centre travels more than ``max_palm_travel_m`` (25 cm) are dropped (the object is then out of
    reach of this grasp, not a seat away); the rest ordered by wrist turn (degrees) + 1000 × palm travel (m): 1 cm
    of travel weighs as 10° of turn.
@@ -24,6 +27,7 @@ a power grasp) from the mapped q at the seat's wrist pose and executes it, keepi
 """
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
@@ -32,9 +36,14 @@ from hands.arrays import read_only
 from hands.robot.hand import closing_directions
 from retarget.validation.mujoco_scene import rotation_angle_deg
 
+from .errors import RefinementInputError
 from .optimise import hand_model
 
 PALM_KEYPOINTS = ("wrist", "index_mcp", "middle_mcp", "ring_mcp", "pinky_mcp")
+PRESHAPES = ("open", "opposed")
+# Where an opposed thumb's tip goes: this far in front of the palm centre along the palmar normal, where the
+# surface of an object the palm is wrapped round lies (a hand-sized object: 3-8 cm across).
+OPPOSITION_DEPTH_M = 0.04
 
 
 @dataclass(frozen=True)
@@ -77,6 +86,33 @@ def preshape(hand, q) -> np.ndarray:
     flex = closing_directions(hand) != 0
     q_ind = np.where(flex, np.clip(0.0, hand.lower_independent, hand.upper_independent), q_ind)
     return np.clip(hand.coupling.expand(q_ind), hand.lower, hand.upper)
+
+
+def opposed_preshape(hand, q, depth_m: float = OPPOSITION_DEPTH_M) -> np.ndarray:
+    """:func:`preshape` with the thumb's independent joints set, on a grid over their ranges (5 values each, 4
+    beyond three joints), to put the thumb tip closest to ``depth_m`` in front of the palm centre: the thumb
+    opposing the fingers across the palm. The input q when the hand has no thumb tip, palm axis or thumb joints."""
+    q_pre = preshape(hand, q)
+    names = hand.independent_names
+    d = hand.description
+    thumb = [i for i, j in enumerate(names) if d is not None and d.finger_of_joint(j) == "thumb"]
+    pf = _palm_frame(hand, q_pre, np.eye(4))
+    if not thumb or pf is None or "thumb_tip" not in hand.keypoint_names:
+        return q_pre
+    p, n, _ = pf
+    goal = p + depth_m * n
+    ind = hand.coupling.reduce(q_pre)[0]
+    k = 5 if len(thumb) <= 3 else 4
+    grids = [np.linspace(hand.lower_independent[i], hand.upper_independent[i], k) for i in thumb]
+    best, q_best = np.inf, q_pre
+    for values in itertools.product(*grids):
+        x = ind.copy()
+        x[thumb] = values
+        qq = np.clip(hand.coupling.expand(x), hand.lower, hand.upper)
+        e = float(np.linalg.norm(hand.keypoints(qq, ["thumb_tip"], np.eye(4))[0] - goal))
+        if e < best:
+            best, q_best = e, qq
+    return q_best
 
 
 def _palm_frame(hand, q, T0):
@@ -123,11 +159,14 @@ MAX_PALM_TRAVEL_M = 0.25  # a seat further from the mapped palm is not a refinem
 
 def reseat_candidates(hand, q, T_world_wrist, tool, parts, T_world_object, *, rolls_deg=(0.0,),
                       standoff_m: float = 0.004, max_candidates: int = 6,
-                      max_palm_travel_m: float = MAX_PALM_TRAVEL_M) -> list[ReseatCandidate]:
+                      max_palm_travel_m: float = MAX_PALM_TRAVEL_M, thumb: str = "open") -> list[ReseatCandidate]:
     """Pregrasps facing the object (module doc), fewest degrees of wrist turn first; [] for a hand without a
     palm axis in its description. Families: the palm turned to the nearest surface (``rolls_deg`` about its
     normal), and the palm on each side of the object across its long axis (±second and ±third principal axis,
-    lateral palm axis along the long axis both ways: a wrap round the long axis)."""
+    lateral palm axis along the long axis both ways: a wrap round the long axis). ``thumb``: the preshape's
+    thumb, "open" (:func:`preshape`) or "opposed" (:func:`opposed_preshape`)."""
+    if thumb not in PRESHAPES:
+        raise RefinementInputError(f"thumb {thumb!r} unknown; valid: {', '.join(PRESHAPES)}")
     T0 = np.asarray(T_world_wrist, float)
     pf = _palm_frame(hand, q, T0)
     if pf is None:
@@ -140,6 +179,10 @@ def reseat_candidates(hand, q, T_world_wrist, tool, parts, T_world_object, *, ro
         n_s = -n_s
     c, E, half = object_axes(tool, T_wo)
     q_pre = preshape(hand, q)
+    if thumb == "opposed":
+        q_open, q_pre = q_pre, opposed_preshape(hand, q)
+        if np.allclose(q_pre, q_open):
+            return []  # no thumb to turn: the open round's seats again
     spheres, _ = hand_model(hand)
     frames = sorted({s.frame for s in spheres})
     fidx = np.array([frames.index(s.frame) for s in spheres])

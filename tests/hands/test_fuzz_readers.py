@@ -199,6 +199,7 @@ def test_fuzz_toml_readers(tmp_path):
     _fuzz(tmp_path, "t.toml", _corpus(rng, [mapping, desc], toml), read_toml)
 
 
+@pytest.mark.slow
 def test_fuzz_mesh_readers(tmp_path):
     import trimesh
 

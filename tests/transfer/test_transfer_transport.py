@@ -151,6 +151,7 @@ def test_cli_transfer_from_a_library(tmp_path, boxes, capsys):
 
 
 @pytest.mark.shared
+@pytest.mark.slow
 def test_cli_warns_for_another_class(tmp_path, capsys):
     from retarget.cli import main
 

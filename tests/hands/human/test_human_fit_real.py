@@ -63,6 +63,7 @@ def test_dexmv_fit(dexmv):
     _check_bone_lengths(kp, res, tol_mm=1.0)
 
 
+@pytest.mark.slow
 def test_mediapipe_fit(mediapipe):
     kp, res = mediapipe
     stats = res.residual_stats_mm()
@@ -72,6 +73,7 @@ def test_mediapipe_fit(mediapipe):
     _check_bone_lengths(kp, res, tol_mm=2.5)
 
 
+@pytest.mark.slow
 def test_mediapipe_fit_with_soft_limits(mediapipe):
     kp, plain = mediapipe
     res = fit_hand_model(kp, limit_weight=0.2, bone_lengths=plain.bone_lengths, palm_angles=plain.palm_angles,

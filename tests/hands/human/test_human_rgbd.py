@@ -71,6 +71,7 @@ def test_ray_capsule_depth_against_marching():
     assert depth[0, 0] == 0 and label[0, 0] == -1
 
 
+@pytest.mark.slow
 def test_exact_depth_recovers_observable_keypoints_within_2mm():
     errs, obs = [], []
     for p in _poses(10):

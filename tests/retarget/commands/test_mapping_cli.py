@@ -6,6 +6,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 from conftest import shared_path
 
@@ -41,6 +42,7 @@ def test_map_dexmv_with_object_writes_npz_and_json(tmp_path):
         assert o["target_shift"].shape == o["keypoint_error"].shape == o["capture_error"].shape
 
 
+@pytest.mark.slow
 def test_map_rejects_millimetres_and_mismatched_poses(tmp_path):
     k = np.zeros((3, 21, 3))
     k[:, :, 2] = np.linspace(0, 180.0, 21)  # a 180 mm hand given as metres

@@ -46,6 +46,7 @@ def test_one_frame_json_has_the_issue_fields(files, capsys):
     assert "fc_margin" in r
 
 
+@pytest.mark.slow
 def test_all_frames_with_two_workers_and_a_summary(files, capsys):
     d, urdf, mesh = files
     code, out, _ = run(capsys, d / "grasp.npz", "--hand", urdf, "--object", mesh, "--object-pose", d / "poses.npy",

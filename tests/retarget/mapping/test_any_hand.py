@@ -202,6 +202,7 @@ def _left_tri_centre(tmp_path) -> Path:
 
 
 @pytest.mark.shared
+@pytest.mark.slow
 def test_map_takes_the_side_of_a_left_toml_and_names_the_fix(tmp_path):
     toml = _left_tri_centre(tmp_path)
     kp = shared_path("data", "human", "mediapipe_right_621.npz")
@@ -234,6 +235,7 @@ def test_description_without_a_model_pairs_with_a_urdf(tmp_path):
 
 
 @pytest.mark.shared
+@pytest.mark.slow
 def test_map_with_a_bare_urdf_asks_for_description_and_takes_it(tmp_path):
     kp = shared_path("data", "human", "mediapipe_right_621.npz")
     r = _cli("map", kp, "--hand", DATA / "claw3_right.urdf", "--frames", "0:3")
@@ -257,6 +259,7 @@ def test_print_hand_lists_joints_limits_and_couplings():
 
 
 @pytest.mark.shared
+@pytest.mark.slow
 def test_render_draws_a_mapped_frame(tmp_path):
     from PIL import Image
 

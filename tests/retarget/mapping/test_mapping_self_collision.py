@@ -92,6 +92,7 @@ def _problem(hand, spheres):
     return corr, build_problem(hand, corr, ProblemOptions(wrist="free"), spheres=spheres, self_collision=True)
 
 
+@pytest.mark.slow
 def test_residuals_are_the_deepest_overlap_per_link_pair_and_jacobian_matches_fd(leap):
     hand, spheres, _, sel = leap
     corr, prob = _problem(hand, spheres)

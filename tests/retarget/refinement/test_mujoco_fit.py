@@ -62,6 +62,7 @@ def test_fit_puts_fingertips_on_the_human_ones_in_the_camera_frame(key):
     assert rms == pytest.approx(np.sqrt(np.mean(err**2)), rel=1e-9)
 
 
+@pytest.mark.slow
 def test_closing_brings_the_svh_fingers_to_the_bottle():
     from transfer.objects import load_object
 

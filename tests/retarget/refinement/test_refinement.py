@@ -242,6 +242,40 @@ def test_reseat_candidates_face_the_object_at_the_standoff(inspire):
     assert cands[0].turn_deg > 90  # the palm turned round from facing away
 
 
+@pytest.mark.parametrize("name", ["inspire", "shadow", "allegro"])
+def test_opposed_preshape_turns_the_thumb_across_the_palm_and_keeps_the_fingers_open(name):
+    from hands.robot.hand import closing_directions
+    from retarget.refinement.reseat import (
+        OPPOSITION_DEPTH_M,
+        _palm_frame,
+        opposed_preshape,
+        preshape,
+        reseat_candidates,
+    )
+
+    hand = load_hand(name)
+    q_side = hand.coupling.expand(hand.lower_independent.copy())  # every joint at its lower limit: the thumb beside
+    open_q, opp = preshape(hand, q_side), opposed_preshape(hand, q_side)
+    p, n, _ = _palm_frame(hand, open_q, np.eye(4))
+    goal = p + OPPOSITION_DEPTH_M * n
+
+    def tip(q):
+        return hand.keypoints(q, ["thumb_tip"], np.eye(4))[0]
+
+    assert np.linalg.norm(tip(opp) - goal) < np.linalg.norm(tip(open_q) - goal) - 0.01
+    assert (tip(opp) - p) @ n > 0.01  # in front of the palm
+    d = hand.description
+    ind_open, ind_opp = hand.coupling.reduce(open_q)[0], hand.coupling.reduce(opp)[0]
+    others = [i for i, j in enumerate(hand.independent_names) if d.finger_of_joint(j) != "thumb"]
+    assert np.array_equal(ind_open[others], ind_opp[others])  # only the thumb moves
+    flex = closing_directions(hand) != 0
+    assert np.all(ind_opp[others][flex[others]] == np.clip(0.0, hand.lower_independent, hand.upper_independent)[
+        others][flex[others]])
+    assert np.all(opp >= hand.lower - 1e-12) and np.all(opp <= hand.upper + 1e-12)
+    with pytest.raises(RefinementInputError, match="valid: open, opposed"):
+        reseat_candidates(hand, q_side, np.eye(4), None, None, np.eye(4), thumb="folded")
+
+
 # ------------------------------------------------------------------------------------------------ command line
 def test_refine_command_json_and_npz(tmp_path, inspire, capsys):
     from retarget.cli import main
@@ -283,6 +317,7 @@ def shadow_dexmv_mapped(shadow_dexmv):
     return hand, kp[frames], T_wo[frames], bottle, seq
 
 
+@pytest.mark.slow
 def test_reseat_makes_dexmv_grasps_hold_that_the_refined_pose_drops(shadow_dexmv_mapped):
     """The DexMV capture's hand is beside the bottle (thumb 55 mm off): refined in place, Shadow drops it on both
     frames; re-seated (palm on the bottle) at least one holds, passing every check, with the settled state

@@ -72,6 +72,7 @@ def test_dexmv_gravity_is_the_standing_bottle_axis_and_the_lift_goes_up():
     assert tilt.max() < 15  # the standing bottle's axis stays within the pose noise of up
 
 
+@pytest.mark.slow
 def test_fitted_dexmv_grasp_holds_in_mujoco_and_opened_fails(grasp, bottle):
     name, hand, q, T_ww, T_wo, frame = grasp
     g = dexmv_gravity_dir(_npz())
@@ -110,6 +111,7 @@ def opened(hand):
     return np.clip(hand.coupling.expand(q_ind), hand.lower, hand.upper)
 
 
+@pytest.mark.slow
 def test_cli_validate_json_reports_the_mujoco_fields_on_the_real_svh_grasp(bottle, tmp_path, capsys):
     from hands.robot import load_hand
     from retarget.cli import main

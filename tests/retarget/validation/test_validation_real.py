@@ -41,6 +41,7 @@ def fitted(request, bottle):
     return request.param, hand, q, T, T_obj, info, frame, yml
 
 
+@pytest.mark.slow
 def test_fitted_grasp_validated_end_to_end(fitted, bottle):
     name, hand, q, T, T_obj, info, frame, _ = fitted
     rep = validate_grasp(hand, q, T, bottle, T_obj, frame=frame, mu=MU)
@@ -83,6 +84,7 @@ def test_opened_fingers_fail_the_contact_and_closure_checks(fitted, bottle):
     assert np.isnan(bad.fc_margin) or bad.fc_margin <= 0
 
 
+@pytest.mark.slow
 def test_penetration_volume_sensitivity_to_the_voxel_size(fitted, bottle):
     name, hand, q, T, T_obj, info, frame, _ = fitted
     # push the grasp 4 mm into the bottle along its contacts' mean inward normal: a measurable overlap
