@@ -49,7 +49,7 @@ def main() -> None:
     args = ap.parse_args()
     from hands.keypoints import KEYPOINT_NAMES
     from hands.robot import load_hand
-    from retarget.mapping import Retargeter, SolverOptions
+    from retarget.mapping import MappingOptions, Retargeter, SolverOptions
     from retarget.mapping.rules import Correspondence
 
     peer_py = subprocess.run([str(ROOT / "bench" / "peer_env.sh")], capture_output=True, text=True, check=True)
@@ -68,7 +68,8 @@ def main() -> None:
         corr = [Correspondence(KEYPOINT_NAMES[i], int(i), link, (0.0, 0.0, 0.0), 1.0)
                 for link, i in zip(cfg["target_link_names"], cfg["target_link_human_indices"])]
         opts = SolverOptions() if args.irls_iterations is None else SolverOptions(irls_iterations=args.irls_iterations)
-        rt = Retargeter(hand, "peer", wrist="free", scale=1.0, correspondences=corr, solver_options=opts)
+        rt = Retargeter(hand, "peer", wrist="free", scale=1.0, correspondences=corr,
+                        options=MappingOptions(solver_options=opts))
         for data in args.data:
             k = frames(data)
             runs = [rt.map_sequence(k) for _ in range(max(args.repeats, 1))]

@@ -84,7 +84,7 @@ def second_object(name="shadow") -> dict:
     bottle = ConvexParts.from_meshes([load_object(SHARED / "human" / "dexmv_mustard_bottle_centered.obj").mesh])
     Retargeter(hand, "C", wrist="free", object_parts=bottle).map_sequence(k, T_wo)  # the warm hand
     tic = time.perf_counter()
-    mug = ConvexParts.load(SHARED / "objects" / "ycb" / "025_mug" / "textured.obj")
+    mug = ConvexParts.from_object(load_object(SHARED / "objects" / "ycb" / "025_mug" / "textured.obj"))
     rt = Retargeter(hand, "C", wrist="free", object_parts=mug)
     rt.map_sequence(k, T_wo)
     out = dict(hand=name, object="025_mug", parts=mug.n_parts, method=mug.method,

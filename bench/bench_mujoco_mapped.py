@@ -26,7 +26,7 @@ import numpy as np  # noqa: E402
 from hands.robot import load_hand  # noqa: E402
 from retarget.validation.hand_geometry import hand_geometry  # noqa: E402
 from retarget.validation.mujoco_checks import CheckConfig  # noqa: E402
-from retarget.validation.report import validate_grasp  # noqa: E402
+from retarget.validation.report import MujocoOptions, ValidationOptions, validate_grasp  # noqa: E402
 
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
 NPZ = SHARED / "human" / "dexmv_relocate_mustard.npz"
@@ -98,8 +98,8 @@ def main() -> None:
             for label, h in (("built-in", hand), ("vendor", vendor) if same else (None, None)):
                 if h is None:
                     continue
-                rep = validate_grasp(h, q, T_ww, bottle, T_wo[f], frame=f, mu=1.0, mujoco=True, gravity_dir=g,
-                                     mujoco_kwargs={"config": CheckConfig()})
+                rep = validate_grasp(h, q, T_ww, bottle, T_wo[f], frame=f, options=ValidationOptions(mu=1.0),
+                                     mujoco=MujocoOptions(config=CheckConfig()), gravity_dir=g)
                 print(f"{f} {label:8s} {row(rep)}")
             near = near_links(hand, q, T_ww, bottle, T_wo[f])
             print(f"   links within 3 mm: {', '.join(f'{k} {v * 1000:.1f}' for k, v in near.items()) or 'none'}; "

@@ -37,7 +37,7 @@ def rate_and_top(checker, q_frames) -> tuple[float, float, str]:
 def main() -> None:
     from hands.robot import load_hand
     from hands.robot.builtin import BUILTIN_NAMES
-    from retarget.mapping import Retargeter
+    from retarget.mapping import ContactOptions, Retargeter
     from retarget.validation.self_collision import SelfCollisionChecker
 
     ap = argparse.ArgumentParser(description=__doc__)
@@ -54,7 +54,7 @@ def main() -> None:
         cells = []
         for term in (False, True):
             t0 = time.perf_counter()
-            rt = Retargeter(hand, "C", wrist="free", self_collision=term)
+            rt = Retargeter(hand, "C", wrist="free", contact=ContactOptions(self_collision=term))
             build = time.perf_counter() - t0
             seq = rt.map_sequence(k)
             if term:

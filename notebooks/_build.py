@@ -273,7 +273,7 @@ sys.path.insert(0, str(ROOT / "bench"))  # bench/ is a folder of scripts, not a 
 import _grasp_fit
 
 from hands.robot import load_hand
-from retarget.validation import validate_grasp
+from retarget.validation import MujocoOptions, ValidationOptions, validate_grasp
 from retarget.validation.mujoco_checks import CheckConfig
 from transfer.objects import load_object
 
@@ -291,9 +291,9 @@ print("gravity in the camera frame:", np.round(gravity_dir, 3))'''),
 import tempfile
 
 render_dir = Path(tempfile.mkdtemp(prefix="retarget_nb_"))
-report = validate_grasp(svh, q, T_world_wrist, bottle, T_world_object, frame=FRAME, mu=MU, mujoco=True,
-                        gravity_dir=gravity_dir,
-                        mujoco_kwargs={"config": CheckConfig(), "render_dir": render_dir, "render_prefix": "held"})
+report = validate_grasp(svh, q, T_world_wrist, bottle, T_world_object, frame=FRAME,
+                        options=ValidationOptions(mu=MU), gravity_dir=gravity_dir,
+                        mujoco=MujocoOptions(config=CheckConfig(), render_dir=render_dir, render_prefix="held"))
 print(json.dumps(report.to_dict(), indent=1))'''),
         ("code", '''\
 def show_renders(paths, title):
@@ -322,10 +322,9 @@ wraps the bottle, and the checks must say so."""),
         ("code", '''\
 q_open = np.clip(svh.coupling.expand(np.clip(0.0, svh.lower_independent, svh.upper_independent)),
                  svh.lower, svh.upper)
-opened = validate_grasp(svh, q_open, T_world_wrist, bottle, T_world_object, frame=FRAME, mu=MU, mujoco=True,
-                        gravity_dir=gravity_dir,
-                        mujoco_kwargs={"config": CheckConfig(), "render_dir": render_dir,
-                                       "render_prefix": "opened"})
+opened = validate_grasp(svh, q_open, T_world_wrist, bottle, T_world_object, frame=FRAME,
+                        options=ValidationOptions(mu=MU), gravity_dir=gravity_dir,
+                        mujoco=MujocoOptions(config=CheckConfig(), render_dir=render_dir, render_prefix="opened"))
 d = opened.to_dict()
 print(json.dumps({k: d[k] for k in ("passed", "force_closure", "fc_margin", "fc_verdict", "n_contacts")}
                  | {f"mujoco_{k}": d["mujoco"][k] for k in ("passed", "disturbance_passed", "lift_passed",

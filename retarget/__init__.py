@@ -27,6 +27,8 @@ _LAZY = {
     "ConvexParts": "retarget.mapping", "MappingResult": "retarget.mapping", "SequenceResult": "retarget.mapping",
     "RefineOptions": "retarget.refinement", "RefinedGrasp": "retarget.refinement",
     "RefinementResult": "retarget.refinement", "GraspReport": "retarget.validation",
+    "ValidationOptions": "retarget.validation", "MujocoOptions": "retarget.validation",
+    "MappingOptions": "retarget.mapping", "ContactOptions": "retarget.mapping",
     "BaseHand": "transfer.transport", "TransferOptions": "transfer.transport", "TransferResult": "transfer.transport",
     # older names of the front door, kept
     "force_closure": "retarget.validation.force_closure", "transfer_grasp": "transfer.transport",

@@ -36,7 +36,7 @@ from hands.fileio import check_input_file, read_npy, read_npz, reading
 from hands.transforms import check_transform
 
 from .errors import ObjectError
-from .parts import ConvexDecomposition, convex_decomposition
+from .parts import ConvexDecomposition, convex_decomposition, decompose_mesh
 
 UNITS: dict[str, float] = {"m": 1.0, "cm": 0.01, "mm": 0.001}
 # A hand-held tool is between a few millimetres and a couple of metres across; outside that the unit is wrong.
@@ -298,16 +298,23 @@ class ToolObject:
 
     def convex_decomposition(self, *, collision=None, decompose: str = "auto") -> ConvexDecomposition:
         """The object's convex parts and their mass properties (:func:`transfer.parts.convex_decomposition`), once
-        per arguments. A mesh file in metres is decomposed as a file (a ``collision_vhacd.stl`` beside it, its own
-        convex pieces, CoACD (cached on disk), else its hull); a mesh read in other units or made in memory is
-        its convex hull unless ``collision`` (a file or (vertices, faces) parts, metres) gives the parts."""
+        per arguments: the one decomposition of the mapping (:meth:`retarget.mapping.ConvexParts.from_object`),
+        the validation and the MuJoCo scenes. A mesh file in metres is decomposed as a file (a
+        ``collision_vhacd.stl`` beside it, its own convex pieces, CoACD (cached on disk), else its hull); a mesh
+        file read in other units is decomposed after scaling to metres (CoACD, else its hull: a sibling file is in
+        the file's units); a mesh made in memory is its convex hull. ``collision`` (a file or (vertices, faces)
+        parts, metres) gives the parts instead."""
         given = collision is not None and not isinstance(collision, (str, Path))  # parts in memory: not kept
         key = None if given else (None if collision is None else str(collision), decompose)
         cache = self.__dict__.setdefault("_decompositions", {})  # a frozen dataclass: the cache is not a field
         if key in cache:
             return cache[key]
-        if self.source and self.units == "m" and Path(self.source).is_file():
+        from_file = bool(self.source) and Path(self.source).is_file()
+        if from_file and self.units == "m":
+            # read again as the file (process=False): the parts, and CoACD's cache key, stay those of the file
             out = convex_decomposition(self.source, collision=collision, decompose=decompose)
+        elif from_file and collision is None:
+            out = decompose_mesh(self.vertices, self.faces, source=self.source, decompose=decompose)
         else:
             out = convex_decomposition(collision if collision is not None else [(self.vertices, self.faces)],
                                        decompose=decompose)

@@ -190,8 +190,7 @@ def convex_decomposition(
     """
     if hasattr(mesh, "convex_decomposition"):  # a ToolObject (not imported: transfer.objects builds on this module)
         return mesh.convex_decomposition(collision=collision, decompose=decompose)
-    if decompose not in ("auto", "coacd", "hull"):
-        raise ObjectError(f"decompose must be one of 'auto', 'coacd', 'hull', got {decompose!r}")
+    _check_decompose(decompose)
     warns: list[str] = []
     visual = None
     source = ""
@@ -227,20 +226,44 @@ def convex_decomposition(
             elif len(pieces) == 1 and pieces[0].is_convex:
                 raw_parts, method = [visual], "mesh-parts"
     if raw_parts is None:
-        V, F = visual
-        _check_units(V, source)
-        parts = None if decompose == "hull" else coacd_parts(V, F, coacd_threshold)
-        if parts is None:
-            if decompose == "coacd":
-                raise ObjectError("decompose='coacd' but the coacd package is not installed (pip install coacd)")
-            warns.append(
-                f"{source}: no convex decomposition given and CoACD unavailable: colliding with the convex hull, "
-                "which fills every concavity (handles, mug openings)" if decompose == "auto" else
-                f"{source}: colliding with the convex hull (decompose='hull')"
-            )
-            raw_parts, method = [(V, F)], "convex-hull"
-        else:
-            raw_parts, method = parts, "coacd"
+        raw_parts, method = _coacd_or_hull(*visual, source, decompose, coacd_threshold, warns)
+    return _decomposition(raw_parts, method, source, visual, warns)
+
+
+def decompose_mesh(vertices: np.ndarray, faces: np.ndarray, *, source: str, decompose: str = "auto",
+                   coacd_threshold: float = COACD_THRESHOLD) -> ConvexDecomposition:
+    """The decomposition of a mesh already in memory, in metres (steps 4–5 of the module doc: CoACD, else its
+    hull), kept as the visual; e.g. a mesh file read in other units and scaled (``source`` names it)."""
+    _check_decompose(decompose)
+    visual = (np.asarray(vertices, float), np.asarray(faces, np.int32))
+    warns: list[str] = []
+    raw_parts, method = _coacd_or_hull(*visual, source, decompose, coacd_threshold, warns)
+    return _decomposition(raw_parts, method, source, visual, warns)
+
+
+def _check_decompose(decompose: str) -> None:
+    if decompose not in ("auto", "coacd", "hull"):
+        raise ObjectError(f"decompose must be one of 'auto', 'coacd', 'hull', got {decompose!r}")
+
+
+def _coacd_or_hull(V, F, source: str, decompose: str, threshold: float, warns: list[str]):
+    """(parts, method) of a whole mesh: CoACD's parts, else the mesh itself (its hull is taken), with a warning."""
+    _check_units(V, source)
+    parts = None if decompose == "hull" else coacd_parts(V, F, threshold)
+    if parts is not None:
+        return parts, "coacd"
+    if decompose == "coacd":
+        raise ObjectError("decompose='coacd' but the coacd package is not installed (pip install coacd)")
+    warns.append(
+        f"{source}: no convex decomposition given and CoACD unavailable: colliding with the convex hull, "
+        "which fills every concavity (handles, mug openings)" if decompose == "auto" else
+        f"{source}: colliding with the convex hull (decompose='hull')"
+    )
+    return [(V, F)], "convex-hull"
+
+
+def _decomposition(raw_parts, method: str, source: str, visual, warns: list[str]) -> ConvexDecomposition:
+    """The checked parts' hulls and their mass properties."""
     if not raw_parts:
         raise ObjectError(f"{source}: the collision file has no parts with faces")
     for V, F in raw_parts:

@@ -148,10 +148,10 @@ def _read(path: Path, key: str, mmap: bool = False) -> np.ndarray:
     if ext == ".npy":
         return read_npy(path, mmap=mmap)
     if ext == ".npz":
-        names = npz_names(path)
-        if key not in names:
-            raise UnknownNameError("array", key, names, where=str(path))
-        return read_npz(path, [key], mmap=mmap)[key]
+        arrays = read_npz(path, [key], mmap=mmap)
+        if key not in arrays:  # the names are listed only then: the archive is opened once on the good path
+            raise UnknownNameError("array", key, npz_names(path), where=str(path))
+        return arrays[key]
     with reading(path, "JSON", InputError), open(path, encoding="utf-8") as f:
         data = json.load(f)
     if isinstance(data, dict):
@@ -281,8 +281,9 @@ class KeypointStream:
     def __len__(self) -> int:
         return len(self._raw)
 
-    def _prepared(self, a: int, b: int) -> np.ndarray:
-        pos = np.array(self._raw[a:b], dtype=float)  # a copy: the caller's array (or the file) is never modified
+    def _prepared(self, rows: slice | np.ndarray) -> np.ndarray:
+        """Frames ``rows`` (a slice or an index array) in canonical order and metres, not yet mirrored."""
+        pos = np.array(self._raw[rows], dtype=float)  # a copy: the caller's array (or the file) is never modified
         if JOINT_ORDERS[self.order] != tuple(range(21)):
             pos = pos[:, list(JOINT_ORDERS[self.order])]
         if UNITS[self.units] != 1.0:
@@ -300,7 +301,7 @@ class KeypointStream:
 
     def _blocks(self):
         for a in range(0, len(self._raw), BLOCK_FRAMES):
-            yield a, self._prepared(a, a + BLOCK_FRAMES)
+            yield a, self._prepared(slice(a, a + BLOCK_FRAMES))
 
     def _find_outliers(self, policy: str) -> np.ndarray:
         """(T, 21) True for keypoints farther than OUTLIER_FACTOR x the hand size from their frame's wrist (and,
@@ -334,7 +335,7 @@ class KeypointStream:
         if not ok.size:
             return
         idx = np.unique(ok[np.linspace(0, ok.size - 1, min(ok.size, 4096)).astype(int)])  # a median: enough
-        c = _chirality(np.concatenate([self.frames(int(i), int(i) + 1) for i in idx]))
+        c = _chirality(self._validated(idx))  # one fancy-indexed read (a memory map reads only those frames)
         if np.isfinite(c) and c < -0.003:  # within 3 mm of the plane the cue is too weak to judge
             other = "left" if self.side == "right" else "right"
             raise InputError(f"side={self.side!r} but the keypoints are a {other} hand (the thumb's base is "
@@ -343,10 +344,13 @@ class KeypointStream:
 
     def frames(self, a: int, b: int) -> np.ndarray:
         """Validated positions (b-a, 21, 3) of frames a..b-1: canonical order, metres, mirrored, NaN if invalid."""
-        pos = self._prepared(a, b)
+        return self._validated(slice(a, b))
+
+    def _validated(self, rows: slice | np.ndarray) -> np.ndarray:
+        pos = self._prepared(rows)
         if self.side == "left":
             pos = pos @ self.mirror.T
-        pos[~self.valid[a:b]] = np.nan
+        pos[~self.valid[rows]] = np.nan
         return pos
 
     def keypoints(self) -> HumanKeypoints:

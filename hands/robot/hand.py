@@ -21,7 +21,8 @@ from ..arrays import read_only
 from ..errors import InputError, ModelError, UnknownNameError
 from ..transforms import check_pose
 from .coupling import Coupling
-from .description import HandDescription, as_description
+from .description import HandDescription
+from .description_io import as_description
 from .urdf import check_meshes, parse_urdf, read_urdf_source
 
 

@@ -26,7 +26,8 @@ import pinocchio as pin
 from ..arrays import read_only
 from ..errors import CouplingError, ModelError
 from .coupling import Coupling, MimicRelation
-from .description import Actuator, as_description
+from .description import Actuator
+from .description_io import as_description
 from .hand import Hand
 
 FK_CHECK_TOL = 1e-9

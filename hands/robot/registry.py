@@ -12,7 +12,8 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from ..errors import DescriptionError, ModelError, UnknownNameError
-from .description import HandDescription, as_description, description_names, load_description
+from .description import HandDescription
+from .description_io import as_description, description_names, load_description
 from .hand import Hand, load_urdf
 
 MODELS = ("builtin", "vendor")

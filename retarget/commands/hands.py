@@ -47,7 +47,7 @@ def description_entry(desc) -> dict:
 
 
 def collect(vendor_dirs=None, sides=("right", "left")) -> list[dict]:
-    from hands.robot.description import description_names, load_description
+    from hands.robot.description_io import description_names, load_description
     from hands.robot.registry import builtin_names, load_hand, registered_names
 
     out = []

@@ -187,13 +187,7 @@ def run(args: argparse.Namespace) -> int:
         from transfer.objects import load_object
 
         obj = load_object(args.object, units=args.object_units)  # the mesh's own checks (units, faces)
-        if args.object_units == "m":
-            parts = ConvexParts.load(args.object)  # the real shape: its convex decomposition
-        else:  # decomposed after scaling to metres
-            from transfer.parts import coacd_parts
-
-            pieces = coacd_parts(np.asarray(obj.vertices), np.asarray(obj.faces))
-            parts = ConvexParts.from_parts(pieces or [(obj.vertices, obj.faces)])
+        parts = ConvexParts.from_object(obj)  # the real shape: its convex decomposition, in metres
         if not args.object_pose:
             raise RetargetError("--object needs --object-pose (the object's pose in the keypoints' frame)")
     if args.object_pose:
@@ -215,12 +209,21 @@ def run(args: argparse.Namespace) -> int:
 
         chunk = T  # the linear map resolves its scale per call: one call keeps one scale
     else:
-        from retarget.mapping import Retargeter, SolverOptions
+        from retarget.mapping import (
+            ContactOptions,
+            KeypointCost,
+            MappingOptions,
+            ProblemOptions,
+            Retargeter,
+            SolverOptions,
+        )
 
-        rt = Retargeter(hand, args.rule, wrist=args.wrist, scale=args.scale, thumb_pip=args.thumb_pip,
-                        kernel=args.kernel, object_parts=parts, self_collision=args.self_collision,
-                        solver=args.solver, solver_options=SolverOptions(smoothness=args.smoothness),
-                        contact_targets=not args.no_contact_targets)
+        options = MappingOptions(solver=args.solver, solver_options=SolverOptions(smoothness=args.smoothness),
+                                 problem=ProblemOptions(keypoint_cost=KeypointCost(kernel=args.kernel)),
+                                 thumb_pip=args.thumb_pip)
+        contact = ContactOptions(contact_targets=not args.no_contact_targets, self_collision=args.self_collision)
+        rt = Retargeter(hand, args.rule, wrist=args.wrist, scale=args.scale, object_parts=parts, contact=contact,
+                        options=options)
         # one scale for the whole sequence (as unchunked), then chunk after chunk at that scale
         scale = rt.resolve_scale(*_scale_sample(kp, frames, T_world_object))
 

@@ -162,13 +162,13 @@ def _run(args: argparse.Namespace) -> int:
     poses = read_pose_arg(args.object_pose)
     if poses is not None and len(poses) not in (1,) and len(poses) < T:
         raise ValidationInputError(f"{len(poses)} object poses for {T} grasp frames: give one pose or one per frame")
-    options = dict(mu=args.mu, k=args.cone_edges, contact_threshold=args.contact_threshold, voxel=args.voxel,
-                   mujoco=not args.no_mujoco, gravity_dir=args.gravity_dir)
-    if not args.no_mujoco:
-        kw = {}
-        if args.render_dir:
-            kw["render_dir"] = args.render_dir
-        options.update(mujoco_object=args.mujoco_object, mujoco_kwargs=kw)
+    from retarget.validation.report import MujocoOptions, ValidationOptions
+
+    options = dict(options=ValidationOptions(mu=args.mu, k=args.cone_edges, contact_threshold=args.contact_threshold,
+                                             voxel=args.voxel),
+                   mujoco=False if args.no_mujoco else MujocoOptions(render_dir=args.render_dir or None,
+                                                                     collision=args.mujoco_object),
+                   gravity_dir=args.gravity_dir)
     good = [t for t in frames if finite[t]]
     reports = validate_frames(
         hand_spec, ObjectSpec(args.object, args.units), q, W, poses, good, workers=args.workers,

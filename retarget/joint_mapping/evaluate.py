@@ -61,7 +61,8 @@ def keypoint_errors(retargeter, q_independent, keypoints, scale: float) -> np.nd
             f"{prob.n_var - retargeter.hand.n_independent} wrist variables"
         )
     x = np.asarray(q_independent, float)
-    params, _, finite = retargeter.frame_params(keypoints, scale)
+    fp = retargeter.frame_params(keypoints, scale)
+    params, finite = fp.params, fp.finite
     T = params.shape[0]
     if x.shape != (T, prob.n_var):
         raise MappingShapeError(f"q_independent must be ({T}, {prob.n_var}), got {x.shape}")

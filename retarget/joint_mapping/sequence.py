@@ -25,12 +25,12 @@ from .linear import LinearMap
 def map_sequence_linear(hand, keypoints, *, mapping=None, rule="C", scale="auto", thumb_pip: str | None = None,
                         retargeter=None):
     """SequenceResult of the linear map of (T, 21, 3) keypoints (metres, any frame); see the module docstring."""
-    from ..mapping import Retargeter
+    from ..mapping import MappingOptions, Retargeter
     from ..mapping.result import STATUS_NAMES, SequenceResult
 
     lmap = LinearMap(hand, mapping)
-    kw = {} if thumb_pip is None else {"thumb_pip": thumb_pip}
-    rt = retargeter or Retargeter(hand, rule, wrist="fixed", scale=scale, **kw)
+    options = MappingOptions() if thumb_pip is None else MappingOptions(thumb_pip=thumb_pip)
+    rt = retargeter or Retargeter(hand, rule, wrist="fixed", scale=scale, options=options)
     if rt.problem_options.wrist != "fixed":
         raise RetargetError("the linear map places the wrist from the keypoints: use a fixed-wrist retargeter")
     k = rt.check_keypoints(keypoints)
@@ -48,7 +48,7 @@ def map_sequence_linear(hand, keypoints, *, mapping=None, rule="C", scale="auto"
     tic = time.perf_counter()
     s = rt.resolve_scale(k) if finite.any() else float("nan")
     k_side = rt.side_keypoints(keypoints)  # a left hand is placed on the left hand's keypoints (angles: the same)
-    _, T_world_root, _ = rt.frame_params(k_side, s)
+    T_world_root = rt.frame_params(k_side, s).T_world_root
     err = keypoint_errors(rt, q_ind, k_side, s)
     mean_err = np.full(T, np.nan)
     rows = np.isfinite(err).all(axis=1)

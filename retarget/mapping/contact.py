@@ -23,10 +23,13 @@ targets and, separately, how far each target moved and its error against the cap
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
 from hands import _core
+from hands.arrays import read_only
+from hands.keypoints import KEYPOINT_INDEX
 
 from ..errors import RetargetError
 from .geometry import Sphere
@@ -36,6 +39,106 @@ from .self_collision import sphere_centres
 # wrist, thumb CMC and MCP, the finger MCPs and PIPs (MediaPipe indices): the joints that carry the fingers. A
 # capture with these inside the object is misregistered as a whole; it is translated out before any finger is lifted.
 PROXIMAL_KEYPOINTS = (0, 1, 2, 5, 6, 9, 10, 13, 14, 17, 18)
+
+
+@dataclass(frozen=True)
+class ContactOptions:
+    """The hand against the object (a retargeter's ``object_parts``) and against itself.
+
+    ``contact_targets`` (with an object): correct the captured targets before aiming at them (this module's
+    three steps); ``contact_distance`` (m): a captured keypoint this close to the surface touched it (step 3);
+    ``sphere_spacing`` (m): between the collision spheres along a link (:func:`retarget.mapping.geometry.hand_spheres`);
+    ``self_collision``: penalise finger–finger sphere overlaps in the problem.
+    """
+
+    contact_targets: bool = True
+    contact_distance: float = 0.015
+    sphere_spacing: float = 0.015
+    self_collision: bool = False
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.contact_distance) and self.contact_distance >= 0):
+            raise RetargetError(f"contact_distance must be >= 0 (m), got {self.contact_distance}")
+        if not (np.isfinite(self.sphere_spacing) and self.sphere_spacing > 0):
+            raise RetargetError(f"sphere_spacing must be > 0 (m), got {self.sphere_spacing}")
+
+
+@dataclass(frozen=True)
+class ContactModel:
+    """What the correction needs from the hand, found once per retargeter (:func:`contact_model`)."""
+
+    human_index: np.ndarray  # (K,) the correspondences' human keypoint indices
+    is_wrist: np.ndarray  # (K,) bool: the correspondence is the wrist (it moves with the palm, step 2)
+    clearances: np.ndarray  # (K,) c_i, m (:func:`keypoint_clearances`)
+    palm_centres: np.ndarray  # (P, 3) root frame, zero pose: the spheres on no finger (the palm and its carrier)
+    palm_radii: np.ndarray  # (P,)
+    finger_radius: float  # median finger sphere radius: the clearance of the captured proximal joints (step 1)
+
+
+def contact_model(hand, correspondences, spheres: Sequence[Sphere]) -> ContactModel:
+    """The :class:`ContactModel` of a hand's correspondences and collision spheres."""
+    q0 = np.clip(hand.coupling.expand(np.zeros(hand.n_independent)), hand.lower, hand.upper)
+    palm = [s for s in spheres if s.finger is None]
+    centres = sphere_centres(hand, palm, q0) if palm else np.zeros((0, 3))
+    radii = [sp.radius for sp in spheres if sp.finger is not None and sp.radius > 0]
+    return ContactModel(
+        human_index=read_only([c.human_index for c in correspondences], np.int64),
+        is_wrist=read_only([c.keypoint == "wrist" for c in correspondences], bool),
+        clearances=read_only(keypoint_clearances(hand, correspondences, spheres)),
+        palm_centres=read_only(centres), palm_radii=read_only([s.radius for s in palm]),
+        finger_radius=float(np.median(radii)) if radii else 0.0,
+    )
+
+
+def scaled_targets(keypoints: np.ndarray, human_index, scale: float) -> np.ndarray:
+    """(T, K, 3) keypoints ``human_index`` of (T, 21, 3), scaled by ``scale`` about the human wrist."""
+    wrist = keypoints[:, [KEYPOINT_INDEX["wrist"]]]
+    return wrist + scale * (keypoints[:, list(human_index)] - wrist)
+
+
+def correct_targets(model: ContactModel, parts: ConvexParts, keypoints: np.ndarray, scale: float,
+                    T_world_root: np.ndarray, T_world_object: np.ndarray, *, margin: float,
+                    contact_distance: float) -> tuple[np.ndarray, np.ndarray]:
+    """Corrected targets (T, K, 3) and root reference poses (T, 4, 4) of captured (T, 21, 3) keypoints against
+    the object at ``T_world_object`` (T, 4, 4): the three steps of the module docstring. ``margin``: the
+    penetration term's (m)."""
+    T_wo = T_world_object
+    T_ow = np.linalg.inv(T_wo)
+    T_root = np.array(T_world_root, dtype=float, copy=True)
+
+    def to_obj(p):
+        return np.einsum("tij,tkj->tki", T_ow[:, :3, :3], p) + T_ow[:, None, :3, 3]
+
+    def to_world(p):
+        return np.einsum("tij,tkj->tki", T_wo[:, :3, :3], p) + T_wo[:, None, :3, 3]
+
+    # 1. the captured hand as a whole: its proximal joints must clear the object by a finger's radius
+    d_obj = palm_shift(to_obj(keypoints[:, PROXIMAL_KEYPOINTS]), np.full(len(PROXIMAL_KEYPOINTS),
+                       model.finger_radius), parts, margin)
+    d_hand = np.einsum("tij,tj->ti", T_wo[:, :3, :3], np.nan_to_num(d_obj))
+    k = keypoints + d_hand[:, None, :]
+    T_root[:, :3, 3] += d_hand
+    out = scaled_targets(k, model.human_index, scale)
+    # 2. the robot palm at the reference pose
+    d_palm = np.zeros((len(T_root), 3))
+    if len(model.palm_radii):
+        T_obj_root = T_ow @ T_root
+        c_obj = np.einsum("tij,kj->tki", T_obj_root[:, :3, :3], model.palm_centres) + T_obj_root[:, None, :3, 3]
+        d_palm = np.einsum("tij,tj->ti", T_wo[:, :3, :3],
+                           np.nan_to_num(palm_shift(c_obj, model.palm_radii, parts, margin)))
+        T_root[:, :3, 3] += d_palm
+    out[:, model.is_wrist] += d_palm[:, None, :]
+    # 3. keypoints touching in the capture keep touching: the robot point goes to where the human one touched,
+    #    at the robot's clearance; the others keep their scaled place, lifted out if inside
+    fingers = ~model.is_wrist
+    clear = model.clearances[fingers]
+    human_obj = to_obj(k[:, model.human_index[fingers]])
+    sd_h, _ = parts.distance_and_normal(human_obj)
+    touching = sd_h < contact_distance
+    snapped = snap_to_surface(human_obj, parts, clear, margin)
+    lifted = lift_targets(to_obj(out[:, fingers]), parts, clear, margin)
+    out[:, fingers] = to_world(np.where(touching[..., None], snapped, lifted))
+    return out, T_root
 
 
 def keypoint_clearances(hand, correspondences, spheres: Sequence[Sphere], slack: float = 2e-3) -> np.ndarray:
@@ -157,7 +260,7 @@ def _shift_lengths(c: np.ndarray, goal: np.ndarray, parts: ConvexParts, U: np.nd
     """α(u) (D,) for spheres c (N,3) that must reach sd ≥ goal (N,), exact at its minimum (entries above it may
     be lower bounds): the closed form of :func:`palm_shift`, in the C++ core (``hands._core.shift_lengths``, which skips the parts every sphere clears; it was 95 % of the
     mapping's per-frame time with an object in NumPy). :func:`_shift_lengths_numpy` is its reference."""
-    n, d, starts = parts.stacked_planes()
+    n, d, starts = parts.stacked_planes
     # prune: palm_shift only takes the argmin, and a direction stops once it cannot beat the best before it
     return _core.shift_lengths(np.ascontiguousarray(c, float), np.ascontiguousarray(goal, float), n, d, starts,
                                np.ascontiguousarray(U, float), prune=True)

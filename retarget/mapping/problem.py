@@ -22,7 +22,6 @@ import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
-from pathlib import Path
 
 import casadi as ca
 import numpy as np
@@ -31,7 +30,6 @@ import trimesh
 from hands.arrays import read_only
 from hands.kinematics import WRIST_MODES, symbolic_fk
 from hands.kinematics.symbolic import FramePoint, skew_sx
-from transfer.parts import VHACD_SIBLING, convex_decomposition
 
 from ..errors import RetargetError
 from .costs import HingeCost, KeypointCost, RegularisationCost, ResidualGroup, Terms, kernel_code, kernel_value
@@ -81,33 +79,12 @@ class ConvexParts:
         return cls.from_meshes(meshes, max_faces=max_faces, convex=convex, box_planes=box_planes)
 
     @classmethod
-    def load(cls, mesh, *, collision=None, decompose: str = "auto", max_faces: int = 32) -> "ConvexParts":
-        """The object's real shape for the mapping: its convex decomposition, found as the validation finds it
-        (:func:`transfer.parts.convex_decomposition`: a given collision file, a
-        ``collision_vhacd.stl`` beside the mesh, a mesh that is already convex pieces, CoACD, else the hull
-        with a warning). A single hull fills every concavity: a finger could not enter a mug's handle."""
-        # one decomposition per file and arguments in a process (a dataset maps many grasps of one object)
-        key = tuple((str(Path(f).resolve()), Path(f).stat().st_mtime_ns) if isinstance(f, (str, Path)) and
-                    Path(f).is_file() else repr(f) for f in (mesh, collision)) + (decompose, max_faces)
-        if key in _LOADED:
-            return _LOADED[key]
-        sibling = Path(mesh).with_name(VHACD_SIBLING) if collision is None and isinstance(mesh, (str, Path)) else None
-        if sibling is not None and sibling.is_file() and sibling.resolve() != Path(mesh).resolve():
-            # the shipped decomposition alone: the scan itself (16k faces) is not needed for the mapping
-            geom, method = convex_decomposition(collision=sibling, decompose=decompose), "sibling-vhacd"
-        else:
-            geom = convex_decomposition(mesh, collision=collision, decompose=decompose)
-            method = geom.method
-        for w in geom.warnings:
-            warnings.warn(w, RuntimeWarning, stacklevel=2)
-        out = cls.from_parts(geom.parts, max_faces=max_faces, convex=True)  # the decomposition's parts are hulls
-        _LOADED[key] = cls(out.normals, out.offsets, method)
-        return _LOADED[key]
-
-    @classmethod
     def from_object(cls, obj, *, decompose: str = "auto", max_faces: int = 32) -> "ConvexParts":
-        """The planes of a :class:`~transfer.objects.ToolObject`'s convex parts
-        (:meth:`~transfer.objects.ToolObject.convex_decomposition`, found once per object)."""
+        """The planes of a :class:`~transfer.objects.ToolObject`'s convex parts: its real shape for the mapping
+        (:meth:`~transfer.objects.ToolObject.convex_decomposition`, found once per object and kept on it: a
+        given collision file, a ``collision_vhacd.stl`` beside the mesh, a mesh that is already convex pieces,
+        CoACD, else the hull with a warning). A single hull fills every concavity: a finger could not enter a
+        mug's handle."""
         geom = obj.convex_decomposition(decompose=decompose)
         for w in geom.warnings:
             warnings.warn(w, RuntimeWarning, stacklevel=2)
@@ -118,19 +95,14 @@ class ConvexParts:
     def n_parts(self) -> int:
         return len(self.normals)
 
+    @cached_property
     def stacked_planes(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """All parts' planes as arrays for the C++ core: normals (F, 3), offsets (F,), part_start (n_parts + 1,)
         int32 (part k is rows part_start[k]:part_start[k+1]). Computed once, read-only."""
-        cached = self.__dict__.get("_stacked")
-        if cached is None:
-            n = np.ascontiguousarray(np.vstack([np.asarray(a, float).reshape(-1, 3) for a in self.normals]))
-            d = np.ascontiguousarray(np.concatenate([np.asarray(a, float).ravel() for a in self.offsets]))
-            s = np.concatenate([[0], np.cumsum([len(a) for a in self.offsets])]).astype(np.int32)
-            for a in (n, d, s):
-                a.setflags(write=False)
-            cached = (n, d, s)
-            object.__setattr__(self, "_stacked", cached)  # a cache of derived arrays, not a change of state
-        return cached
+        n = read_only(np.vstack([np.asarray(a, float).reshape(-1, 3) for a in self.normals]))
+        d = read_only(np.concatenate([np.asarray(a, float).ravel() for a in self.offsets]))
+        s = read_only(np.concatenate([[0], np.cumsum([len(a) for a in self.offsets])]), np.int32)
+        return n, d, s
 
     def signed_distance(self, p: np.ndarray) -> np.ndarray:
         """NumPy version of the symbolic expression (exact inside, a lower bound outside)."""
@@ -143,7 +115,7 @@ class ConvexParts:
 
         p = np.asarray(p, float)
         flat = np.ascontiguousarray(p.reshape(-1, 3))
-        sd, nrm = _core.convex_distance_and_normal(flat, *self.stacked_planes())
+        sd, nrm = _core.convex_distance_and_normal(flat, *self.stacked_planes)
         return sd.reshape(p.shape[:-1]), nrm.reshape(p.shape)
 
     def distance_and_normal_numpy(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -177,8 +149,6 @@ class ConvexParts:
             out = ca.fmin(out, v)
         return out
 
-
-_LOADED: dict = {}
 
 
 def _merge_planes(n: np.ndarray, d: np.ndarray, max_faces: int, vertices: np.ndarray):

@@ -21,16 +21,17 @@ from hands.keypoints import FINGERS, KEYPOINT_INDEX
 from transfer.objects import ToolObject
 
 from ..errors import RetargetError
-from .contact import PROXIMAL_KEYPOINTS, lift_targets, palm_shift, snap_to_surface
+from .contact import ContactOptions, contact_model, correct_targets, scaled_targets
+from .geometry import hand_spheres
 from .morphology import assess
 from .problem import ConvexParts, ProblemOptions, build_problem
 from .result import KEYPOINT_LIMIT, MappingResult, SequenceResult, classify_frames
 from .rules import PIP_KEYPOINTS, Rule, resolve_rule
-from .self_collision import sphere_centres
 from .sides import left_keypoints, left_wrist_frames
 from .solvers import CompiledProblem, IpoptSolver, SolverOptions, solve_lm
 
 SCALE_MODES = ("auto", "optimise")
+SOLVERS = ("lm", "ipopt")
 
 
 @dataclass(frozen=True)
@@ -86,25 +87,64 @@ def compose_wrist_poses(T_ref: np.ndarray, delta: np.ndarray) -> np.ndarray:
     return out
 
 
+@dataclass(frozen=True)
+class MappingOptions:
+    """How a :class:`Retargeter` resolves its rule, solves and judges frames (the problem's own costs and limits are
+    ``problem``, the LM iterations ``solver_options``).
+
+    ``solver`` "lm" (compiled, fast) or "ipopt" (cold, reference); ``problem``: the problem's options (None: the
+    defaults; the retargeter's ``wrist`` replaces theirs; the robust kernel is ``problem.keypoint_cost.kernel``);
+    ``thumb_pip``: the human keypoint that plays the thumb's PIP in the built-in rules; ``retry_restarts``: the
+    quasi-random restarts a frame that did not converge gets (0: no retry); ``keypoint_limit`` (m): a frame
+    converges only if no keypoint of the rule is further off (:data:`retarget.mapping.result.KEYPOINT_LIMIT`).
+    """
+
+    solver: str = "lm"
+    solver_options: SolverOptions = SolverOptions()
+    problem: ProblemOptions | None = None
+    thumb_pip: str = PIP_KEYPOINTS["thumb"]
+    retry_restarts: int = 24
+    keypoint_limit: float = KEYPOINT_LIMIT
+
+    def __post_init__(self) -> None:
+        if self.solver not in SOLVERS:
+            raise RetargetError(f"unknown solver {self.solver!r}; valid solvers: {', '.join(SOLVERS)}")
+        if self.retry_restarts < 0:
+            raise RetargetError(f"retry_restarts must be >= 0, got {self.retry_restarts}")
+        if not (np.isfinite(self.keypoint_limit) and self.keypoint_limit > 0):
+            raise RetargetError(f"keypoint_limit must be > 0 (m), got {self.keypoint_limit}")
+
+
+@dataclass(frozen=True)
+class FrameParams:
+    """What :meth:`Retargeter.frame_params` builds for a sequence: the solver's per-frame parameters and the
+    targets they hold, computed once and read by the result."""
+
+    params: np.ndarray  # (T, n_params)
+    T_world_root: np.ndarray  # (T, 4, 4) the root's reference poses (NaN for non-finite frames)
+    finite: np.ndarray  # (T,) the frames with finite keypoints
+    targets: np.ndarray  # (T, K, 3) what each frame aims at (after the contact correction, if any)
+    capture_targets: np.ndarray  # (T, K, 3) the scaled captured keypoints, before any correction
+
+
 class Retargeter:
     """Keypoint mapping of one hand with one rule. Build once; map many frames.
 
     Parameters: ``rule`` "A" | "B" | "C" | a user rule name from the description | a Rule; ``wrist`` "fixed" |
     "free" | "auto" (fixed unless :func:`retarget.mapping.morphology.assess` finds the thumb where no fixed
-    wrist can match a human's; the reason is in ``summary()["wrist_reason"]``); ``keypoint_limit`` (m): a frame
-    converges only if no keypoint of the rule is further off (:data:`retarget.mapping.result.KEYPOINT_LIMIT`);
-    ``scale`` a number, "auto" (robot length / human length, measured per sequence; with an object, 1 is often
-    better: see bench/RESULTS.md, mapping study) or "optimise"
-    (the scale minimising the keypoint error over a subsample of the sequence, once per sequence);
-    ``object_parts``: the object's convex parts (object frame) to penalise penetration, or the object itself (a
-    :class:`~transfer.objects.ToolObject`: its :meth:`ConvexParts.from_object`); ``self_collision``:
-    penalise finger–finger sphere overlaps; ``solver``: "lm" (compiled, fast) or "ipopt" (cold, reference);
-    ``correspondences``: explicit (keypoint, frame, offset, weight) pairs instead of a rule; ``contact_targets``
-    (with an object, default True): correct the captured targets before aiming at them — the hand translated out
-    of the object (its proximal joints a finger radius clear), the robot palm's reference pose out of it, and
-    finger targets closer than the link radius lifted onto the offset surface (:mod:`retarget.mapping.contact`).
-    Results then report ``keypoint_error`` against the corrected targets, ``target_shift`` (how far each moved)
-    and ``capture_error`` (against the targets as captured).
+    wrist can match a human's; the reason is in ``summary()["wrist_reason"]``); ``scale`` a number, "auto" (robot
+    length / human length, measured per sequence; with an object, 1 is often better: see bench/RESULTS.md,
+    mapping study) or "optimise" (the scale minimising the keypoint error over a subsample of the sequence, once
+    per sequence); ``object_parts``: the object's convex parts (object frame) to penalise penetration, or the
+    object itself (a :class:`~transfer.objects.ToolObject`: its :meth:`ConvexParts.from_object`);
+    ``correspondences``: explicit (keypoint, frame, offset, weight) pairs instead of a rule; ``contact``
+    (:class:`~retarget.mapping.contact.ContactOptions`): with an object, the captured targets are corrected
+    before aiming at them (unless ``contact_targets=False``) — the hand translated out of the object (its
+    proximal joints a finger radius clear), the robot palm's reference pose out of it, and finger targets closer
+    than the link radius lifted onto the offset surface (:mod:`retarget.mapping.contact`); results then report
+    ``keypoint_error`` against the corrected targets, ``target_shift`` (how far each moved) and
+    ``capture_error`` (against the targets as captured); ``self_collision`` penalises finger–finger overlaps.
+    ``options`` (:class:`MappingOptions`): solver, problem options, thumb PIP, retries, keypoint limit.
     """
 
     def __init__(
@@ -114,31 +154,19 @@ class Retargeter:
         *,
         wrist: str = "fixed",
         scale: float | str = "auto",
-        thumb_pip: str = PIP_KEYPOINTS["thumb"],
-        kernel: str = "norm",
         object_parts: ConvexParts | ToolObject | None = None,
-        self_collision: bool = False,
-        solver: str = "lm",
-        solver_options: SolverOptions = SolverOptions(),
-        problem_options: ProblemOptions | None = None,
-        sphere_spacing: float = 0.015,
         correspondences=None,
-        contact_targets: bool = True,
-        retry_restarts: int = 24,
-        contact_distance: float = 0.015,
-        keypoint_limit: float = KEYPOINT_LIMIT,
+        contact: ContactOptions = ContactOptions(),
+        options: MappingOptions = MappingOptions(),
     ):
-        if solver not in ("lm", "ipopt"):
-            raise RetargetError(f"unknown solver {solver!r}; valid solvers: lm, ipopt")
         if isinstance(scale, str) and scale not in SCALE_MODES:
             raise RetargetError(f"scale must be a number or one of {', '.join(SCALE_MODES)}, got {scale!r}")
         if not isinstance(scale, str) and not (np.isfinite(scale) and scale > 0):
             raise RetargetError(f"scale must be > 0, got {scale}")
         self.hand = hand
         self.spec = mapping_spec(hand)
-        if not (np.isfinite(keypoint_limit) and keypoint_limit > 0):
-            raise RetargetError(f"keypoint_limit must be > 0 (m), got {keypoint_limit}")
-        self.keypoint_limit = float(keypoint_limit)
+        self.options, self.contact = options, contact
+        self.keypoint_limit = float(options.keypoint_limit)
         self.side = hand.description.side  # a left hand matches left-hand keypoints (retarget.mapping.sides)
         # "auto": the fixed wrist unless the hand's thumb cannot stand where a human's does (morphology.assess)
         self.morphology = assess(hand)
@@ -154,45 +182,28 @@ class Retargeter:
                 hand.frame_id(c.frame)
         else:
             self.rule, self.correspondences = resolve_rule(
-                rule, self.spec.keypoint_frames, fingers, user_rules=self.spec.user_rules, thumb_pip=thumb_pip,
-                hand_name=hand.name, omit=self.morphology.omit,
+                rule, self.spec.keypoint_frames, fingers, user_rules=self.spec.user_rules,
+                thumb_pip=options.thumb_pip, hand_name=hand.name, omit=self.morphology.omit,
             )
-        base = problem_options or ProblemOptions()
-        self.problem_options = replace(
-            base, wrist=wrist, keypoint_cost=replace(base.keypoint_cost, kernel=kernel)
-        )
+        self.problem_options = replace(options.problem or ProblemOptions(), wrist=wrist)
         if isinstance(object_parts, ToolObject):
             object_parts = ConvexParts.from_object(object_parts)
         spheres = ()
-        if object_parts is not None or self_collision:
-            from .geometry import hand_spheres
-
-            spheres = hand_spheres(hand, self.spec.fingers, spacing=sphere_spacing)
+        if object_parts is not None or contact.self_collision:
+            spheres = hand_spheres(hand, self.spec.fingers, spacing=contact.sphere_spacing)
         self.problem = build_problem(hand, self.correspondences, self.problem_options, spheres=spheres,
-                                     object_parts=object_parts, self_collision=self_collision)
+                                     object_parts=object_parts, self_collision=contact.self_collision)
         self.object_parts = object_parts
         # Lift targets out of the object only when there is an object (see retarget.mapping.contact).
-        self.contact_targets = bool(contact_targets) and object_parts is not None
-        self.clearances = None
-        if self.contact_targets:
-            from .contact import keypoint_clearances
-
-            self.clearances = keypoint_clearances(hand, self.correspondences, spheres)
-            self.clearances.setflags(write=False)
-            self._palm = self._palm_spheres(spheres)
-            radii = [sp.radius for sp in spheres if sp.finger is not None and sp.radius > 0]
-            self._finger_radius = float(np.median(radii)) if radii else 0.0
-        if retry_restarts < 0:
-            raise RetargetError(f"retry_restarts must be >= 0, got {retry_restarts}")
-        self.retry_restarts = int(retry_restarts)
-        if not (np.isfinite(contact_distance) and contact_distance >= 0):
-            raise RetargetError(f"contact_distance must be >= 0 (m), got {contact_distance}")
-        self.contact_distance = float(contact_distance)
-        self.solver = solver
-        self.solver_options = solver_options
+        self.contact_targets = bool(contact.contact_targets) and object_parts is not None
+        self.contact_model = contact_model(hand, self.correspondences, spheres) if self.contact_targets else None
+        self.retry_restarts = int(options.retry_restarts)
+        self.contact_distance = float(contact.contact_distance)
+        self.solver = options.solver
+        self.solver_options = options.solver_options
         self.scale_mode = scale
-        self._compiled = CompiledProblem(self.problem) if solver == "lm" else None
-        self._ipopt = IpoptSolver(self.problem) if solver == "ipopt" else None
+        self._compiled = CompiledProblem(self.problem) if self.solver == "lm" else None
+        self._ipopt = IpoptSolver(self.problem) if self.solver == "ipopt" else None
         self.robot_length = self._robot_length()
         # One-time set-up belongs to construction: load what the per-frame path imports lazily.
         import hands.human  # noqa: F401
@@ -200,16 +211,12 @@ class Retargeter:
             solve_lm(self.problem, np.full((1, self.problem.n_params), np.nan), self.x0, self.solver_options,
                      self._compiled)
 
-    # ------------------------------------------------------------------ set-up helpers
-    def _palm_spheres(self, spheres) -> tuple[np.ndarray, np.ndarray]:
-        """Centres (root frame, zero pose) and radii of the spheres on no finger: the palm and what carries it."""
-        hand = self.hand
-        q0 = np.clip(hand.coupling.expand(np.zeros(hand.n_independent)), hand.lower, hand.upper)
-        sel = [s for s in spheres if s.finger is None]
-        if not sel:
-            return np.zeros((0, 3)), np.zeros(0)
-        return sphere_centres(hand, sel, q0), np.array([s.radius for s in sel])
+    @property
+    def clearances(self) -> np.ndarray | None:
+        """c_i (K,) of the contact correction (None without it): :func:`retarget.mapping.contact.keypoint_clearances`."""
+        return None if self.contact_model is None else self.contact_model.clearances
 
+    # ------------------------------------------------------------------ set-up helpers
     def _robot_length(self) -> float:
         """Wrist keypoint → middle (else index) fingertip distance of the robot at its zero / clipped pose."""
         kf = self.spec.keypoint_frames
@@ -250,8 +257,9 @@ class Retargeter:
                 )
         return k
 
-    def frame_params(self, keypoints: np.ndarray, scale: float, T_world_object: np.ndarray | None = None):
-        """Per-frame problem parameters (T, n_params), the human wrist poses and a finite-input mask."""
+    def frame_params(self, keypoints: np.ndarray, scale: float, T_world_object: np.ndarray | None = None
+                     ) -> FrameParams:
+        """Per-frame problem parameters (T, n_params), the human wrist poses, a finite-input mask and the targets."""
         from hands.human import wrist_frame
 
         k = self.check_keypoints(keypoints)
@@ -263,7 +271,8 @@ class Retargeter:
             if self.side == "left":  # k holds left-hand keypoints (map_sequence); their frame, y ulnar
                 T_wh = left_wrist_frames(T_wh)
             T_world_root[finite] = T_wh @ self.spec.T_humanwrist_root
-        targets = self._scaled_targets(k, scale)
+        capture = self._scaled_targets(k, scale)
+        targets = capture
         T_ow = None
         if self.problem.has_object:
             if T_world_object is None:
@@ -273,12 +282,14 @@ class Retargeter:
             if T_wo.shape != (T, 4, 4):
                 raise RetargetError(f"T_world_object must be (4,4) or ({T},4,4), got {np.shape(T_world_object)}")
             T_ow = np.linalg.inv(T_wo)
-            if self.contact_targets:
-                targets, T_world_root = self._contact_targets(k, scale, T_world_root, T_wo, T_ow)
+            if self.contact_model is not None:
+                targets, T_world_root = correct_targets(
+                    self.contact_model, self.object_parts, k, scale, T_world_root, T_wo,
+                    margin=self.problem_options.penetration_margin, contact_distance=self.contact_distance)
         parts = [targets.reshape(T, -1), T_world_root.reshape(T, 16)]
         if T_ow is not None:
             parts.append(T_ow.reshape(T, 16))
-        return np.concatenate(parts, axis=1), T_world_root, finite
+        return FrameParams(np.concatenate(parts, axis=1), T_world_root, finite, targets, capture)
 
     def capture_targets(self, keypoints: np.ndarray, scale: float, input_mirror=None) -> np.ndarray:
         """(T, K, 3) the human keypoints of the rule, scaled about the human wrist (side-mirrored for a left hand,
@@ -301,50 +312,7 @@ class Retargeter:
         return left_keypoints(k, input_mirror)
 
     def _scaled_targets(self, k: np.ndarray, scale: float) -> np.ndarray:
-        idx = [c.human_index for c in self.correspondences]
-        wrist = k[:, [KEYPOINT_INDEX["wrist"]]]
-        return wrist + scale * (k[:, idx] - wrist)
-
-    def _contact_targets(self, keypoints, scale, T_world_root, T_wo, T_ow):
-        """Corrected targets (T, K, 3) and root reference poses (see :mod:`retarget.mapping.contact`)."""
-        m = self.problem_options.penetration_margin
-        T_root = T_world_root.copy()
-
-        def to_obj(p):
-            return np.einsum("tij,tkj->tki", T_ow[:, :3, :3], p) + T_ow[:, None, :3, 3]
-
-        def to_world(p):
-            return np.einsum("tij,tkj->tki", T_wo[:, :3, :3], p) + T_wo[:, None, :3, 3]
-
-        # 1. the captured hand as a whole: its proximal joints must clear the object by a finger's radius
-        d_obj = palm_shift(to_obj(keypoints[:, PROXIMAL_KEYPOINTS]), np.full(len(PROXIMAL_KEYPOINTS),
-                           self._finger_radius), self.object_parts, m)
-        d_hand = np.einsum("tij,tj->ti", T_wo[:, :3, :3], np.nan_to_num(d_obj))
-        k = keypoints + d_hand[:, None, :]
-        T_root[:, :3, 3] += d_hand
-        out = self._scaled_targets(k, scale)
-        # 2. the robot palm at the reference pose
-        c_root, r = self._palm
-        d_palm = np.zeros((len(T_root), 3))
-        if len(r):
-            T_obj_root = T_ow @ T_root
-            c_obj = np.einsum("tij,kj->tki", T_obj_root[:, :3, :3], c_root) + T_obj_root[:, None, :3, 3]
-            d_palm = np.einsum("tij,tj->ti", T_wo[:, :3, :3], np.nan_to_num(palm_shift(c_obj, r, self.object_parts, m)))
-            T_root[:, :3, 3] += d_palm
-        is_wrist = np.array([c.keypoint == "wrist" for c in self.correspondences])
-        out[:, is_wrist] += d_palm[:, None, :]
-        # 3. keypoints touching in the capture keep touching: the robot point goes to where the human one touched,
-        #    at the robot's clearance; the others keep their scaled place, lifted out if inside
-        fingers = ~is_wrist
-        idx = np.array([c.human_index for c in self.correspondences])[fingers]
-        clear = self.clearances[fingers]
-        human_obj = to_obj(k[:, idx])
-        sd_h, _ = self.object_parts.distance_and_normal(human_obj)
-        touching = sd_h < self.contact_distance
-        snapped = snap_to_surface(human_obj, self.object_parts, clear, m)
-        lifted = lift_targets(to_obj(out[:, fingers]), self.object_parts, clear, m)
-        out[:, fingers] = to_world(np.where(touching[..., None], snapped, lifted))
-        return out, T_root
+        return scaled_targets(k, [c.human_index for c in self.correspondences], scale)
 
     def resolve_scale(self, keypoints: np.ndarray, T_world_object=None) -> float:
         if not isinstance(self.scale_mode, str):
@@ -364,8 +332,7 @@ class Retargeter:
         )
 
         def err(s: float) -> float:
-            params, _, _ = self.frame_params(ks, s, T_wo)
-            raw = self._solve(params)
+            raw = self._solve(self.frame_params(ks, s, T_wo).params)
             e = self._keypoint_errors(raw.residuals)
             # Error relative to the human size the robot is scaled to: compares scales fairly.
             return float(np.nanmean(e) / s)
@@ -434,20 +401,17 @@ class Retargeter:
         s = float(scale) if scale is not None else self.resolve_scale(k, T_world_object)
         t_scale = time.perf_counter() - tic
         tic = time.perf_counter()
-        params, T_world_root, finite = self.frame_params(k, s, T_world_object)
-        raw = self._solve(params)
-        out = self._assemble(raw, T_world_root, finite, s, k.shape[0])
-        K = len(self.correspondences)
+        fp = self.frame_params(k, s, T_world_object)
+        raw = self._solve(fp.params)
+        out = self._assemble(raw, fp.T_world_root, fp.finite, s, k.shape[0])
         wrist = k[:, [KEYPOINT_INDEX["wrist"]]]
         # what each frame aimed at, and the whole human hand as scaled (and side-mirrored): for `retarget render`
-        out = replace(out, targets=params[:, :3 * K].reshape(-1, K, 3), human_keypoints=wrist + s * (k - wrist))
+        out = replace(out, targets=fp.targets, human_keypoints=wrist + s * (k - wrist))
         if self.contact_targets:
             K = len(self.correspondences)
-            used = params[:, :3 * K].reshape(-1, K, 3)
-            capture = self._scaled_targets(k, s)
-            robot = used + raw.residuals[:, :3 * K].reshape(-1, K, 3)
-            out = replace(out, target_shift=np.linalg.norm(used - capture, axis=2),
-                          capture_error=np.linalg.norm(robot - capture, axis=2))
+            robot = fp.targets + raw.residuals[:, :3 * K].reshape(-1, K, 3)
+            out = replace(out, target_shift=np.linalg.norm(fp.targets - fp.capture_targets, axis=2),
+                          capture_error=np.linalg.norm(robot - fp.capture_targets, axis=2))
         overhead = (time.perf_counter() - tic - float(np.sum(raw.seconds))) / max(k.shape[0], 1)
         seconds = raw.seconds + max(overhead, 0.0)
         return replace(out, seconds=seconds, info={

@@ -51,7 +51,7 @@ class RuntimeTerms:
         spheres = tuple(spheres)
         link = [links.index(s.frame) for s in spheres]
         if parts is not None:
-            normals, offsets, starts = parts.stacked_planes()
+            normals, offsets, starts = parts.stacked_planes
         else:
             normals, offsets, starts = np.zeros((0, 3)), np.zeros(0), np.zeros(1, int)
         a, b, grp = [], [], []

@@ -471,7 +471,7 @@ def _attempt(hand, q, T_world_wrist, tool, parts, T_wo, intent, o: RefineOptions
     if len(opt.links) - len(far) < 2:  # one touching link cannot oppose anything: no grasp is possible
         return RefinedGrasp(status="no_contact", reason=f"out of reach: intended links stay off the object ({', '.join(far)})",
                             seconds=time.perf_counter() - t0, **base)
-    rep = validate_grasp(hand, opt.q, opt.T_world_wrist, tool, T_wo, mu=o.mu, max_penetration=o.max_penetration_m)
+    rep = validate_grasp(hand, opt.q, opt.T_world_wrist, tool, T_wo, options=_checks(o))
     geo = dict(fc_margin=rep.fc_margin, force_closure=rep.is_force_closure,
                max_penetration_m=rep.penetration.max_depth_m, self_collision=rep.self_collision.in_collision,
                touching_links=tuple(sorted(set(rep.contacts.links))))
@@ -488,6 +488,13 @@ def _attempt(hand, q, T_world_wrist, tool, parts, T_wo, intent, o: RefineOptions
     return _execute(hand, g, tool, T_wo, o, scene)
 
 
+def _checks(o: RefineOptions):
+    """The geometric checks of a refined grasp: the refinement's friction and penetration limit."""
+    from retarget.validation.report import ValidationOptions
+
+    return ValidationOptions(mu=o.mu, max_penetration=o.max_penetration_m)
+
+
 def _execute(hand, g: RefinedGrasp, tool, T_wo, o: RefineOptions, scene) -> RefinedGrasp:
     """The closed-loop MuJoCo execution of a refined grasp ``g``, its checks and the settled state's check."""
     from retarget.validation.report import validate_grasp
@@ -502,8 +509,8 @@ def _execute(hand, g: RefinedGrasp, tool, T_wo, o: RefineOptions, scene) -> Refi
     settled_q = read_only(np.clip(ex.settled_q, hand.lower, hand.upper))
     settled = {}
     if status == "held":
-        s_rep = validate_grasp(hand, settled_q, ex.settled_wrist_pose, tool, ex.settled_object_pose, mu=o.mu,
-                               max_penetration=o.max_penetration_m)
+        s_rep = validate_grasp(hand, settled_q, ex.settled_wrist_pose, tool, ex.settled_object_pose,
+                               options=_checks(o))
         settled = dict(settled_object_pose=ex.settled_object_pose, settled_fc_margin=s_rep.fc_margin,
                        settled_max_penetration_m=s_rep.penetration.max_depth_m,
                        settled_touching_links=tuple(sorted(set(s_rep.contacts.links))))

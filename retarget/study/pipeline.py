@@ -210,16 +210,16 @@ class GraspPipeline:
                                                               o.hull_voxel) * 1e3
         if not o.validate:
             return
-        from ..validation import validate_grasp
+        from ..validation.report import MujocoOptions, ValidationOptions, validate_grasp
 
-        kw = {}
+        mj = MujocoOptions() if mujoco else False
         if mujoco and o.render_dir:
             prefix = f"{self.hand.name}_{row['rule']}_{grasp.id}".replace("/", "_")
-            kw = {"render_dir": o.render_dir, "render_prefix": prefix}
+            mj = MujocoOptions(render_dir=o.render_dir, render_prefix=prefix)
             row["render_prefix"] = str(Path(o.render_dir) / prefix)
-        rep = validate_grasp(self.hand, q, W, obj, grasp.T_world_object, mu=o.mu,
-                             contact_threshold=o.contact_threshold, voxel=o.voxel, mujoco=mujoco,
-                             gravity_dir=grasp.gravity_dir, mujoco_kwargs=kw)
+        checks = ValidationOptions(mu=o.mu, contact_threshold=o.contact_threshold, voxel=o.voxel)
+        rep = validate_grasp(self.hand, q, W, obj, grasp.T_world_object, options=checks, mujoco=mj,
+                             gravity_dir=grasp.gravity_dir)
         d = rep.to_dict()
         row.update(force_closure=d["force_closure"], fc_margin=float("nan") if d["fc_margin"] is None
                    else float(d["fc_margin"]), n_contacts=int(d["n_contacts"]),

@@ -49,8 +49,8 @@ import numpy as np
 from hands.arrays import read_only
 from hands.robot import Hand
 from hands.transforms import check_transform
+from transfer.parts import ConvexDecomposition
 
-from .mujoco_object import ObjectGeometry
 from .mujoco_scene import (
     MAX_TRANSLATION_M,
     GraspScene,
@@ -615,7 +615,7 @@ def run_mujoco_checks(
     hand: Hand | str | Path | None,
     q: np.ndarray,
     T_world_wrist: np.ndarray,
-    obj_mesh_path_or_parts: ObjectGeometry | str | Path | Sequence | None,
+    obj_mesh_path_or_parts: ConvexDecomposition | str | Path | Sequence | None,
     T_world_object: np.ndarray,
     *,
     config: CheckConfig | None = None,
@@ -630,7 +630,7 @@ def run_mujoco_checks(
 
     ``hand``: a Hand loaded from a URDF, a .urdf path or an MJCF path; ``q`` (n,) its full joint vector
     (``scene.joint_names`` order: the Hand's for URDF hands); ``T_world_wrist`` (4,4) the pose of its root link;
-    ``obj_mesh_path_or_parts`` a mesh path, a decomposition, (vertices, faces) parts or an ObjectGeometry;
+    ``obj_mesh_path_or_parts`` a mesh path, a decomposition, (vertices, faces) parts or an ConvexDecomposition;
     ``T_world_object`` (4,4) the mesh frame's pose. Pass ``scene`` (from :func:`build_scene`) to reuse a
     compiled scene across grasps (hand and object may then be None). ``render_dir`` writes
     ``<prefix>_before.png`` (pregrasp), ``<prefix>_grasped.png`` and ``<prefix>_after.png`` (after the lift).

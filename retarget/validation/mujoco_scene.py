@@ -18,7 +18,7 @@ How the scene is composed (every number is a field of :class:`SceneConfig`, stat
   gravity compensation (``gravcomp=1``): gravity acts on the object, not on the fingers' own links.
 - Hand-hand contacts are off (contype 2 / conaffinity 0): self-collision is checked geometrically elsewhere, and
   a pose that jams its own fingers would say nothing about the grasp.
-- Object: a free body whose collision is a set of convex parts (:mod:`.mujoco_object`), with mass and inertia
+- Object: a free body whose collision is a set of convex parts (:mod:`transfer.parts`), with mass and inertia
   from the parts' volume times a density (or a given mass), friction μ on every hand and object geom.
 """
 from __future__ import annotations
@@ -42,10 +42,10 @@ from hands.arrays import read_only
 from hands.robot import Hand
 from hands.robot.urdf import resolve_mesh_path
 from hands.transforms import check_transform, matrix_from_quat_wxyz, quat_wxyz_from_matrix
+from transfer.parts import ConvexDecomposition, convex_decomposition
 
 from ..errors import RetargetError
 from .gravity import unit_gravity_dir
-from .mujoco_object import ObjectGeometry, load_object
 
 
 class SimulationError(RetargetError):
@@ -380,11 +380,11 @@ class GraspScene:
 
     Attributes: ``model``, ``data`` (MuJoCo), ``joint_names`` (the full hand joint vector order: the Hand's for
     URDF hands, the MJCF's joint order otherwise), ``lower``/``upper`` joint limits, ``hand_name``, ``kind``
-    ("urdf"/"mjcf"), ``object`` (:class:`ObjectGeometry`), ``object_mass`` (kg), ``kp`` (URDF hands),
+    ("urdf"/"mjcf"), ``object`` (:class:`ConvexDecomposition`), ``object_mass`` (kg), ``kp`` (URDF hands),
     ``compile_warnings`` (what MuJoCo said while compiling; empty for the shipped hands), ``config``.
     """
 
-    def __init__(self, part: _HandPart, obj: ObjectGeometry, cfg: SceneConfig, hand: Hand | None):
+    def __init__(self, part: _HandPart, obj: ConvexDecomposition, cfg: SceneConfig, hand: Hand | None):
         self.config = cfg
         self.kind, self.hand_name, self.source = part.kind, part.name, part.source
         self.hand = hand
@@ -481,7 +481,7 @@ class GraspScene:
 
     # ------------------------------------------------------------------------------------------ building
     @staticmethod
-    def _add_object(spec: mujoco.MjSpec, obj: ObjectGeometry, cfg: SceneConfig) -> None:
+    def _add_object(spec: mujoco.MjSpec, obj: ConvexDecomposition, cfg: SceneConfig) -> None:
         mass = cfg.object_mass if cfg.object_mass is not None else cfg.density * obj.volume_m3
         density = mass / obj.volume_m3
         body = spec.worldbody.add_body(name=OBJECT_BODY)
@@ -715,13 +715,13 @@ class GraspScene:
 
 def build_scene(
     hand: Hand | str | Path,
-    obj: ObjectGeometry | str | Path | Sequence,
+    obj: ConvexDecomposition | str | Path | Sequence,
     config: SceneConfig | None = None,
 ) -> GraspScene:
     """Compile the scene of a hand (Hand from a URDF, .urdf or MJCF path) and an object (see
-    :func:`load_object` for what ``obj`` may be). Raises SceneModelError when MuJoCo warns (``strict``)."""
+    :func:`transfer.parts.convex_decomposition` for what ``obj`` may be). Raises SceneModelError when MuJoCo warns (``strict``)."""
     cfg = config or SceneConfig()
-    geom = obj if isinstance(obj, ObjectGeometry) else load_object(obj)
+    geom = obj if isinstance(obj, ConvexDecomposition) else convex_decomposition(obj)
     part, h = _hand_part(hand, cfg)
     return GraspScene(part, geom, cfg, h)
 

@@ -11,7 +11,9 @@ AND no self-collision AND (the MuJoCo checks passed, when they ran).
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, fields, replace
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -118,15 +120,59 @@ def check_joint_limits(hand, q, tol: float = 1e-6) -> np.ndarray:
     return q
 
 
-def run_mujoco(hand, q, T_world_wrist, obj, T_world_object, mujoco_object=None, **kwargs):
+@dataclass(frozen=True)
+class ValidationOptions:
+    """The geometric checks' parameters: ``mu`` the friction coefficient, ``k`` the friction cone's edges
+    (:mod:`.force_closure`), ``contact_threshold`` (m) the largest gap that counts as a contact (:mod:`.contacts`),
+    ``voxel`` (m) the penetration volume's grid (:mod:`.penetration`), ``sample_spacing`` (m) between the hand's
+    surface samples, ``max_penetration`` (m) the deepest penetration a passing grasp may have."""
+
+    mu: float = DEFAULT_MU
+    k: int = DEFAULT_K
+    contact_threshold: float = DEFAULT_CONTACT_THRESHOLD
+    voxel: float = DEFAULT_VOXEL
+    sample_spacing: float = DEFAULT_SAMPLE_SPACING
+    max_penetration: float = DEFAULT_MAX_PENETRATION
+
+    def __post_init__(self) -> None:
+        for name in ("mu", "contact_threshold", "voxel", "sample_spacing", "max_penetration"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v >= 0):
+                raise ValidationInputError(f"{name} must be a finite number >= 0, got {v}")
+
+
+@dataclass(frozen=True)
+class MujocoOptions:
+    """The MuJoCo checks of :func:`validate_grasp` (:func:`retarget.validation.mujoco_checks.run_mujoco_checks`):
+    ``config`` its CheckConfig, ``scene_config`` / ``scene`` the SceneConfig or a compiled GraspScene to reuse,
+    ``render_dir`` / ``render_prefix`` where its PNGs go, ``collision`` the convex parts the hand collides with
+    instead of the object's own decomposition (a file such as a VHACD, or parts), ``q_pregrasp`` and
+    ``approach_dir_world`` the approach."""
+
+    config: Any = None  # CheckConfig | None (mujoco_checks loads MuJoCo: not imported here)
+    scene_config: Any = None  # SceneConfig | None
+    scene: Any = None  # GraspScene | None
+    render_dir: str | Path | None = None
+    render_prefix: str = "grasp"
+    collision: Any = None
+    q_pregrasp: np.ndarray | None = None
+    approach_dir_world: np.ndarray | None = None
+
+    def check_kwargs(self) -> dict:
+        """The keyword arguments of ``run_mujoco_checks``."""
+        return {f.name: getattr(self, f.name) for f in fields(self) if f.name != "collision"}
+
+
+def run_mujoco(hand, q, T_world_wrist, obj, T_world_object, options: MujocoOptions = MujocoOptions()):
     """(MujocoReport | None, reason skipped): the MuJoCo checks when their module is importable."""
     try:
         from .mujoco_checks import run_mujoco_checks
     except ImportError as exc:
         return None, f"MuJoCo checks unavailable: {exc}"
-    target = obj if mujoco_object is None else mujoco_object  # the object's own convex parts (ToolObject.convex_decomposition)
+    # the object's own convex parts (ToolObject.convex_decomposition) unless others are given
+    target = obj if options.collision is None else options.collision
     T_wo = np.eye(4) if T_world_object is None else T_world_object
-    return run_mujoco_checks(hand, q, T_world_wrist, target, T_wo, **kwargs), ""
+    return run_mujoco_checks(hand, q, T_world_wrist, target, T_wo, **options.check_kwargs()), ""
 
 
 def validate_grasp(
@@ -137,48 +183,44 @@ def validate_grasp(
     T_world_object=None,
     *,
     frame: int | None = None,
-    mu: float = DEFAULT_MU,
-    k: int = DEFAULT_K,
-    contact_threshold: float = DEFAULT_CONTACT_THRESHOLD,
-    voxel: float = DEFAULT_VOXEL,
-    sample_spacing: float = DEFAULT_SAMPLE_SPACING,
-    max_penetration: float = DEFAULT_MAX_PENETRATION,
-    mujoco: bool = False,
-    mujoco_object=None,
-    mujoco_kwargs: dict | None = None,
+    options: ValidationOptions = ValidationOptions(),
+    mujoco: MujocoOptions | bool = False,
     gravity_dir=None,
 ) -> GraspReport:
     """Run every check on one grasp: ``hand`` (a Hand) at full joints ``q`` with root-link pose ``T_world_wrist``,
-    the ToolObject ``obj`` at ``T_world_object`` (None: object frame = world). ``mujoco=True`` also runs the
-    MuJoCo checks (``mujoco_kwargs`` are passed to ``run_mujoco_checks``; ``mujoco_object`` overrides the mesh it
-    collides with, e.g. a VHACD file). ``gravity_dir``: the direction of gravity in the world frame of the
-    grasp (a 3-vector, normalised; None: (0, 0, −1), or that of ``mujoco_kwargs["scene_config"]``/``["scene"]``),
-    used by the MuJoCo checks and recorded in the report."""
+    the ToolObject ``obj`` at ``T_world_object`` (None: object frame = world), with the geometric checks'
+    ``options``. ``mujoco``: True or :class:`MujocoOptions` also runs the MuJoCo checks. ``gravity_dir``: the
+    direction of gravity in the world frame of the grasp (a 3-vector, normalised; None: (0, 0, −1), or that of
+    the MuJoCo options' ``scene_config`` / ``scene``), used by the MuJoCo checks and recorded in the report."""
     t0 = time.perf_counter()
+    o = options
     q = check_joint_limits(hand, q)
-    mujoco_kwargs = dict(mujoco_kwargs or {})
-    g_dir = resolve_gravity_dir(gravity_dir, mujoco_kwargs) if mujoco else _unit_or_default(gravity_dir)
-    contacts = find_contacts(hand, q, T_world_wrist, obj, T_world_object, threshold=contact_threshold,
-                             sample_spacing=sample_spacing)
+    mj_options = MujocoOptions() if mujoco is True else (mujoco or None)
+    if mj_options is not None:
+        g_dir, mj_options = resolve_gravity_dir(gravity_dir, mj_options)
+    else:
+        g_dir = _unit_or_default(gravity_dir)
+    contacts = find_contacts(hand, q, T_world_wrist, obj, T_world_object, threshold=o.contact_threshold,
+                             sample_spacing=o.sample_spacing)
     fc = None
     if len(contacts):
         com = obj.center_of_mass if T_world_object is None else (
             np.asarray(T_world_object)[:3, :3] @ obj.center_of_mass + np.asarray(T_world_object)[:3, 3]
         )
-        fc = force_closure(contacts.points, contacts.normals, mu, k, center=com)
-    pen = penetration(hand, q, T_world_wrist, obj, T_world_object, voxel=voxel, sample_spacing=sample_spacing)
+        fc = force_closure(contacts.points, contacts.normals, o.mu, o.k, center=com)
+    pen = penetration(hand, q, T_world_wrist, obj, T_world_object, voxel=o.voxel, sample_spacing=o.sample_spacing)
     sc = self_collision(hand, q)
     mj, skipped = None, "not requested (pass mujoco=True)"
-    if mujoco:
-        mj, skipped = run_mujoco(hand, q, T_world_wrist, obj, T_world_object, mujoco_object, **mujoco_kwargs)
+    if mj_options is not None:
+        mj, skipped = run_mujoco(hand, q, T_world_wrist, obj, T_world_object, mj_options)
     passed = bool(
-        fc is not None and fc.is_force_closure and pen.max_depth_m <= max_penetration and not sc.in_collision
+        fc is not None and fc.is_force_closure and pen.max_depth_m <= o.max_penetration and not sc.in_collision
         and (mj is None or mj.passed)
     )
     return GraspReport(
-        hand=hand.name, object=obj.name, frame=frame, mu=float(mu), contacts=contacts, force_closure=fc,
+        hand=hand.name, object=obj.name, frame=frame, mu=float(o.mu), contacts=contacts, force_closure=fc,
         penetration=pen, self_collision=sc, mujoco=mj, mujoco_skipped=skipped if mj is None else "", passed=passed,
-        seconds=time.perf_counter() - t0, max_penetration_m=max_penetration, gravity_dir=g_dir,
+        seconds=time.perf_counter() - t0, max_penetration_m=o.max_penetration, gravity_dir=g_dir,
     )
 
 
@@ -188,20 +230,20 @@ def _unit_or_default(gravity_dir) -> tuple[float, float, float]:
     return unit_gravity_dir(gravity_dir, "gravity_dir", error=ValidationInputError)
 
 
-def resolve_gravity_dir(gravity_dir, mujoco_kwargs: dict) -> tuple[float, float, float]:
-    """The gravity direction of the MuJoCo checks; puts it into ``mujoco_kwargs["scene_config"]`` (in place).
-    Raises when ``gravity_dir`` contradicts a given scene or scene_config."""
+def resolve_gravity_dir(gravity_dir, options: MujocoOptions) -> tuple[tuple[float, float, float], MujocoOptions]:
+    """The gravity direction of the MuJoCo checks and ``options`` with it in their ``scene_config`` (unless a
+    compiled ``scene`` carries it). Raises when ``gravity_dir`` contradicts the given scene or scene_config."""
     from .mujoco_scene import SceneConfig
 
-    scene, cfg = mujoco_kwargs.get("scene"), mujoco_kwargs.get("scene_config")
+    scene, cfg = options.scene, options.scene_config
     have = scene.config if scene is not None else cfg
     if gravity_dir is None:
-        return tuple(have.gravity_dir) if have is not None else (0.0, 0.0, -1.0)
+        return (tuple(have.gravity_dir) if have is not None else (0.0, 0.0, -1.0)), options
     g = _unit_or_default(gravity_dir)
     if have is not None and np.abs(np.subtract(have.gravity_dir, g)).max() > 1e-9:
         raise ValidationInputError(
             f"gravity_dir {list(g)} differs from the MuJoCo scene's {list(have.gravity_dir)}: give one of them"
         )
     if scene is None:
-        mujoco_kwargs["scene_config"] = replace(cfg or SceneConfig(), gravity_dir=g)
-    return g
+        options = replace(options, scene_config=replace(cfg or SceneConfig(), gravity_dir=g))
+    return g, options

@@ -170,7 +170,7 @@ def test_fuzz_pose_and_grasp_readers(tmp_path):
 
 def test_fuzz_toml_readers(tmp_path):
     from hands.fileio import read_toml
-    from hands.robot.description import description_path, load_description
+    from hands.robot.description_io import description_path, load_description
     from retarget.joint_mapping.matrix import MAPPING_DIR
 
     rng = np.random.default_rng(14)

@@ -244,7 +244,6 @@ def test_dexmv_object_poses_are_projected_onto_rotations():
 def test_the_object_gives_its_convex_parts_once_to_every_stage():
     """One object type: the mapping's planes and the MuJoCo parts both come from ToolObject.convex_decomposition."""
     from retarget.mapping import ConvexParts
-    from retarget.validation import mujoco_object
     from transfer.parts import convex_decomposition
 
     box = object_from_mesh(trimesh.creation.box((0.04, 0.06, 0.08)), name="box")
@@ -252,13 +251,12 @@ def test_the_object_gives_its_convex_parts_once_to_every_stage():
     assert parts is box.convex_decomposition()  # found once, kept on the object
     assert parts.method == "given" and len(parts.parts) == 1
     assert parts.volume_m3 == pytest.approx(0.04 * 0.06 * 0.08, rel=1e-9)
-    assert convex_decomposition(box) is parts and mujoco_object.load_object(box) is parts
+    assert convex_decomposition(box) is parts
     planes = ConvexParts.from_object(box)
     assert planes.n_parts == 1 and planes.method == "given"
     d, _ = planes.distance_and_normal(np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 0.1]]))
     assert d[0] == pytest.approx(-0.02, abs=1e-9) and d[1] == pytest.approx(0.06, abs=1e-9)
-    # the one error of bad objects, under its old name too
-    assert mujoco_object.ObjectInputError is ObjectError
+    # the one error of bad objects
     with pytest.raises(ObjectError, match="decompose must be"):
         box.convex_decomposition(decompose="vhacd")
 

@@ -19,7 +19,9 @@ from hands.robot import (
     load_urdf,
     registered_names,
 )
-from hands.robot.description import S_HUMAN, estimate_wrist_pose, parse_description
+from hands.robot.description import S_HUMAN
+from hands.robot.description_io import parse_description
+from hands.robot.wrist_estimate import estimate_wrist_pose
 
 
 def _edit(toml: str, old: str, new: str) -> str:

@@ -10,6 +10,7 @@ from hands.robot import load_hand
 from hands.robot.builtin import BUILTIN_NAMES
 from retarget.errors import RetargetError
 from retarget.mapping import (
+    MappingOptions,
     Retargeter,
     RuleError,
     SolverOptions,
@@ -193,7 +194,7 @@ def test_ipopt_reference_agrees_with_the_compiled_lm(hands_by_name, mediapipe):
     k = mediapipe[::20]
     hand = hands_by_name["allegro"]
     lm = Retargeter(hand, "C", wrist="free").map_sequence(k)
-    ip = Retargeter(hand, "C", wrist="free", solver="ipopt").map_sequence(k)
+    ip = Retargeter(hand, "C", wrist="free", options=MappingOptions(solver="ipopt")).map_sequence(k)
     assert np.all(ip.reasons == np.array(["converged_gradient"] * len(k))) or ip.converged.all()
     assert np.all(np.isfinite(ip.cost))
     # the LM reaches IPOPT's objective within 5 % on every frame (both are local solvers; IPOPT solves tighter)

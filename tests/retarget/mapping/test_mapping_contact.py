@@ -7,7 +7,7 @@ import trimesh
 
 from conftest import shared_path
 from hands.robot import load_hand
-from retarget.mapping import ConvexParts, ProblemOptions, Retargeter, build_problem, resolve_rule
+from retarget.mapping import ContactOptions, ConvexParts, ProblemOptions, Retargeter, build_problem, resolve_rule
 from retarget.mapping.contact import keypoint_clearances, lift_targets, palm_shift
 from retarget.mapping.geometry import hand_spheres
 from retarget.mapping.retargeter import mapping_spec
@@ -137,7 +137,7 @@ def test_dexmv_shadow_grasp_stays_out_of_the_bottle(dexmv):
     assert 0.01 < np.mean(seq.target_shift) < 0.06
     s = seq.summary()
     assert s["mean_target_shift_mm"] > 10 and s["mean_capture_error_mm"] >= s["mean_keypoint_error_mm"]
-    without = Retargeter(hand, "C", wrist="free", contact_targets=False, object_parts=parts).map_sequence(k, T_wo)
+    without = Retargeter(hand, "C", wrist="free", contact=ContactOptions(contact_targets=False), object_parts=parts).map_sequence(k, T_wo)
     assert without.target_shift is None
     # the plain penalty (targets left inside the bottle) ends much farther from what it aims at: measured 14.5 mm
     # against 7.7 mm for the corrected targets (every 3rd frame of 40–79, fresh CI run)

@@ -137,7 +137,7 @@ def test_residuals_are_the_deepest_overlap_per_link_pair_and_jacobian_matches_fd
 
 
 def test_leap_mapping_with_the_term_collides_less_on_real_mediapipe():
-    from retarget.mapping import Retargeter
+    from retarget.mapping import ContactOptions, Retargeter
 
     hand = load_hand("leap")
     k = np.load(shared_path("data", "human", "mediapipe_right_621.npz"))["keypoints"][::40]
@@ -146,7 +146,7 @@ def test_leap_mapping_with_the_term_collides_less_on_real_mediapipe():
     for term in (False, True):
         # the compiled LM (gcc takes ~40-70 s for LEAP's term on a fresh cache, then it is cached on disk; IPOPT
         # over the symbolic problem was slower still: 230 s for these 16 frames)
-        seq = Retargeter(hand, "C", wrist="free", self_collision=term).map_sequence(k)
+        seq = Retargeter(hand, "C", wrist="free", contact=ContactOptions(self_collision=term)).map_sequence(k)
         rates.append(np.mean([checker.check(q).in_collision for q in seq.q]))
         errors.append(seq.summary()["mean_keypoint_error_mm"])
     assert rates[0] > 0.2  # the slice does collide without the term

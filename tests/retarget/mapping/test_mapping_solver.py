@@ -12,7 +12,7 @@ import pytest
 from _mapping_support import fk_targets, rule_correspondences, solver_bounds
 from hands.robot import load_hand
 from retarget.errors import RetargetError
-from retarget.mapping import ProblemOptions, Retargeter, SolverOptions, build_problem
+from retarget.mapping import MappingOptions, ProblemOptions, Retargeter, SolverOptions, build_problem
 from retarget.mapping.costs import KeypointCost
 from retarget.mapping.solvers import CompiledProblem, _solve_lm_numpy, solve_lm
 
@@ -191,8 +191,8 @@ def test_irls_opening_on_real_sequence_is_faster_at_the_same_error():
 
     k = np.load(shared_path("data", "human", "dexmv_relocate_mustard.npz"))["keypoints_cam"][:60]
     hand = load_hand("shadow")
-    exact = Retargeter(hand, "C", wrist="free", solver_options=SolverOptions(irls_iterations=0)).map_sequence(k)
-    fast = Retargeter(hand, "C", wrist="free", solver_options=SolverOptions(irls_iterations=1)).map_sequence(k)
+    exact = Retargeter(hand, "C", wrist="free", options=MappingOptions(solver_options=SolverOptions(irls_iterations=0))).map_sequence(k)
+    fast = Retargeter(hand, "C", wrist="free", options=MappingOptions(solver_options=SolverOptions(irls_iterations=1))).map_sequence(k)
     assert fast.converged.all() and exact.converged.all()
     it_fast, it_exact = fast.iterations[1:].sum(), exact.iterations[1:].sum()
     assert it_fast <= 0.8 * it_exact, (it_fast, it_exact)
@@ -220,7 +220,7 @@ def test_shift_lengths_in_the_core_equal_numpy():
         c = rng.uniform(-0.06, 0.08, (12, 3))
         goal = rng.uniform(0.0, 0.012, 12)
         ref = _shift_lengths_numpy(c, goal, parts, U)
-        n, d, starts = parts.stacked_planes()
+        n, d, starts = parts.stacked_planes
         exact = _core.shift_lengths(c, goal, n, d, starts, U, prune=False)
         assert np.isfinite(ref).any() and (ref > 0).any()
         np.testing.assert_allclose(exact, ref, rtol=1e-12, atol=1e-15)

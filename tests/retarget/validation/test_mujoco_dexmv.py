@@ -17,7 +17,7 @@ import pytest
 from _validation_grasp_fit import dexmv_gravity_dir, fit_dexmv_grasp
 from conftest import shared_path
 from retarget.validation.mujoco_checks import CheckConfig
-from retarget.validation.report import validate_grasp
+from retarget.validation.report import MujocoOptions, ValidationOptions, validate_grasp
 
 MU = 1.0  # the friction of the MuJoCo scene (SceneConfig.friction), also for the geometric force closure
 # hand -> (registered name, dex-retargeting config, DexMV frame)
@@ -75,16 +75,16 @@ def test_dexmv_gravity_is_the_standing_bottle_axis_and_the_lift_goes_up():
 def test_fitted_dexmv_grasp_holds_in_mujoco_and_opened_fails(grasp, bottle):
     name, hand, q, T_ww, T_wo, frame = grasp
     g = dexmv_gravity_dir(_npz())
-    rep = validate_grasp(hand, q, T_ww, bottle, T_wo, frame=frame, mu=MU, mujoco=True, gravity_dir=g,
-                         mujoco_kwargs={"config": CheckConfig()})
+    rep = validate_grasp(hand, q, T_ww, bottle, T_wo, frame=frame, options=ValidationOptions(mu=MU),
+                         mujoco=MujocoOptions(config=CheckConfig()), gravity_dir=g)
     d = rep.to_dict()
     row = {"fc_margin": d["fc_margin"], "max_penetration_mm": d["max_penetration_mm"],
            "penetration_volume_cm3": d["penetration_volume_cm3"], **_mujoco_row(rep)}
     print(f"\n{name} frame {frame}: {json.dumps(row)}")
     assert d["gravity_dir"] == pytest.approx(list(g)) and rep.mujoco.gravity_dir == pytest.approx(tuple(g))
     assert rep.mujoco.stable and rep.mujoco.sim_warnings == {}
-    broken = validate_grasp(hand, opened(hand), T_ww, bottle, T_wo, frame=frame, mu=MU,
-                            mujoco=True, gravity_dir=g, mujoco_kwargs={"config": CheckConfig()})
+    broken = validate_grasp(hand, opened(hand), T_ww, bottle, T_wo, frame=frame, options=ValidationOptions(mu=MU),
+                            mujoco=MujocoOptions(config=CheckConfig()), gravity_dir=g)
     print(f"{name} opened: {json.dumps(_mujoco_row(broken))}")
     mb = broken.mujoco
     assert not (mb.disturbance.passed or mb.lift.passed or mb.gravity.passed or mb.passed or broken.passed)

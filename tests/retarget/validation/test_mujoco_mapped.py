@@ -18,7 +18,7 @@ from _validation_grasp_fit import dexmv_gravity_dir, dexmv_object_poses
 from conftest import shared_path
 from retarget.validation.hand_geometry import hand_geometry
 from retarget.validation.mujoco_checks import CheckConfig
-from retarget.validation.report import validate_grasp
+from retarget.validation.report import MujocoOptions, ValidationOptions, validate_grasp
 
 MU = 1.0  # the MuJoCo scene's friction, also for the geometric force closure
 # hand -> the frame whose mapped grasp touches the bottle most (bench_mujoco_mapped.py): palm / two SVH links
@@ -70,8 +70,8 @@ def test_mapped_dexmv_grasp_validated_end_to_end(mapped, bottle):
     g = dexmv_gravity_dir(_npz())
     vendor = load_hand(name, model="vendor", vendor_dir=shared_path("data", "hands"))
     assert tuple(vendor.joint_names) == tuple(hand.joint_names)  # the same q drives the vendor URDF
-    reps = {label: validate_grasp(h, q, T_ww, bottle, T_wo, frame=f, mu=MU, mujoco=True, gravity_dir=g,
-                                  mujoco_kwargs={"config": CheckConfig()})
+    reps = {label: validate_grasp(h, q, T_ww, bottle, T_wo, frame=f, options=ValidationOptions(mu=MU),
+                                  mujoco=MujocoOptions(config=CheckConfig()), gravity_dir=g)
             for label, h in (("built-in", hand), ("vendor", vendor))}
     for label, rep in reps.items():
         d = rep.to_dict()
@@ -102,8 +102,8 @@ def test_opened_mapped_grasp_fails_every_check(mapped, bottle):
     name, hand, f, seq, kp, T_wo = mapped
     q_ind = np.clip(0.0, hand.lower_independent, hand.upper_independent)
     q_open = np.clip(hand.coupling.expand(q_ind), hand.lower, hand.upper)
-    rep = validate_grasp(hand, q_open, seq.wrist_pose[0], bottle, T_wo, frame=f, mu=MU, mujoco=True,
-                         gravity_dir=dexmv_gravity_dir(_npz()), mujoco_kwargs={"config": CheckConfig()})
+    rep = validate_grasp(hand, q_open, seq.wrist_pose[0], bottle, T_wo, frame=f, options=ValidationOptions(mu=MU),
+                         mujoco=MujocoOptions(config=CheckConfig()), gravity_dir=dexmv_gravity_dir(_npz()))
     mj = rep.mujoco
     assert not (rep.is_force_closure or mj.disturbance.passed or mj.lift.passed or mj.gravity.passed or mj.passed
                 or rep.passed)

@@ -15,7 +15,7 @@ from _validation_grasp_fit import finger_joints, fit_dexmv_grasp, open_fingers
 from conftest import shared_path
 from hands.robot import load_urdf
 from retarget.validation.penetration import penetration
-from retarget.validation.report import validate_grasp
+from retarget.validation.report import ValidationOptions, validate_grasp
 from transfer.objects import load_object
 
 # hand -> (folder, URDF, dex-retargeting config, frame, force closure expected)
@@ -43,7 +43,7 @@ def fitted(request, bottle):
 
 def test_fitted_grasp_validated_end_to_end(fitted, bottle):
     name, hand, q, T, T_obj, info, frame, _ = fitted
-    rep = validate_grasp(hand, q, T, bottle, T_obj, frame=frame, mu=MU)
+    rep = validate_grasp(hand, q, T, bottle, T_obj, frame=frame, options=ValidationOptions(mu=MU))
     d = rep.to_dict()
     print(f"\n{name} frame {frame}: fit rms {info['fit_rms_m'] * 1000:.1f} mm, gaps (mm) "
           f"{ {k: round(v * 1000, 1) for k, v in info['gaps_m'].items()} }\n  " +
@@ -70,12 +70,12 @@ def test_fitted_grasp_validated_end_to_end(fitted, bottle):
 
 def test_opened_fingers_fail_the_contact_and_closure_checks(fitted, bottle):
     name, hand, q, T, T_obj, info, frame, _ = fitted
-    good = validate_grasp(hand, q, T, bottle, T_obj, frame=frame, mu=MU)
+    good = validate_grasp(hand, q, T, bottle, T_obj, frame=frame, options=ValidationOptions(mu=MU))
     q_ind = hand.coupling.reduce(q)[0]
     own = finger_joints(hand, q, info["tips"])
     # every finger's own joints back to rest (the open hand), the wrist where it was
     q_open = np.clip(hand.coupling.expand(open_fingers(hand, q_ind, own)), hand.lower, hand.upper)
-    bad = validate_grasp(hand, q_open, T, bottle, T_obj, frame=frame, mu=MU)
+    bad = validate_grasp(hand, q_open, T, bottle, T_obj, frame=frame, options=ValidationOptions(mu=MU))
     print(f"\n{name} opened: force_closure={bad.is_force_closure} fc_margin={bad.fc_margin} "
           f"contacts={list(bad.contacts.links)} passed={bad.passed}")
     assert not bad.is_force_closure and not bad.passed
@@ -86,7 +86,7 @@ def test_opened_fingers_fail_the_contact_and_closure_checks(fitted, bottle):
 def test_penetration_volume_sensitivity_to_the_voxel_size(fitted, bottle):
     name, hand, q, T, T_obj, info, frame, _ = fitted
     # push the grasp 4 mm into the bottle along its contacts' mean inward normal: a measurable overlap
-    c = validate_grasp(hand, q, T, bottle, T_obj, frame=frame, mu=MU).contacts
+    c = validate_grasp(hand, q, T, bottle, T_obj, frame=frame, options=ValidationOptions(mu=MU)).contacts
     d = c.normals.mean(axis=0)
     T_in = T.copy()
     T_in[:3, 3] += 0.004 * d / np.linalg.norm(d)
