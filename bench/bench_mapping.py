@@ -79,7 +79,7 @@ def main() -> None:
             peer_ms = []
             with tempfile.TemporaryDirectory() as d:
                 inp, out = Path(d) / "in.npz", Path(d) / "out.npz"
-                np.savez(inp, keypoints=k, config=str(cfg_path), urdf=str(urdf), T_world_root0=ours.wrist_pose[0])
+                np.savez(inp, keypoints=k, config=str(cfg_path), urdf=str(urdf), T_world_root0=ours.T_world_wrist[0])
                 for _ in range(max(args.repeats, 1)):
                     subprocess.run([peer_py, str(ROOT / "bench" / "_peer_dex_retargeting.py"), str(inp), str(out)],
                                    check=True, capture_output=True)

@@ -62,7 +62,7 @@ def per_frame(hands) -> list[dict]:
         free = Retargeter(hand, "C", wrist="free").map_sequence(k).summary()
         seq = Retargeter(hand, "C", wrist="free", object_parts=parts).map_sequence(k, T_wo)
         s = seq.summary()
-        pen = [penetration(hand, seq.q[t], seq.wrist_pose[t], hull, T_wo[t], voxel=0.004).max_depth_m
+        pen = [penetration(hand, seq.q[t], seq.T_world_wrist[t], hull, T_wo[t], voxel=0.004).max_depth_m
                for t in range(len(k)) if np.isfinite(seq.q[t]).all()]
         row = dict(hand=name, converged=s["converged_fraction"], error_mm=s["mean_keypoint_error_mm"],
                    capture_error_mm=s.get("mean_capture_error_mm"), ms_per_frame=s["ms_per_frame"],

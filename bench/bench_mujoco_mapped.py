@@ -93,7 +93,7 @@ def main() -> None:
             if not conv[i]:
                 print(f"{f}: not converged ({seq.reasons[i]})")
                 continue
-            q, T_ww = seq.q[i], seq.wrist_pose[i]
+            q, T_ww = seq.q[i], seq.T_world_wrist[i]
             sd_h, _ = bottle.signed_distance_and_gradient(kp[f], T_wo[f])
             for label, h in (("built-in", hand), ("vendor", vendor) if same else (None, None)):
                 if h is None:

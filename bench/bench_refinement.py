@@ -70,7 +70,7 @@ def ycb_rows(name, grasps):
     seq = Retargeter(hand, "C", wrist="free").map_sequence(kp)
     records = []
     for i, (oid, obj, gt, k, usable) in enumerate(grasps):
-        mapped = {"q": seq.q[i:i + 1], "wrist_pose": seq.wrist_pose[i:i + 1], "converged": seq.converged[i:i + 1]}
+        mapped = {"q": seq.q[i:i + 1], "T_world_wrist": seq.T_world_wrist[i:i + 1], "converged": seq.converged[i:i + 1]}
         r = refine_grasps(hand, mapped, obj, np.eye(4), keypoints=k[None], options=RefineOptions(progress=False))
         d = r.summary()["per_frame"][0]
         d.update(object=oid, grasp_type=gt, human_usable=usable)
@@ -106,8 +106,8 @@ def vendor_checks(name, result, bottle, hull, T_wo, g):
     for x, T in zip(result.grasps, T_wo):
         if not x.refined:
             continue
-        pen.append(penetration(vendor, x.q, x.wrist_pose, hull, T).max_depth_m)
-        held.append(execute_refined(scene, x.q, x.wrist_pose, T, x.contact_links).passed)
+        pen.append(penetration(vendor, x.q, x.T_world_wrist, hull, T).max_depth_m)
+        held.append(execute_refined(scene, x.q, x.T_world_wrist, T, x.contact_links).passed)
     return held, pen
 
 

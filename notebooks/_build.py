@@ -157,7 +157,7 @@ from retarget.validation.penetration import penetration
 
 hull = object_from_mesh(bottle.mesh.convex_hull, name="mustard_hull")
 exact = np.array([
-    penetration(shadow, seq.q[t], seq.wrist_pose[t], hull, T_world_object[t], voxel=0.004).max_depth_m
+    penetration(shadow, seq.q[t], seq.T_world_wrist[t], hull, T_world_object[t], voxel=0.004).max_depth_m
     for t in tqdm(range(len(seq)), desc="exact penetration", mininterval=5)
 ])
 # how deep the keypoints as captured are inside the same hull: what the target correction had to undo
@@ -366,9 +366,9 @@ print(f"settled grasp: force-closure margin {g.settled_fc_margin:.3f}, refined-q
 scene = build_scene(shadow, [(np.asarray(bottle.vertices), np.asarray(bottle.faces))],
                     SceneConfig(gravity_dir=tuple(gravity_dir)))
 views = []
-scene.reset(np.asarray(mapped.q[0]), np.asarray(mapped.wrist_pose[0]), T_bottle[F2])
+scene.reset(np.asarray(mapped.q[0]), np.asarray(mapped.T_world_wrist[0]), T_bottle[F2])
 views.append(("mapped (does not hold)", render_image(scene, width=360, height=300)))
-scene.reset(np.asarray(g.settled_q), np.asarray(g.settled_wrist_pose), np.asarray(g.settled_object_pose))
+scene.reset(np.asarray(g.settled_q), np.asarray(g.T_world_wrist_settled), np.asarray(g.T_world_object_settled))
 views.append((f"refined: {g.strategy} ({g.status})", render_image(scene, width=360, height=300)))
 fig, axes = plt.subplots(1, 2, figsize=(9, 3.6))
 for ax, (title, image) in zip(axes, views):

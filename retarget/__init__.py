@@ -14,8 +14,21 @@ line) starts without NumPy, Pinocchio, CasADi or MuJoCo.
 from __future__ import annotations
 
 import importlib
+from typing import TYPE_CHECKING
 
 from .errors import RetargetError
+
+if TYPE_CHECKING:  # the static types of the names _LAZY loads on first use (never run; ruff cannot see __all__)
+    from hands.human import HumanKeypoints  # noqa: F401
+    from hands.robot import Hand  # noqa: F401
+    from transfer.objects import ToolObject  # noqa: F401
+    from transfer.transport import BaseHand, TransferOptions, TransferResult, transfer_grasp  # noqa: F401
+
+    from .api import load_hand, load_keypoints, load_object, map_keypoints, read_poses, refine, transfer, validate  # noqa: F401
+    from .mapping import ContactOptions, ConvexParts, MappingOptions, MappingResult, SequenceResult  # noqa: F401
+    from .refinement import RefinedGrasp, RefinementResult, RefineOptions  # noqa: F401
+    from .validation import GraspReport, MujocoOptions, ValidationOptions  # noqa: F401
+    from .validation.force_closure import force_closure  # noqa: F401
 
 _LAZY = {
     # the calls (retarget/api.py)

@@ -28,6 +28,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -262,7 +263,7 @@ HULL_BOUND_PLANES = 128  # planes of the hull kept for ToolObject.hull_lower_bou
 class ToolObject:
     """An object mesh in metres, in its own frame, with signed-distance queries (see the module docstring)."""
 
-    mesh: object = field(repr=False)  # trimesh.Trimesh, metres, faces oriented outward
+    mesh: Any = field(repr=False)  # trimesh.Trimesh (imported on first load), metres, faces oriented outward
     name: str
     source: str
     units: str
@@ -389,7 +390,7 @@ class ToolObject:
         """(N,) max over the convex hull's face planes of n·p − d: ≤ the distance to the hull ≤ the distance to the
         object for a point outside the hull (the hull contains every vertex), ≤ 0 inside it. Microseconds per
         thousand points (C++ core), against the exact query's tenths of a second."""
-        from hands import _core
+        import hands._core as _core
 
         p = np.ascontiguousarray(self._points(points, T_world_object), float)
         if len(p) == 0:

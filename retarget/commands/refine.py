@@ -1,11 +1,11 @@
 """Refine mapped poses into grasps that hold: close the hand onto the object, execute in MuJoCo, check.
 
-MAPPED.npz is what `retarget map --out` writes (q, wrist_pose, converged). --object-pose gives the object's pose in
+MAPPED.npz is what `retarget map --out` writes (q, T_world_wrist, converged). --object-pose gives the object's pose in
 the mapping's world frame (one pose or one per frame). --keypoints (the human capture the mapping came from, same
 frames) gives the contact intent from where the human touched; without it the --grasp-type default is used.
 --frames selects frames (indices or START:STOP ranges). --json prints one object with frames, refined_fraction,
 hold_fraction, mean_fc_margin, max_penetration_mm, mean_tip_displacement_mm, ms_per_grasp and per-frame status;
---out writes q, joint_names, wrist_pose (refined), settled_q/settled_wrist_pose (after MuJoCo), the contact links,
+--out writes q, joint_names, T_world_wrist (refined), settled_q/T_world_wrist_settled (after MuJoCo), the contact links,
 per-check results, status and reason per frame.
 """
 from __future__ import annotations
@@ -17,7 +17,7 @@ from retarget.commands._args import read_pose_arg
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("mapped", help="poses from `retarget map --out` (.npz with q, wrist_pose)")
+    p.add_argument("mapped", help="poses from `retarget map --out` (.npz with q, T_world_wrist)")
     p.add_argument("--hand", required=True, help="built-in hand name, or a hand description .toml")
     p.add_argument("--side", default="right", choices=["right", "left"], help="side of a built-in hand")
     p.add_argument("--object", required=True, help="object mesh (.obj/.stl/.ply), metres")

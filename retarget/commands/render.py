@@ -28,17 +28,18 @@ def run(args: argparse.Namespace) -> int:
     from retarget.commands._args import read_pose_arg
     from retarget.errors import RetargetError
     from retarget.mapping.render import render_frame
+    from retarget.mapping.result import resolve_npz_aliases
 
     path = Path(args.result)
     if not path.is_file():
         raise RetargetError(f"result file not found: {path} (write one with `retarget map ... --out {path}`)")
     with np.load(path, allow_pickle=False) as z:
-        need = ("q", "wrist_pose", "joint_names", "keypoint_names")
-        missing = [k for k in need if k not in z.files]
-        if missing:
-            raise RetargetError(f"{path} is not a `retarget map --out` result: it lacks {', '.join(missing)} "
-                                f"(it holds {', '.join(z.files)})")
-        data = {k: z[k] for k in z.files}
+        data = resolve_npz_aliases({k: z[k] for k in z.files})
+    need = ("q", "T_world_wrist", "joint_names", "keypoint_names")
+    missing = [k for k in need if k not in data]
+    if missing:
+        raise RetargetError(f"{path} is not a `retarget map --out` result: it lacks {', '.join(missing)} "
+                            f"(it holds {', '.join(data)})")
     stored = str(data["side"]) if "side" in data else None
     if args.side and stored and args.side != stored:
         raise RetargetError(f"{path} was mapped onto a {stored} hand; --side {args.side} would draw its mirror "
@@ -55,7 +56,7 @@ def run(args: argparse.Namespace) -> int:
     if not 0 <= t < T:
         raise RetargetError(f"--frame {args.frame} is out of range: {path} has {T} frames (0..{T - 1})")
     kp_names = [str(n) for n in data["keypoint_names"]]
-    q, W = data["q"][t], data["wrist_pose"][t]
+    q, W = data["q"][t], data["T_world_wrist"][t]
     robot = hand.keypoints(q, kp_names, T_world_wrist=W) if np.isfinite(q).all() else None
     targets = data["targets"][t] if "targets" in data else None
     mesh, T_obj = None, None

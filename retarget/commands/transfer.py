@@ -8,7 +8,7 @@ contact_agreement, seconds and, with --hand, the robot grasp mapped onto the tra
 the target tool, then refined into a holding grasp (retarget.refinement) under the refinement stage's keys
 (hold_fraction, mean_fc_margin, ... at the top level and in `robot`). --out writes an .npz: keypoints (21,3) in the
 target tool's frame, the contact map (contact_points, contact_O_c, contact_O_p, contact_O_d, contact_normals),
-sequence_keypoints, T_target_base, and with --hand the robot q, wrist_pose and hand.
+sequence_keypoints, T_target_base, and with --hand the robot q, T_world_wrist and hand.
 """
 from __future__ import annotations
 
@@ -102,7 +102,7 @@ def robot_grasp(hand_name: str, keypoints, target, *, mujoco: bool = False) -> t
                             np.eye(4), keypoints=np.asarray(keypoints)[None])
     out.update(refined.summary())
     g = refined.grasps[0]
-    arrays = {"q": g.q, "wrist_pose": g.wrist_pose, "q_mapped": res.q, "wrist_pose_mapped": res.T_world_wrist,
+    arrays = {"q": g.q, "T_world_wrist": g.T_world_wrist, "q_mapped": res.q, "T_world_wrist_mapped": res.T_world_wrist,
               "hand": np.array(hand.name)}
     return out, arrays
 
@@ -139,8 +139,9 @@ def run(args: argparse.Namespace) -> int:
         arrays.update(robot_arrays)
     if args.out:
         from hands.fileio import save_npz
+        from retarget.mapping.result import with_npz_aliases
 
-        save_npz(args.out, arrays)
+        save_npz(args.out, with_npz_aliases(arrays))
     if args.json:
         print(json.dumps(summary))
     else:

@@ -1,6 +1,6 @@
 """Validate grasps: contacts, force closure, penetration, self-collision and the MuJoCo checks.
 
-GRASP.npz is what `retarget map --out` writes: q (T,n) full joints in the hand's joint order, wrist_pose (T,4,4)
+GRASP.npz is what `retarget map --out` writes: q (T,n) full joints in the hand's joint order, T_world_wrist (T,4,4)
 the pose of the hand model's root link in the keypoints' (world) frame. --object-pose gives the object's pose in
 that frame (.npy/.npz[:KEY]/.txt: one (4,4)/(3,4) pose, or one per frame); without it the object frame is the
 world. --json prints force_closure, fc_margin, max_penetration_mm, penetration_volume_cm3, self_collision and the
@@ -9,7 +9,7 @@ its z is not up (a camera frame); it is recorded as gravity_dir. --all-frames va
 process pool.
 
 The grasp file's hand name and joint_names are checked against --hand: a grasp of another hand is refused; the
-same joints in another order are mapped by name. Frames whose q or wrist_pose hold NaN (failed mappings) are
+same joints in another order are mapped by name. Frames whose q or T_world_wrist hold NaN (failed mappings) are
 refused one by one: --frame on a good frame works, --all-frames reports them as errors. --out writes the JSON
 to exactly that path (.json), atomically, and is checked before the work starts.
 """
@@ -25,7 +25,7 @@ from retarget.commands._args import number, out_path, pose_file, read_pose_arg
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("grasp", help="grasp file from `retarget map --out` (.npz with q, wrist_pose)")
+    p.add_argument("grasp", help="grasp file from `retarget map --out` (.npz with q, T_world_wrist)")
     p.add_argument("--hand", required=True, help="registered hand name, or a hand description .toml / URDF / MJCF")
     p.add_argument("--model", help="for a registered name: 'builtin' (default when there is one) or 'vendor'")
     p.add_argument("--vendor-dir", help="folder of the vendor model files (with --model vendor)")
@@ -136,7 +136,7 @@ def _run(args: argparse.Namespace) -> int:
     out_file = out_path(args.out, (".json",), inputs=[args.grasp, args.object, pose_file(args.object_pose),
                                                     args.mujoco_object])
     grasp = load_grasp_file(args.grasp)
-    W, finite = grasp["wrist_pose"], grasp["finite"]
+    W, finite = grasp["T_world_wrist"], grasp["finite"]
     T = len(W)
     if args.all_frames:
         frames = list(range(T))
@@ -151,7 +151,7 @@ def _run(args: argparse.Namespace) -> int:
     if len(frames) == 1 and not finite[frames[0]]:
         good = np.flatnonzero(finite)
         raise ValidationInputError(
-            f"{args.grasp}: frame {frames[0]} has NaN/inf in q or wrist_pose (its mapping failed); "
+            f"{args.grasp}: frame {frames[0]} has NaN/inf in q or T_world_wrist (its mapping failed); "
             + (f"frames with a grasp: {_ranges(good)}" if good.size else "no frame of the file has a grasp"))
 
     hand_spec = HandSpec(args.hand, args.model, args.vendor_dir)
@@ -179,7 +179,7 @@ def _run(args: argparse.Namespace) -> int:
             if "mujoco_skipped" in r:
                 r["mujoco_skipped"] = "--no-mujoco"
     by_frame = {r["frame"]: r for r in reports}
-    reports = [by_frame.get(t) or {"frame": t, "error": "q or wrist_pose is NaN/inf (the mapping of this frame "
+    reports = [by_frame.get(t) or {"frame": t, "error": "q or T_world_wrist is NaN/inf (the mapping of this frame "
                                                         "failed)"} for t in frames]
     errors = [r for r in reports if "error" in r]
     if len(frames) == 1 and errors:

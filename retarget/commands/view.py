@@ -1,6 +1,6 @@
 """Write a self-contained HTML viewer of a grasp: the robot hand, the object, contacts, the human keypoints.
 
-GRASP.npz is what `retarget map --out` writes (q, wrist_pose); --frame picks one of its frames. The page embeds
+GRASP.npz is what `retarget map --out` writes (q, T_world_wrist); --frame picks one of its frames. The page embeds
 the geometry (no network when viewed): drag to rotate, wheel to zoom. --keypoints adds the human hand (the file
 and frame the grasp was mapped from; --key for an .npz). --up GX GY GZ draws that direction upwards (e.g. minus
 gravity in a camera frame).
@@ -20,7 +20,7 @@ import json
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.formatter_class = argparse.RawDescriptionHelpFormatter
-    p.add_argument("grasp", help="grasp file from `retarget map --out` (.npz with q, wrist_pose)")
+    p.add_argument("grasp", help="grasp file from `retarget map --out` (.npz with q, T_world_wrist)")
     p.add_argument("--hand", required=True, help="the hand the grasp was mapped onto")
     p.add_argument("--side", default="right", choices=["right", "left"])
     p.add_argument("--frame", type=int, default=0, help="frame of the grasp file (default 0)")
@@ -72,7 +72,7 @@ def run(args: argparse.Namespace) -> int:
         if not 0 <= row < len(k):
             raise RetargetError(f"keypoint row {row} out of range: {args.keypoints} has {len(k)} frames")
         kp = k[row]
-    scene = grasp_scene(hand, g["q"][args.frame], g["wrist_pose"][args.frame], obj, T_wo, kp,
+    scene = grasp_scene(hand, g["q"][args.frame], g["T_world_wrist"][args.frame], obj, T_wo, kp,
                         title=f"{hand.name} grasp, frame {args.frame}")
     path = write_html(scene, args.html, up=args.up)
     if args.json:

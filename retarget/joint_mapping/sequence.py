@@ -64,7 +64,7 @@ def map_sequence_linear(hand, keypoints, *, mapping=None, rule="C", scale="auto"
     cost = _keypoint_cost(rt, err)
     return SequenceResult(
         hand=hand.name, rule=rt.rule.name, joint_names=hand.joint_names, keypoint_names=rt.problem.keypoint_names,
-        q=q, q_independent=q_ind, actuators=act, wrist_pose=T_world_root, keypoint_error=err, converged=converged,
+        q=q, q_independent=q_ind, actuators=act, T_world_wrist=T_world_root, keypoint_error=err, converged=converged,
         status=status, iterations=np.zeros(T, np.int32), cost=cost, seconds=np.full(T, t_map / max(T, 1)), scale=s,
         info={
             "method": "linear", "wrist": "fixed",

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hands import _core
+import hands._core as _core
 from hands.arrays import read_only
 from hands.keypoints import KEYPOINT_INDEX
 

@@ -111,7 +111,7 @@ class ConvexParts:
     def distance_and_normal(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """sd (…,) = min over parts of max over faces (n_f·p − d_f), and the unit normal of the attaining face (the
         C++ core's ``convex_distance_and_normal``; :meth:`distance_and_normal_numpy` is its reference)."""
-        from hands import _core
+        import hands._core as _core
 
         p = np.asarray(p, float)
         flat = np.ascontiguousarray(p.reshape(-1, 3))

@@ -14,17 +14,17 @@ from ..errors import RetargetError
 from ..validation.hand_geometry import hand_geometry
 
 
-def _view_directions(wrist_pose: np.ndarray) -> list[tuple[str, np.ndarray]]:
+def _view_directions(T_world_wrist: np.ndarray) -> list[tuple[str, np.ndarray]]:
     """(title, direction the camera looks from) in world coordinates: the robot root's own axes, so that the
     first view faces the palm whatever frame the keypoints are in."""
-    R = wrist_pose[:3, :3]
+    R = T_world_wrist[:3, :3]
     return [("palm side (root +x)", R[:, 0]), ("radial side (root +y)", R[:, 1]),
             ("from the fingertips (root +z)", R[:, 2]), ("oblique", R @ np.array([1.0, 0.6, 0.4]))]
 
 
-def render_frame(hand, q, wrist_pose, path, *, targets=None, robot_keypoints=None, human_keypoints=None,
+def render_frame(hand, q, T_world_wrist, path, *, targets=None, robot_keypoints=None, human_keypoints=None,
                  object_mesh=None, T_world_object=None, title: str = "", dpi: int = 110) -> Path:
-    """Write the PNG ``path`` of ``hand`` at full joint vector ``q`` and root pose ``wrist_pose`` (4,4);
+    """Write the PNG ``path`` of ``hand`` at full joint vector ``q`` and root pose ``T_world_wrist`` (4,4);
     ``targets`` / ``robot_keypoints`` (K,3) are drawn as points joined by error segments, ``human_keypoints``
     (21,3) as the human hand's skeleton (green); ``object_mesh`` (a trimesh) at ``T_world_object``."""
     import matplotlib
@@ -34,7 +34,7 @@ def render_frame(hand, q, wrist_pose, path, *, targets=None, robot_keypoints=Non
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
     q = hand.check_q(q)
-    T = np.asarray(wrist_pose, float)
+    T = np.asarray(T_world_wrist, float)
     if T.shape != (4, 4) or not np.all(np.isfinite(T)) or not np.all(np.isfinite(q)):
         raise RetargetError("this frame has no finite configuration (a skipped frame?): nothing to render")
     geo = hand_geometry(hand)

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -22,6 +23,27 @@ STATUS_NAMES: tuple[str, ...] = (
     "keypoint_above_limit",
 )
 SOLVER_CONVERGED = (0, 1, 2)
+# .npz keys renamed to the T_a_b convention (new: old). Writers write both and readers accept either for one
+# release, so files of 0.1 still load and 0.1 readers still find their keys.
+NPZ_KEY_ALIASES = {"T_world_wrist": "wrist_pose", "T_world_wrist_mapped": "wrist_pose_mapped",
+                   "T_world_wrist_settled": "settled_wrist_pose", "T_world_object_settled": "settled_object_pose"}
+
+
+def with_npz_aliases(arrays: dict) -> dict:
+    """``arrays`` (new keys) plus each renamed key under its old name too: what a writer saves."""
+    return {**arrays, **{old: arrays[new] for new, old in NPZ_KEY_ALIASES.items() if new in arrays}}
+
+
+def resolve_npz_aliases(arrays) -> dict:
+    """The arrays of a file written with either names, under the new names only."""
+    out = dict(arrays)
+    for new, old in NPZ_KEY_ALIASES.items():
+        value = out.pop(old, None)
+        if new not in out and value is not None:
+            out[new] = value
+    return out
+
+
 NPZ_CONSTANTS = ("joint_names", "keypoint_names", "rule", "hand", "scale", "side", "status_names")  # SequenceResult.npz_arrays
 # A solved frame counts as converged when its mean keypoint error is at most the problem's error_tolerance
 # (20 mm) AND no keypoint of the rule is more than KEYPOINT_LIMIT (40 mm) off: a mean alone lets one keypoint be 70 mm
@@ -122,7 +144,7 @@ class SequenceResult:
     q: np.ndarray  # (T, n)
     q_independent: np.ndarray  # (T, m)
     actuators: np.ndarray | None  # (T, a)
-    wrist_pose: np.ndarray  # (T, 4, 4)
+    T_world_wrist: np.ndarray  # (T, 4, 4)
     keypoint_error: np.ndarray  # (T, K) m
     converged: np.ndarray  # (T,) bool
     status: np.ndarray  # (T,) int, index into STATUS_NAMES
@@ -144,7 +166,7 @@ class SequenceResult:
     info: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        for name in ("q", "q_independent", "actuators", "wrist_pose", "keypoint_error", "converged", "status",
+        for name in ("q", "q_independent", "actuators", "T_world_wrist", "keypoint_error", "converged", "status",
                      "iterations", "cost", "seconds", "max_penetration", "self_collision", "target_shift",
                      "capture_error", "converged_mean_only", "targets", "human_keypoints"):
             v = getattr(self, name)
@@ -172,7 +194,7 @@ class SequenceResult:
         return MappingResult(
             q=self.q[t], q_independent=self.q_independent[t],
             actuators=None if self.actuators is None else self.actuators[t],
-            T_world_wrist=self.wrist_pose[t], keypoint_error=self.keypoint_error[t],
+            T_world_wrist=self.T_world_wrist[t], keypoint_error=self.keypoint_error[t],
             keypoint_names=self.keypoint_names, converged=bool(self.converged[t]),
             reason=frame_reason(self.status[t], self.keypoint_error[t], self.keypoint_names, *self._tolerances()),
             iterations=int(self.iterations[t]),
@@ -206,16 +228,17 @@ class SequenceResult:
             out["mean_max_penetration_mm"] = float(np.mean(np.maximum(pen, 0)) * 1e3) if pen.size else None
         if self.self_collision is not None:
             out["self_collision_rate"] = float(np.mean(self.self_collision))
-        if self.target_shift is not None:
+        if self.target_shift is not None and self.capture_error is not None:  # set together
             out["mean_target_shift_mm"] = float(np.mean(self.target_shift[ok]) * 1e3) if ok.any() else None
             out["mean_capture_error_mm"] = float(np.mean(self.capture_error[ok]) * 1e3) if ok.any() else None
         out.update(self.info)
         return out
 
     def npz_arrays(self) -> dict:
-        """What :meth:`save_npz` writes; the keys in NPZ_CONSTANTS are per sequence, every other one per frame."""
-        arrays = dict(
-            q=self.q, q_independent=self.q_independent, wrist_pose=self.wrist_pose,
+        """What :meth:`save_npz` writes; the keys in NPZ_CONSTANTS are per sequence, every other one per frame
+        (``T_world_wrist`` also as ``wrist_pose``, :data:`NPZ_KEY_ALIASES`)."""
+        arrays: dict[str, Any] = dict(
+            q=self.q, q_independent=self.q_independent, T_world_wrist=self.T_world_wrist,
             keypoint_error=self.keypoint_error, converged=self.converged, status=self.status,
             iterations=self.iterations, seconds=self.seconds, joint_names=np.array(self.joint_names),
             keypoint_names=np.array(self.keypoint_names), rule=np.array(self.rule), hand=np.array(self.hand),
@@ -237,7 +260,7 @@ class SequenceResult:
         if self.target_shift is not None:
             arrays["target_shift"] = self.target_shift
             arrays["capture_error"] = self.capture_error
-        return arrays
+        return with_npz_aliases(arrays)
 
     def save_npz(self, path) -> None:
         """Write :meth:`npz_arrays` to exactly ``path``, atomically (hands.fileio: the old file survives a fault)."""

@@ -22,7 +22,7 @@ from transfer.objects import ToolObject
 
 from ..errors import RetargetError
 from .contact import ContactOptions, contact_model, correct_targets, scaled_targets
-from .geometry import hand_spheres
+from .geometry import Sphere, hand_spheres
 from .morphology import assess
 from .problem import ConvexParts, ProblemOptions, build_problem
 from .result import KEYPOINT_LIMIT, MappingResult, SequenceResult, classify_frames
@@ -188,7 +188,7 @@ class Retargeter:
         self.problem_options = replace(options.problem or ProblemOptions(), wrist=wrist)
         if isinstance(object_parts, ToolObject):
             object_parts = ConvexParts.from_object(object_parts)
-        spheres = ()
+        spheres: tuple[Sphere, ...] = ()
         if object_parts is not None or contact.self_collision:
             spheres = hand_spheres(hand, self.spec.fingers, spacing=contact.sphere_spacing)
         self.problem = build_problem(hand, self.correspondences, self.problem_options, spheres=spheres,
@@ -282,7 +282,7 @@ class Retargeter:
             if T_wo.shape != (T, 4, 4):
                 raise RetargetError(f"T_world_object must be (4,4) or ({T},4,4), got {np.shape(T_world_object)}")
             T_ow = np.linalg.inv(T_wo)
-            if self.contact_model is not None:
+            if self.contact_model is not None and self.object_parts is not None:  # built together
                 targets, T_world_root = correct_targets(
                     self.contact_model, self.object_parts, k, scale, T_world_root, T_wo,
                     margin=self.problem_options.penetration_margin, contact_distance=self.contact_distance)
@@ -446,7 +446,7 @@ class Retargeter:
         return SequenceResult(
             hand=hand.name, rule=self.rule.name, joint_names=hand.joint_names,
             keypoint_names=tuple(c.keypoint for c in self.correspondences), q=q, q_independent=q_ind,
-            actuators=act, wrist_pose=wrist, keypoint_error=err, converged=verdict.converged, status=verdict.status,
+            actuators=act, T_world_wrist=wrist, keypoint_error=err, converged=verdict.converged, status=verdict.status,
             iterations=raw.iterations, cost=raw.cost, seconds=raw.seconds, scale=scale, max_penetration=pen,
             converged_mean_only=verdict.converged_mean_only,
             info={"wrist": self.problem_options.wrist, "solver": self.solver, "side": self.side,

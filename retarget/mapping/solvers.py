@@ -24,7 +24,7 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from hands import _core
+import hands._core as _core
 from hands.kinematics.codegen import CodegenError, compile_library
 
 from ..errors import RetargetError

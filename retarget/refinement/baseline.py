@@ -31,7 +31,7 @@ def load_mapped_grasp(path: Path, frame: int):
     from retarget.validation.batch import load_grasp_file
 
     g = load_grasp_file(path)
-    return g["q"][frame], g["wrist_pose"][frame]
+    return g["q"][frame], g["T_world_wrist"][frame]
 
 
 HUMAN_INDICES = (4, 8, 12, 16, 20, 2, 6, 10, 14, 18)
@@ -97,33 +97,33 @@ def expand_clipped(hand, q_ind):
     return np.clip(hand.coupling.expand(q_ind), hand.lower, hand.upper)
 
 
-def _min_sd(geo, hand, q_ind, T, obj, T_world_object, which):
-    pts, _ = geo.surface_points(geo.poses(expand_clipped(hand, q_ind), T), which)
+def _min_sd(geo, hand, q_ind, T_world_wrist, obj, T_world_object, which):
+    pts, _ = geo.surface_points(geo.poses(expand_clipped(hand, q_ind), T_world_wrist), which)
     sd, grad = obj.signed_distance_and_gradient(pts, T_world_object)
     return sd, grad
 
 
-def back_off(hand, q_ind, T, obj, T_world_object, gap=0.001, step_max=0.01, iters=60):
+def back_off(hand, q_ind, T_world_wrist, obj, T_world_object, gap=0.001, step_max=0.01, iters=60):
     """Translate the wrist out of the object until every collision sample is at least ``gap`` outside."""
     from retarget.validation.hand_geometry import object_box_world
 
     geo = hand_geometry(hand, FIT_SPACING)
-    T = np.array(T, dtype=float)
+    T_world_wrist = np.array(T_world_wrist, dtype=float)
     lo, hi = object_box_world(obj, T_world_object)
     for _ in range(iters):
-        which = geo.near(geo.poses(expand_clipped(hand, q_ind), T), lo, hi, 0.0)
+        which = geo.near(geo.poses(expand_clipped(hand, q_ind), T_world_wrist), lo, hi, 0.0)
         if not which:
             break
-        sd, grad = _min_sd(geo, hand, q_ind, T, obj, T_world_object, which)
+        sd, grad = _min_sd(geo, hand, q_ind, T_world_wrist, obj, T_world_object, which)
         bad = sd < gap
         if not bad.any():
             break
         d = (grad[bad] * (gap - sd[bad])[:, None]).sum(0)  # outward, weighted by the violation
-        T[:3, 3] += d / (np.linalg.norm(d) + 1e-12) * min(float(gap - sd.min()) + 1e-4, step_max)
-    return T
+        T_world_wrist[:3, 3] += d / (np.linalg.norm(d) + 1e-12) * min(float(gap - sd.min()) + 1e-4, step_max)
+    return T_world_wrist
 
 
-def close_fingers(hand, q_open, q_fit, T, obj, T_world_object, tips, contact=0.002):
+def close_fingers(hand, q_open, q_fit, T_world_wrist, obj, T_world_object, tips, contact=0.002):
     """Close each finger's own joints from ``q_open`` until the finger's closest collision sample is within
     ``contact`` of the object. Two straight closing paths per finger: along the fitted pose's direction until a
     joint limit, and to the limits on the fitted pose's side; along each the first touching configuration is
@@ -150,7 +150,7 @@ def close_fingers(hand, q_open, q_fit, T, obj, T_world_object, tips, contact=0.0
         def gap_of(x):
             qq = q_ind.copy()
             qq[cols] = x
-            return float(_min_sd(geo, hand, qq, T, obj, T_world_object, which)[0].min())
+            return float(_min_sd(geo, hand, qq, T_world_wrist, obj, T_world_object, which)[0].min())
 
         found, closest = [], (np.inf, x0)
         for end in ends:

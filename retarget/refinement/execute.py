@@ -78,17 +78,17 @@ class ExecuteOptions:
 @dataclass(frozen=True)
 class ExecutionOutcome:
     """What the closed-loop execution did and what the checks said. ``settled_q`` (n,) and
-    ``settled_wrist_pose`` (4,4): the hand after release and hold (the annotation); ``link_forces_n`` summed
+    ``T_world_wrist_settled`` (4,4): the hand after release and hold (the annotation); ``link_forces_n`` summed
     normal contact force per touching link at that state; ``frozen`` per actuator whether force feedback stopped
     it; ``phase_contacts`` hand-object contact count at the end of each phase; ``report`` the checks (``report.passed``: gravity, disturbance and lift all passed)."""
 
     settled_q: np.ndarray
-    settled_wrist_pose: np.ndarray
+    T_world_wrist_settled: np.ndarray
     link_forces_n: dict
     frozen: np.ndarray
     report: MujocoReport
     phase_contacts: dict = field(default_factory=dict)
-    settled_object_pose: np.ndarray | None = None  # T_world_object (4,4) at the settled state
+    T_world_object_settled: np.ndarray | None = None  # T_world_object (4,4) at the settled state
     not_run: tuple[str, ...] = ()  # checks skipped after the gravity check failed (``stop_at_first_failure``)
 
     @property

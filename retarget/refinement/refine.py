@@ -25,6 +25,7 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -93,11 +94,11 @@ class RefinedGrasp:
     reason: str
     intent: ContactIntent | None
     q_mapped: np.ndarray
-    wrist_pose_mapped: np.ndarray
+    T_world_wrist_mapped: np.ndarray
     q: np.ndarray
-    wrist_pose: np.ndarray
+    T_world_wrist: np.ndarray
     settled_q: np.ndarray | None = None
-    settled_wrist_pose: np.ndarray | None = None
+    T_world_wrist_settled: np.ndarray | None = None
     contact_gaps_m: np.ndarray | None = None
     contact_links: tuple[str, ...] = ()
     touching_links: tuple[str, ...] = ()
@@ -120,7 +121,7 @@ class RefinedGrasp:
     wrist_shift_m: float = float("nan")  # the palm centre's move from the mapped pose
     # the settled state (the annotation: MuJoCo's hand after release and hold, object where it settled) checked
     # geometrically as the refined q is: its QP force-closure margin, deepest penetration, touching links
-    settled_object_pose: np.ndarray | None = None
+    T_world_object_settled: np.ndarray | None = None
     settled_fc_margin: float = float("nan")
     settled_max_penetration_m: float = float("nan")
     settled_touching_links: tuple[str, ...] = ()
@@ -197,8 +198,9 @@ class RefinementResult:
         }
 
     def save_npz(self, path) -> None:
-        """q, joint_names, wrist_pose (refined, as ``retarget map`` writes them) plus settled_q,
-        settled_wrist_pose, q_mapped, wrist_pose_mapped, status, reason, frame, contact links, checks."""
+        """q, joint_names, T_world_wrist (refined, as ``retarget map`` writes them) plus settled_q,
+        T_world_wrist_settled, q_mapped, T_world_wrist_mapped, status, reason, frame, contact links, checks (the
+        renamed keys also under their 0.1 names, :data:`retarget.mapping.result.NPZ_KEY_ALIASES`)."""
         g = self.grasps
         n = len(self.joint_names)
 
@@ -208,11 +210,12 @@ class RefinementResult:
 
         checks = ("gravity", "disturbance", "lift", "stable")
         from hands.fileio import save_npz
+        from retarget.mapping.result import with_npz_aliases
 
-        save_npz(path, dict(
-            q=stack("q", (n,)), joint_names=np.array(self.joint_names), wrist_pose=stack("wrist_pose", (4, 4)),
-            settled_q=stack("settled_q", (n,)), settled_wrist_pose=stack("settled_wrist_pose", (4, 4)),
-            q_mapped=stack("q_mapped", (n,)), wrist_pose_mapped=stack("wrist_pose_mapped", (4, 4)),
+        save_npz(path, with_npz_aliases(dict(
+            q=stack("q", (n,)), joint_names=np.array(self.joint_names), T_world_wrist=stack("T_world_wrist", (4, 4)),
+            settled_q=stack("settled_q", (n,)), T_world_wrist_settled=stack("T_world_wrist_settled", (4, 4)),
+            q_mapped=stack("q_mapped", (n,)), T_world_wrist_mapped=stack("T_world_wrist_mapped", (4, 4)),
             frame=np.array([-1 if x.frame is None else x.frame for x in g], int),
             status=np.array([x.status for x in g]), reason=np.array([x.reason for x in g]),
             held=np.array([x.held for x in g], bool),
@@ -224,12 +227,12 @@ class RefinementResult:
             max_penetration=np.array([x.max_penetration_m for x in g], float),
             tip_displacement=np.array([x.tip_displacement_m for x in g], float),
             strategy=np.array([x.strategy for x in g]), attempts=np.array([x.attempts for x in g], int),
-            settled_object_pose=stack("settled_object_pose", (4, 4)),
+            T_world_object_settled=stack("T_world_object_settled", (4, 4)),
             settled_fc_margin=np.array([x.settled_fc_margin for x in g], float),
             settled_max_penetration=np.array([x.settled_max_penetration_m for x in g], float),
             mapping_converged=np.array([x.mapping_converged for x in g], bool),
             hand=np.array(self.hand), object=np.array(self.object),
-        ))
+        )))
 
 
 # ---------------------------------------------------------------------------------------------------- inputs
@@ -253,14 +256,17 @@ def _as_object(obj):
 
 
 def _mapped_arrays(mapped, n_joints: int):
-    """(q (T,n), wrist_pose (T,4,4), converged (T,), reasons) from a SequenceResult, a dict / .npz of
-    ``retarget map --out``, or a (q, wrist_pose) pair."""
+    """(q (T,n), T_world_wrist (T,4,4), converged (T,), reasons) from a SequenceResult, a dict / .npz of
+    ``retarget map --out``, or a (q, T_world_wrist) pair."""
     if isinstance(mapped, (str, Path)):
         from retarget.validation.batch import load_grasp_file
 
         mapped = load_grasp_file(mapped)
     if isinstance(mapped, dict):
-        q, W = np.asarray(mapped["q"], float), np.asarray(mapped["wrist_pose"], float)
+        from retarget.mapping.result import resolve_npz_aliases
+
+        mapped = resolve_npz_aliases(mapped)
+        q, W = np.asarray(mapped["q"], float), np.asarray(mapped["T_world_wrist"], float)
         conv = mapped.get("converged")
         reasons = None
         if "status" in mapped and conv is not None:
@@ -268,8 +274,8 @@ def _mapped_arrays(mapped, n_joints: int):
 
             st = np.asarray(mapped["status"]).reshape(-1)
             reasons = [STATUS_NAMES[int(s)] if 0 <= int(s) < len(STATUS_NAMES) else str(s) for s in st]
-    elif hasattr(mapped, "wrist_pose") and hasattr(mapped, "q"):
-        q, W, conv = np.asarray(mapped.q, float), np.asarray(mapped.wrist_pose, float), mapped.converged
+    elif hasattr(mapped, "T_world_wrist") and hasattr(mapped, "q"):
+        q, W, conv = np.asarray(mapped.q, float), np.asarray(mapped.T_world_wrist, float), mapped.converged
         reasons = list(getattr(mapped, "reasons", None) or [])
     else:
         q, W = (np.asarray(a, float) for a in mapped)
@@ -278,7 +284,7 @@ def _mapped_arrays(mapped, n_joints: int):
         q, W = q[None], W[None]
     if q.ndim != 2 or q.shape[1] != n_joints or W.shape != (len(q), 4, 4):
         raise RefinementInputError(
-            f"mapped poses must be q (T, {n_joints}) and wrist_pose (T, 4, 4), got {q.shape} and {W.shape}"
+            f"mapped poses must be q (T, {n_joints}) and T_world_wrist (T, 4, 4), got {q.shape} and {W.shape}"
         )
     conv = np.ones(len(q), bool) if conv is None else np.asarray(conv, bool).reshape(-1)
     reasons = reasons if reasons and len(reasons) == len(q) else ["" for _ in q]
@@ -317,7 +323,7 @@ def refine_grasps(
     """Refine and validate grasps of ``hand`` on ``obj``.
 
     ``mapped``: the mapping's poses (a :class:`~retarget.mapping.result.SequenceResult`, a ``retarget map --out``
-    .npz path or its dict, or a (q, wrist_pose) pair); ``obj`` a ToolObject, a mesh path or (V, F);
+    .npz path or its dict, or a (q, T_world_wrist) pair); ``obj`` a ToolObject, a mesh path or (V, F);
     ``T_world_object`` (4,4) or one per frame (None: identity); ``keypoints`` (T,21,3) the human capture in the
     same world frame (gives the capture intent; without it the grasp type's); ``frames`` the indices to refine
     (default all; the frame numbers reported are these indices); ``intents`` overrides the intent (one for all or
@@ -351,8 +357,8 @@ def refine_grasps(
 
         iterator = tqdm(idx, desc=f"refine {hand.name}", file=sys.stderr, leave=False)
     for f in iterator:
-        base = dict(frame=f, q_mapped=read_only(q_all[f]), wrist_pose_mapped=read_only(W_all[f]),
-                    q=read_only(q_all[f]), wrist_pose=read_only(W_all[f]))
+        base: dict[str, Any] = dict(frame=f, q_mapped=read_only(q_all[f]), T_world_wrist_mapped=read_only(W_all[f]),
+                    q=read_only(q_all[f]), T_world_wrist=read_only(W_all[f]))
         if tool is None:
             out.append(RefinedGrasp(status="invalid_object", reason=obj_reason, intent=None, **base))
             continue
@@ -449,8 +455,8 @@ def refine_one(hand, q, T_world_wrist, tool, parts, T_world_object, *, keypoints
                 if first.status == "no_contact" and fallback is not None:
                     best = fallback  # a re-seat reached the object: its failure says more than "out of reach"
                 best = replace(best, reason=f"{first.reason}; {len(log) - 1} re-seats tried, none held")
-    disp, turn, shift = _displacement(hand, best.q, best.wrist_pose, q, T_world_wrist)
-    return replace(best, q_mapped=read_only(q), wrist_pose_mapped=read_only(T_world_wrist), tip_displacement_m=disp,
+    disp, turn, shift = _displacement(hand, best.q, best.T_world_wrist, q, T_world_wrist)
+    return replace(best, q_mapped=read_only(q), T_world_wrist_mapped=read_only(T_world_wrist), tip_displacement_m=disp,
                    wrist_turn_deg=turn, wrist_shift_m=shift, attempt_log=tuple(log), optimise_seconds=t_opt,
                    mujoco_seconds=t_mj, seconds=time.perf_counter() - t0)
 
@@ -464,15 +470,15 @@ def _attempt(hand, q, T_world_wrist, tool, parts, T_wo, intent, o: RefineOptions
     t0 = time.perf_counter()
     com = T_wo[:3, :3] @ tool.center_of_mass + T_wo[:3, 3]
     opt = refine_contacts(hand, q, T_world_wrist, intent, parts, T_wo, com, opt_options)
-    base = dict(frame=frame, intent=intent, q_mapped=read_only(q), wrist_pose_mapped=read_only(T_world_wrist),
-                q=opt.q, wrist_pose=opt.T_world_wrist, contact_gaps_m=opt.contact_gaps_m, contact_links=opt.links,
+    base: dict[str, Any] = dict(frame=frame, intent=intent, q_mapped=read_only(q), T_world_wrist_mapped=read_only(T_world_wrist),
+                q=opt.q, T_world_wrist=opt.T_world_wrist, contact_gaps_m=opt.contact_gaps_m, contact_links=opt.links,
                 iterations=opt.iterations, optimise_seconds=opt.seconds, optimisation=opt)
     far = [f"{l} {1000 * g:.0f} mm" for l, g in zip(opt.links, opt.contact_gaps_m) if g > o.reach_tolerance_m]
     if len(opt.links) - len(far) < 2:  # one touching link cannot oppose anything: no grasp is possible
         return RefinedGrasp(status="no_contact", reason=f"out of reach: intended links stay off the object ({', '.join(far)})",
                             seconds=time.perf_counter() - t0, **base)
     rep = validate_grasp(hand, opt.q, opt.T_world_wrist, tool, T_wo, options=_checks(o))
-    geo = dict(fc_margin=rep.fc_margin, force_closure=rep.is_force_closure,
+    geo: dict[str, Any] = dict(fc_margin=rep.fc_margin, force_closure=rep.is_force_closure,
                max_penetration_m=rep.penetration.max_depth_m, self_collision=rep.self_collision.in_collision,
                touching_links=tuple(sorted(set(rep.contacts.links))))
     problems = []
@@ -500,21 +506,21 @@ def _execute(hand, g: RefinedGrasp, tool, T_wo, o: RefineOptions, scene) -> Refi
     from retarget.validation.report import validate_grasp
 
     t1 = time.perf_counter()
-    ex = execute_refined(scene, g.q, g.wrist_pose, T_wo, g.contact_links, o.execute)
+    ex = execute_refined(scene, g.q, g.T_world_wrist, T_wo, g.contact_links, o.execute)
     checks = ex.checks_dict()
     failed = [f"MuJoCo {k} {'not run' if k in ex.not_run else 'failed'}" for k, v in checks.items() if not v]
     status = "held" if not failed else "not_held"
     # MuJoCo's joint limits are soft: a squeezed joint settles up to a few hundredths of a radian past its limit.
     # The annotation is the settled configuration clipped into the limits (the raw one stays in ``execution``).
     settled_q = read_only(np.clip(ex.settled_q, hand.lower, hand.upper))
-    settled = {}
+    settled: dict[str, Any] = {}
     if status == "held":
-        s_rep = validate_grasp(hand, settled_q, ex.settled_wrist_pose, tool, ex.settled_object_pose,
+        s_rep = validate_grasp(hand, settled_q, ex.T_world_wrist_settled, tool, ex.T_world_object_settled,
                                options=_checks(o))
-        settled = dict(settled_object_pose=ex.settled_object_pose, settled_fc_margin=s_rep.fc_margin,
+        settled = dict(T_world_object_settled=ex.T_world_object_settled, settled_fc_margin=s_rep.fc_margin,
                        settled_max_penetration_m=s_rep.penetration.max_depth_m,
                        settled_touching_links=tuple(sorted(set(s_rep.contacts.links))))
     return replace(g, status=status, reason="; ".join(failed) or "held: every MuJoCo check passed",
-                   settled_q=settled_q, settled_wrist_pose=ex.settled_wrist_pose, checks=checks,
+                   settled_q=settled_q, T_world_wrist_settled=ex.T_world_wrist_settled, checks=checks,
                    mujoco_seconds=time.perf_counter() - t1, seconds=g.seconds + time.perf_counter() - t1, execution=ex,
                    **settled)

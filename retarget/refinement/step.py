@@ -46,11 +46,11 @@ def annotation_pose(g: RefinedGrasp, T_world_object) -> tuple[np.ndarray, np.nda
     settled, put back against the object's given pose: T_world_object · T_settledobject_wrist), else the
     refined one."""
     if g.settled_q is not None and np.all(np.isfinite(g.settled_q)):
-        W = np.asarray(g.settled_wrist_pose, float)
-        if g.settled_object_pose is not None:
-            W = np.asarray(T_world_object, float) @ np.linalg.inv(np.asarray(g.settled_object_pose, float)) @ W
+        W = np.asarray(g.T_world_wrist_settled, float)
+        if g.T_world_object_settled is not None:
+            W = np.asarray(T_world_object, float) @ np.linalg.inv(np.asarray(g.T_world_object_settled, float)) @ W
         return np.asarray(g.settled_q), W
-    return np.asarray(g.q), np.asarray(g.wrist_pose)
+    return np.asarray(g.q), np.asarray(g.T_world_wrist)
 
 
 def step_info(g: RefinedGrasp) -> dict:

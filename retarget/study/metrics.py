@@ -31,5 +31,5 @@ def sequence_hull_penetration(hand, seq, hull, T_world_object, voxel: float = 0.
     out = np.full(len(seq), np.nan)
     for t in range(len(seq)):
         if np.isfinite(seq.q[t]).all():
-            out[t] = max_hull_penetration(hand, seq.q[t], seq.wrist_pose[t], hull, T_world_object[t], voxel)
+            out[t] = max_hull_penetration(hand, seq.q[t], seq.T_world_wrist[t], hull, T_world_object[t], voxel)
     return out

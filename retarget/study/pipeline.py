@@ -162,7 +162,7 @@ class GraspPipeline:
         try:
             rt = self.retargeter(rule, grasp)
             seq = rt.map_sequence(grasp.keypoints[None], grasp.T_world_object)
-            q, W = np.array(seq.q[0]), np.array(seq.wrist_pose[0])
+            q, W = np.array(seq.q[0]), np.array(seq.T_world_wrist[0])
             row.update(converged=bool(seq.converged[0]), map_reason=seq.reasons[0],
                        keypoint_error_mm=float(np.mean(seq.keypoint_error[0]) * 1e3), scale=float(seq.scale))
             if seq.capture_error is not None:

@@ -16,6 +16,7 @@ import numpy as np
 from hands.fileio import read_npz
 from hands.robot import load_hand
 
+from ..mapping.result import resolve_npz_aliases
 from .errors import ValidationInputError
 from .report import validate_grasp
 
@@ -82,48 +83,48 @@ def validate_frames(
     hand_spec: HandSpec,
     object_spec: ObjectSpec,
     q: np.ndarray,
-    wrist_pose: np.ndarray,
-    object_poses: np.ndarray | None = None,
+    T_world_wrist: np.ndarray,
+    T_world_object: np.ndarray | None = None,
     frames=None,
     *,
     workers: int = 1,
     progress: bool = True,
     **options,
 ) -> list[dict]:
-    """Reports (dicts, frame order) of ``frames`` (default all) of q (T,n) and wrist_pose (T,4,4).
+    """Reports (dicts, frame order) of ``frames`` (default all) of q (T,n) and T_world_wrist (T,4,4).
 
-    ``object_poses``: None (object frame = world), one (4,4) pose, or (≥T, 4, 4) per frame. ``options`` go to
-    :func:`validate_grasp` (mu, contact_threshold, voxel, mujoco, ...). ``workers`` > 1 uses a process pool.
+    ``T_world_object``: None (object frame = world), one (4,4) pose, or (≥T, 4, 4) per frame. ``options`` go to
+    :func:`validate_grasp` (``options=`` ValidationOptions, ``mujoco=``, ``gravity_dir=``). ``workers`` > 1 uses a process pool.
     """
     from tqdm import tqdm
 
     q = np.asarray(q, dtype=float)
-    wrist_pose = np.asarray(wrist_pose, dtype=float)
-    if q.ndim != 2 or wrist_pose.shape != (len(q), 4, 4):
+    T_world_wrist = np.asarray(T_world_wrist, dtype=float)
+    if q.ndim != 2 or T_world_wrist.shape != (len(q), 4, 4):
         raise ValidationInputError(
-            f"q must be (T, n) and wrist_pose (T, 4, 4) with the same T, got {q.shape} and {wrist_pose.shape}"
+            f"q must be (T, n) and T_world_wrist (T, 4, 4) with the same T, got {q.shape} and {T_world_wrist.shape}"
         )
     frames = list(range(len(q))) if frames is None else [int(f) for f in frames]
     bad = [f for f in frames if not 0 <= f < len(q)]
     if bad:
         raise ValidationInputError(f"frames {bad[:10]} out of range: valid frames 0..{len(q) - 1}")
-    if object_poses is not None:
-        object_poses = np.asarray(object_poses, dtype=float)
-        if object_poses.shape == (4, 4):
-            object_poses = object_poses[None]
-        if len(object_poses) not in (1,) and len(object_poses) < len(q):
+    if T_world_object is not None:
+        T_world_object = np.asarray(T_world_object, dtype=float)
+        if T_world_object.shape == (4, 4):
+            T_world_object = T_world_object[None]
+        if len(T_world_object) not in (1,) and len(T_world_object) < len(q):
             raise ValidationInputError(
-                f"{len(object_poses)} object poses for {len(q)} grasp frames: give one pose or one per frame"
+                f"{len(T_world_object)} object poses for {len(q)} grasp frames: give one pose or one per frame"
             )
     if workers < 1:
         raise ValidationInputError(f"workers must be >= 1, got {workers}")
 
     def pose(f):
-        if object_poses is None:
+        if T_world_object is None:
             return None
-        return object_poses[0] if len(object_poses) == 1 else object_poses[f]
+        return T_world_object[0] if len(T_world_object) == 1 else T_world_object[f]
 
-    tasks = [FrameTask(f, q[f], wrist_pose[f], pose(f), dict(options)) for f in frames]
+    tasks = [FrameTask(f, q[f], T_world_wrist[f], pose(f), dict(options)) for f in frames]
     results: dict[int, dict] = {}
     bar = tqdm(total=len(tasks), desc="validate", unit="grasp", disable=not progress)
     if workers == 1:
@@ -161,30 +162,31 @@ def summarize(reports: list[dict]) -> dict:
 
 
 def load_grasp_file(path) -> dict:
-    """The arrays of a ``retarget map --out`` file: q (T,n), wrist_pose (T,4,4) and the optional fields.
+    """The arrays of a ``retarget map --out`` file: q (T,n), T_world_wrist (T,4,4) (``wrist_pose`` in 0.1 files)
+    and the optional fields.
 
-    ``finite`` (T,) is added: False for frames whose q or wrist_pose hold NaN/inf (failed mappings), which are
+    ``finite`` (T,) is added: False for frames whose q or T_world_wrist hold NaN/inf (failed mappings), which are
     refused per frame by the caller, not for the whole file."""
     path = Path(path)
-    out = read_npz(path, error=ValidationInputError, what="grasp file")
-    missing = [k for k in ("q", "wrist_pose") if k not in out]
+    out = resolve_npz_aliases(read_npz(path, error=ValidationInputError, what="grasp file"))
+    missing = [k for k in ("q", "T_world_wrist") if k not in out]
     if missing:
         raise ValidationInputError(
-            f"{path}: missing {', '.join(missing)} (a `retarget map --out` file has q (T,n), wrist_pose "
+            f"{path}: missing {', '.join(missing)} (a `retarget map --out` file has q (T,n), T_world_wrist "
             f"(T,4,4), keypoint_error, converged, rule, hand); it has: {', '.join(out) or 'nothing'}"
         )
-    if out["q"].dtype.kind not in "fiu" or out["wrist_pose"].dtype.kind not in "fiu":
-        raise ValidationInputError(f"{path}: q and wrist_pose must be numeric, got {out['q'].dtype} and "
-                                   f"{out['wrist_pose'].dtype}")
+    if out["q"].dtype.kind not in "fiu" or out["T_world_wrist"].dtype.kind not in "fiu":
+        raise ValidationInputError(f"{path}: q and T_world_wrist must be numeric, got {out['q'].dtype} and "
+                                   f"{out['T_world_wrist'].dtype}")
     q = np.asarray(out["q"], dtype=float)
-    W = np.asarray(out["wrist_pose"], dtype=float)
+    W = np.asarray(out["T_world_wrist"], dtype=float)
     if q.ndim == 1:
         q = q[None]
     if W.shape == (4, 4):
         W = W[None]
     if q.ndim != 2 or W.shape != (len(q), 4, 4) or len(q) == 0:
-        raise ValidationInputError(f"{path}: q must be (T, n) and wrist_pose (T, 4, 4) with T >= 1, got {q.shape} "
+        raise ValidationInputError(f"{path}: q must be (T, n) and T_world_wrist (T, 4, 4) with T >= 1, got {q.shape} "
                                    f"and {W.shape}")
-    out["q"], out["wrist_pose"] = q, W
+    out["q"], out["T_world_wrist"] = q, W
     out["finite"] = np.isfinite(q).all(axis=1) & np.isfinite(W).all(axis=(1, 2))
     return out

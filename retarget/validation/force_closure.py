@@ -214,7 +214,7 @@ def search_directions() -> np.ndarray:
 
 def _core():
     try:
-        from hands import _core
+        import hands._core as _core
     except ImportError as exc:  # the package is installed without its compiled core
         raise SolverError(f"the C++ core hands._core is not built ({exc}); run ./dev setup") from None
     return _core

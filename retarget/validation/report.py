@@ -45,7 +45,7 @@ class GraspReport:
     force_closure: ForceClosureResult | None
     penetration: PenetrationResult
     self_collision: SelfCollisionResult
-    mujoco: object | None
+    mujoco: Any  # MujocoReport | None (mujoco_checks loads MuJoCo: not imported here)
     mujoco_skipped: str
     passed: bool
     seconds: float
@@ -63,7 +63,7 @@ class GraspReport:
     def to_dict(self) -> dict:
         """Plain JSON-ready summary: the issue's fields first, then the diagnostics."""
         fc = self.force_closure
-        d = {
+        d: dict[str, Any] = {
             "hand": self.hand,
             "object": self.object,
             "frame": self.frame,

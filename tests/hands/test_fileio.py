@@ -53,11 +53,11 @@ def test_npz_stream_reads_back_like_savez(tmp_path):
     W = rng.normal(size=(1003, 4, 4))
     with NpzStream(tmp_path / "s.npz") as w:
         for a in range(0, 1003, 100):
-            w.append(q=q[a:a + 100], wrist_pose=W[a:a + 100], converged=q[a:a + 100, 0] > 0)
+            w.append(q=q[a:a + 100], T_world_wrist=W[a:a + 100], converged=q[a:a + 100, 0] > 0)
         w.put(hand=np.array("allegro"), joint_names=np.array(["j0", "j1"]))
     with np.load(tmp_path / "s.npz", allow_pickle=False) as z:
         np.testing.assert_array_equal(z["q"], q)
-        np.testing.assert_array_equal(z["wrist_pose"], W)
+        np.testing.assert_array_equal(z["T_world_wrist"], W)
         np.testing.assert_array_equal(z["converged"], q[:, 0] > 0)
         assert str(z["hand"]) == "allegro" and list(z["joint_names"]) == ["j0", "j1"]
     assert _leftovers(tmp_path) == []

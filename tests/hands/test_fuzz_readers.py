@@ -162,9 +162,9 @@ def test_fuzz_pose_and_grasp_readers(tmp_path):
                                                              size=int(r.integers(0, 17)))) for _ in range(rows)).encode()
 
     _fuzz(tmp_path, "p.txt", _corpus(rng, [text, text.replace(b" ", b",")], txt), read_poses)
-    grasp = _npz_bytes(q=np.zeros((2, 16)), wrist_pose=np.tile(np.eye(4), (2, 1, 1)), hand=np.array("allegro"))
+    grasp = _npz_bytes(q=np.zeros((2, 16)), T_world_wrist=np.tile(np.eye(4), (2, 1, 1)), hand=np.array("allegro"))
     _fuzz(tmp_path, "g.npz", _corpus(rng, [grasp], lambda r: _npz_bytes(q=_random_array(r),
-                                                                           wrist_pose=_random_array(r))),
+                                                                           T_world_wrist=_random_array(r))),
           load_grasp_file)
 
 

@@ -43,7 +43,18 @@ def test_map_keypoints_with_and_without_an_object():
     assert isinstance(free, retarget.SequenceResult) and free.q.shape == (3, hand.n_joints)
     one = retarget.map_keypoints(hand, kp.positions[47], bottle, T_cam_bottle[47])
     assert one.q.shape == (1, hand.n_joints) and one.max_penetration is not None
-    report = retarget.validate(hand, one.q[0], one.wrist_pose[0], bottle, T_cam_bottle[47])
-    by_path = retarget.validate(hand, one.q[0], one.wrist_pose[0], mesh, T_cam_bottle[47])  # a mesh path loads
+    report = retarget.validate(hand, one.q[0], one.T_world_wrist[0], bottle, T_cam_bottle[47])
+    by_path = retarget.validate(hand, one.q[0], one.T_world_wrist[0], mesh, T_cam_bottle[47])  # a mesh path loads
     assert isinstance(report, retarget.GraspReport) and np.isfinite(report.penetration.max_depth_m)
     assert by_path.penetration.max_depth_m == pytest.approx(report.penetration.max_depth_m)
+
+
+def test_the_lazy_names_have_their_static_types():
+    """Every name the front door loads on first use is imported under TYPE_CHECKING, so a type checker sees it."""
+    import ast
+    from pathlib import Path
+
+    tree = ast.parse(Path(retarget.__file__).read_text(encoding="utf-8"))
+    block = next(n for n in tree.body if isinstance(n, ast.If) and getattr(n.test, "id", "") == "TYPE_CHECKING")
+    typed = {a.asname or a.name for n in block.body if isinstance(n, ast.ImportFrom) for a in n.names}
+    assert typed == set(retarget._LAZY)

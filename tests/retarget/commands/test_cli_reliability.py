@@ -73,7 +73,7 @@ def test_map_writes_exactly_out_and_in_chunks(tmp_path, capsys, grasp_kp):
     with np.load(out) as z:
         assert z["q"].shape == (12, 16) and z["converged"].shape == (12,) and str(z["hand"]) == "allegro"
         assert sorted(z.files) == sorted(parts[0].npz_arrays())
-        for name in ("q", "keypoint_error", "wrist_pose"):
+        for name in ("q", "keypoint_error", "T_world_wrist"):
             np.testing.assert_allclose(z[name], np.concatenate([getattr(p, name) for p in parts]), rtol=1e-9,
                                        atol=1e-12)
         np.testing.assert_array_equal(z["converged"], np.concatenate([p.converged for p in parts]))
@@ -240,7 +240,7 @@ def _grasp_file(path, hand, q, names=None, hand_name=None):
     T = len(q)
     W = np.tile(np.eye(4), (T, 1, 1))
     W[:, 2, 3] = -0.15
-    np.savez(path, q=q, wrist_pose=W, joint_names=np.array(names or list(hand.joint_names)),
+    np.savez(path, q=q, T_world_wrist=W, joint_names=np.array(names or list(hand.joint_names)),
              hand=np.array(hand_name or hand.name))
     return path
 

@@ -34,7 +34,8 @@ def test_map_dexmv_with_object_writes_npz_and_json(tmp_path):
     assert s["mean_target_shift_mm"] > 5  # these frames are deep in the bottle: the targets were corrected
     with np.load(out) as o:
         assert o["q"].shape == (6, 20)
-        assert o["wrist_pose"].shape == (6, 4, 4)
+        assert o["T_world_wrist"].shape == (6, 4, 4)
+        np.testing.assert_array_equal(o["wrist_pose"], o["T_world_wrist"])  # the 0.1 name, for one release
         assert o["keypoint_error"].shape[0] == 6 and o["converged"].shape == (6,)
         assert str(o["rule"]) == "C" and str(o["hand"]) == "schunk_svh"
         assert len(o["joint_names"]) == 20

@@ -22,7 +22,7 @@ def files(tmp_path):
     poses = np.stack([np.eye(4)] * 3)
     poses[:, 2, 3] = [0.05 + R_TIP + g + 0.02 for g in gaps]
     np.save(tmp_path / "poses.npy", poses)
-    np.savez(tmp_path / "grasp.npz", q=np.zeros((3, 2)), wrist_pose=np.stack([np.eye(4)] * 3),
+    np.savez(tmp_path / "grasp.npz", q=np.zeros((3, 2)), T_world_wrist=np.stack([np.eye(4)] * 3),
              keypoint_error=np.zeros((3, 10)), converged=np.ones(3, bool), rule="C", hand="probe")
     return tmp_path, urdf, mesh
 
@@ -72,12 +72,12 @@ def test_text_output_and_clear_errors(files, capsys):
     trimesh.creation.box((100.0, 60.0, 180.0)).export(big)  # a bottle in millimetres
     code, _, err = run(capsys, d / "grasp.npz", "--hand", urdf, "--object", big, "--frame", 0, "--no-mujoco")
     assert code == 1 and "millimetres" in err
-    np.savez(d / "bad.npz", q=np.zeros((1, 5)), wrist_pose=np.eye(4)[None])
+    np.savez(d / "bad.npz", q=np.zeros((1, 5)), T_world_wrist=np.eye(4)[None])
     code, _, err = run(capsys, d / "bad.npz", "--hand", urdf, "--object", mesh, "--no-mujoco")
     assert code == 1 and "q has 5 joints per frame but hand probe has 2" in err
     np.savez(d / "nokeys.npz", x=np.zeros(3))
     code, _, err = run(capsys, d / "nokeys.npz", "--hand", urdf, "--object", mesh, "--no-mujoco")
-    assert code == 1 and "missing q, wrist_pose" in err
-    np.savez(d / "far.npz", q=np.array([[0.5, 0.0]]), wrist_pose=np.eye(4)[None])
+    assert code == 1 and "missing q, T_world_wrist" in err
+    np.savez(d / "far.npz", q=np.array([[0.5, 0.0]]), T_world_wrist=np.eye(4)[None])
     code, _, err = run(capsys, d / "far.npz", "--hand", urdf, "--object", mesh, "--no-mujoco")
     assert code == 1 and "outside the joint limits" in err

@@ -183,7 +183,7 @@ def test_keypoint_error_is_measured_against_targets(hands_by_name, mediapipe):
     wrist = mediapipe[:8, [0]]
     for t in range(8):
         for j, c in enumerate(rt.correspondences):
-            T = hand.fk(seq.q[t], c.frame, seq.wrist_pose[t])[0]
+            T = hand.fk(seq.q[t], c.frame, seq.T_world_wrist[t])[0]
             p = T[:3, :3] @ np.asarray(c.offset) + T[:3, 3]
             target = wrist[t, 0] + seq.scale * (mediapipe[t, KEYPOINT_INDEX[c.keypoint]] - wrist[t, 0])
             assert abs(np.linalg.norm(p - target) - seq.keypoint_error[t, j]) < 1e-9
@@ -212,3 +212,19 @@ def test_map_accepts_loaded_human_keypoints(hands_by_name):
     b = rt.map_sequence(hk, scale=1.0)  # the loader's dataclass directly
     np.testing.assert_array_equal(a.q, b.q)
     assert len(b) == 621
+
+
+def test_renamed_npz_keys_are_written_and_read_under_their_old_names_too(tmp_path):
+    """T_a_b keys (T_world_wrist, ...): writers add the 0.1 names, readers take a 0.1 file (wrist_pose only)."""
+    from retarget.mapping.result import resolve_npz_aliases, with_npz_aliases
+    from retarget.validation.batch import load_grasp_file
+
+    q, W = np.zeros((2, 3)), np.stack([np.eye(4)] * 2)
+    written = with_npz_aliases({"q": q, "T_world_wrist": W})
+    assert written["wrist_pose"] is W and written["T_world_wrist"] is W
+    assert set(resolve_npz_aliases(written)) == {"q", "T_world_wrist"}
+    np.savez(tmp_path / "old.npz", q=q, wrist_pose=W)  # a file of 0.1
+    g = load_grasp_file(tmp_path / "old.npz")
+    assert "wrist_pose" not in g
+    np.testing.assert_array_equal(g["T_world_wrist"], W)
+    assert g["finite"].all()

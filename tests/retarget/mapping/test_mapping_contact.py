@@ -126,7 +126,7 @@ def test_dexmv_shadow_grasp_stays_out_of_the_bottle(dexmv):
     parts = ConvexParts.from_meshes([bottle.mesh])
     seq = Retargeter(hand, "C", wrist="free", object_parts=parts).map_sequence(k, T_wo)
     hull = object_from_mesh(bottle.mesh.convex_hull, name="mustard_hull")
-    pen = [penetration(hand, seq.q[t], seq.wrist_pose[t], hull, T_wo[t], voxel=0.004).max_depth_m
+    pen = [penetration(hand, seq.q[t], seq.T_world_wrist[t], hull, T_wo[t], voxel=0.004).max_depth_m
            for t in range(len(k))]
     assert seq.converged_mean_only.all(), seq.frame_reasons()
     # the per-keypoint limit (40 mm) flags one frame of 14 here (thumb_mcp 41 mm off, measured): not more

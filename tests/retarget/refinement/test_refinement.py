@@ -13,6 +13,7 @@ from _validation_grasp_fit import BOX_HALF, GRIPPER_URDF, Q_CONTACT, gripper_pos
 from conftest import shared_path
 from hands.robot import load_hand, load_urdf
 from retarget.mapping import ConvexParts
+from retarget.mapping.result import NPZ_KEY_ALIASES
 from retarget.refinement import (
     ContactIntent,
     ExecuteOptions,
@@ -142,7 +143,7 @@ def test_every_bad_grasp_gets_a_status_and_a_reason(inspire):
     obj, T_wo = box_in_front(inspire, q0)
     far = T_wo.copy()
     far[:3, 3] += [1.0, 0.0, 0.0]  # a metre away: out of reach
-    mapped = {"q": np.stack([q0, q0, q0]), "wrist_pose": np.stack([np.eye(4)] * 3),
+    mapped = {"q": np.stack([q0, q0, q0]), "T_world_wrist": np.stack([np.eye(4)] * 3),
               "converged": np.array([True, True, False])}
     opts = RefineOptions(mujoco=False, progress=False, refine_unconverged=False)
     res = refine_grasps(inspire, mapped, obj, np.stack([T_wo, far, T_wo]), options=opts)
@@ -251,7 +252,7 @@ def test_refine_command_json_and_npz(tmp_path, inspire, capsys):
     mesh = tmp_path / "box.stl"
     obj.mesh.export(mesh)
     np.save(tmp_path / "pose.npy", T_wo)
-    np.savez(tmp_path / "mapped.npz", q=np.stack([q0, q0]), wrist_pose=np.stack([np.eye(4)] * 2),
+    np.savez(tmp_path / "mapped.npz", q=np.stack([q0, q0]), T_world_wrist=np.stack([np.eye(4)] * 2),
              converged=np.array([True, False]))
     out = tmp_path / "refined.npz"
     rc = main(["refine", str(tmp_path / "mapped.npz"), "--hand", "inspire", "--object", str(mesh), "--object-pose",
@@ -265,7 +266,9 @@ def test_refine_command_json_and_npz(tmp_path, inspire, capsys):
     assert d["per_frame"][1]["reason"].startswith("mapping did not converge")
     z = np.load(out)
     assert z["q"].shape == (2, inspire.n_joints) and list(z["joint_names"]) == list(inspire.joint_names)
-    assert z["wrist_pose"].shape == (2, 4, 4) and z["checks"].shape == (2, 4)
+    assert z["T_world_wrist"].shape == (2, 4, 4) and z["checks"].shape == (2, 4)
+    for new, old in NPZ_KEY_ALIASES.items():  # the 0.1 names, for one release
+        np.testing.assert_array_equal(z[old], z[new])
     assert list(z["status"]) == [d["per_frame"][0]["status"], d["per_frame"][1]["status"]]
     assert list(z["mapping_converged"]) == [True, False] and z["strategy"].shape == (2,)
     assert ContactIntent  # the intent type is part of the public API

@@ -118,8 +118,8 @@ def test_cli_validate_json_reports_the_mujoco_fields_on_the_real_svh_grasp(bottl
     hand = load_hand(name, model="vendor", vendor_dir=shared_path("data", "hands"))
     yml = shared_path("data", "reference", "dex_retargeting_configs", "offline", yml)
     q, T_ww, T_wo, _ = fit_dexmv_grasp(hand, yml, _npz(), bottle, frame)
-    # the layout `retarget map --out` writes: q (T, n), wrist_pose (T, 4, 4)
-    np.savez(tmp_path / "GRASP.npz", q=q[None], wrist_pose=T_ww[None], hand=name)
+    # the layout `retarget map --out` writes: q (T, n), T_world_wrist (T, 4, 4)
+    np.savez(tmp_path / "GRASP.npz", q=q[None], T_world_wrist=T_ww[None], hand=name)
     np.save(tmp_path / "pose.npy", T_wo)
     g = dexmv_gravity_dir(_npz())
     rc = main(["validate", str(tmp_path / "GRASP.npz"), "--hand", name, "--model", "vendor", "--vendor-dir",

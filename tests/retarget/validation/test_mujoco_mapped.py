@@ -66,7 +66,7 @@ def test_mapped_dexmv_grasp_validated_end_to_end(mapped, bottle):
     name, hand, f, seq, kp, T_wo = mapped
     # solver test and mean error; the per-keypoint 40 mm limit is not what this end-to-end check is about
     assert bool(seq.converged_mean_only[0]), seq.frame_reasons()[0]
-    q, T_ww = seq.q[0], seq.wrist_pose[0]
+    q, T_ww = seq.q[0], seq.T_world_wrist[0]
     g = dexmv_gravity_dir(_npz())
     vendor = load_hand(name, model="vendor", vendor_dir=shared_path("data", "hands"))
     assert tuple(vendor.joint_names) == tuple(hand.joint_names)  # the same q drives the vendor URDF
@@ -102,7 +102,7 @@ def test_opened_mapped_grasp_fails_every_check(mapped, bottle):
     name, hand, f, seq, kp, T_wo = mapped
     q_ind = np.clip(0.0, hand.lower_independent, hand.upper_independent)
     q_open = np.clip(hand.coupling.expand(q_ind), hand.lower, hand.upper)
-    rep = validate_grasp(hand, q_open, seq.wrist_pose[0], bottle, T_wo, frame=f, options=ValidationOptions(mu=MU),
+    rep = validate_grasp(hand, q_open, seq.T_world_wrist[0], bottle, T_wo, frame=f, options=ValidationOptions(mu=MU),
                          mujoco=MujocoOptions(config=CheckConfig()), gravity_dir=dexmv_gravity_dir(_npz()))
     mj = rep.mujoco
     assert not (rep.is_force_closure or mj.disturbance.passed or mj.lift.passed or mj.gravity.passed or mj.passed
