@@ -67,7 +67,8 @@ def map_keypoints(hand: Hand, keypoints, obj=None, T_world_object=None, *, rule:
     ((4,4) or (T,4,4), the keypoints' frame) the mapping keeps the hand out of the object: its convex
     decomposition (``decompose``, as ``retarget map --object``) enters the problem and captured keypoints inside
     it are corrected first. ``rule`` A/B/C or a custom rule, ``wrist`` "free" or "fixed"; other keyword arguments
-    go to :class:`~retarget.mapping.Retargeter` (``self_collision=True``, ``solver_options=``, ...).
+    go to :class:`~retarget.mapping.Retargeter` (``contact=ContactOptions(self_collision=True)``,
+    ``options=MappingOptions(...)``, ``scale=``).
     """
     parts = None if obj is None else _convex_parts(obj, decompose)
     if parts is not None and T_world_object is None:
@@ -87,7 +88,8 @@ def refine(hand: Hand, mapped, obj, T_world_object=None, **options) -> Refinemen
 
 def validate(hand: Hand, q, T_world_wrist, obj, T_world_object=None, **options) -> GraspReport:
     """Every check of one grasp: contacts, force closure, penetration, self-collision and, with ``mujoco=True``,
-    the MuJoCo checks (:func:`retarget.validation.validate_grasp`). ``obj`` a ToolObject or a mesh path."""
+    the MuJoCo checks (:func:`retarget.validation.validate_grasp`: ``options=`` ValidationOptions, ``mujoco=``
+    True or MujocoOptions, ``gravity_dir=``). ``obj`` a ToolObject or a mesh path."""
     if isinstance(obj, (str, Path)):
         obj = _load_object(obj)
     return validate_grasp(hand, q, T_world_wrist, obj, T_world_object, **options)

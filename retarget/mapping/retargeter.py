@@ -166,7 +166,6 @@ class Retargeter:
         self.hand = hand
         self.spec = mapping_spec(hand)
         self.options, self.contact = options, contact
-        self.keypoint_limit = float(options.keypoint_limit)
         self.side = hand.description.side  # a left hand matches left-hand keypoints (retarget.mapping.sides)
         # "auto": the fixed wrist unless the hand's thumb cannot stand where a human's does (morphology.assess)
         self.morphology = assess(hand)
@@ -197,18 +196,14 @@ class Retargeter:
         # Lift targets out of the object only when there is an object (see retarget.mapping.contact).
         self.contact_targets = bool(contact.contact_targets) and object_parts is not None
         self.contact_model = contact_model(hand, self.correspondences, spheres) if self.contact_targets else None
-        self.retry_restarts = int(options.retry_restarts)
-        self.contact_distance = float(contact.contact_distance)
-        self.solver = options.solver
-        self.solver_options = options.solver_options
         self.scale_mode = scale
-        self._compiled = CompiledProblem(self.problem) if self.solver == "lm" else None
-        self._ipopt = IpoptSolver(self.problem) if self.solver == "ipopt" else None
+        self._compiled = CompiledProblem(self.problem) if self.options.solver == "lm" else None
+        self._ipopt = IpoptSolver(self.problem) if self.options.solver == "ipopt" else None
         self.robot_length = self._robot_length()
         # One-time set-up belongs to construction: load what the per-frame path imports lazily.
         import hands.human  # noqa: F401
-        if self.solver == "lm":  # a skipped (NaN) frame: runs the whole call path once, solves nothing
-            solve_lm(self.problem, np.full((1, self.problem.n_params), np.nan), self.x0, self.solver_options,
+        if self.options.solver == "lm":  # a skipped (NaN) frame: runs the whole call path once, solves nothing
+            solve_lm(self.problem, np.full((1, self.problem.n_params), np.nan), self.x0, self.options.solver_options,
                      self._compiled)
 
     @property
@@ -285,7 +280,7 @@ class Retargeter:
             if self.contact_model is not None and self.object_parts is not None:  # built together
                 targets, T_world_root = correct_targets(
                     self.contact_model, self.object_parts, k, scale, T_world_root, T_wo,
-                    margin=self.problem_options.penetration_margin, contact_distance=self.contact_distance)
+                    margin=self.problem_options.penetration_margin, contact_distance=self.contact.contact_distance)
         parts = [targets.reshape(T, -1), T_world_root.reshape(T, 16)]
         if T_ow is not None:
             parts.append(T_ow.reshape(T, 16))
@@ -353,10 +348,10 @@ class Retargeter:
         return float(0.5 * (lo + hi))
 
     def _solve(self, params):
-        if self.solver == "lm":
-            raw = solve_lm(self.problem, params, self.x0, self.solver_options, self._compiled)
-            return self._retry_failed(params, raw) if self.retry_restarts else raw
-        return self._ipopt.solve(params, self.x0, warm_start=self.solver_options.warm_start)
+        if self.options.solver == "lm":
+            raw = solve_lm(self.problem, params, self.x0, self.options.solver_options, self._compiled)
+            return self._retry_failed(params, raw) if self.options.retry_restarts else raw
+        return self._ipopt.solve(params, self.x0, warm_start=self.options.solver_options.warm_start)
 
     def _retry_failed(self, params, raw):
         """Frames that did not converge (solver test or mean error tolerance) are solved again from the open hand
@@ -369,7 +364,8 @@ class Retargeter:
         bad = np.flatnonzero(~ok.converged_mean_only & np.isfinite(params).all(axis=1))
         if not len(bad):
             return raw
-        opts = replace(self.solver_options, restarts=self.retry_restarts, restart_every_frame=True, warm_start=False)
+        opts = replace(self.options.solver_options, restarts=self.options.retry_restarts, restart_every_frame=True,
+                       warm_start=False)
         again = solve_lm(self.problem, params[bad], self.x0, opts, self._compiled)
         better = again.cost < raw.cost[bad]
         out = {k: np.array(getattr(raw, k), copy=True) for k in ("x", "residuals", "cost", "iterations", "status",
@@ -381,7 +377,7 @@ class Retargeter:
         return replace(raw, **out)
 
     def _classify(self, status, err, finite):
-        return classify_frames(status, err, finite, self.problem_options.error_tolerance, self.keypoint_limit)
+        return classify_frames(status, err, finite, self.problem_options.error_tolerance, self.options.keypoint_limit)
 
     def _keypoint_errors(self, residuals: np.ndarray) -> np.ndarray:
         K = len(self.correspondences)
@@ -449,9 +445,9 @@ class Retargeter:
             actuators=act, T_world_wrist=wrist, keypoint_error=err, converged=verdict.converged, status=verdict.status,
             iterations=raw.iterations, cost=raw.cost, seconds=raw.seconds, scale=scale, max_penetration=pen,
             converged_mean_only=verdict.converged_mean_only,
-            info={"wrist": self.problem_options.wrist, "solver": self.solver, "side": self.side,
+            info={"wrist": self.problem_options.wrist, "solver": self.options.solver, "side": self.side,
                   "error_tolerance_mm": self.problem_options.error_tolerance * 1e3,
-                  "keypoint_limit_mm": self.keypoint_limit * 1e3, **self.morphology.info()},
+                  "keypoint_limit_mm": self.options.keypoint_limit * 1e3, **self.morphology.info()},
         )
 
     def _penetration(self, raw) -> np.ndarray:

@@ -281,3 +281,18 @@ def test_hull_lower_bound_and_the_culled_distance_are_exact_where_they_must_be()
         np.testing.assert_allclose(cut[sel], exact[sel], atol=1e-12)
         assert np.all(cut[~sel] > level)
     assert (exact < 0).any() and ((exact > 0) & (lb < 0)).any()  # the hole: outside the torus, inside its hull
+
+
+def test_a_mesh_file_in_millimetres_is_decomposed_in_metres(tmp_path):
+    """The one decomposition path (ToolObject.convex_decomposition) serves a file read in other units too: its
+    mesh scaled to metres is decomposed (what `retarget map --object-units mm` collides with)."""
+    from retarget.mapping import ConvexParts
+
+    path = tmp_path / "box_mm.stl"
+    trimesh.creation.box((40.0, 60.0, 80.0)).export(path)
+    box = load_object(path, units="mm")
+    parts = box.convex_decomposition()
+    assert parts is box.convex_decomposition() and parts.method in ("coacd", "convex-hull")
+    assert parts.volume_m3 == pytest.approx(0.04 * 0.06 * 0.08, rel=0.05)
+    d, _ = ConvexParts.from_object(box).distance_and_normal(np.array([[0.0, 0.0, 0.0]]))
+    assert d[0] == pytest.approx(-0.02, abs=2e-3)

@@ -228,3 +228,16 @@ def test_renamed_npz_keys_are_written_and_read_under_their_old_names_too(tmp_pat
     assert "wrist_pose" not in g
     np.testing.assert_array_equal(g["T_world_wrist"], W)
     assert g["finite"].all()
+
+
+def test_mapping_options_are_checked_when_made():
+    from retarget.mapping import ContactOptions
+
+    with pytest.raises(RetargetError, match="unknown solver 'newton'; valid solvers: lm, ipopt"):
+        MappingOptions(solver="newton")
+    with pytest.raises(RetargetError, match="retry_restarts must be >= 0"):
+        MappingOptions(retry_restarts=-1)
+    with pytest.raises(RetargetError, match="keypoint_limit must be > 0"):
+        MappingOptions(keypoint_limit=float("nan"))
+    with pytest.raises(RetargetError, match="contact_distance must be >= 0"):
+        ContactOptions(contact_distance=-0.01)

@@ -148,3 +148,10 @@ def test_hand_pose_outside_its_limits_and_nan_are_clear_errors(probe):
         validate_grasp(probe, np.array([np.nan, 0.0]), None, obj, T)
     with pytest.raises(InputError, match="must end in dimension 2"):
         validate_grasp(probe, np.zeros(3), None, obj, T)
+
+
+def test_validation_options_are_checked_when_made():
+    from retarget.validation import ValidationOptions
+
+    with pytest.raises(ValidationInputError, match="mu must be a finite number >= 0, got nan"):
+        ValidationOptions(mu=float("nan"))
