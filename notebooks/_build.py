@@ -157,7 +157,7 @@ from retarget.validation.penetration import penetration
 
 hull = object_from_mesh(bottle.mesh.convex_hull, name="mustard_hull")
 exact = np.array([
-    penetration(shadow, seq.q[t], seq.wrist_pose[t], hull, T_world_object[t], voxel=0.004).max_depth_m
+    penetration(shadow, seq.q[t], seq.T_world_wrist[t], hull, T_world_object[t], voxel=0.004).max_depth_m
     for t in tqdm(range(len(seq)), desc="exact penetration", mininterval=5)
 ])
 # how deep the keypoints as captured are inside the same hull: what the target correction had to undo
@@ -273,7 +273,7 @@ sys.path.insert(0, str(ROOT / "bench"))  # bench/ is a folder of scripts, not a 
 import _grasp_fit
 
 from hands.robot import load_hand
-from retarget.validation import validate_grasp
+from retarget.validation import MujocoOptions, ValidationOptions, validate_grasp
 from retarget.validation.mujoco_checks import CheckConfig
 from transfer.objects import load_object
 
@@ -291,9 +291,9 @@ print("gravity in the camera frame:", np.round(gravity_dir, 3))'''),
 import tempfile
 
 render_dir = Path(tempfile.mkdtemp(prefix="retarget_nb_"))
-report = validate_grasp(svh, q, T_world_wrist, bottle, T_world_object, frame=FRAME, mu=MU, mujoco=True,
-                        gravity_dir=gravity_dir,
-                        mujoco_kwargs={"config": CheckConfig(), "render_dir": render_dir, "render_prefix": "held"})
+report = validate_grasp(svh, q, T_world_wrist, bottle, T_world_object, frame=FRAME,
+                        options=ValidationOptions(mu=MU), gravity_dir=gravity_dir,
+                        mujoco=MujocoOptions(config=CheckConfig(), render_dir=render_dir, render_prefix="held"))
 print(json.dumps(report.to_dict(), indent=1))'''),
         ("code", '''\
 def show_renders(paths, title):
@@ -322,10 +322,9 @@ wraps the bottle, and the checks must say so."""),
         ("code", '''\
 q_open = np.clip(svh.coupling.expand(np.clip(0.0, svh.lower_independent, svh.upper_independent)),
                  svh.lower, svh.upper)
-opened = validate_grasp(svh, q_open, T_world_wrist, bottle, T_world_object, frame=FRAME, mu=MU, mujoco=True,
-                        gravity_dir=gravity_dir,
-                        mujoco_kwargs={"config": CheckConfig(), "render_dir": render_dir,
-                                       "render_prefix": "opened"})
+opened = validate_grasp(svh, q_open, T_world_wrist, bottle, T_world_object, frame=FRAME,
+                        options=ValidationOptions(mu=MU), gravity_dir=gravity_dir,
+                        mujoco=MujocoOptions(config=CheckConfig(), render_dir=render_dir, render_prefix="opened"))
 d = opened.to_dict()
 print(json.dumps({k: d[k] for k in ("passed", "force_closure", "fc_margin", "fc_verdict", "n_contacts")}
                  | {f"mujoco_{k}": d["mujoco"][k] for k in ("passed", "disturbance_passed", "lift_passed",
@@ -367,9 +366,9 @@ print(f"settled grasp: force-closure margin {g.settled_fc_margin:.3f}, refined-q
 scene = build_scene(shadow, [(np.asarray(bottle.vertices), np.asarray(bottle.faces))],
                     SceneConfig(gravity_dir=tuple(gravity_dir)))
 views = []
-scene.reset(np.asarray(mapped.q[0]), np.asarray(mapped.wrist_pose[0]), T_bottle[F2])
+scene.reset(np.asarray(mapped.q[0]), np.asarray(mapped.T_world_wrist[0]), T_bottle[F2])
 views.append(("mapped (does not hold)", render_image(scene, width=360, height=300)))
-scene.reset(np.asarray(g.settled_q), np.asarray(g.settled_wrist_pose), np.asarray(g.settled_object_pose))
+scene.reset(np.asarray(g.settled_q), np.asarray(g.T_world_wrist_settled), np.asarray(g.T_world_object_settled))
 views.append((f"refined: {g.strategy} ({g.status})", render_image(scene, width=360, height=300)))
 fig, axes = plt.subplots(1, 2, figsize=(9, 3.6))
 for ax, (title, image) in zip(axes, views):

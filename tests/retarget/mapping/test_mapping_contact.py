@@ -7,7 +7,7 @@ import trimesh
 
 from conftest import shared_path
 from hands.robot import load_hand
-from retarget.mapping import ConvexParts, ProblemOptions, Retargeter, build_problem, resolve_rule
+from retarget.mapping import ContactOptions, ConvexParts, ProblemOptions, Retargeter, build_problem, resolve_rule
 from retarget.mapping.contact import keypoint_clearances, lift_targets, palm_shift
 from retarget.mapping.geometry import hand_spheres
 from retarget.mapping.retargeter import mapping_spec
@@ -126,7 +126,7 @@ def test_dexmv_shadow_grasp_stays_out_of_the_bottle(dexmv):
     parts = ConvexParts.from_meshes([bottle.mesh])
     seq = Retargeter(hand, "C", wrist="free", object_parts=parts).map_sequence(k, T_wo)
     hull = object_from_mesh(bottle.mesh.convex_hull, name="mustard_hull")
-    pen = [penetration(hand, seq.q[t], seq.wrist_pose[t], hull, T_wo[t], voxel=0.004).max_depth_m
+    pen = [penetration(hand, seq.q[t], seq.T_world_wrist[t], hull, T_wo[t], voxel=0.004).max_depth_m
            for t in range(len(k))]
     assert seq.converged_mean_only.all(), seq.frame_reasons()
     # the per-keypoint limit (40 mm) flags one frame of 14 here (thumb_mcp 41 mm off, measured): not more
@@ -137,7 +137,7 @@ def test_dexmv_shadow_grasp_stays_out_of_the_bottle(dexmv):
     assert 0.01 < np.mean(seq.target_shift) < 0.06
     s = seq.summary()
     assert s["mean_target_shift_mm"] > 10 and s["mean_capture_error_mm"] >= s["mean_keypoint_error_mm"]
-    without = Retargeter(hand, "C", wrist="free", contact_targets=False, object_parts=parts).map_sequence(k, T_wo)
+    without = Retargeter(hand, "C", wrist="free", contact=ContactOptions(contact_targets=False), object_parts=parts).map_sequence(k, T_wo)
     assert without.target_shift is None
     # the plain penalty (targets left inside the bottle) ends much farther from what it aims at: measured 14.5 mm
     # against 7.7 mm for the corrected targets (every 3rd frame of 40–79, fresh CI run)
