@@ -231,7 +231,7 @@ def test_refined_build_rows_carry_the_settled_annotation_and_resume_the_same(tmp
 def test_refined_real_grasps_interrupted_and_resumed_give_the_uninterrupted_rows(tmp_path):
     """The issue's set in small: DexMV contact frames (the bottle at its captured pose) and a human grasp the
     refinement stage makes with the hand model on a YCB scan, refined (closed-loop MuJoCo) on a built-in hand.
-    SIGINT after the first of four shards, then the same command again: the rows of an uninterrupted build."""
+    SIGINT after the first of five shards, then the same command again: the rows of an uninterrupted build."""
     from conftest import shared_path
 
     human = shared_path("data", "human")
@@ -247,7 +247,7 @@ def test_refined_real_grasps_interrupted_and_resumed_give_the_uninterrupted_rows
 name = "dexmv_mustard"
 keypoints = "{human / 'dexmv_relocate_mustard.npz'}"
 key = "keypoints_cam"
-frames = "44:47"
+frames = "44:48"
 object = "{human / 'dexmv_mustard_bottle_centered.obj'}"
 object_pose = "{human / 'dexmv_relocate_mustard.npz'}:mustard_pose_cam"
 gravity_dir = "-object_z"
@@ -270,9 +270,9 @@ intent = "use"
                           text=True, timeout=900)
     assert full.returncode == 0, full.stderr[-2000:]
     rows = _rows(tmp_path / "full")
-    assert len(rows) == 4 and all(r["refined"] for r in rows)
+    assert len(rows) == 5 and all(r["refined"] for r in rows)
     assert {r["object"] for r in rows} == {"dexmv_mustard_bottle_centered", "025_mug"}
-    assert sum(r["status"] == "ok" for r in rows) >= 3, [r["reason"] for r in rows]
+    assert sum(r["status"] == "ok" for r in rows) >= 4, [r["reason"] for r in rows]
     out = tmp_path / "interrupted"
     proc = subprocess.Popen(base + ["--out", str(out)], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True)
@@ -284,7 +284,7 @@ intent = "use"
     proc.send_signal(signal.SIGINT)
     _, stderr = proc.communicate(timeout=600)
     assert proc.returncode == 130 and "Traceback" not in stderr, stderr[-2000:]
-    assert 0 < read_annotations(out).num_rows < 4  # the running and the one queued shard finish, the rest are left
+    assert 0 < read_annotations(out).num_rows < 5  # the running shard and the two queued (one worker) finish
     resumed = subprocess.run(base + ["--out", str(out), "--json"], env=env, capture_output=True, text=True,
                              timeout=900)
     assert resumed.returncode == 0, resumed.stderr[-2000:]
