@@ -15,15 +15,19 @@ ROOT = Path(__file__).resolve().parents[1]
 LAYERS = ("hands", "transfer", "retarget")  # bottom to top: a package may import only itself and those before it
 # (importer, imported) pairs that break the layer rule and are accepted for now, each with its reason; empty today
 LAYER_EXCEPTIONS: dict[tuple[str, str], str] = {}
+# The C++ extension modules (cpp_ext/CMakeLists.txt installs each beside its users): leaves of the graph.
+EXTENSIONS = ("hands._core", "retarget._core")
 
 
-def _modules() -> dict[str, Path]:
+def _modules() -> dict[str, Path | None]:
     mods = {}
     for pkg in LAYERS:
         for path in sorted((ROOT / pkg).rglob("*.py")):
             parts = path.relative_to(ROOT).with_suffix("").parts
             name = ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
             mods[name] = path
+    for name in EXTENSIONS:
+        mods[name] = None
     return mods
 
 
@@ -51,6 +55,9 @@ def import_graph() -> dict[str, set[str]]:
     mods = _modules()
     graph = {}
     for name, path in mods.items():
+        if path is None:  # compiled: imports nothing of ours
+            graph[name] = set()
+            continue
         tree = ast.parse(path.read_text(encoding="utf-8"), str(path))
         edges = set()
         for node in ast.walk(tree):
@@ -105,6 +112,15 @@ def test_the_graph_sees_the_packages():
     assert len(graph) > 100
     assert "hands.robot.hand" in graph["hands.robot"]  # a package's __init__ importing its module
     assert "hands.errors" in graph["hands.robot.hand"]  # a relative import two levels up
+
+
+def test_each_extension_is_used_from_its_own_layer_or_above():
+    """hands._core (geometry) serves every layer; retarget._core (the solvers) only retarget/."""
+    users = {ext: sorted(m for m, targets in import_graph().items() if ext in targets) for ext in EXTENSIONS}
+    assert "hands.collision" in users["hands._core"] and "transfer.objects" in users["hands._core"]
+    assert users["retarget._core"] and all(m.startswith("retarget.") for m in users["retarget._core"])
+    assert "retarget.mapping.solvers" in users["retarget._core"]
+    assert "retarget.validation.force_closure" in users["retarget._core"]
 
 
 def test_no_import_cycles():

@@ -3,7 +3,7 @@
 - ``"lm"`` (default, the fast path): box-constrained robust Levenberg–Marquardt over the problem's
   residual/Jacobian: the hand-only kernel (``problem.kernel_fn``, compiled to C by CasADi's code generator, one
   library per hand, rule and wrist mode) and the penetration / self-collision rows computed at run time from
-  it (``problem.runtime``), run frame after frame in the C++ core (``hands._core.lm_solve_sequence``) with
+  it (``problem.runtime``), run frame after frame in the C++ core (``retarget._core.lm_solve_sequence``) with
   warm start and an optional temporal smoothness term. Without a C compiler the same algorithm and rows run
   in NumPy (:func:`evaluate_problem`; slower; reported in ``backend`` and ``fallback_reason``).
 - ``"ipopt"``: the same objective, cold-started per frame through CasADi's nlpsol (IPOPT), for offline data and
@@ -24,7 +24,7 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-import hands._core as _core
+import retarget._core as _core
 from hands.kinematics.codegen import CodegenError, compile_library
 
 from ..errors import RetargetError

@@ -214,9 +214,9 @@ def search_directions() -> np.ndarray:
 
 def _core():
     try:
-        import hands._core as _core
+        import retarget._core as _core
     except ImportError as exc:  # the package is installed without its compiled core
-        raise SolverError(f"the C++ core hands._core is not built ({exc}); run ./dev setup") from None
+        raise SolverError(f"the C++ core retarget._core is not built ({exc}); run ./dev setup") from None
     return _core
 
 
