@@ -4,7 +4,8 @@ Per grasp: contact intent (:mod:`.intent`) → contact refinement (:mod:`.optimi
 q (:func:`retarget.validation.report.validate_grasp`: contacts, QP force-closure margin, penetration, self-collision)
 → closed-loop execution and the MuJoCo checks (:mod:`.execute`). When that pose does not hold (or breaks the
 penetration / self-collision limit), up to ``max_reseats`` re-seats (:mod:`.reseat`: the palm placed on the
-object; then as many again with the thumb opposed, when none of those held) are refined and executed the same way; the first that holds is kept, with its ``strategy`` named. A held
+object; then, while none holds, again with the thumb opposed and with the hand rolled) are refined and executed the
+same way; the first that holds is kept, with its ``strategy`` named. A held
 grasp's settled state (the annotation) is checked geometrically again (``settled_fc_margin``,
 ``settled_max_penetration_m``). Every grasp gets a :class:`RefinedGrasp` with a ``status`` and a ``reason``;
 none is dropped:
@@ -41,7 +42,7 @@ from .intent import (
     intent_from_capture,
 )
 from .optimise import OptimiseOptions, OptimiseResult, refine_contacts
-from .reseat import PALM_KEYPOINTS, reseat_candidates
+from .reseat import PALM_KEYPOINTS, RESEAT_ROUNDS, reseat_candidates
 
 STATUSES = ("held", "refined", "not_held", "no_contact", "mapping_not_converged", "invalid_object", "invalid_input")
 # Planes of the object's convex hull kept for the refinement: the mapping's 32 enlarge the DexMV bottle's hull by
@@ -65,8 +66,8 @@ class RefineOptions:
     # with the mapping's verdict in its reason and ``mapping_converged``; False gives it the status
     # ``mapping_not_converged`` instead.
     refine_unconverged: bool = True
-    # Re-seats (:mod:`.reseat`) tried, in order, when the refined pose does not hold, per round (thumb open,
-    # then opposed: up to twice this many); 0: none.
+    # Re-seats (:mod:`.reseat`) tried, in order, when the refined pose does not hold, per round (reseat.RESEAT_ROUNDS:
+    # thumb open, thumb opposed, hand rolled); 0: none.
     max_reseats: int = 6
     # the q a re-seat's refinement starts from: "mapped", "preshape" (flexion open: no finger starts on another),
     # or "both" (each seat refined from each; the mapped start first among equals)
@@ -413,8 +414,8 @@ def refine_one(hand, q, T_world_wrist, tool, parts, T_world_object, *, keypoints
                options: RefineOptions | None = None, scene=None) -> RefinedGrasp:
     """Refine and check one grasp (see :func:`refine_grasps`; ``parts`` the object's ConvexParts): the mapped pose
     refined towards the intent first; when that does not hold, up to ``max_reseats`` re-seats (:mod:`.reseat`:
-    the palm placed on the object, then the same refinement with the grasp type's intent; a second round with the
-    thumb opposed when none held), the first that holds kept. Numbers (displacement, times) are from the mapped pose and over every attempt."""
+    the palm placed on the object, then the same refinement with the grasp type's intent; more rounds while none
+    held, :data:`.reseat.RESEAT_ROUNDS`), the first that holds kept. Numbers (displacement, times) are from the mapped pose and over every attempt."""
     t0 = time.perf_counter()
     o = options or RefineOptions()
     T_wo = np.asarray(T_world_object, float)
@@ -428,14 +429,14 @@ def refine_one(hand, q, T_world_wrist, tool, parts, T_world_object, *, keypoints
     if not first.held and o.mujoco and o.max_reseats > 0:
         # Every seat is refined first (tenths of a second each); the ones within the geometric limits are then
         # executed, force closure of the refined q first (fewest degrees of turn among equals), until one holds.
-        # Round two, only when no seat of round one held, seats the hand again with its thumb opposed.
+        # The later rounds (reseat.RESEAT_ROUNDS: thumb opposed, then the hand rolled) only when no seat held.
         seat_intent = intent_for_grasp_type(hand, intent.grasp_type or o.grasp_type)
         starts = ("mapped", "preshape") if o.reseat_start == "both" else (o.reseat_start,)
         fallback = None
-        for thumb in ("open", "opposed"):
+        for thumb, rolls, axis_seats in RESEAT_ROUNDS:
             seats = []
             for cand in reseat_candidates(hand, q, T_world_wrist, tool, parts, T_wo, max_candidates=o.max_reseats,
-                                          thumb=thumb):
+                                          thumb=thumb, rolls_deg=rolls, axis_seats=axis_seats):
                 for k, start in enumerate(starts):
                     label = f"{cand.label} from {start}" + (", thumb opposed" if thumb == "opposed" else "")
                     g = _attempt(hand, q if start == "mapped" else cand.q, cand.T_world_wrist, tool, parts, T_wo,

@@ -15,9 +15,11 @@ can and gives the hand what it needs to hold:
      vertices), n = ∓e_k and l = ±e1, at the mapped pose's height along e1: a wrap round the long axis.
 3. Preshape: the mapped q with every flexion joint open (abduction and thumb rotation kept); the wrist slides
    along the seat's direction until the hand's collision spheres are ``standoff_m`` off the object.
-   A second round (:func:`opposed_preshape`, tried by the caller only when no seat of the first held) turns the
-   thumb to face the fingers first: a thumb mapped alongside the index (a transferred grasp of a large bottle
-   on Inspire, its yaw near 0) cannot swing across the palm by the local refinement.
+   Two more rounds, each tried by the caller only when no seat before it held (:data:`RESEAT_ROUNDS`): the same
+   seats with the thumb turned to face the fingers (:func:`opposed_preshape`: a thumb mapped alongside the
+   index, a transferred grasp of a large bottle on Inspire with its yaw near 0, cannot swing across the palm in
+   the local refinement), then the nearest side with the hand rolled ±90° about the palm normal (fingers along
+   the long axis instead of round it: Shadow high on the wide body of the bleach bottle).
 4. Seats whose palm centre travels more than ``max_palm_travel_m`` (25 cm) are dropped (the object is then out of
    reach of this grasp, not a seat away); the rest ordered by wrist turn (degrees) + 1000 × palm travel (m): 1 cm
    of travel weighs as 10° of turn.
@@ -41,6 +43,10 @@ from .optimise import hand_model
 
 PALM_KEYPOINTS = ("wrist", "index_mcp", "middle_mcp", "ring_mcp", "pinky_mcp")
 PRESHAPES = ("open", "opposed")
+# The re-seat rounds, in order, each tried only when no seat of the rounds before it held:
+# (thumb preshape, rolls of the nearest-side seat about the palm normal in degrees, the axis seats too).
+RESEAT_ROUNDS: tuple[tuple[str, tuple[float, ...], bool], ...] = (
+    ("open", (0.0,), True), ("opposed", (0.0,), True), ("open", (90.0, -90.0), False))
 # Where an opposed thumb's tip goes: this far in front of the palm centre along the palmar normal, where the
 # surface of an object the palm is wrapped round lies (a hand-sized object: 3-8 cm across).
 OPPOSITION_DEPTH_M = 0.04
@@ -159,12 +165,13 @@ MAX_PALM_TRAVEL_M = 0.25  # a seat further from the mapped palm is not a refinem
 
 def reseat_candidates(hand, q, T_world_wrist, tool, parts, T_world_object, *, rolls_deg=(0.0,),
                       standoff_m: float = 0.004, max_candidates: int = 6,
-                      max_palm_travel_m: float = MAX_PALM_TRAVEL_M, thumb: str = "open") -> list[ReseatCandidate]:
+                      max_palm_travel_m: float = MAX_PALM_TRAVEL_M, thumb: str = "open",
+                      axis_seats: bool = True) -> list[ReseatCandidate]:
     """Pregrasps facing the object (module doc), fewest degrees of wrist turn first; [] for a hand without a
     palm axis in its description. Families: the palm turned to the nearest surface (``rolls_deg`` about its
     normal), and the palm on each side of the object across its long axis (±second and ±third principal axis,
-    lateral palm axis along the long axis both ways: a wrap round the long axis). ``thumb``: the preshape's
-    thumb, "open" (:func:`preshape`) or "opposed" (:func:`opposed_preshape`)."""
+    lateral palm axis along the long axis both ways: a wrap round the long axis; ``axis_seats=False`` leaves
+    them out). ``thumb``: the preshape's thumb, "open" (:func:`preshape`) or "opposed" (:func:`opposed_preshape`)."""
     if thumb not in PRESHAPES:
         raise RefinementInputError(f"thumb {thumb!r} unknown; valid: {', '.join(PRESHAPES)}")
     T0 = np.asarray(T_world_wrist, float)
@@ -194,7 +201,7 @@ def reseat_candidates(hand, q, T_world_wrist, tool, parts, T_world_object, *, ro
     for roll in rolls_deg:
         seats.append((f"nearest side roll {roll:+.0f}°", _axis_angle(-n_s, np.radians(roll)) @ R_align, -n_s, p))
     along = float(np.clip((p - c) @ E[:, 0], -0.6 * half[0], 0.6 * half[0]))  # where along the long axis
-    for k in (1, 2):
+    for k in (1, 2) if axis_seats else ():
         for sgn in (1.0, -1.0):
             d = sgn * E[:, k]  # the side of the object the palm goes to
             for lsgn in (1.0, -1.0):

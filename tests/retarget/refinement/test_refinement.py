@@ -241,6 +241,14 @@ def test_reseat_candidates_face_the_object_at_the_standoff(inspire):
         gap = np.min(obj.signed_distance(pts, T_wo) - [s.radius for s in spheres])
         assert 0.0 < gap < 0.012, (c.label, gap)  # at the standoff (the sphere cover against the exact mesh)
     assert cands[0].turn_deg > 90  # the palm turned round from facing away
+    # the rolled round: the nearest side only, the hand turned ±90° about its palm normal
+    rolled = reseat_candidates(inspire, q0, np.eye(4), obj, parts, T_wo, rolls_deg=(90.0, -90.0), axis_seats=False)
+    assert sorted(c.label for c in rolled) == ["nearest side roll +90°", "nearest side roll -90°"]
+    flat = next(c for c in cands if c.label.startswith("nearest side"))
+    _, n0, l0 = _palm_frame(inspire, flat.q, flat.T_world_wrist)
+    for c in rolled:
+        _, n_r, l_r = _palm_frame(inspire, c.q, c.T_world_wrist)
+        assert n_r @ n0 > 0.99 and abs(l_r @ l0) < 0.05, c.label
 
 
 @pytest.mark.parametrize("name", ["inspire", "shadow", "allegro"])
