@@ -7,7 +7,8 @@ Transfers (human side, on the real data in ../shared):
 Per variant: mean penetration volume of the hand's capsules in the target (cm³), self-collision rate (% of grasps
 whose deepest finger overlap exceeds 1 mm, transfer.metrics), mean max penetration (mm), contact agreement, and the
 force-closure margin of the human contacts (touching samples' closest target points, inward normals, mu = 0.5; 0
-when not in closure). Timing: one transfer (alignment + shape sequence + refinement) end to end, median.
+when not in closure), and the simulation displacement (transfer.metrics.simulation_displacement: the hand's
+capsules fixed, the object free under gravity −z for 1 s in MuJoCo; median, and the share under 20 mm). Timing: one transfer (alignment + shape sequence + refinement) end to end, median.
 
     .venv/bin/python bench/bench_transfer.py [--seeds 3] [--frames 42:53] [--json out.json]
         [--hands schunk_svh shadow inspire allegro leap --robot-frames 44,48,52]
@@ -24,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 SHARED = Path(__file__).resolve().parents[2] / "shared"
+SIM_STABLE_MM = 20.0  # a grasp whose object moves less than this in the simulation (transfer.metrics) holds it
 
 
 def _human_fc_margin(res, target) -> float:
@@ -55,13 +57,16 @@ def main(argv=None) -> int:
     if not SHARED.exists():
         print(f"needs the real data in {SHARED}", file=sys.stderr)
         return 2
+    from hands.human.model import HumanHandModel
     from transfer.alignment import align
     from transfer.grasp_synthesis import synthesize_grasp
     from transfer.interpolation import shape_sequence
+    from transfer.metrics import simulation_displacement
     from transfer.objects import load_object, nearest_rotation
     from transfer.transport import VARIANTS, BaseHand, TransferOptions, transfer_grasp
 
     Y = SHARED / "data" / "objects" / "ycb"
+    template_sum = float(np.sum(HumanHandModel().template_bone_lengths))  # the capsules' scale, as transfer_grasp
     H = SHARED / "data" / "human"
     ycb = {}
 
@@ -125,7 +130,9 @@ def main(argv=None) -> int:
                                            "seconds": time.perf_counter() - t_r})
                         print(f"  robot {hname} {label} {frame}: {g0['status']} [{g0['strategy']}] {g0['reason']}",
                               file=sys.stderr, flush=True)
+            sim = simulation_displacement(r.keypoints, obj(tgt), scale=float(np.sum(bh.bone_lengths) / template_sum))
             rows.append({"pair": label, "variant": v, "penetration_volume_cm3": 1e6 * r.penetration_volume,
+                         "sim_displacement_mm": 1e3 * sim,
                          "max_penetration_mm": 1e3 * r.max_penetration, "self_collides": bool(r.self_collides),
                          "contact_agreement": r.contact_agreement, "fc_margin": _human_fc_margin(r, obj(tgt)),
                          "alignment_residual_mm": al.residual_mm, "seconds": r.seconds})
@@ -148,7 +155,9 @@ def main(argv=None) -> int:
                       "max_penetration_mm": float(np.mean([r["max_penetration_mm"] for r in rs])),
                       "contact_agreement": float(np.mean([r["contact_agreement"] for r in rs])),
                       "fc_margin": float(np.mean([r["fc_margin"] for r in rs])),
-                      "fc_fraction": float(np.mean([r["fc_margin"] > 0 for r in rs]))}
+                      "fc_fraction": float(np.mean([r["fc_margin"] > 0 for r in rs])),
+                      "sim_displacement_mm_median": float(np.median([r["sim_displacement_mm"] for r in rs])),
+                      "sim_stable_fraction": float(np.mean([r["sim_displacement_mm"] < SIM_STABLE_MM for r in rs]))}
         return out
 
     pairs = sorted({r["pair"] for r in rows})
@@ -157,13 +166,15 @@ def main(argv=None) -> int:
               "seconds_synthesis_median": statistics.median(synth_seconds),
               "alignment_residual_mm": {p: next(r["alignment_residual_mm"] for r in rows if r["pair"] == p)
                                         for p in pairs}}
-    print("| pair | variant | n | pen. volume cm³ | self-coll. % | max pen. mm | contact agr. | FC margin | FC % |")
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("| pair | variant | n | pen. volume cm³ | self-coll. % | max pen. mm | contact agr. | FC margin | FC % | "
+          f"sim. displ. mm (median) | sim. < {SIM_STABLE_MM:.0f} mm % |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for p in ["all"] + pairs:
         for v, m in result[p].items():
             print(f"| {p} | {v} | {m['n']} | {m['penetration_volume_cm3']:.3f} | {m['self_collision_pct']:.0f} | "
                   f"{m['max_penetration_mm']:.2f} | {m['contact_agreement']:.2f} | {m['fc_margin']:.4f} | "
-                  f"{100 * m['fc_fraction']:.0f} |")
+                  f"{100 * m['fc_fraction']:.0f} | {m['sim_displacement_mm_median']:.1f} | "
+                  f"{100 * m['sim_stable_fraction']:.0f} |")
     print(f"\none transfer, cold (alignment + shape sequence + 4 refinement steps): {cold:.2f} s; median with "
           f"cached set-up counted: {result['seconds_transfer_median_with_setup']:.2f} s; synthesis median "
           f"{result['seconds_synthesis_median']:.2f} s")

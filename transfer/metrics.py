@@ -9,6 +9,11 @@ Self-collision of a grasp: the L_self loss of :mod:`hands.human.self_collision`;
 deepest finger–finger overlap exceeds :data:`SELF_COLLISION_DEPTH` (1 mm; below that the capsule radii, which are
 half the phalanx widths, are within the skin's compliance). The rate over a set of grasps is the fraction that
 self-collides.
+
+Simulation displacement (the paper's stability metric): the hand's capsules held fixed, the object free under
+gravity in MuJoCo for one second; how far its centre of mass moved (m). A grasp that holds keeps it within
+millimetres; a hand sunk into the object pushes it out (contact forces resolve the overlap), one that does not
+enclose it lets it fall.
 """
 from __future__ import annotations
 
@@ -18,6 +23,7 @@ from hands.human.model import CAPSULES, HumanHandModel
 from hands.human.self_collision import self_collision_loss
 
 SELF_COLLISION_DEPTH = 0.001  # m
+SIMULATION_SECONDS = 1.0
 
 
 def _segment_distance(P: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -66,3 +72,39 @@ def capsule_penetration_volume(keypoints, sdf, model: HumanHandModel | None = No
 def self_collides(keypoints, scale: float = 1.0) -> bool:
     """Whether the grasp's deepest finger–finger overlap exceeds :data:`SELF_COLLISION_DEPTH`."""
     return bool(self_collision_loss(np.asarray(keypoints, float), scale=scale).max_penetration > SELF_COLLISION_DEPTH)
+
+
+def simulation_displacement(keypoints, obj, model: HumanHandModel | None = None, scale: float = 1.0, *,
+                            seconds: float = SIMULATION_SECONDS, gravity=(0.0, 0.0, -9.81), density: float = 500.0,
+                            friction: float = 1.0, timestep: float = 0.002) -> float:
+    """Metres the object's centre of mass moves in ``seconds`` under ``gravity`` (object frame = world), the
+    hand's capsules on ``keypoints`` (21,3) fixed and the object (a :class:`transfer.objects.ToolObject`, its
+    convex parts, ``density`` kg/m³) free; friction μ on every pair. Not finite if the simulation diverged."""
+    import mujoco
+
+    model = HumanHandModel() if model is None else model
+    kp = np.asarray(keypoints, float).reshape(21, 3)
+    radii = model.capsule_radii * scale
+    dec = obj.convex_decomposition()
+
+    def f(xs) -> str:
+        return " ".join(f"{float(x):.9g}" for x in xs)
+
+    assets = "".join(
+        f'<mesh name="p{i}" vertex="{f(V.ravel())}" face="{" ".join(str(int(i)) for i in F.ravel())}"/>'
+        for i, (V, F) in enumerate(dec.parts))
+    hand = "".join(
+        f'<geom type="capsule" fromto="{f([*kp[a], *kp[b]])}" size="{float(r):.9g}"/>'
+        for (_, a, b, _), r in zip(CAPSULES, radii))
+    parts = "".join(f'<geom type="mesh" mesh="p{i}" density="{float(density):.9g}"/>' for i in range(len(dec.parts)))
+    xml = f"""<mujoco><option timestep="{float(timestep):.9g}" gravity="{f(gravity)}" integrator="implicitfast"
+        cone="elliptic" impratio="10"/><default><geom friction="{float(friction):.9g} 0.005 0.0001" condim="4"/></default>
+        <asset>{assets}</asset><worldbody>{hand}<body name="object"><freejoint/>{parts}</body></worldbody></mujoco>"""
+    m = mujoco.MjModel.from_xml_string(xml)
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    body = m.body("object").id
+    c0 = d.xipos[body].copy()
+    for _ in range(int(round(seconds / timestep))):
+        mujoco.mj_step(m, d)
+    return float(np.linalg.norm(d.xipos[body] - c0))

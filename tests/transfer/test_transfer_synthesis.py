@@ -8,7 +8,7 @@ from conftest import shared_path
 from hands.human import HumanHandModel
 from transfer.errors import TransferError
 from transfer.grasp_synthesis import CONTACT_SAMPLES, HumanGrasp, check_intent, synthesize_grasp
-from transfer.metrics import capsule_penetration_volume
+from transfer.metrics import capsule_penetration_volume, simulation_displacement
 from transfer.objects import load_object, object_from_mesh
 
 
@@ -46,6 +46,20 @@ def test_synthesis_is_deterministic_for_a_seed():
     a = synthesize_grasp(obj, "power", seed=3)
     b = synthesize_grasp(obj, "power", seed=3)
     np.testing.assert_allclose(a.keypoints, b.keypoints, atol=1e-9)
+
+
+@pytest.mark.shared
+def test_simulation_displacement_of_a_grasp_that_holds_a_hand_away_and_a_hand_sunk_in():
+    """The human power grasp on the mug keeps it (mm); the same hand half a metre away lets it fall freely for the
+    second (½ g t² = 4.905 m, to the integrator's step); the hand pushed 2 cm into it moves it by centimetres."""
+    mug = _ycb("025_mug")
+    kp = np.asarray(synthesize_grasp(mug, "power").keypoints)
+    held = simulation_displacement(kp, mug)
+    assert held < 0.005
+    assert abs(simulation_displacement(kp + [0.5, 0.0, 0.0], mug) - 0.5 * 9.81) < 0.02
+    inward = mug.center_of_mass - kp[0]
+    sunk = simulation_displacement(kp + 0.02 * inward / np.linalg.norm(inward), mug)
+    assert sunk > 0.01 and sunk > 3 * held
 
 
 def test_penetration_volume_against_monte_carlo():
