@@ -15,6 +15,7 @@ import numpy as np
 
 from hands.fileio import read_npz
 from hands.robot import load_hand
+from transfer.objects import load_object
 
 from ..mapping.result import resolve_npz_aliases
 from .errors import ValidationInputError
@@ -39,7 +40,6 @@ class ObjectSpec:
     units: str = "m"
 
     def load(self):
-        from transfer.objects import load_object
 
         return load_object(self.path, units=self.units)
 
