@@ -29,7 +29,7 @@ import numpy as np
 import trimesh
 
 from hands.arrays import read_only
-from hands.fileio import cache_root, read_npz, save_npz
+from hands.fileio import read_npz, save_npz
 
 from .errors import ObjectError
 
@@ -116,6 +116,7 @@ def mass_properties_per_density(parts: Sequence[tuple[np.ndarray, np.ndarray]]) 
 
 
 def _cache_dir() -> Path:
+    from hands.fileio import cache_root  # the same root as the compiled kernels (hands.kinematics.codegen)
 
     return cache_root() / "coacd"
 

@@ -33,10 +33,8 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from hands.fileio import cache_root
-
 from ..arrays import read_only
-from ..errors import HandsError, InputError, UnknownNameError
+from ..errors import HandsError, InputError
 
 CFLAGS: tuple[str, ...] = ("-O3", "-shared", "-fPIC")
 COMPILE_TIMEOUT_S = 900.0
@@ -49,6 +47,7 @@ class CodegenError(HandsError):
 
 def cache_dir(path: str | os.PathLike | None = None) -> Path:
     """Where compiled libraries live: :func:`hands.fileio.cache_root` (``path`` when given) + /casadi."""
+    from hands.fileio import cache_root
 
     return cache_root(path) / "casadi"
 
@@ -111,6 +110,7 @@ class CompiledLibrary:
 
     def external(self, name: str) -> ca.Function:
         if name not in self.function_names:
+            from ..errors import UnknownNameError
 
             raise UnknownNameError("function", name, self.function_names, str(self.path))
         return ca.external(name, str(self.path))

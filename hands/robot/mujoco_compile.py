@@ -27,7 +27,6 @@ from types import MappingProxyType
 import numpy as np
 
 from ..errors import InputError, ModelError
-from .mjcf import compile_mjcf
 from .urdf import check_meshes, parse_urdf, read_urdf_source, resolve_mesh_path
 
 MUJOCO_MESH_FORMATS = (".stl", ".obj", ".msh")
@@ -162,6 +161,7 @@ def compile_hand(hand) -> MujocoHand:
             return compile_urdf(xml=builtin.urdf_xml(hand.name, hand.side), joint_names=hand.joint_names)
         raise ModelError(f"hand {hand.name!r} was loaded from a URDF string: use compile_urdf(xml=...)")
     if hand.source_format == "mjcf":
+        from .mjcf import compile_mjcf
 
         m = compile_mjcf(hand.source)
         names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, j) for j in range(m.njnt)]

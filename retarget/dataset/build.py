@@ -22,11 +22,10 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from hands.fileio import write_json
-from hands.robot import load_hand
 
 from ..errors import RetargetError
 from ..study.grasps import GraspInput, load_grasps
-from ..study.pipeline import GraspPipeline, PipelineOptions, check_setup
+from ..study.pipeline import PipelineOptions, check_setup
 from .schema import SCHEMA_VERSION, annotation_row, arrow_schema
 from .split import split_objects
 
@@ -71,7 +70,9 @@ _PIPELINES: dict = {}
 def _pipeline(hand_name: str, options: PipelineOptions):
     key = (hand_name, options)
     if key not in _PIPELINES:
+        from hands.robot import load_hand
 
+        from ..study.pipeline import GraspPipeline
 
         _PIPELINES[key] = GraspPipeline(load_hand(hand_name), options)
     return _PIPELINES[key]

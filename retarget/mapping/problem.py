@@ -36,7 +36,6 @@ from .costs import HingeCost, KeypointCost, RegularisationCost, ResidualGroup, T
 from .geometry import Sphere
 from .rules import Correspondence
 from .runtime_terms import RuntimeTerms
-from .self_collision import link_pair_overlap, self_collision_pairs
 
 
 @dataclass(frozen=True)
@@ -351,6 +350,7 @@ def build_problem(
     if self_collision and spheres:
         # only pairs that can collide where the validation looks, and that are clear at rest; one residual per
         # link pair, its deepest sphere overlap (rule, numbers and why in retarget.mapping.self_collision)
+        from .self_collision import self_collision_pairs
 
         selection = self_collision_pairs(hand, spheres, margin=options.self_collision_margin)
     pairs = np.asarray(selection.pairs) if selection is not None else np.zeros((0, 2), int)
@@ -401,6 +401,7 @@ def build_problem(
             HingeCost(options.penetration_weight).build(full, "penetration", ca.vertcat(*g), ca.vertcat(*dg))
             g_pen = ca.vertcat(*g)
         if selection is not None:
+            from .self_collision import link_pair_overlap
 
             g, dg, _ = link_pair_overlap(spheres, selection, centres, centre_jac)
             if g.numel():

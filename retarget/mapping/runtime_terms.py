@@ -23,8 +23,6 @@ import numpy as np
 
 from hands.arrays import read_only
 
-from .self_collision import link_pair_groups
-
 
 @dataclass(frozen=True, eq=False)
 class RuntimeTerms:
@@ -58,6 +56,7 @@ class RuntimeTerms:
             normals, offsets, starts = np.zeros((0, 3)), np.zeros(0), np.zeros(1, int)
         a, b, grp = [], [], []
         if selection is not None and len(selection.pairs):
+            from .self_collision import link_pair_groups
 
             for k, members in enumerate(link_pair_groups(spheres, selection.pairs).values()):
                 for i, j in members:

@@ -26,9 +26,6 @@ from pathlib import Path
 
 import numpy as np
 
-from hands.human import load_keypoints
-
-from ..commands._args import read_pose_arg
 from ..errors import RetargetError
 
 GROUP_KEYS = ("name", "keypoints", "key", "frames", "object", "object_pose", "gravity_dir", "category", "intent",
@@ -102,6 +99,7 @@ def _path(base: Path, p: str) -> str:
 
 def expand_group(entry: dict, base: Path, where: str) -> list[GraspInput]:
     """The grasps of one manifest entry (paths relative to ``base``)."""
+    from hands.human import load_keypoints
 
     unknown = sorted(set(entry) - set(GROUP_KEYS))
     if unknown:
@@ -123,6 +121,7 @@ def expand_group(entry: dict, base: Path, where: str) -> list[GraspInput]:
             raise GraspInputError(f"{where}: object mesh not found: {obj}")
         if "object_pose" not in entry:
             raise GraspInputError(f"{where}: 'object' needs 'object_pose' (its pose in the keypoints' frame)")
+        from ..commands._args import read_pose_arg
 
         poses = read_pose_arg(_path(base, str(entry["object_pose"])))  # FILE[:KEY]
         if len(poses) != 1 and len(poses) < len(K):

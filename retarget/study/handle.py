@@ -16,7 +16,6 @@ from scipy.spatial import Delaunay
 from hands.human.model import keypoint_radii
 from hands.human.poses import closed_hand  # noqa: F401  (re-exported: the grasp the handle is fitted to)
 
-from ..errors import RetargetError
 from .grasps import GraspInput
 
 FINGER_KEYPOINTS = (6, 7, 8, 10, 11, 12, 14, 15, 16, 18, 19, 20)  # PIP, DIP, tip of index..little
@@ -47,6 +46,7 @@ def handle_for(keypoints: np.ndarray) -> tuple[float, np.ndarray]:
     idx = list(FINGER_KEYPOINTS + PALM_KEYPOINTS)
     c2, radius = largest_empty_circle(k[idx] @ B, keypoint_radii()[idx])
     if not radius > 0.005:
+        from ..errors import RetargetError
 
         raise RetargetError(f"the closed hand leaves no room for a handle (radius {radius * 1e3:.1f} mm): "
                             "open it (a smaller closure)")

@@ -15,7 +15,6 @@ import numpy as np
 
 from hands.fileio import read_npz
 from hands.robot import load_hand
-from transfer.objects import load_object
 
 from ..mapping.result import resolve_npz_aliases
 from .errors import ValidationInputError
@@ -40,6 +39,7 @@ class ObjectSpec:
     units: str = "m"
 
     def load(self):
+        from transfer.objects import load_object
 
         return load_object(self.path, units=self.units)
 

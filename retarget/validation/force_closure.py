@@ -34,7 +34,6 @@ from dataclasses import dataclass, field
 from functools import lru_cache
 
 import numpy as np
-import scipy.sparse as sp
 from scipy.spatial import ConvexHull, QhullError
 
 from hands.arrays import read_only
@@ -188,6 +187,7 @@ def hull_distance_qp(W: np.ndarray, solver: str = "daqp") -> tuple[float, np.nda
         )
     P, Aeq, opts = W.T @ W, np.ones((1, N)), {}
     if solver == "osqp":
+        import scipy.sparse as sp
 
         P, Aeq = sp.csc_matrix(P), sp.csc_matrix(Aeq)
         opts = dict(eps_abs=1e-11, eps_rel=1e-11, polishing=True, max_iter=200000, raise_error=False)

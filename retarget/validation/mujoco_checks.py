@@ -61,7 +61,6 @@ from .mujoco_scene import (
     gravity_frame,
     rotation_angle_deg,
 )
-from .render import render_png
 
 DIRECTION_LABELS = ("+x", "-x", "+y", "-y", "+z", "-z")  # axes of the gravity-aligned frame, z up
 _SIGNED_AXES = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], dtype=float)
@@ -650,6 +649,7 @@ def run_mujoco_checks(
 
     def shot(name: str):
         if render_dir is not None:
+            from .render import render_png
 
             renders.append(str(render_png(scene, render_dir / f"{render_prefix}_{name}.png")))
 

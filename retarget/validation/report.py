@@ -22,7 +22,6 @@ from .errors import ValidationInputError
 from .force_closure import DEFAULT_K, ForceClosureResult, force_closure
 from .gravity import unit_gravity_dir
 from .hand_geometry import DEFAULT_SAMPLE_SPACING
-from .mujoco_scene import SceneConfig
 from .penetration import DEFAULT_VOXEL, PenetrationResult, penetration
 from .self_collision import SelfCollisionResult, self_collision
 
@@ -234,6 +233,7 @@ def _unit_or_default(gravity_dir) -> tuple[float, float, float]:
 def resolve_gravity_dir(gravity_dir, options: MujocoOptions) -> tuple[tuple[float, float, float], MujocoOptions]:
     """The gravity direction of the MuJoCo checks and ``options`` with it in their ``scene_config`` (unless a
     compiled ``scene`` carries it). Raises when ``gravity_dir`` contradicts the given scene or scene_config."""
+    from .mujoco_scene import SceneConfig
 
     scene, cfg = options.scene, options.scene_config
     have = scene.config if scene is not None else cfg

@@ -10,9 +10,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..validation import find_contacts
-from ..validation.hand_geometry import hand_geometry
-
 HAND_RGB = (0.90, 0.50, 0.15)  # orange: the test finds the hand by this colour
 OBJECT_RGB = (0.55, 0.65, 0.80)
 CONTACT_RGB = (0.85, 0.10, 0.10)
@@ -55,6 +52,7 @@ class Scene:
 
 def hand_layer(hand, q, T_world_wrist, name: str | None = None, rgb=HAND_RGB) -> Layer:
     """Every collision geometry of ``hand`` at full joints q as one mesh in the world frame."""
+    from ..validation.hand_geometry import hand_geometry
 
     geo = hand_geometry(hand)
     poses = geo.poses(np.asarray(q, float), np.asarray(T_world_wrist, float))
@@ -97,6 +95,7 @@ def grasp_scene(hand, q, T_world_wrist, obj=None, T_world_object=None, keypoints
     if obj is not None:
         layers.append(object_layer(obj, T_world_object))
         if contacts is None:
+            from ..validation import find_contacts
 
             contacts = find_contacts(hand, q, T_world_wrist, obj, T_world_object).points
     if contacts is not None and len(contacts):
