@@ -32,8 +32,7 @@ def pytest_collection_modifyitems(session, config, items):
     """Heaviest files first. ``./dev test`` hands whole files to two workers (``--dist loadfile``) in collection
     order, one at a time as each worker frees up; a long file started last keeps one core busy alone for minutes.
     The weight of a file is its number of tests, a slow-marked test counting SLOW_WEIGHT."""
-    weight: dict[str, int] = {}
+    weight: dict[Path, int] = {}
     for it in items:
-        weight[it.fspath.strpath] = weight.get(it.fspath.strpath, 0) + (SLOW_WEIGHT if it.get_closest_marker("slow")
-                                                                          else 1)
-    items.sort(key=lambda it: -weight[it.fspath.strpath])  # stable: a file's tests keep their order
+        weight[it.path] = weight.get(it.path, 0) + (SLOW_WEIGHT if it.get_closest_marker("slow") else 1)
+    items.sort(key=lambda it: -weight[it.path])  # stable: a file's tests keep their order

@@ -5,10 +5,9 @@ q (:func:`retarget.validation.report.validate_grasp`: contacts, QP force-closure
 → closed-loop execution and the MuJoCo checks (:mod:`.execute`). When that pose does not hold (or breaks the
 penetration / self-collision limit), up to ``max_reseats`` re-seats (:mod:`.reseat`: the palm placed on the
 object; then, while none holds, again with the thumb opposed and with the hand rolled) are refined and executed the
-same way; the first that holds is kept, with its ``strategy`` named. A held
-grasp's settled state (the annotation) is checked geometrically again (``settled_fc_margin``,
-``settled_max_penetration_m``). Every grasp gets a :class:`RefinedGrasp` with a ``status`` and a ``reason``;
-none is dropped:
+same way; the first that holds is kept, with its ``strategy`` named. A held grasp's settled state (the
+annotation) is checked geometrically again (``settled_fc_margin``, ``settled_max_penetration_m``). Every grasp
+gets a :class:`RefinedGrasp` with a ``status`` and a ``reason``; none is dropped:
 
 * ``held``: every MuJoCo check passed, penetration ≤ ``max_penetration_m``, no self-collision;
 * ``refined``: the refinement made the intended contacts (MuJoCo not run: ``mujoco=False``);
@@ -415,7 +414,8 @@ def refine_one(hand, q, T_world_wrist, tool, parts, T_world_object, *, keypoints
     """Refine and check one grasp (see :func:`refine_grasps`; ``parts`` the object's ConvexParts): the mapped pose
     refined towards the intent first; when that does not hold, up to ``max_reseats`` re-seats (:mod:`.reseat`:
     the palm placed on the object, then the same refinement with the grasp type's intent; more rounds while none
-    held, :data:`.reseat.RESEAT_ROUNDS`), the first that holds kept. Numbers (displacement, times) are from the mapped pose and over every attempt."""
+    held, :data:`.reseat.RESEAT_ROUNDS`), the first that holds kept. Numbers (displacement, times) are from the
+    mapped pose and over every attempt."""
     t0 = time.perf_counter()
     o = options or RefineOptions()
     T_wo = np.asarray(T_world_object, float)
@@ -427,35 +427,16 @@ def refine_one(hand, q, T_world_wrist, tool, parts, T_world_object, *, keypoints
     log = [("refined", first.status, first.reason)]
     best = replace(first, strategy="refined")
     if not first.held and o.mujoco and o.max_reseats > 0:
-        # Every seat is refined first (tenths of a second each); the ones within the geometric limits are then
-        # executed, force closure of the refined q first (fewest degrees of turn among equals), until one holds.
         # The later rounds (reseat.RESEAT_ROUNDS: thumb opposed, then the hand rolled) only when no seat held.
         seat_intent = intent_for_grasp_type(hand, intent.grasp_type or o.grasp_type)
-        starts = ("mapped", "preshape") if o.reseat_start == "both" else (o.reseat_start,)
         fallback = None
-        for thumb, rolls, axis_seats in RESEAT_ROUNDS:
-            seats = []
-            for cand in reseat_candidates(hand, q, T_world_wrist, tool, parts, T_wo, max_candidates=o.max_reseats,
-                                          thumb=thumb, rolls_deg=rolls, axis_seats=axis_seats):
-                for k, start in enumerate(starts):
-                    label = f"{cand.label} from {start}" + (", thumb opposed" if thumb == "opposed" else "")
-                    g = _attempt(hand, q if start == "mapped" else cand.q, cand.T_world_wrist, tool, parts, T_wo,
-                                 seat_intent, o, o.reseat_optimise, scene, frame, run_mujoco=False)
-                    t_opt += g.optimise_seconds
-                    if g.status == "refined":
-                        seats.append((cand.cost, k, label, g))
-                    else:
-                        log.append((label, g.status, g.reason))
-            seats.sort(key=lambda x: (not x[3].fc_margin > 0, x[0], x[1]))
-            for _, _, label, g in seats:
-                g = _execute(hand, g, tool, T_wo, o, scene)
-                t_mj += g.mujoco_seconds
-                log.append((label, g.status, g.reason))
-                if g.held:
-                    best = replace(g, strategy=label, reason=f"held after {label} (the refined pose: {first.reason})")
-                    break
-                fallback = fallback or replace(g, strategy=label)
-            if best.held:
+        for round_ in RESEAT_ROUNDS:
+            held, failed, dt_opt, dt_mj = _reseat_round(hand, q, T_world_wrist, tool, parts, T_wo, seat_intent, o,
+                                                        scene, frame, round_, log)
+            t_opt, t_mj = t_opt + dt_opt, t_mj + dt_mj
+            fallback = fallback or failed
+            if held is not None:
+                best = replace(held, reason=f"held after {held.strategy} (the refined pose: {first.reason})")
                 break
         else:
             if len(log) > 1:
@@ -466,6 +447,39 @@ def refine_one(hand, q, T_world_wrist, tool, parts, T_world_object, *, keypoints
     return replace(best, q_mapped=read_only(q), T_world_wrist_mapped=read_only(T_world_wrist), tip_displacement_m=disp,
                    wrist_turn_deg=turn, wrist_shift_m=shift, attempt_log=tuple(log), optimise_seconds=t_opt,
                    mujoco_seconds=t_mj, seconds=time.perf_counter() - t0)
+
+
+def _reseat_round(hand, q, T_world_wrist, tool, parts, T_wo, intent, o: RefineOptions, scene, frame, round_,
+                  log: list) -> tuple[RefinedGrasp | None, RefinedGrasp | None, float, float]:
+    """One round of re-seats (``round_`` an entry of :data:`.reseat.RESEAT_ROUNDS`): every seat refined first
+    (tenths of a second each), then the ones within the geometric limits executed, force closure of the refined q
+    first (fewest degrees of turn among equals), until one holds. Appends every attempt to ``log``; returns (the
+    held grasp or None, the first executed failure or None, optimisation s, MuJoCo s)."""
+    thumb, rolls, axis_seats = round_
+    starts = ("mapped", "preshape") if o.reseat_start == "both" else (o.reseat_start,)
+    t_opt = t_mj = 0.0
+    seats = []
+    for cand in reseat_candidates(hand, q, T_world_wrist, tool, parts, T_wo, max_candidates=o.max_reseats,
+                                  thumb=thumb, rolls_deg=rolls, axis_seats=axis_seats):
+        for k, start in enumerate(starts):
+            label = f"{cand.label} from {start}" + (", thumb opposed" if thumb == "opposed" else "")
+            g = _attempt(hand, q if start == "mapped" else cand.q, cand.T_world_wrist, tool, parts, T_wo, intent, o,
+                         o.reseat_optimise, scene, frame, run_mujoco=False)
+            t_opt += g.optimise_seconds
+            if g.status == "refined":
+                seats.append((cand.cost, k, label, g))
+            else:
+                log.append((label, g.status, g.reason))
+    seats.sort(key=lambda x: (not x[3].fc_margin > 0, x[0], x[1]))
+    failed = None
+    for _, _, label, g in seats:
+        g = replace(_execute(hand, g, tool, T_wo, o, scene), strategy=label)
+        t_mj += g.mujoco_seconds
+        log.append((label, g.status, g.reason))
+        if g.held:
+            return g, failed, t_opt, t_mj
+        failed = failed or g
+    return None, failed, t_opt, t_mj
 
 
 def _attempt(hand, q, T_world_wrist, tool, parts, T_wo, intent, o: RefineOptions, opt_options, scene, frame,

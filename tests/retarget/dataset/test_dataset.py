@@ -105,6 +105,19 @@ def test_rerun_skips_finished_shards_and_other_inputs_are_refused(built):
         build_dataset(manifest, HANDS, root / "full", rules=["B"], options=OPTS, shard_size=3, progress=False)
 
 
+def _interrupt_after_shards(cmd, env, out, shards: int, timeout: float) -> tuple[int, str]:
+    """Run a ``dataset build`` command, send SIGINT once ``shards`` shards are logged done; (exit code, stderr)."""
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    log = out / "done.log"
+    deadline = time.time() + timeout
+    while time.time() < deadline and not (log.exists() and log.read_text().count("\n") >= shards):
+        time.sleep(0.2)
+    assert proc.poll() is None, "the build ended before it could be interrupted"
+    proc.send_signal(signal.SIGINT)
+    _, stderr = proc.communicate(timeout=timeout)
+    return proc.returncode, stderr
+
+
 @pytest.mark.slow
 def test_sigint_then_resume_gives_the_rows_of_an_uninterrupted_build(built):
     manifest, root, _ = built
@@ -112,15 +125,8 @@ def test_sigint_then_resume_gives_the_rows_of_an_uninterrupted_build(built):
     cmd = [sys.executable, "-m", "retarget.cli", "dataset", "build", str(manifest), "--hands", *HANDS, "--rules",
            *RULES, "--out", str(out), "--workers", "2", "--shard-size", "1", "--no-mujoco", "--no-object-term"]
     env = {**os.environ, "MUJOCO_GL": "osmesa"}
-    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    log = out / "done.log"
-    deadline = time.time() + 300
-    while time.time() < deadline and not (log.exists() and log.read_text().count("\n") >= 2):
-        time.sleep(0.2)
-    assert proc.poll() is None, "the build ended before it could be interrupted"
-    proc.send_signal(signal.SIGINT)
-    stdout, stderr = proc.communicate(timeout=300)
-    assert proc.returncode == 130, stderr[-2000:]
+    returncode, stderr = _interrupt_after_shards(cmd, env, out, shards=2, timeout=300)
+    assert returncode == 130, stderr[-2000:]
     assert "rerun the same command to resume" in stderr and "Traceback" not in stderr
     part = read_annotations(out).num_rows
     assert 0 < part < N_ROWS
@@ -274,16 +280,8 @@ intent = "use"
     assert {r["object"] for r in rows} == {"dexmv_mustard_bottle_centered", "025_mug"}
     assert sum(r["status"] == "ok" for r in rows) >= 4, [r["reason"] for r in rows]
     out = tmp_path / "interrupted"
-    proc = subprocess.Popen(base + ["--out", str(out)], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True)
-    log = out / "done.log"
-    deadline = time.time() + 600
-    while time.time() < deadline and not (log.exists() and log.read_text().count("\n") >= 1):
-        time.sleep(0.2)
-    assert proc.poll() is None, "the build ended before it could be interrupted"
-    proc.send_signal(signal.SIGINT)
-    _, stderr = proc.communicate(timeout=600)
-    assert proc.returncode == 130 and "Traceback" not in stderr, stderr[-2000:]
+    returncode, stderr = _interrupt_after_shards(base + ["--out", str(out)], env, out, shards=1, timeout=600)
+    assert returncode == 130 and "Traceback" not in stderr, stderr[-2000:]
     assert 0 < read_annotations(out).num_rows < 5  # the running shard and the two queued (one worker) finish
     resumed = subprocess.run(base + ["--out", str(out), "--json"], env=env, capture_output=True, text=True,
                              timeout=900)
