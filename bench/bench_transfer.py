@@ -8,7 +8,8 @@ Per variant: mean penetration volume of the hand's capsules in the target (cm³)
 whose deepest finger overlap exceeds 1 mm, transfer.metrics), mean max penetration (mm), contact agreement, and the
 force-closure margin of the human contacts (touching samples' closest target points, inward normals, mu = 0.5; 0
 when not in closure), and the simulation displacement (transfer.metrics.simulation_displacement: the hand's
-capsules fixed, the object free under gravity −z for 1 s in MuJoCo; median, and the share under 20 mm). Timing: one transfer (alignment + shape sequence + refinement) end to end, median.
+capsules fixed, the object free under gravity −z for 1 s in MuJoCo; median, and the share under 20 mm).
+Timing: one transfer (alignment + shape sequence + refinement) end to end, median.
 
     .venv/bin/python bench/bench_transfer.py [--seeds 3] [--frames 42:53] [--json out.json]
         [--hands schunk_svh shadow inspire allegro leap --robot-frames 44,48,52]
@@ -66,7 +67,7 @@ def main(argv=None) -> int:
     from transfer.transport import VARIANTS, BaseHand, TransferOptions, transfer_grasp
 
     Y = SHARED / "data" / "objects" / "ycb"
-    template_sum = float(np.sum(HumanHandModel().template_bone_lengths))  # the capsules' scale, as transfer_grasp
+    hand_model = HumanHandModel()  # the capsules' scale from the base hand's bones, as transfer_grasp
     H = SHARED / "data" / "human"
     ycb = {}
 
@@ -130,7 +131,7 @@ def main(argv=None) -> int:
                                            "seconds": time.perf_counter() - t_r})
                         print(f"  robot {hname} {label} {frame}: {g0['status']} [{g0['strategy']}] {g0['reason']}",
                               file=sys.stderr, flush=True)
-            sim = simulation_displacement(r.keypoints, obj(tgt), scale=float(np.sum(bh.bone_lengths) / template_sum))
+            sim = simulation_displacement(r.keypoints, obj(tgt), scale=hand_model.global_scale_of(bh.bone_lengths))
             rows.append({"pair": label, "variant": v, "penetration_volume_cm3": 1e6 * r.penetration_volume,
                          "sim_displacement_mm": 1e3 * sim,
                          "max_penetration_mm": 1e3 * r.max_penetration, "self_collides": bool(r.self_collides),

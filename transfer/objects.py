@@ -532,6 +532,17 @@ def object_from_mesh(mesh, *, units: str = "m", name: str = "mesh", source: str 
     return obj
 
 
+# File stems that name a dataset's format, not the object (YCB's <id>/textured.obj, google_16k/model.obj, ...)
+GENERIC_MESH_STEMS = ("textured", "nontextured", "collision_vhacd", "google_16k", "model", "mesh")
+
+
+def mesh_name(path) -> str:
+    """An object's name from its mesh file: the stem, or the folder's name for a generic stem
+    (:data:`GENERIC_MESH_STEMS`), so objects of one dataset are told apart."""
+    p = Path(path)
+    return p.parent.name if p.stem in GENERIC_MESH_STEMS and p.parent.name else p.stem
+
+
 def load_object(path, *, units: str = "m", name: str | None = None) -> ToolObject:
     """Load an object mesh (.obj, .stl, .ply, ...) as a :class:`ToolObject` in metres.
 
@@ -553,5 +564,5 @@ def load_object(path, *, units: str = "m", name: str | None = None) -> ToolObjec
         raise ObjectError(f"{path}: the file holds no triangles (empty mesh or a point cloud)")
     mesh.merge_vertices(merge_tex=True, merge_norm=True)
     if name is None:
-        name = path.parent.name if path.stem in ("textured", "collision_vhacd", "nontextured") else path.stem
+        name = mesh_name(path)
     return object_from_mesh(mesh, units=units, name=name, source=str(path))

@@ -176,7 +176,7 @@ def transfer_grasp(base, target, base_hand: BaseHand, options: TransferOptions =
     al = align(base, target, icp_refine=options.icp, scale=options.scale) if alignment is None else alignment
     seq = shape_sequence(base, target, al, options.steps, options.grid_spacing) if sequence is None else sequence
     L, pa = np.asarray(base_hand.bone_lengths), np.asarray(base_hand.palm_angles)
-    scale_hand = float(np.sum(L) / np.sum(model.template_bone_lengths))
+    scale_hand = model.global_scale_of(L)
     T_tb = np.eye(4)
     T_tb[:3, :3], T_tb[:3, 3] = al.R, al.t
     T_tw = T_tb @ np.asarray(base_hand.T_object_wrist)

@@ -396,7 +396,7 @@ def fit_hand_model(keypoints_seq, model: HumanHandModel | None = None, *, bone_l
     Tw[:, :3, 3] = XF[:, 3:6]
     angles = XF[:, 6:]
     L, pa = xs[:N_BONES], xs[N_BONES:]
-    g = float(np.sum(L) / np.sum(model.template_bone_lengths))
+    g = model.global_scale_of(L)
     r_full = np.concatenate([(W * (pred - target)).ravel(), prob.angle_rows(angles)[0].ravel()])
     return HandFitResult(
         bone_lengths=read_only(L), global_scale=g, bone_scale=read_only(L / (g * model.template_bone_lengths)),

@@ -199,6 +199,11 @@ class HumanHandModel:
         b = 1.0 if params.bone_scale is None else params.bone_scale
         return read_only(self.template_bone_lengths * params.global_scale * b)
 
+    def global_scale_of(self, bone_lengths) -> float:
+        """The hand's size relative to the template: total bone length over the template's (the capsules'
+        radii scale with it)."""
+        return float(np.sum(bone_lengths) / np.sum(self.template_bone_lengths))
+
     def palm_angles(self, params: HandParams) -> np.ndarray:
         return self.template_palm_angles if params.palm_angles is None else params.palm_angles
 

@@ -17,7 +17,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from hands.keypoints import FINGERS, KEYPOINT_INDEX
+from hands.keypoints import FINGERS
 from transfer.objects import ToolObject
 
 from ..errors import RetargetError
@@ -400,9 +400,8 @@ class Retargeter:
         fp = self.frame_params(k, s, T_world_object)
         raw = self._solve(fp.params)
         out = self._assemble(raw, fp.T_world_root, fp.finite, s, k.shape[0])
-        wrist = k[:, [KEYPOINT_INDEX["wrist"]]]
         # what each frame aimed at, and the whole human hand as scaled (and side-mirrored): for `retarget render`
-        out = replace(out, targets=fp.targets, human_keypoints=wrist + s * (k - wrist))
+        out = replace(out, targets=fp.targets, human_keypoints=scaled_targets(k, range(21), s))
         if self.contact_targets:
             K = len(self.correspondences)
             robot = fp.targets + raw.residuals[:, :3 * K].reshape(-1, K, 3)

@@ -392,7 +392,9 @@ def _scene(hand, tool, gravity_dir):
     from retarget.validation.mujoco_scene import SceneConfig, build_scene
 
     cfg = SceneConfig() if gravity_dir is None else SceneConfig(gravity_dir=tuple(np.asarray(gravity_dir, float)))
-    target = tool.source if tool.source else [(np.asarray(tool.vertices), np.asarray(tool.faces))]
+    # a file's decomposition is the object's own (cached, in metres whatever the file's units); a mesh made in
+    # memory collides as itself
+    target = tool.convex_decomposition() if tool.source else [(np.asarray(tool.vertices), np.asarray(tool.faces))]
     return build_scene(hand, target, cfg)
 
 

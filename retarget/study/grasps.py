@@ -36,9 +36,6 @@ class GraspInputError(RetargetError):
     """A manifest or grasp input that cannot be used (names the file, the entry and the valid choices)."""
 
 
-GENERIC_MESH_STEMS = ("textured", "nontextured", "collision_vhacd", "google_16k", "model", "mesh")
-
-
 @dataclass(frozen=True)
 class GraspInput:
     """One human grasp: (21,3) keypoints (metres, MediaPipe order, right hand) in a world frame, the object mesh
@@ -65,10 +62,9 @@ class GraspInput:
     def object_name(self) -> str:
         """The mesh's name: its stem, or its folder's name for a dataset's generic file name (YCB's
         ``<id>/textured.obj``), so the split by object and the tables tell objects apart."""
-        if not self.object_path:
-            return ""
-        p = Path(self.object_path)
-        return p.parent.name if p.stem in GENERIC_MESH_STEMS and p.parent.name else p.stem
+        from transfer.objects import mesh_name  # trimesh: not at the manifest reader's import
+
+        return mesh_name(self.object_path) if self.object_path else ""
 
 
 def _frames(spec, n: int, where: str) -> list[int]:

@@ -630,7 +630,7 @@ def run_mujoco_checks(
 
     ``hand``: a Hand loaded from a URDF, a .urdf path or an MJCF path; ``q`` (n,) its full joint vector
     (``scene.joint_names`` order: the Hand's for URDF hands); ``T_world_wrist`` (4,4) the pose of its root link;
-    ``obj_mesh_path_or_parts`` a mesh path, a decomposition, (vertices, faces) parts or an ConvexDecomposition;
+    ``obj_mesh_path_or_parts`` a mesh path, a decomposition, (vertices, faces) parts or a ConvexDecomposition;
     ``T_world_object`` (4,4) the mesh frame's pose. Pass ``scene`` (from :func:`build_scene`) to reuse a
     compiled scene across grasps (hand and object may then be None). ``render_dir`` writes
     ``<prefix>_before.png`` (pregrasp), ``<prefix>_grasped.png`` and ``<prefix>_after.png`` (after the lift).
