@@ -13,8 +13,9 @@ line) starts without NumPy, Pinocchio, CasADi or MuJoCo.
 """
 from __future__ import annotations
 
-import importlib
 from typing import TYPE_CHECKING
+
+from hands.lazy import lazy_attributes
 
 from .errors import RetargetError
 
@@ -51,14 +52,4 @@ __all__ = ["RetargetError", *_LAZY]
 __version__ = "0.1.0"
 
 
-def __getattr__(name: str):
-    module = _LAZY.get(name)
-    if module is None:
-        raise AttributeError(f"module 'retarget' has no attribute {name!r}")
-    value = getattr(importlib.import_module(module), name)
-    globals()[name] = value  # loaded once
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(__all__))
+__getattr__, __dir__ = lazy_attributes(__name__, _LAZY, globals())

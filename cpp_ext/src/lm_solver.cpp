@@ -180,7 +180,14 @@ class Model {
         : f_(f), pr_(pr), n_(pr.n_var), m0_(pr.n_generated), r0_(pr.n_generated),
           J0_(static_cast<size_t>(pr.n_generated) * pr.n_var), frames_(12 * static_cast<size_t>(pr.n_links)),
           fjac_(6 * static_cast<size_t>(pr.n_links) * pr.n_var), c_(3 * pr.sphere_radius.size()),
-          a_(3 * pr.sphere_radius.size()) {}
+          a_(3 * pr.sphere_radius.size()) {
+        if (pr.penetration_rows) {  // every sphere starts each part's scan at the part's first plane
+            const size_t nparts = pr.part_start.size() - 1;
+            hint_.resize(pr.sphere_radius.size() * nparts);
+            for (size_t j = 0; j < pr.sphere_radius.size(); ++j)
+                for (size_t k = 0; k < nparts; ++k) hint_[j * nparts + k] = pr.part_start[k];
+        }
+    }
 
     // r (m) and J (m x n, column-major, leading dimension m) at x.
     int operator()(const double* x, const double* p, double* r, double* J) {
@@ -265,13 +272,25 @@ class Model {
             double best = std::numeric_limits<double>::infinity();
             int best_f = 0;
             const double tau = pr_.penetration_margin + pr_.sphere_radius[j];  // the row is active iff sd < tau
+            int* hint = hint_.data() + j * nparts;
             for (size_t k = 0; k < nparts; ++k) {
                 double mx = -std::numeric_limits<double>::infinity();
                 int fk = pr_.part_start[k];
                 // a part's value is a max: once a partial max reaches min(best, tau) the part can neither be the
                 // minimum nor make the row active, so the rest of its planes is skipped (exactly the same row;
-                // decompositions put each part's bounding box first, ConvexParts.from_meshes(box_planes=True))
+                // decompositions put each part's bounding box first, ConvexParts.from_meshes(box_planes=True)).
+                // The plane that ended this sphere's scan of the part last time is tried first: between LM
+                // steps and frames a sphere moves little, so it usually ends the scan again at once.
                 const double cutoff = std::min(best, tau);
+                const int h = hint[k];
+                const double vh = N[3 * h] * y[0] + N[3 * h + 1] * y[1] + N[3 * h + 2] * y[2] - D[h];
+                if (vh >= cutoff) {
+                    if (vh < best) {
+                        best = vh;
+                        best_f = h;
+                    }
+                    continue;
+                }
                 for (int f = pr_.part_start[k]; f < pr_.part_start[k + 1]; ++f) {
                     const double v = N[3 * f] * y[0] + N[3 * f + 1] * y[1] + N[3 * f + 2] * y[2] - D[f];
                     if (v > mx) {
@@ -280,6 +299,7 @@ class Model {
                         if (mx >= cutoff) break;
                     }
                 }
+                hint[k] = fk;
                 if (mx < best) {
                     best = mx;
                     best_f = fk;
@@ -336,6 +356,7 @@ class Model {
     const LMProblem& pr_;
     int n_, m0_;
     std::vector<double> r0_, J0_, frames_, fjac_, c_, a_;
+    std::vector<int> hint_;  // (S, n_parts): per sphere and part, the plane that ended the last scan
     std::vector<Dirty> dirty_;
     std::vector<int>* current_ = nullptr;
 };

@@ -37,6 +37,13 @@ from ..arrays import read_only
 from ..errors import HandsError, InputError
 
 CFLAGS: tuple[str, ...] = ("-O3", "-shared", "-fPIC")
+# Generated kernels are one long straight-line function, and gcc's dominator optimisation ("tree SSA incremental"
+# updates) grows faster than linearly in its length: on Shadow's 292 kB object-aware kernel -O3 takes ~13 s of CPU,
+# -O1 ~15 s, -O1 -fno-tree-dominator-opts ~3 s, the kernel then running ~1.35x slower (2.9 -> 3.7-3.9 us per call,
+# ~4 % of a solve whose time is mostly the C++ core's). Small kernels (every object-free one) compile in about a
+# second at -O3 and keep it; from LARGE_SOURCE_BYTES of C on, the fast-compiling flags are used.
+LARGE_SOURCE_BYTES = 150_000
+CFLAGS_LARGE: tuple[str, ...] = ("-O1", "-fno-tree-dominator-opts", "-shared", "-fPIC")
 COMPILE_TIMEOUT_S = 900.0
 _CG_OPTIONS = {"with_header": False, "casadi_int": "long long int", "casadi_real": "double"}
 
@@ -134,7 +141,8 @@ def compile_library(
         cg.add(f)
     src = cg.dump() + "".join(_batch_driver(f) for f in batch)
     ident = _compiler_identity(cc)
-    key = hashlib.sha256("\n".join([src, ident, " ".join(CFLAGS)]).encode()).hexdigest()[:24]
+    flags = compile_flags(len(src))
+    key = hashlib.sha256("\n".join([src, ident, " ".join(flags)]).encode()).hexdigest()[:24]
     d = cache_dir(cache_dir_)
     lib = d / f"{name}_{key}.so"
     c_file = d / f"{name}_{key}.c"
@@ -161,7 +169,7 @@ def compile_library(
                 warnings.warn(f"cached library {lib} is corrupt (it does not load or lacks {', '.join(names)}); "
                               "rebuilding it", RuntimeWarning, stacklevel=2)
                 lib.unlink()
-            out = _compile(src, name, key, d, lib, c_file, names, cc)
+            out = _compile(src, name, key, d, lib, c_file, names, cc, flags)
             if not _loads(lib, names):
                 raise CodegenError(f"{cc} built {lib} but it does not load or lacks {', '.join(names)}")
             return out
@@ -186,7 +194,12 @@ def _loads(lib: Path, names: Sequence[str]) -> bool:
         return False
 
 
-def _compile(src, name, key, d, lib, c_file, names, cc) -> CompiledLibrary:
+def compile_flags(source_bytes: int) -> tuple[str, ...]:
+    """The gcc flags for a generated source of this size (see LARGE_SOURCE_BYTES)."""
+    return CFLAGS_LARGE if source_bytes >= LARGE_SOURCE_BYTES else CFLAGS
+
+
+def _compile(src, name, key, d, lib, c_file, names, cc, flags) -> CompiledLibrary:
     try:
         fd, tmp_c = tempfile.mkstemp(prefix=f".{name}_", suffix=".c", dir=d)
         with os.fdopen(fd, "w") as fh:
@@ -196,7 +209,7 @@ def _compile(src, name, key, d, lib, c_file, names, cc) -> CompiledLibrary:
         raise CodegenError(f"cannot write to the compile cache {d}: {exc} (set RETARGET_CACHE_DIR)") from None
     t0 = time.perf_counter()
     try:
-        proc = subprocess.run([cc, *CFLAGS, "-o", tmp_so, tmp_c, "-lm"], capture_output=True, text=True,
+        proc = subprocess.run([cc, *flags, "-o", tmp_so, tmp_c, "-lm"], capture_output=True, text=True,
                               timeout=COMPILE_TIMEOUT_S)
         if proc.returncode != 0:
             raise CodegenError(f"{cc} failed on {name}.c (exit {proc.returncode}):\n{proc.stderr[-2000:]}")

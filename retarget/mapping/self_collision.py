@@ -149,20 +149,11 @@ def self_collision_pairs(
     rng = np.random.default_rng(seed)
     Q = np.vstack([q_rest[None], *(q[None] for q in limits)]
                   + ([hand.random_q(rng, int(n_samples))] if n_samples else []))
-    # link-pair id of each candidate, candidates sorted by it, so per-sample group minima are one reduceat
     lp_names = [tuple(sorted((spheres[a].link, spheres[b].link))) for a, b in cand]
     lp_id = np.unique(lp_names, axis=0, return_inverse=True)[1].ravel() if len(cand) else np.zeros(0, int)
-    order = np.argsort(lp_id, kind="stable")
+    order = np.argsort(lp_id, kind="stable")  # the pairs come out grouped by link pair
     cand, rest_gap, lp_id = cand[order], rest_gap[order], lp_id[order]
-    starts = np.flatnonzero(np.r_[True, np.diff(lp_id) != 0]) if len(cand) else np.zeros(0, int)
-    min_gap = rest_gap.copy()
-    deepest = np.zeros(len(cand), bool)
-    if len(cand):
-        for k in range(0, len(Q), 250):  # chunks keep the (samples × pairs) array small
-            g = sphere_gaps(sphere_centres(hand, spheres, Q[k:k + 250]), radii, cand)
-            min_gap = np.minimum(min_gap, g.min(axis=0))
-            g_link = np.minimum.reduceat(g, starts, axis=1)[:, lp_id]  # each link pair's smallest gap
-            deepest |= np.any((g <= g_link) & (g_link < reach), axis=0)
+    min_gap, deepest = _sample_gaps(hand, spheres, radii, cand, lp_id, rest_gap, Q, reach)
     close = min_gap < reach
     n_never_close = int(np.count_nonzero(~close))
     close &= deepest
@@ -177,6 +168,52 @@ def self_collision_pairs(
     )
     per_hand[key] = out
     return out
+
+
+def _sample_gaps(hand, spheres, radii, cand, lp_id, rest_gap, Q, reach):
+    """Each candidate's smallest gap over the configurations Q (from ``rest_gap`` on), and whether it is ever its
+    link pair's closest candidate while that gap is below ``reach``.
+
+    Most link pairs are far apart in most samples, so per frame a ball holding its spheres bounds every gap
+    from below: ‖c_a − c_b‖ − r_a − r_b ≥ ‖C_fa − C_fb‖ − R_fa − R_fb. A link pair's sphere gaps are computed only
+    in the samples where one of its frame pairs' bounds is below ``reach``. The result is the same as over all
+    samples: a gap below ``reach`` (the only ones that can change a choice) is never skipped, and a skipped
+    sample cannot hold a link pair's closest gap below ``reach``; ``min_gap`` is exact wherever it is < reach."""
+    min_gap = rest_gap.copy()
+    deepest = np.zeros(len(cand), bool)
+    if not len(cand):
+        return min_gap, deepest
+    frames = sorted({s.frame for s in spheres})
+    f_of = np.array([frames.index(s.frame) for s in spheres])
+    off = np.array([s.offset for s in spheres], float)
+    ball_c = np.zeros((len(frames), 3))
+    ball_r = np.zeros(len(frames))
+    for f in range(len(frames)):
+        on = f_of == f
+        ball_c[f] = 0.5 * (off[on].min(0) + off[on].max(0))
+        ball_r[f] = float((np.linalg.norm(off[on] - ball_c[f], axis=1) + radii[on]).max())
+    fp = np.sort(np.stack([f_of[cand[:, 0]], f_of[cand[:, 1]]], axis=1), axis=1)
+    fp_pairs, fp_id = np.unique(fp, axis=0, return_inverse=True)
+    fp_id = fp_id.ravel()
+    balls = sphere_centres(hand, [Sphere(frames[f], tuple(ball_c[f]), 0.0) for f in range(len(frames))], Q)
+    bound = (np.linalg.norm(balls[:, fp_pairs[:, 0]] - balls[:, fp_pairs[:, 1]], axis=-1)
+             - ball_r[fp_pairs[:, 0]] - ball_r[fp_pairs[:, 1]])  # (samples, frame pairs)
+    near = bound < reach
+    centres = None
+    for lp in range(int(lp_id.max()) + 1):
+        k = np.flatnonzero(lp_id == lp)
+        rows = np.flatnonzero(near[:, np.unique(fp_id[k])].any(axis=1))
+        if not len(rows):
+            continue
+        if centres is None:
+            centres = sphere_centres(hand, spheres, Q)
+        a, b = cand[k, 0], cand[k, 1]  # one gather per side, (rows, candidates): as sphere_gaps, to the bit
+        g = (np.linalg.norm(centres[rows[:, None], a] - centres[rows[:, None], b], axis=-1)
+             - radii[a] - radii[b])
+        min_gap[k] = np.minimum(min_gap[k], g.min(axis=0))
+        g_link = g.min(axis=1, keepdims=True)
+        deepest[k] |= np.any((g <= g_link) & (g_link < reach), axis=0)
+    return min_gap, deepest
 
 
 def affine_basis(offsets: np.ndarray, tol: float = 1e-7) -> tuple[np.ndarray, np.ndarray]:

@@ -420,3 +420,19 @@ def test_batch_call_serial_thread_and_single_agree():
         assert np.array_equal(thread[0][t], p) and np.array_equal(thread[1][t], J)
     with pytest.raises(InputError, match=r"\(N, 12\)"):
         batch_call(kin.jacobian_fn, X[:, :5], T)
+
+
+def test_large_sources_compile_with_the_fast_flags_and_agree(tmp_path, monkeypatch):
+    from hands.kinematics import codegen
+
+    assert codegen.compile_flags(codegen.LARGE_SOURCE_BYTES - 1) == codegen.CFLAGS
+    assert codegen.compile_flags(codegen.LARGE_SOURCE_BYTES) == codegen.CFLAGS_LARGE
+    hand = _load("synthetic")
+    kin = symbolic_fk(hand, ["f", "h"], orientation_frames=["e"], wrist="free")
+    small = kin.compile(cache_dir=tmp_path)
+    monkeypatch.setattr(codegen, "LARGE_SOURCE_BYTES", 0)  # this small kernel now counts as large
+    large = kin.compile(cache_dir=tmp_path)
+    assert large.library.compiled_now and large.library.key != small.library.key  # the flags are in the key
+    x = np.linspace(-0.3, 0.4, kin.n_var)
+    for a, b in zip(small(x), large(x)):
+        assert np.abs(a - b).max() < COMPILED_TOL

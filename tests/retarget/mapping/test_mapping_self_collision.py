@@ -19,7 +19,11 @@ from retarget.mapping.self_collision import (
     sphere_centres,
     sphere_gaps,
 )
-from retarget.validation.self_collision import SelfCollisionChecker, rest_configuration
+from retarget.validation.self_collision import (
+    SelfCollisionChecker,
+    rest_configuration,
+    single_joint_limit_configurations,
+)
 
 
 @pytest.fixture(scope="module")
@@ -153,3 +157,31 @@ def test_leap_mapping_with_the_term_collides_less_on_real_mediapipe():
     assert rates[0] > 0.2  # the slice does collide without the term
     assert rates[1] <= rates[0] - 0.15, rates
     assert errors[1] < errors[0] + 10, errors  # the term costs accuracy, not an explosion
+
+
+def test_culled_sampling_equals_the_scan_of_every_sample():
+    """The frame-ball bound only skips samples that cannot matter: the same pairs and gaps as gaps of every
+    candidate in every sample (the rule of self_collision_pairs' docstring, written out plainly)."""
+    hand = load_hand("inspire")
+    spheres = hand_spheres(hand, mapping_spec(hand).fingers)
+    checker = SelfCollisionChecker(hand)
+    n, reach, margin = 300, 0.010, 1e-3
+    sel = self_collision_pairs(hand, spheres, checker=checker, n_samples=n, reach=reach, margin=margin)
+    checked = set(checker.checked_link_pairs)
+    radii = np.array([s.radius for s in spheres])
+    cand = np.array([(a, b) for a in range(len(spheres)) for b in range(a + 1, len(spheres))
+                     if _link(spheres, a, b) in checked and (radii[a] > 0 or radii[b] > 0)])
+    q_rest = rest_configuration(hand)
+    cand = cand[sphere_gaps(sphere_centres(hand, spheres, q_rest), radii, cand) >= margin]
+    limits = [q for _, _, q in single_joint_limit_configurations(hand, q_rest[hand.coupling.independent_index])]
+    Q = np.vstack([q_rest[None], *(q[None] for q in limits), hand.random_q(np.random.default_rng(0), n)])
+    g = sphere_gaps(sphere_centres(hand, spheres, Q), radii, cand)  # (samples, candidates): every one
+    links = [_link(spheres, a, b) for a, b in cand]
+    g_link = np.full_like(g, np.inf)
+    for lp in set(links):
+        on = np.array([x == lp for x in links])
+        g_link[:, on] = g[:, on].min(axis=1, keepdims=True)
+    keep = (g.min(axis=0) < reach) & np.any((g <= g_link) & (g_link < reach), axis=0)
+    assert {tuple(p) for p in cand[keep]} == {tuple(p) for p in np.asarray(sel.pairs)} and keep.sum() > 20
+    by_pair = dict(zip(map(tuple, cand[keep]), g.min(axis=0)[keep]))
+    np.testing.assert_array_equal(sel.min_gap_m, [by_pair[tuple(p)] for p in np.asarray(sel.pairs)])
