@@ -55,7 +55,7 @@ def cache_root(path=None) -> Path:
 
 def _npy_header(f, size: int, where: str, error):
     """(shape, fortran, dtype, bytes) of the .npy stream at f, checked against the ``size`` bytes it may use."""
-    import numpy as np
+    import numpy as np  # deferred: numpy
 
     fmt = np.lib.format
     start = f.tell()
@@ -71,7 +71,7 @@ def _npy_header(f, size: int, where: str, error):
 
 def _npy_stream(f, size: int, where: str, error, mmap_path=None, base: int = 0) -> "np.ndarray":
     """The array of the .npy stream at f; memory-mapped (read-only) from ``mmap_path`` when it is given."""
-    import numpy as np
+    import numpy as np  # deferred: numpy
 
     shape, fortran, dtype, need = _npy_header(f, size, where, error)
     order = "F" if fortran else "C"
@@ -218,7 +218,7 @@ def _fsync_dir(folder: Path) -> None:
 
 def save_npz(path, arrays: dict, compressed: bool = False) -> Path:
     """``np.savez`` (or ``savez_compressed``) of ``arrays`` to exactly ``path`` (no ``.npz`` appended), atomically."""
-    import numpy as np
+    import numpy as np  # deferred: numpy
 
     path = Path(path)
     with atomic_write(path) as f:
@@ -277,7 +277,7 @@ def check_output_path(path, suffixes: Iterable[str], inputs: Iterable = (), what
 
 def _copy_strings(src, dst, dtype, count: int, block: int = 4096) -> None:
     """Length-prefixed UTF-8 strings from ``src`` to ``dst`` as ``dtype`` (fixed-width unicode), block by block."""
-    import numpy as np
+    import numpy as np  # deferred: numpy
 
     while count > 0:
         k = min(block, count)
@@ -304,7 +304,7 @@ class NpzStream:
         self._const: dict = {}
 
     def append(self, **arrays) -> None:
-        import numpy as np
+        import numpy as np  # deferred: numpy
 
         for name, a in arrays.items():
             a = np.ascontiguousarray(a)
@@ -328,7 +328,7 @@ class NpzStream:
         self._const.update(arrays)
 
     def _commit(self) -> None:
-        import numpy as np
+        import numpy as np  # deferred: numpy
 
         for f, *_ in self._rows.values():
             f.close()

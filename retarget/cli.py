@@ -9,7 +9,13 @@ from __future__ import annotations
 import argparse
 import errno
 import importlib
+import signal
 import sys
+import traceback
+
+from hands.errors import HandsError
+from retarget.commands._args import CommandInterrupted
+from retarget.errors import RetargetError
 
 # subcommand -> module in retarget.commands defining add_arguments(parser) and run(args) -> int
 COMMANDS = {
@@ -68,10 +74,7 @@ def _os_error_line(exc: OSError) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from hands.errors import HandsError
-    from retarget.commands._args import CommandInterrupted
-    from retarget.errors import RetargetError
-    from transfer.errors import TransferError
+    from transfer.errors import TransferError  # deferred: numpy, trimesh, casadi
 
     parser = build_parser()
     try:
@@ -82,7 +85,6 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "_run", None):
         parser.print_help()
         return EXIT_USAGE
-    import signal
 
     def terminated(signum, frame):  # a kill (SIGTERM) cleans up like Ctrl-C: no partial output left behind
         raise KeyboardInterrupt
@@ -94,8 +96,6 @@ def main(argv: list[str] | None = None) -> int:
 
     def fail(line: str, code: int) -> int:
         if debug:
-            import traceback
-
             traceback.print_exc()
         print(f"{prefix}: {line}", file=sys.stderr)
         return code

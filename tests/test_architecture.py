@@ -160,3 +160,141 @@ def test_tests_do_not_import_bench(path):
             assert all(a.name.split(".")[0] != "bench" for a in node.names), f"{path.name}:{node.lineno}"
     for n, line in enumerate(text.splitlines(), 1):
         assert not ("bench" in line and any(k in line for k in LOADERS)), f"{path.name}:{n} loads bench/ by path"
+
+
+# ------------------------------------------------------------------------------ function-local imports
+# Third-party packages whose import costs a process tens of milliseconds to seconds (measured with
+# `python -X importtime`); a module of ours that does not load one at its own import may defer it to the function
+# that needs it, so that `import retarget`, the command line and every dataset worker start without it. Every
+# other function-local import belongs at the top (the previous attempt to hoist them all: 0.26 -> 2.6 s per process).
+HEAVY_PACKAGES = {
+    "numpy": "arrays (`retarget --help` and the parsers of the command line start without it)",
+    "mujoco": "simulation", "trimesh": "mesh files", "casadi": "symbolic kinematics", "scipy": "optimisation",
+    "coal": "collision", "pinocchio": "numeric kinematics", "ray": "distributed datasets (optional extra)",
+    "matplotlib": "plots", "mpl_toolkits": "plots", "igl": "winding numbers", "coacd": "convex decomposition",
+    "pyarrow": "Parquet", "qpsolvers": "QP solvers", "tqdm": "progress bars", "PIL": "images",
+    "multiprocessing": "process pools (stdlib, with concurrent.futures ~45 ms)", "concurrent": "process pools",
+}
+DEFERRED = "# deferred:"  # the comment that names what a function-local import defers, e.g. `# deferred: mujoco`
+
+
+def _runs_at_import(tree: ast.Module):
+    """The import statements a module executes when it is imported: not those in a function (nor under
+    ``if TYPE_CHECKING:``); class bodies and module-level ``try``/``if`` blocks run."""
+    todo = list(tree.body)
+    while todo:
+        node = todo.pop()
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.Lambda)):
+            continue
+        if isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test):
+            todo.extend(node.orelse)
+            continue
+        if isinstance(node, (ast.Import, ast.ImportFrom)):
+            yield node
+        todo.extend(ast.iter_child_nodes(node))
+
+
+def _catches_import_error(node: ast.AST) -> bool:
+    return isinstance(node, ast.Try) and any(
+        h.type is None or "ImportError" in ast.unparse(h.type) for h in node.handlers)
+
+
+def function_local_imports(tree: ast.Module):
+    """(import node, enclosing function, guarded) of every import inside a function; ``guarded``: inside a ``try``
+    that catches ImportError within the function (a part that may be missing, and what then)."""
+    def visit(node, func, guarded):
+        for child in ast.iter_child_nodes(node):
+            if isinstance(child, (ast.Import, ast.ImportFrom)) and func is not None:
+                yield child, func, guarded
+            if isinstance(child, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                yield from visit(child, child, False)
+            else:
+                yield from visit(child, func, guarded or (func is not None and _catches_import_error(child)))
+    yield from visit(tree, None, False)
+
+
+def _third_party(node: ast.Import | ast.ImportFrom) -> set[str]:
+    """The heavy third-party modules one statement loads (dotted, as written: ``scipy.spatial.transform``)."""
+    if isinstance(node, ast.ImportFrom):
+        names = [] if node.level else [node.module or ""]
+    else:
+        names = [a.name for a in node.names]
+    return {n for n in names if n.split(".")[0] in HEAVY_PACKAGES}
+
+
+def _parents(name: str, mods: dict) -> set[str]:
+    """A module and the packages above it: importing ``a.b.c`` runs ``a`` and ``a.b`` first."""
+    parts = name.split(".")
+    return {".".join(parts[:k]) for k in range(1, len(parts) + 1)} & set(mods)
+
+
+def heavy_closure() -> tuple[dict[str, set[str]], dict]:
+    """Per module of ours, the heavy third-party modules that importing it loads (through the imports it runs at
+    import time, its own and those of every module and package of ours they load); and the parsed modules."""
+    mods = _modules()
+    trees = {name: ast.parse(path.read_text(encoding="utf-8"), str(path)) for name, path in mods.items() if path}
+    direct, edges = {}, {}
+    for name, tree in trees.items():
+        is_pkg = mods[name].name == "__init__.py"
+        direct[name], edges[name] = set(), set()
+        for node in _runs_at_import(tree):
+            direct[name] |= _third_party(node)
+            for target in _imported(name, is_pkg, node, mods):
+                edges[name] |= _parents(target, mods) - {name}
+    for name in EXTENSIONS:
+        direct[name], edges[name] = set(), set()
+    heavy: dict[str, set[str]] = {}
+    for name in mods:  # depth-first over the (acyclic, test_no_import_cycles) graph of import-time imports
+        stack, seen = [name], {name}
+        found = set()
+        while stack:
+            m = stack.pop()
+            found |= direct[m]
+            for t in edges[m] - seen:
+                seen.add(t)
+                stack.append(t)
+        heavy[name] = found
+    return heavy, trees
+
+
+def deferred_by(module: str, node: ast.Import | ast.ImportFrom, heavy: dict, mods: dict, is_pkg: bool) -> set[str]:
+    """What a function-local import in ``module`` loads that the module's own import does not: the reason it may
+    stay in the function (empty: it should be at the top)."""
+    loads = set(_third_party(node))
+    for target in _imported(module, is_pkg, node, mods):
+        for m in _parents(target, mods):
+            loads |= heavy[m]
+    return loads - heavy[module]
+
+
+def test_function_local_imports_only_defer_heavy_modules():
+    """An import inside a function is there only to defer a heavy dependency (HEAVY_PACKAGES, directly or through
+    a module of ours that imports one at its top) that the module itself does not load, and says which one in a
+    ``# deferred: <module>`` comment on the statement; or it is the guarded import of a part that may be missing
+    (in a ``try`` that catches ImportError and says what happens then)."""
+    heavy, trees = heavy_closure()
+    mods = _modules()
+    bad = []
+    for module, tree in trees.items():
+        path = mods[module]
+        lines = path.read_text(encoding="utf-8").splitlines()
+        for node, func, guarded in function_local_imports(tree):
+            if guarded:
+                continue
+            where = f"{path.relative_to(ROOT)}:{node.lineno} ({func.name})"
+            reason = deferred_by(module, node, heavy, mods, path.name == "__init__.py")
+            text = " ".join(lines[node.lineno - 1:node.end_lineno])
+            if not reason:
+                bad.append(f"{where}: {ast.unparse(node)!r} loads nothing heavy the module lacks: import it at the top")
+            elif DEFERRED not in text:
+                bad.append(f"{where}: add `{DEFERRED} {', '.join(sorted(reason))}` to the import")
+            elif not any(r.split(".")[0] in text.split(DEFERRED, 1)[1] for r in reason):
+                bad.append(f"{where}: the comment names none of what it defers ({', '.join(sorted(reason))})")
+    assert not bad, "function-local imports:\n" + "\n".join(bad)
+
+
+def test_heavy_closure_sees_chains():
+    heavy, _ = heavy_closure()
+    assert "mujoco" in heavy["retarget.validation.mujoco_scene"]
+    assert heavy["hands.arrays"] == {"numpy"}
+    assert not heavy["retarget"] and not heavy["retarget.cli"]  # the front door and the CLI load names lazily

@@ -31,6 +31,7 @@ import warnings
 from dataclasses import dataclass
 
 import numpy as np
+import trimesh
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
@@ -108,7 +109,6 @@ def surface_samples(obj, n: int = 3000, seed: int = 0) -> np.ndarray:
         if p.ndim != 2 or p.shape[1] != 3 or len(p) < 10 or not np.all(np.isfinite(p)):
             raise TransferError(f"alignment points must be a finite (N>=10, 3) array, got shape {p.shape}")
         return p
-    import trimesh
 
     if not hasattr(obj, "mesh"):
         raise TransferError(f"align needs ToolObjects or (N,3) point arrays, got {type(obj).__name__}")

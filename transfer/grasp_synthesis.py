@@ -28,6 +28,7 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+import trimesh
 
 from hands.arrays import read_only
 from hands.human.angles import ANGLE_INDEX, N_ANGLES
@@ -145,8 +146,6 @@ class HumanGrasp:
 def principal_axes(obj, n: int = 4000, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(centroid (3,), axes (3,3) columns by decreasing variance, variances (3,)) of area-sampled surface
     points (deterministic for a seed)."""
-    import trimesh
-
     pts, _ = trimesh.sample.sample_surface(obj.mesh, n, seed=seed)
     c = pts.mean(axis=0)
     lam, V = np.linalg.eigh(np.cov((pts - c).T))

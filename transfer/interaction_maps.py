@@ -14,6 +14,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import trimesh
 
 from hands.arrays import read_only
 from hands.human.model import CAPSULE_NAMES, CAPSULES, HumanHandModel
@@ -63,8 +64,6 @@ def capsule_distances(points, keypoints, radii) -> tuple[np.ndarray, np.ndarray]
 
 def object_cloud(obj, n: int = 2048, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """(points (n,3), outward normals (n,3)): area-weighted surface samples of a ToolObject."""
-    import trimesh
-
     pts, face = trimesh.sample.sample_surface(obj.mesh, int(n), seed=seed)
     return np.asarray(pts, float), np.asarray(obj.mesh.face_normals[face], float)
 

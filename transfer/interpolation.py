@@ -45,7 +45,7 @@ class ShapeSequence:
 
     def surface(self, k: int) -> tuple[np.ndarray, np.ndarray]:
         """(vertices (V,3), faces (F,3)) of φ_k = 0 by marching cubes."""
-        import igl
+        import igl  # deferred: igl
 
         g = self.field(k)
         n = g.values.shape

@@ -80,7 +80,7 @@ def simulation_displacement(keypoints, obj, model: HumanHandModel | None = None,
     """Metres the object's centre of mass moves in ``seconds`` under ``gravity`` (object frame = world), the
     hand's capsules on ``keypoints`` (21,3) fixed and the object (a :class:`transfer.objects.ToolObject`, its
     convex parts, ``density`` kg/m³) free; friction μ on every pair. Not finite if the simulation diverged."""
-    import mujoco
+    import mujoco  # deferred: mujoco
 
     model = HumanHandModel() if model is None else model
     kp = np.asarray(keypoints, float).reshape(21, 3)

@@ -25,13 +25,16 @@ every query takes world points with an optional ``T_world_object`` (p_object = R
 """
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+import trimesh
 
+import hands._core as _core
 from hands.arrays import read_only
 from hands.fileio import check_input_file, read_npy, read_npz, reading
 from hands.transforms import check_transform
@@ -51,7 +54,7 @@ BAND_FACTOR_OF_COARSE = 1.25
 
 def _igl():
     try:
-        import igl
+        import igl  # deferred: igl
     except ImportError:
         raise ObjectError(
             "signed distance needs libigl (generalized winding numbers, AABB closest points): pip install libigl"
@@ -139,8 +142,6 @@ def read_poses(path, key: str | None = None, project: bool = True) -> np.ndarray
                 raise ObjectError(f"{path}: no array of poses (…,4,4) or (…,3,4); arrays: {', '.join(names)}")
             a = z[shaped[0]]
     elif suffix in (".txt", ".csv", ".dat"):
-        import warnings
-
         with reading(path, "a table of numbers", ObjectError), warnings.catch_warnings():
             warnings.simplefilter("ignore")  # numpy warns on an empty file; the size check below says it
             a = np.loadtxt(path, delimiter="," if suffix == ".csv" else None, ndmin=2)
@@ -390,8 +391,6 @@ class ToolObject:
         """(N,) max over the convex hull's face planes of n·p − d: ≤ the distance to the hull ≤ the distance to the
         object for a point outside the hull (the hull contains every vertex), ≤ 0 inside it. Microseconds per
         thousand points (C++ core), against the exact query's tenths of a second."""
-        import hands._core as _core
-
         p = np.ascontiguousarray(self._points(points, T_world_object), float)
         if len(p) == 0:
             return np.zeros(0)
@@ -472,8 +471,6 @@ def _unit_scale(units: str) -> float:
 
 def object_from_mesh(mesh, *, units: str = "m", name: str = "mesh", source: str = "") -> ToolObject:
     """A :class:`ToolObject` from a trimesh.Trimesh or (vertices, faces); checks units, faces and volume."""
-    import trimesh
-
     scale = _unit_scale(units)
     if isinstance(mesh, tuple) and len(mesh) == 2:
         V, F = (np.asarray(a) for a in mesh)
@@ -551,8 +548,6 @@ def load_object(path, *, units: str = "m", name: str | None = None) -> ToolObjec
     connected sheet. ``units``: the file's length unit ("m", "cm", "mm"); an object implausibly large or small
     for that unit raises :class:`ObjectError` naming the likely unit.
     """
-    import trimesh
-
     path = Path(path)
     check_input_file(path, "object mesh", ObjectError)
     _unit_scale(units)

@@ -29,7 +29,7 @@ import numpy as np
 import trimesh
 
 from hands.arrays import read_only
-from hands.fileio import read_npz, save_npz
+from hands.fileio import cache_root, read_npz, save_npz
 
 from .errors import ObjectError
 
@@ -116,15 +116,13 @@ def mass_properties_per_density(parts: Sequence[tuple[np.ndarray, np.ndarray]]) 
 
 
 def _cache_dir() -> Path:
-    from hands.fileio import cache_root  # the same root as the compiled kernels (hands.kinematics.codegen)
-
     return cache_root() / "coacd"
 
 
 def coacd_parts(vertices: np.ndarray, faces: np.ndarray, threshold: float = COACD_THRESHOLD) -> list | None:
     """CoACD convex decomposition (None when the ``coacd`` package is absent), cached on disk by mesh hash."""
     try:
-        import coacd
+        import coacd  # deferred: coacd
     except ImportError:
         return None
     V = np.ascontiguousarray(vertices, dtype=np.float64)

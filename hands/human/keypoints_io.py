@@ -35,6 +35,7 @@ more data than the file holds) raise InputError naming the file; no reader error
 from __future__ import annotations
 
 import json
+import mmap
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -295,8 +296,6 @@ class KeypointStream:
         # pages of a memory-mapped file count in the process's memory until dropped: drop them after each read
         mm = getattr(self._raw, "_mmap", None) or getattr(getattr(self._raw, "base", None), "_mmap", None)
         if mm is not None and hasattr(mm, "madvise"):
-            import mmap
-
             mm.madvise(mmap.MADV_DONTNEED)
 
     def _blocks(self):

@@ -17,6 +17,7 @@ No compiler (or a failing one) is never hidden: :class:`CompiledKinematics` warn
 from __future__ import annotations
 
 import ctypes
+import fcntl
 import hashlib
 import math
 import os
@@ -33,8 +34,10 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from hands.fileio import cache_root
+
 from ..arrays import read_only
-from ..errors import HandsError, InputError
+from ..errors import HandsError, InputError, UnknownNameError
 
 CFLAGS: tuple[str, ...] = ("-O3", "-shared", "-fPIC")
 COMPILE_TIMEOUT_S = 900.0
@@ -47,8 +50,6 @@ class CodegenError(HandsError):
 
 def cache_dir(path: str | os.PathLike | None = None) -> Path:
     """Where compiled libraries live: :func:`hands.fileio.cache_root` (``path`` when given) + /casadi."""
-    from hands.fileio import cache_root
-
     return cache_root(path) / "casadi"
 
 
@@ -110,8 +111,6 @@ class CompiledLibrary:
 
     def external(self, name: str) -> ca.Function:
         if name not in self.function_names:
-            from ..errors import UnknownNameError
-
             raise UnknownNameError("function", name, self.function_names, str(self.path))
         return ca.external(name, str(self.path))
 
@@ -150,7 +149,6 @@ def compile_library(
     with lock:
         # One compiler per library: a second process (a test worker, a pool) waits here for the first one's
         # result instead of compiling the same source again.
-        import fcntl
 
         fcntl.flock(lock, fcntl.LOCK_EX)
         try:

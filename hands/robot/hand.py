@@ -18,7 +18,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..arrays import read_only
-from ..errors import InputError, ModelError, UnknownNameError
+from ..errors import DescriptionError, InputError, ModelError, UnknownNameError
 from ..transforms import check_pose
 from .coupling import Coupling
 from .description import HandDescription
@@ -225,8 +225,6 @@ class Hand:
     # ------------------------------------------------------------------ keypoints (need a description)
     def _desc(self):
         if self.description is None:
-            from ..errors import DescriptionError
-
             raise DescriptionError(
                 f"hand {self.name!r} has no description: load it with hands.robot.load_hand(...) or attach one with "
                 "hand.with_description(load_description(...))"

@@ -34,7 +34,7 @@ FK_CHECK_TOL = 1e-9
 
 
 def _mujoco():
-    import mujoco
+    import mujoco  # deferred: mujoco
 
     return mujoco
 
@@ -110,7 +110,7 @@ def mjcf_actuators(m) -> tuple:
 
 
 def _coal_geometry(m, g: int):
-    import coal
+    import coal  # deferred: coal
 
     mujoco = _mujoco()
     t, s = int(m.geom_type[g]), m.geom_size[g]

@@ -27,6 +27,7 @@ from types import MappingProxyType
 import numpy as np
 
 from ..errors import InputError, ModelError
+from .mjcf import compile_mjcf
 from .urdf import check_meshes, parse_urdf, read_urdf_source, resolve_mesh_path
 
 MUJOCO_MESH_FORMATS = (".stl", ".obj", ".msh")
@@ -78,7 +79,7 @@ def _mesh_bytes(p: Path) -> tuple[bytes, str]:
         return strip_obj_texture(p.read_text(errors="replace")).encode(), ".obj"
     if ext in MUJOCO_MESH_FORMATS:
         return p.read_bytes(), ext
-    import trimesh  # other formats (DAE, GLB ...) MuJoCo cannot read: convert the geometry to STL
+    import trimesh  # deferred: trimesh (formats MuJoCo cannot read, DAE, GLB ...: converted to STL)
 
     mesh = trimesh.load(str(p), force="mesh", process=False)
     return mesh.export(file_type="stl"), ".stl"
@@ -97,7 +98,7 @@ def compile_urdf(
     ``joint_names`` orders the maps (default: the URDF's movable joints as MuJoCo orders them; pass
     ``hand.joint_names`` to index with a Hand's q).
     """
-    import mujoco
+    import mujoco  # deferred: mujoco
 
     xml, base, path = read_urdf_source(path, xml)
     source = str(path or "<xml>")
@@ -148,7 +149,7 @@ def compile_urdf(
 
 def compile_hand(hand) -> MujocoHand:
     """MuJoCo model of a loaded :class:`~hands.robot.hand.Hand` (vendor URDF, built-in hand or MJCF)."""
-    import mujoco
+    import mujoco  # deferred: mujoco
 
     if hand.source_format == "urdf" and hand.source not in ("", "<xml>"):
         return compile_urdf(hand.source, package_dirs=hand.package_dirs, joint_names=hand.joint_names)
@@ -161,8 +162,6 @@ def compile_hand(hand) -> MujocoHand:
             return compile_urdf(xml=builtin.urdf_xml(hand.name, hand.side), joint_names=hand.joint_names)
         raise ModelError(f"hand {hand.name!r} was loaded from a URDF string: use compile_urdf(xml=...)")
     if hand.source_format == "mjcf":
-        from .mjcf import compile_mjcf
-
         m = compile_mjcf(hand.source)
         names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, j) for j in range(m.njnt)]
         ids = [names.index(j) for j in hand.joint_names]

@@ -15,6 +15,7 @@ from ..errors import DescriptionError, ModelError, UnknownNameError
 from .description import HandDescription
 from .description_io import as_description, description_names, load_description
 from .hand import Hand, load_urdf
+from .mjcf import load_mjcf
 
 MODELS = ("builtin", "vendor")
 SIDES = ("right", "left")
@@ -58,8 +59,6 @@ def _vendor_dirs(vendor_dir) -> list[Path]:
 
 def _load_model_file(path: Path, *, name: str | None, side: str | None, package_dirs, check_visual: bool) -> Hand:
     if path.suffix.lower() in MJCF_SUFFIXES:
-        from .mjcf import load_mjcf
-
         return load_mjcf(path, name=name, side=side)
     return load_urdf(path, name=name, side=side, package_dirs=package_dirs, check_visual=check_visual)
 

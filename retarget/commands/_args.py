@@ -10,6 +10,8 @@ import math
 import sys
 from pathlib import Path
 
+from hands.fileio import check_output_path
+
 from ..errors import RetargetError
 
 # Human-to-robot scale: the built-in hands are 0.9-2.2x a human hand; 0.1-10 leaves room for any real hand
@@ -82,7 +84,6 @@ def out_path(spec: str | None, suffixes: tuple[str, ...], inputs=(), what: str =
     """The checked output path (hands.fileio.check_output_path) or None; called before any work starts."""
     if not spec:
         return None
-    from hands.fileio import check_output_path
 
     return check_output_path(spec, suffixes, inputs=[i for i in inputs if i], what=what)
 
@@ -100,7 +101,7 @@ def read_pose_arg(spec: str | None):
     """Poses (T,4,4) from ``FILE`` or ``FILE.npz:KEY`` (transfer.objects.read_poses: rotations projected)."""
     if not spec:
         return None
-    from transfer.objects import read_poses
+    from transfer.objects import read_poses  # deferred: numpy, trimesh, casadi
 
     path, key = spec, None
     if ":" in spec and not Path(spec).exists():
@@ -110,7 +111,7 @@ def read_pose_arg(spec: str | None):
 
 def progress(total: int, desc: str, quiet: bool = False, unit: str = "frame"):
     """A tqdm bar on stderr; off with --quiet or when stderr is not a terminal (logs, pipes, CI)."""
-    from tqdm import tqdm
+    from tqdm import tqdm  # deferred: tqdm
 
     return tqdm(total=total, desc=desc, unit=unit, file=sys.stderr, disable=quiet or not sys.stderr.isatty(),
                 dynamic_ncols=True, leave=False)

@@ -46,12 +46,16 @@ def _split_key(spec: str, default_key: str) -> tuple[str, str]:
 
 
 def run(args: argparse.Namespace) -> int:
-    import numpy as np
+    import numpy as np  # deferred: numpy
 
-    from hands.human import load_keypoints
-    from hands.robot import load_hand
-    from retarget.joint_mapping import DEFAULT_LAMBDA, calibrate, self_calibration_pairs
-    from retarget.mapping import Retargeter
+    from hands.human import load_keypoints  # deferred: numpy, casadi, scipy
+    from hands.robot import load_hand  # deferred: numpy, pinocchio, scipy
+    from retarget.joint_mapping import (  # deferred: numpy, casadi, pinocchio
+        DEFAULT_LAMBDA,
+        calibrate,
+        self_calibration_pairs,
+    )
+    from retarget.mapping import Retargeter  # deferred: numpy, trimesh, casadi
 
     specs = [_split_key(spec, args.key) for spec in args.keypoints]
     out_file = out_path(args.out, (".toml",), inputs=[p for p, _ in specs] + [args.prior])

@@ -57,8 +57,8 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _build(args) -> int:
-    from ..dataset import build_dataset
-    from ..study import PipelineOptions
+    from ..dataset import build_dataset  # deferred: numpy
+    from ..study import PipelineOptions  # deferred: numpy
 
     opts = PipelineOptions(mujoco=not args.no_mujoco, validate=not (args.no_validate or args.mapping_only),
                            hull=not args.mapping_only,
@@ -78,7 +78,7 @@ def _build(args) -> int:
 
 
 def _info(args) -> int:
-    from ..dataset import info
+    from ..dataset import info  # deferred: numpy
 
     d = info(args.dir)
     if args.json:
@@ -92,9 +92,9 @@ def _info(args) -> int:
 
 
 def _show(args) -> int:
-    import pyarrow.dataset as ds
+    import pyarrow.dataset as ds  # deferred: pyarrow
 
-    from ..dataset import read_annotations
+    from ..dataset import read_annotations  # deferred: numpy
 
     f = None
     for col in ("hand", "status"):

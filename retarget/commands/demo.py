@@ -22,9 +22,14 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from pathlib import Path
+
+from hands.fileio import atomic_write, write_json
+
+from ..errors import RetargetError
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -52,10 +57,10 @@ def _say(msg: str, quiet: bool) -> None:
 def hand_picture(path: Path, hand_name: str, grasp, scenes: list, rows: list[dict]) -> Path:
     """OUT/<hand>.png: the human grasp on the handle, then each rule's robot grasp (the row's pose: the settled
     one when refined), drawn from the same viewpoint, with its numbers."""
-    import numpy as np
-    from matplotlib.figure import Figure  # no pyplot: no backend switch, no global figure state
+    import numpy as np  # deferred: numpy
+    from matplotlib.figure import Figure  # deferred: matplotlib (no pyplot: no backend switch, no global state)
 
-    from ..viewer.figure import draw_scene
+    from ..viewer.figure import draw_scene  # deferred: numpy
 
     human = scenes[0]
     lo, hi = human.bounds()
@@ -73,7 +78,6 @@ def hand_picture(path: Path, hand_name: str, grasp, scenes: list, rows: list[dic
         ax.set_title(f"{hand_name} rule {row['rule']}: {'converged' if row['converged'] else 'NOT converged'}\n"
                      f"penetration {row['max_penetration_mm']:.1f} mm, {fc}, {mj}", fontsize=7)
     fig.tight_layout()
-    from hands.fileio import atomic_write
 
     with atomic_write(path) as f:
         fig.savefig(f, dpi=100, format="png")
@@ -82,18 +86,16 @@ def hand_picture(path: Path, hand_name: str, grasp, scenes: list, rows: list[dic
 
 def demo_hand(name: str, rules, opts, grasp, out: Path, pictures: bool) -> tuple[list[dict], list[Path]]:
     """One hand's rows (one per rule) and pictures. Runs in a worker process."""
-    import os
-
     os.environ.setdefault("MUJOCO_GL", "osmesa")
-    from hands.robot import load_hand
+    from hands.robot import load_hand  # deferred: numpy, pinocchio, scipy
 
-    from ..study.pipeline import GraspPipeline, pose_from_row
+    from ..study.pipeline import GraspPipeline, pose_from_row  # deferred: numpy
 
     hand = load_hand(name)
     pipe = GraspPipeline(hand, opts)
     rows, files = [], []
-    from ..viewer import Scene, grasp_scene, write_html
-    from ..viewer.scene import keypoint_layers, object_layer
+    from ..viewer import Scene, grasp_scene, write_html  # deferred: numpy
+    from ..viewer.scene import keypoint_layers, object_layer  # deferred: numpy
 
     obj = pipe.object(grasp)[0]
     scenes = [Scene("human", (object_layer(obj, grasp.T_world_object), *keypoint_layers(grasp.keypoints)))]
@@ -113,11 +115,10 @@ def demo_hand(name: str, rules, opts, grasp, out: Path, pictures: bool) -> tuple
 
 
 def run(args: argparse.Namespace) -> int:
-    from hands.robot.builtin import BUILTIN_NAMES
+    from hands.robot.builtin import BUILTIN_NAMES  # deferred: numpy, pinocchio, scipy
 
-    from ..errors import RetargetError
-    from ..study.handle import handle_grasp
-    from ..study.pipeline import PipelineOptions
+    from ..study.handle import handle_grasp  # deferred: numpy, casadi, scipy
+    from ..study.pipeline import PipelineOptions  # deferred: numpy
 
     t0 = time.perf_counter()
     quiet = args.json
@@ -125,7 +126,7 @@ def run(args: argparse.Namespace) -> int:
     unknown = [h for h in names if h not in BUILTIN_NAMES]
     if unknown:
         raise RetargetError(f"unknown built-in hand(s) {', '.join(unknown)}; valid: {', '.join(BUILTIN_NAMES)}")
-    from ..study.pipeline import check_setup
+    from ..study.pipeline import check_setup  # deferred: numpy
 
     check_setup(names, args.rules)
     if args.workers < 1:
@@ -146,8 +147,8 @@ def run(args: argparse.Namespace) -> int:
             results[name] = demo_hand(name, args.rules, opts, grasp, out, not args.no_pictures)
             _say(f"  {name} done ({time.perf_counter() - t0:.0f} s)", quiet)
     else:
-        import multiprocessing as mp
-        from concurrent.futures import ProcessPoolExecutor, as_completed
+        import multiprocessing as mp  # deferred: multiprocessing
+        from concurrent.futures import ProcessPoolExecutor, as_completed  # deferred: concurrent
 
         with ProcessPoolExecutor(min(args.workers, len(names)), mp_context=mp.get_context("spawn")) as pool:
             futs = {pool.submit(demo_hand, n, args.rules, opts, grasp, out, not args.no_pictures): n for n in names}
@@ -156,7 +157,6 @@ def run(args: argparse.Namespace) -> int:
                 _say(f"  {futs[fut]} done ({time.perf_counter() - t0:.0f} s)", quiet)
     rows = [r for n in names for r in results[n][0]]
     pictures = [p for n in names for p in results[n][1]]
-    from hands.fileio import write_json
 
     write_json(out / "summary.json", rows, indent=1, default=str)
     if args.json:
@@ -180,9 +180,9 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _radius(grasp) -> float:
-    import numpy as np
+    import numpy as np  # deferred: numpy
 
-    from transfer.objects import load_object
+    from transfer.objects import load_object  # deferred: numpy, trimesh, casadi
 
     v = np.asarray(load_object(grasp.object_path).mesh.vertices)
     return float(np.linalg.norm(v[:, :2], axis=1).max())

@@ -47,8 +47,8 @@ def description_entry(desc) -> dict:
 
 
 def collect(vendor_dirs=None, sides=("right", "left")) -> list[dict]:
-    from hands.robot.description_io import description_names, load_description
-    from hands.robot.registry import builtin_names, load_hand, registered_names
+    from hands.robot.description_io import description_names, load_description  # deferred: numpy, pinocchio, scipy
+    from hands.robot.registry import builtin_names, load_hand, registered_names  # deferred: numpy, pinocchio, scipy
 
     out = []
     builtins = set(builtin_names())

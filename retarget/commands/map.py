@@ -20,6 +20,10 @@ import sys
 
 import numpy as np
 
+from hands.fileio import NpzStream
+from hands.human.keypoints_io import open_keypoints
+from hands.robot import load_hand
+from retarget.commands import refine
 from retarget.commands._args import (
     SCALE_RANGE,
     CommandInterrupted,
@@ -32,8 +36,13 @@ from retarget.commands._args import (
     scale_arg,
     select_frames,
 )
+from retarget.commands.refine import add_refine_options
 from retarget.errors import RetargetError
-from retarget.mapping.result import STATUS_NAMES
+from retarget.joint_mapping import map_linear_cli
+from retarget.mapping import ContactOptions, KeypointCost, MappingOptions, ProblemOptions, Retargeter, SolverOptions
+from retarget.mapping.problem import ConvexParts
+from retarget.mapping.result import NPZ_CONSTANTS, STATUS_NAMES
+from transfer.objects import load_object
 
 CHUNK_FRAMES = 5000  # ~11 MB of solver state per chunk: memory stays flat however long the sequence
 SCALE_SAMPLE = 10000  # frames the scale is resolved on (all of them in shorter sequences)
@@ -80,7 +89,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print one JSON summary object")
     p.add_argument("--refine", action="store_true", help="then `retarget refine` the mapped poses (needs --object)")
-    from retarget.commands.refine import add_refine_options
 
     add_refine_options(p)
 
@@ -164,11 +172,6 @@ def _scale_sample(kp, frames: range, T_world_object):
 
 
 def run(args: argparse.Namespace) -> int:
-    from hands.fileio import NpzStream
-    from hands.human.keypoints_io import open_keypoints
-    from hands.robot import load_hand
-    from retarget.mapping.result import NPZ_CONSTANTS
-
     out = out_path(args.out, (".npz",), inputs=[args.keypoints, args.object, pose_file(args.object_pose)])
     if args.object and not args.object_pose:
         raise RetargetError("--object needs --object-pose (the object's pose in the keypoints' frame)")
@@ -183,9 +186,6 @@ def run(args: argparse.Namespace) -> int:
                             "which human keypoint): pass --description HAND.toml (README, 'Adding a new hand')")
     T_world_object, parts = None, None
     if args.object:
-        from retarget.mapping.problem import ConvexParts
-        from transfer.objects import load_object
-
         obj = load_object(args.object, units=args.object_units)  # the mesh's own checks (units, faces)
         parts = ConvexParts.from_object(obj)  # the real shape: its convex decomposition, in metres
         if not args.object_pose:
@@ -202,22 +202,11 @@ def run(args: argparse.Namespace) -> int:
                     "give one pose or one per frame (use --frames to select matching ranges)"
                 )
     if args.method == "linear":
-        from retarget.joint_mapping import map_linear_cli
-
         def mapper(k, _T_wo):
             return map_linear_cli(hand, k, args)
 
         chunk = T  # the linear map resolves its scale per call: one call keeps one scale
     else:
-        from retarget.mapping import (
-            ContactOptions,
-            KeypointCost,
-            MappingOptions,
-            ProblemOptions,
-            Retargeter,
-            SolverOptions,
-        )
-
         options = MappingOptions(solver=args.solver, solver_options=SolverOptions(smoothness=args.smoothness),
                                  problem=ProblemOptions(keypoint_cost=KeypointCost(kernel=args.kernel)),
                                  thumb_pip=args.thumb_pip)
@@ -232,7 +221,6 @@ def run(args: argparse.Namespace) -> int:
 
         chunk = args.chunk
     if args.refine:  # refinement takes the whole (short) selection: mapped in one go, then refined
-        from retarget.commands import refine
 
         if not args.object:
             raise RetargetError("--refine needs --object and --object-pose")

@@ -14,6 +14,7 @@ import argparse
 import json
 
 from retarget.commands._args import read_pose_arg
+from retarget.errors import RetargetError
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -33,7 +34,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def add_refine_options(p: argparse.ArgumentParser) -> None:
     """The options `retarget map --refine` shares with `retarget refine`."""
-    from retarget.refinement.intent import GRASP_TYPES
+    from retarget.refinement.intent import GRASP_TYPES  # deferred: numpy, mujoco, trimesh
 
     p.add_argument("--grasp-type", default="power", choices=list(GRASP_TYPES),
                    help="intent without a capture (default power: all fingertips + palm)")
@@ -49,8 +50,6 @@ def add_refine_options(p: argparse.ArgumentParser) -> None:
 
 
 def parse_frames(spec, n: int) -> list[int] | None:
-    from retarget.errors import RetargetError
-
     if not spec:
         return None
     out: list[int] = []
@@ -68,8 +67,7 @@ def parse_frames(spec, n: int) -> list[int] | None:
 
 def refine_from_args(hand, mapped, obj_path: str, T_world_object, args, frames=None, keypoints=None):
     """Run :func:`retarget.refinement.refine_grasps` with the shared refine options of ``args``."""
-    from retarget.errors import RetargetError
-    from retarget.refinement import RefineOptions, refine_grasps
+    from retarget.refinement import RefineOptions, refine_grasps  # deferred: numpy, mujoco, trimesh
 
     if args.max_reseats < 0:
         raise RetargetError(f"--max-reseats must be 0 or more, got {args.max_reseats}")
@@ -92,8 +90,8 @@ def print_summary(result, as_json: bool) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from hands.robot import load_hand
-    from retarget.validation.batch import load_grasp_file
+    from hands.robot import load_hand  # deferred: numpy, pinocchio, scipy
+    from retarget.validation.batch import load_grasp_file  # deferred: numpy, trimesh, casadi
 
     hand = load_hand(args.hand, side=args.side)
     mapped = load_grasp_file(args.mapped)
@@ -103,9 +101,9 @@ def run(args: argparse.Namespace) -> int:
         T_wo = T_wo[0] if len(T_wo) == 1 else T_wo
     keypoints = None
     if args.keypoints:
-        import numpy as np
+        import numpy as np  # deferred: numpy
 
-        from hands.human import load_keypoints
+        from hands.human import load_keypoints  # deferred: numpy, casadi, scipy
 
         keypoints = np.asarray(load_keypoints(args.keypoints, key=args.key).positions)
     result = refine_from_args(hand, mapped, args.object, T_wo, args, parse_frames(args.frames, len(mapped["q"])),

@@ -10,6 +10,9 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from retarget.commands._args import read_pose_arg
+from retarget.errors import RetargetError
+
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("result", help="an .npz written by `retarget map --out`")
@@ -22,13 +25,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import numpy as np
+    import numpy as np  # deferred: numpy
 
-    from hands.robot import load_hand
-    from retarget.commands._args import read_pose_arg
-    from retarget.errors import RetargetError
-    from retarget.mapping.render import render_frame
-    from retarget.mapping.result import resolve_npz_aliases
+    from hands.robot import load_hand  # deferred: numpy, pinocchio, scipy
+    from retarget.mapping.render import render_frame  # deferred: numpy, trimesh, casadi
+    from retarget.mapping.result import resolve_npz_aliases  # deferred: numpy, trimesh, casadi
 
     path = Path(args.result)
     if not path.is_file():
@@ -61,7 +62,7 @@ def run(args: argparse.Namespace) -> int:
     targets = data["targets"][t] if "targets" in data else None
     mesh, T_obj = None, None
     if args.object:
-        from transfer.objects import load_object
+        from transfer.objects import load_object  # deferred: numpy, trimesh, casadi
 
         mesh = load_object(args.object).mesh
         if args.object_pose:

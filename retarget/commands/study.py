@@ -18,6 +18,9 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
+
+from ..errors import RetargetError
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -47,10 +50,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def grasps_from_args(args: argparse.Namespace, what: str):
     """GraspInputs from a manifest or from --keypoints & co (one manifest entry)."""
-    from pathlib import Path
-
-    from ..errors import RetargetError
-    from ..study.grasps import expand_group, load_grasps
+    from ..study.grasps import expand_group, load_grasps  # deferred: numpy
 
     if args.manifest and args.keypoints:
         raise RetargetError(f"{what}: give a MANIFEST or --keypoints, not both")
@@ -74,8 +74,7 @@ def grasps_from_args(args: argparse.Namespace, what: str):
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..errors import RetargetError
-    from ..study import PipelineOptions, run_study
+    from ..study import PipelineOptions, run_study  # deferred: numpy
 
     grasps = grasps_from_args(args, "retarget study")
     try:

@@ -16,6 +16,11 @@ import argparse
 import json
 import sys
 import warnings
+from pathlib import Path
+
+from hands.fileio import save_npz
+from retarget.commands._args import read_pose_arg
+from retarget.errors import RetargetError
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -39,12 +44,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _base_hand(args):
-    import numpy as np
+    import numpy as np  # deferred: numpy
 
-    from hands.human import load_keypoints
-    from retarget.commands._args import read_pose_arg
-    from retarget.errors import RetargetError
-    from transfer.library import load_library, select
+    from hands.human import load_keypoints  # deferred: numpy, casadi, scipy
+    from transfer.library import load_library, select  # deferred: numpy, trimesh, casadi
 
     if args.library:
         grasps = load_library(args.library)
@@ -64,14 +67,12 @@ def _base_hand(args):
     T = poses[0] if len(poses) == 1 else poses[f] if f < len(poses) else None
     if T is None:
         raise RetargetError(f"--base-pose has {len(poses)} poses; frame {f} has none")
-    from transfer.transport import BaseHand
+    from transfer.transport import BaseHand  # deferred: numpy, trimesh, casadi
 
     return BaseHand.from_keypoints(kp[f], T)
 
 
 def _mesh_name(path) -> str:
-    from pathlib import Path
-
     p = Path(path)
     return p.parent.name if p.stem in ("textured", "collision_vhacd", "nontextured") else p.stem
 
@@ -81,13 +82,13 @@ def robot_grasp(hand_name: str, keypoints, target, *, mujoco: bool = False) -> t
     object), validate the mapped pose on the target, then refine it into a holding grasp (retarget.refinement:
     contact intent from the transferred keypoints, closing onto the target, MuJoCo execution; gravity −z of the
     target's frame, YCB's up). Returns (JSON summary, arrays for the .npz)."""
-    import numpy as np
+    import numpy as np  # deferred: numpy
 
-    from hands.robot import load_hand
-    from retarget.mapping import Retargeter
-    from retarget.mapping.problem import ConvexParts
-    from retarget.refinement import refine_grasps
-    from retarget.validation.report import validate_grasp
+    from hands.robot import load_hand  # deferred: numpy, pinocchio, scipy
+    from retarget.mapping import Retargeter  # deferred: numpy, trimesh, casadi
+    from retarget.mapping.problem import ConvexParts  # deferred: numpy, trimesh, casadi
+    from retarget.refinement import refine_grasps  # deferred: numpy, mujoco, trimesh
+    from retarget.validation.report import validate_grasp  # deferred: numpy, trimesh, pinocchio
 
     hand = load_hand(hand_name)
     rt = Retargeter(hand, "C", wrist="free", object_parts=ConvexParts.from_meshes([target.mesh]))
@@ -108,11 +109,11 @@ def robot_grasp(hand_name: str, keypoints, target, *, mujoco: bool = False) -> t
 
 
 def run(args: argparse.Namespace) -> int:
-    import numpy as np
+    import numpy as np  # deferred: numpy
 
-    from transfer.alignment import AlignmentWarning
-    from transfer.objects import load_object
-    from transfer.transport import TransferOptions, transfer_grasp
+    from transfer.alignment import AlignmentWarning  # deferred: numpy, trimesh, casadi
+    from transfer.objects import load_object  # deferred: numpy, trimesh, casadi
+    from transfer.transport import TransferOptions, transfer_grasp  # deferred: numpy, trimesh, casadi
 
     base = load_object(args.base, units=args.units)
     target = load_object(args.target, units=args.units)
@@ -138,8 +139,7 @@ def run(args: argparse.Namespace) -> int:
         summary.update({k: robot[k] for k in ("hold_fraction", "mean_fc_margin") if k in robot})
         arrays.update(robot_arrays)
     if args.out:
-        from hands.fileio import save_npz
-        from retarget.mapping.result import with_npz_aliases
+        from retarget.mapping.result import with_npz_aliases  # deferred: numpy, trimesh, casadi
 
         save_npz(args.out, with_npz_aliases(arrays))
     if args.json:

@@ -21,7 +21,10 @@ import sys
 
 import numpy as np
 
+from hands.fileio import write_text
 from retarget.commands._args import number, out_path, pose_file, read_pose_arg
+
+from ..errors import RetargetError
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -84,9 +87,7 @@ def _summary(d: dict) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from transfer.errors import TransferError
-
-    from ..errors import RetargetError
+    from transfer.errors import TransferError  # deferred: trimesh, casadi, scipy
 
     try:
         return _run(args)
@@ -99,7 +100,7 @@ def match_joints(grasp: dict, hand, path) -> tuple:
 
     A file of another hand is refused naming both; the same joints in another order are reordered by name (the
     second return value says so). Old files without names are checked by the joint count alone."""
-    from ..validation.errors import ValidationInputError
+    from ..validation.errors import ValidationInputError  # deferred: trimesh, pinocchio, scipy
 
     q = grasp["q"]
     names = [str(n) for n in np.asarray(grasp.get("joint_names", [])).reshape(-1)]
@@ -128,10 +129,14 @@ def match_joints(grasp: dict, hand, path) -> tuple:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from hands.fileio import write_text
-
-    from ..validation.batch import HandSpec, ObjectSpec, load_grasp_file, summarize, validate_frames
-    from ..validation.errors import ValidationInputError
+    from ..validation.batch import (  # deferred: trimesh, casadi, pinocchio
+        HandSpec,
+        ObjectSpec,
+        load_grasp_file,
+        summarize,
+        validate_frames,
+    )
+    from ..validation.errors import ValidationInputError  # deferred: trimesh, pinocchio, scipy
 
     out_file = out_path(args.out, (".json",), inputs=[args.grasp, args.object, pose_file(args.object_pose),
                                                     args.mujoco_object])
@@ -162,7 +167,7 @@ def _run(args: argparse.Namespace) -> int:
     poses = read_pose_arg(args.object_pose)
     if poses is not None and len(poses) not in (1,) and len(poses) < T:
         raise ValidationInputError(f"{len(poses)} object poses for {T} grasp frames: give one pose or one per frame")
-    from retarget.validation.report import MujocoOptions, ValidationOptions
+    from retarget.validation.report import MujocoOptions, ValidationOptions  # deferred: trimesh, pinocchio, scipy
 
     options = dict(options=ValidationOptions(mu=args.mu, k=args.cone_edges, contact_threshold=args.contact_threshold,
                                              voxel=args.voxel),

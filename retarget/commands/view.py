@@ -17,6 +17,9 @@ from __future__ import annotations
 import argparse
 import json
 
+from ..errors import RetargetError
+from ._args import read_pose_arg
+
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.formatter_class = argparse.RawDescriptionHelpFormatter
@@ -36,14 +39,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import numpy as np
+    import numpy as np  # deferred: numpy
 
-    from hands.robot import load_hand
+    from hands.robot import load_hand  # deferred: numpy, pinocchio, scipy
 
-    from ..errors import RetargetError
-    from ..validation.batch import load_grasp_file
-    from ..viewer import grasp_scene, write_html
-    from ._args import read_pose_arg
+    from ..validation.batch import load_grasp_file  # deferred: numpy, trimesh, casadi
+    from ..viewer import grasp_scene, write_html  # deferred: numpy
 
     g = load_grasp_file(args.grasp)
     T = len(g["q"])
@@ -56,7 +57,7 @@ def run(args: argparse.Namespace) -> int:
     row = args.frame if args.pose_frame is None else args.pose_frame
     obj = T_wo = kp = None
     if args.object:
-        from transfer.objects import load_object
+        from transfer.objects import load_object  # deferred: numpy, trimesh, casadi
 
         obj = load_object(args.object, units=args.units)
         poses = read_pose_arg(args.object_pose)
@@ -65,7 +66,7 @@ def run(args: argparse.Namespace) -> int:
                 raise RetargetError(f"pose row {row} out of range: --object-pose has {len(poses)} poses")
             T_wo = poses[0] if len(poses) == 1 else poses[row]
     if args.keypoints:
-        from hands.human import load_keypoints
+        from hands.human import load_keypoints  # deferred: numpy, casadi, scipy
 
         k = np.asarray(load_keypoints(args.keypoints, key=args.key).positions)
         k = k[None] if k.ndim == 2 else k

@@ -25,7 +25,7 @@ from hands.fileio import write_json
 
 from ..errors import RetargetError
 from ..study.grasps import GraspInput, load_grasps
-from ..study.pipeline import PipelineOptions, check_setup
+from ..study.pipeline import GraspPipeline, PipelineOptions, check_setup
 from .schema import SCHEMA_VERSION, annotation_row, arrow_schema
 from .split import split_objects
 
@@ -70,9 +70,7 @@ _PIPELINES: dict = {}
 def _pipeline(hand_name: str, options: PipelineOptions):
     key = (hand_name, options)
     if key not in _PIPELINES:
-        from hands.robot import load_hand
-
-        from ..study.pipeline import GraspPipeline
+        from hands.robot import load_hand  # deferred: pinocchio, scipy
 
         _PIPELINES[key] = GraspPipeline(load_hand(hand_name), options)
     return _PIPELINES[key]
@@ -80,8 +78,8 @@ def _pipeline(hand_name: str, options: PipelineOptions):
 
 def build_shard(out_dir: str, task: ShardTask, options: PipelineOptions) -> tuple[str, int, int, float]:
     """Run one shard and write it atomically; returns (task id, rows, failed rows, seconds). Runs in a worker."""
-    import pyarrow as pa
-    import pyarrow.parquet as pq
+    import pyarrow as pa  # deferred: pyarrow
+    import pyarrow.parquet as pq  # deferred: pyarrow
 
     t0 = time.perf_counter()
     rows = []
@@ -155,9 +153,9 @@ def _ignore_sigint() -> None:
 
 
 def _run_local(out, todo, options, workers, on_done, max_restarts: int = 3) -> None:
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor, as_completed
-    from concurrent.futures.process import BrokenProcessPool
+    import multiprocessing as mp  # deferred: multiprocessing
+    from concurrent.futures import ProcessPoolExecutor, as_completed  # deferred: concurrent
+    from concurrent.futures.process import BrokenProcessPool  # deferred: concurrent
 
     pending = list(todo)
     restarts = 0
@@ -184,7 +182,7 @@ def _run_local(out, todo, options, workers, on_done, max_restarts: int = 3) -> N
 
 def _run_ray(out, todo, options, workers, on_done) -> None:
     try:
-        import ray
+        import ray  # deferred: ray
     except ImportError:
         raise DatasetError("--engine ray needs Ray: pip install 'retarget[ray]' (or use --engine local)") from None
     if not ray.is_initialized():
@@ -208,7 +206,7 @@ def build_dataset(manifest, hands, out, *, rules=("C",), engine: str = "local", 
                   options: PipelineOptions = PipelineOptions(), shard_size: int = 16,
                   progress: bool = True) -> BuildReport:
     """Build (or resume) the dataset of ``manifest``'s grasps on ``hands`` × ``rules`` in folder ``out``."""
-    from tqdm import tqdm
+    from tqdm import tqdm  # deferred: tqdm
 
     if engine not in ENGINES:
         raise DatasetError(f"unknown engine {engine!r}; valid engines: {', '.join(ENGINES)}")
@@ -262,8 +260,8 @@ def _logged(out: Path) -> set[str]:
 
 def count_rows(out) -> tuple[int, int]:
     """(rows, failed rows) of the shards on disk (reads only the status column)."""
-    import pyarrow.compute as pc
-    import pyarrow.parquet as pq
+    import pyarrow.compute as pc  # deferred: pyarrow
+    import pyarrow.parquet as pq  # deferred: pyarrow
 
     n = failed = 0
     for p in sorted((Path(out) / "shards").glob("*.parquet")):
@@ -275,7 +273,7 @@ def count_rows(out) -> tuple[int, int]:
 
 def info(out) -> dict:
     """Counts of a dataset folder: annotations, ok/failed, per hand, rule, split, object, category."""
-    import pyarrow.dataset as ds
+    import pyarrow.dataset as ds  # deferred: pyarrow
 
     out = Path(out)
     if not (out / "plan.json").exists():
@@ -300,7 +298,7 @@ def info(out) -> dict:
 
 def read_annotations(out, columns=None, filter_expr=None):
     """The annotations of a dataset folder as a pyarrow Table (sorted by annotation_id)."""
-    import pyarrow.dataset as ds
+    import pyarrow.dataset as ds  # deferred: pyarrow
 
     out = Path(out)
     if not (out / "shards").is_dir():

@@ -31,13 +31,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..study.pipeline import wxyz_from_matrix
+from ..study.pipeline import pose_from_row, wxyz_from_matrix
 
 SCHEMA_VERSION = 2  # 2: the refine_* columns
 
 
 def arrow_schema():
-    import pyarrow as pa
+    import pyarrow as pa  # deferred: pyarrow
 
     f64, s, b, lst = pa.float64(), pa.string(), pa.bool_(), pa.list_(pa.float64())
     fields = [
@@ -63,8 +63,6 @@ def annotation_row(row: dict, grasp, joint_names, split: str) -> dict:
     out.update(annotation_id=f"{row['hand']}/{row['rule']}/{row['grasp']}", split=split,
                joint_names=list(joint_names), object_wrist_quat_wxyz=None, object_wrist_pos=None)
     if grasp.T_world_object is not None and np.all(np.isfinite(row["wrist_quat_wxyz"])):
-        from ..study.pipeline import pose_from_row
-
         T_ow = np.linalg.inv(grasp.T_world_object) @ pose_from_row(row)
         out.update(object_wrist_quat_wxyz=wxyz_from_matrix(T_ow[:3, :3]), object_wrist_pos=T_ow[:3, 3].tolist())
     return out

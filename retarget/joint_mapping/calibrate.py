@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from hands.arrays import read_only
+from hands.errors import UnknownNameError
 from hands.human.k2j import k2j
 
 from .errors import CalibrationError, CalibrationWarning, MappingShapeError, SingularCalibrationError
@@ -116,8 +117,8 @@ def self_calibration_pairs(hand, sequences, *, names: Sequence[str] | None = Non
 
     Each sequence gets its own scale (``scale``: a number, "auto" or "optimise", as the keypoint mapping).
     """
-    from ..mapping import Retargeter
-    from ..mapping.result import SOLVER_CONVERGED, STATUS_NAMES
+    from ..mapping import Retargeter  # deferred: trimesh, coal, scipy
+    from ..mapping.result import SOLVER_CONVERGED, STATUS_NAMES  # deferred: trimesh, coal, scipy
 
     tic = time.perf_counter()
     rt = retargeter or Retargeter(hand, rule, wrist="fixed", scale=scale)
@@ -159,8 +160,6 @@ def structure_pattern(prior: JointMapping, structure: str) -> np.ndarray:
     """(m, 21) bool: the entries a fit may use. "pattern": the prior's; "block": every angle of each human
     finger a row already reads (dense fingerwise blocks)."""
     if structure not in STRUCTURES:
-        from hands.errors import UnknownNameError
-
         raise UnknownNameError("structure", structure, STRUCTURES)
     P = np.array(prior.pattern, bool)
     if structure == "block":
@@ -205,8 +204,6 @@ def fit_mapping(hand, theta, q_independent, *, prior: JointMapping | str | None 
                 ) -> JointMapping:
     """The ridge fit of the module docstring on (θ (T, 21), q_independent (T, m)); returns a JointMapping."""
     if on_singular not in ON_SINGULAR:
-        from hands.errors import UnknownNameError
-
         raise UnknownNameError("on_singular mode", on_singular, ON_SINGULAR)
     if not (np.isfinite(lam) and lam >= 0):
         raise CalibrationError(f"the ridge weight λ must be >= 0, got {lam}")

@@ -25,8 +25,8 @@ from .linear import LinearMap
 def map_sequence_linear(hand, keypoints, *, mapping=None, rule="C", scale="auto", thumb_pip: str | None = None,
                         retargeter=None):
     """SequenceResult of the linear map of (T, 21, 3) keypoints (metres, any frame); see the module docstring."""
-    from ..mapping import MappingOptions, Retargeter
-    from ..mapping.result import STATUS_NAMES, SequenceResult
+    from ..mapping import MappingOptions, Retargeter  # deferred: trimesh, coal, scipy
+    from ..mapping.result import STATUS_NAMES, SequenceResult  # deferred: trimesh, coal, scipy
 
     lmap = LinearMap(hand, mapping)
     options = MappingOptions() if thumb_pip is None else MappingOptions(thumb_pip=thumb_pip)
@@ -80,7 +80,7 @@ def map_sequence_linear(hand, keypoints, *, mapping=None, rule="C", scale="auto"
 
 def _keypoint_cost(rt, err: np.ndarray) -> np.ndarray:
     """Σ_i w_i ρ(e_i) per frame: the keypoint part of the keypoint mapping's objective, for the same errors."""
-    from ..mapping.costs import kernel_value
+    from ..mapping.costs import kernel_value  # deferred: trimesh, coal, scipy
 
     groups = [g for g in rt.problem.groups if g.name.startswith("keypoint:")]
     out = np.zeros(err.shape[0])

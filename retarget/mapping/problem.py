@@ -27,6 +27,7 @@ import casadi as ca
 import numpy as np
 import trimesh
 
+import hands._core as _core
 from hands.arrays import read_only
 from hands.kinematics import WRIST_MODES, symbolic_fk
 from hands.kinematics.symbolic import FramePoint, skew_sx
@@ -36,6 +37,7 @@ from .costs import HingeCost, KeypointCost, RegularisationCost, ResidualGroup, T
 from .geometry import Sphere
 from .rules import Correspondence
 from .runtime_terms import RuntimeTerms
+from .self_collision import link_pair_overlap, self_collision_pairs
 
 
 @dataclass(frozen=True)
@@ -111,8 +113,6 @@ class ConvexParts:
     def distance_and_normal(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """sd (…,) = min over parts of max over faces (n_f·p − d_f), and the unit normal of the attaining face (the
         C++ core's ``convex_distance_and_normal``; :meth:`distance_and_normal_numpy` is its reference)."""
-        import hands._core as _core
-
         p = np.asarray(p, float)
         flat = np.ascontiguousarray(p.reshape(-1, 3))
         sd, nrm = _core.convex_distance_and_normal(flat, *self.stacked_planes)
@@ -350,7 +350,6 @@ def build_problem(
     if self_collision and spheres:
         # only pairs that can collide where the validation looks, and that are clear at rest; one residual per
         # link pair, its deepest sphere overlap (rule, numbers and why in retarget.mapping.self_collision)
-        from .self_collision import self_collision_pairs
 
         selection = self_collision_pairs(hand, spheres, margin=options.self_collision_margin)
     pairs = np.asarray(selection.pairs) if selection is not None else np.zeros((0, 2), int)
@@ -401,8 +400,6 @@ def build_problem(
             HingeCost(options.penetration_weight).build(full, "penetration", ca.vertcat(*g), ca.vertcat(*dg))
             g_pen = ca.vertcat(*g)
         if selection is not None:
-            from .self_collision import link_pair_overlap
-
             g, dg, _ = link_pair_overlap(spheres, selection, centres, centre_jac)
             if g.numel():
                 HingeCost(options.self_collision_weight).build(full, "self_collision", g, dg)

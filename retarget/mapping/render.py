@@ -27,11 +27,11 @@ def render_frame(hand, q, T_world_wrist, path, *, targets=None, robot_keypoints=
     """Write the PNG ``path`` of ``hand`` at full joint vector ``q`` and root pose ``T_world_wrist`` (4,4);
     ``targets`` / ``robot_keypoints`` (K,3) are drawn as points joined by error segments, ``human_keypoints``
     (21,3) as the human hand's skeleton (green); ``object_mesh`` (a trimesh) at ``T_world_object``."""
-    import matplotlib
+    import matplotlib  # deferred: matplotlib
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+    import matplotlib.pyplot as plt  # deferred: matplotlib
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection  # deferred: mpl_toolkits
 
     q = hand.check_q(q)
     T = np.asarray(T_world_wrist, float)

@@ -17,6 +17,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from hands.human import wrist_frame
 from hands.keypoints import FINGERS
 from transfer.objects import ToolObject
 
@@ -200,8 +201,7 @@ class Retargeter:
         self._compiled = CompiledProblem(self.problem) if self.options.solver == "lm" else None
         self._ipopt = IpoptSolver(self.problem) if self.options.solver == "ipopt" else None
         self.robot_length = self._robot_length()
-        # One-time set-up belongs to construction: load what the per-frame path imports lazily.
-        import hands.human  # noqa: F401
+        # One-time set-up belongs to construction: the per-frame call path, once (what it loads and caches on first use).
         if self.options.solver == "lm":  # a skipped (NaN) frame: runs the whole call path once, solves nothing
             solve_lm(self.problem, np.full((1, self.problem.n_params), np.nan), self.x0, self.options.solver_options,
                      self._compiled)
@@ -255,8 +255,6 @@ class Retargeter:
     def frame_params(self, keypoints: np.ndarray, scale: float, T_world_object: np.ndarray | None = None
                      ) -> FrameParams:
         """Per-frame problem parameters (T, n_params), the human wrist poses, a finite-input mask and the targets."""
-        from hands.human import wrist_frame
-
         k = self.check_keypoints(keypoints)
         T = k.shape[0]
         finite = np.isfinite(k).all(axis=(1, 2))

@@ -56,7 +56,7 @@ class RuntimeTerms:
             normals, offsets, starts = np.zeros((0, 3)), np.zeros(0), np.zeros(1, int)
         a, b, grp = [], [], []
         if selection is not None and len(selection.pairs):
-            from .self_collision import link_pair_groups
+            from .self_collision import link_pair_groups  # deferred: trimesh, casadi, pinocchio
 
             for k, members in enumerate(link_pair_groups(spheres, selection.pairs).values()):
                 for i, j in members:

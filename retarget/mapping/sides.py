@@ -29,7 +29,7 @@ RZ_PI = np.diag([-1.0, -1.0, 1.0, 1.0])
 def left_keypoints(k: np.ndarray, input_mirror: np.ndarray | None = None) -> np.ndarray:
     """(T,21,3) left-hand keypoints from right-form ones: ``input_mirror`` (3,3) undone, else reflected by the
     loader's own mirror (x -> -x in the keypoints' frame). Frames with NaN stay NaN."""
-    from hands.human.keypoints_io import MIRROR
+    from hands.human.keypoints_io import MIRROR  # deferred: casadi, scipy, tqdm
 
     M = np.asarray(MIRROR if input_mirror is None else input_mirror, float)
     if M.shape != (3, 3) or abs(abs(np.linalg.det(M)) - 1) > 1e-9:

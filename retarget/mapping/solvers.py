@@ -16,6 +16,7 @@
 """
 from __future__ import annotations
 
+import ctypes
 import time
 import warnings
 from dataclasses import dataclass
@@ -94,7 +95,6 @@ class CompiledProblem:
             self.fallback_reason = ""
             # Keep the library mapped for the life of this object: the C++ kernel's dlopen per call is then a
             # reference-count increment, not a fresh load (which costs milliseconds).
-            import ctypes
 
             self._keepalive = ctypes.CDLL(str(self.library.path))
         except CodegenError as exc:

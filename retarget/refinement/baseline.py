@@ -21,14 +21,14 @@ import numpy as np
 import pinocchio as pin
 
 from hands.robot.hand import closing_directions
-from retarget.validation.hand_geometry import hand_geometry
+from retarget.validation.hand_geometry import hand_geometry, object_box_world
 
 from .execute import actuated_geoms
 
 
 def load_mapped_grasp(path: Path, frame: int):
     """(q, T_world_wrist) of one frame of a ``retarget map --out`` GRASP.npz (the mapping's output)."""
-    from retarget.validation.batch import load_grasp_file
+    from retarget.validation.batch import load_grasp_file  # deferred: concurrent
 
     g = load_grasp_file(path)
     return g["q"][frame], g["T_world_wrist"][frame]
@@ -105,8 +105,6 @@ def _min_sd(geo, hand, q_ind, T_world_wrist, obj, T_world_object, which):
 
 def back_off(hand, q_ind, T_world_wrist, obj, T_world_object, gap=0.001, step_max=0.01, iters=60):
     """Translate the wrist out of the object until every collision sample is at least ``gap`` outside."""
-    from retarget.validation.hand_geometry import object_box_world
-
     geo = hand_geometry(hand, FIT_SPACING)
     T_world_wrist = np.array(T_world_wrist, dtype=float)
     lo, hi = object_box_world(obj, T_world_object)

@@ -19,6 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
+from transfer.objects import read_poses
+
 from .baseline import HUMAN_INDICES, back_off, close_fingers, config_links, finger_joints, fit_keypoints, open_fingers
 from .baseline import expand_clipped as _expand
 
@@ -29,8 +31,6 @@ DEXMV_LIFT_FRAMES = (70, 85)  # the bottle before and at the top of the lift
 
 def dexmv_object_poses(npz: Path) -> np.ndarray:
     """T_cam_object (123,4,4) of the DexMV bottle, rotations projected onto SO(3)."""
-    from transfer.objects import read_poses
-
     return read_poses(npz, "mustard_pose_cam")
 
 
@@ -43,8 +43,6 @@ def dexmv_gravity_dir(npz: Path) -> np.ndarray:
 
 def fit_dexmv_grasp(hand, yml: Path, npz: Path, obj, frame: int):
     """The grasp of ``frame`` of the DexMV sequence on ``hand``: (q, T_world_wrist, T_world_object, info)."""
-    from transfer.objects import read_poses
-
     keypoints = np.load(npz)["keypoints_cam"][frame]
     T_world_object = read_poses(npz, "mustard_pose_cam")[frame]
     links = config_links(yml)

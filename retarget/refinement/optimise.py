@@ -34,7 +34,10 @@ import numpy as np
 import pinocchio as pin
 
 from hands.arrays import read_only
-from retarget.mapping.problem import ConvexParts
+from retarget.mapping.geometry import hand_spheres
+from retarget.mapping.problem import ConvexParts, Sphere
+from retarget.mapping.self_collision import self_collision_pairs
+from retarget.validation.hand_geometry import hand_geometry
 
 from .errors import RefinementInputError
 from .intent import ContactIntent
@@ -104,9 +107,6 @@ def hand_model(hand):
     (:func:`retarget.mapping.geometry.hand_spheres`) and its pair selection
     (:func:`retarget.mapping.self_collision.self_collision_pairs`, seconds to tens of seconds per hand)."""
     if hand not in _SETUP_CACHE:
-        from retarget.mapping.geometry import hand_spheres
-        from retarget.mapping.self_collision import self_collision_pairs
-
         fingers = hand.description.fingers if hand.description is not None else None
         spheres = hand_spheres(hand, fingers)
         pairs = np.asarray(self_collision_pairs(hand, spheres).pairs, int).reshape(-1, 2)
@@ -153,9 +153,6 @@ class ContactProblem:
     def _surface_points(self, q0, T0) -> tuple:
         """Surface samples (``surface_spacing_m``) of the collision geometry of links within ``surface_reach_m``
         of the object at the mapped pose, as radius-0 spheres on their links (at most ``max_surface_points``)."""
-        from retarget.mapping.problem import Sphere
-        from retarget.validation.hand_geometry import hand_geometry
-
         o = self.opt
         if o.max_surface_points <= 0:
             return ()

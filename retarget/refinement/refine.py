@@ -30,6 +30,13 @@ from typing import Any
 import numpy as np
 
 from hands.arrays import read_only
+from hands.fileio import save_npz
+from retarget.mapping.problem import ConvexParts
+from retarget.mapping.result import STATUS_NAMES, resolve_npz_aliases, with_npz_aliases
+from retarget.validation.mujoco_scene import SceneConfig, build_scene, rotation_angle_deg
+from retarget.validation.report import ValidationOptions, validate_grasp
+from transfer.errors import TransferError
+from transfer.objects import ToolObject, load_object, object_from_mesh
 
 from .errors import RefinementInputError
 from .execute import ExecuteOptions, ExecutionOutcome, execute_refined
@@ -210,8 +217,6 @@ class RefinementResult:
                              for x in g]) if g else np.zeros((0, *shape))
 
         checks = ("gravity", "disturbance", "lift", "stable")
-        from hands.fileio import save_npz
-        from retarget.mapping.result import with_npz_aliases
 
         save_npz(path, with_npz_aliases(dict(
             q=stack("q", (n,)), joint_names=np.array(self.joint_names), T_world_wrist=stack("T_world_wrist", (4, 4)),
@@ -239,9 +244,6 @@ class RefinementResult:
 # ---------------------------------------------------------------------------------------------------- inputs
 def _as_object(obj):
     """(ToolObject, None) or (None, reason) for a ToolObject, a mesh path or (vertices, faces)."""
-    from transfer.errors import TransferError
-    from transfer.objects import ToolObject, load_object, object_from_mesh
-
     try:
         if isinstance(obj, ToolObject):
             o = obj
@@ -260,19 +262,15 @@ def _mapped_arrays(mapped, n_joints: int):
     """(q (T,n), T_world_wrist (T,4,4), converged (T,), reasons) from a SequenceResult, a dict / .npz of
     ``retarget map --out``, or a (q, T_world_wrist) pair."""
     if isinstance(mapped, (str, Path)):
-        from retarget.validation.batch import load_grasp_file
+        from retarget.validation.batch import load_grasp_file  # deferred: concurrent
 
         mapped = load_grasp_file(mapped)
     if isinstance(mapped, dict):
-        from retarget.mapping.result import resolve_npz_aliases
-
         mapped = resolve_npz_aliases(mapped)
         q, W = np.asarray(mapped["q"], float), np.asarray(mapped["T_world_wrist"], float)
         conv = mapped.get("converged")
         reasons = None
         if "status" in mapped and conv is not None:
-            from retarget.mapping.result import STATUS_NAMES
-
             st = np.asarray(mapped["status"]).reshape(-1)
             reasons = [STATUS_NAMES[int(s)] if 0 <= int(s) < len(STATUS_NAMES) else str(s) for s in st]
     elif hasattr(mapped, "T_world_wrist") and hasattr(mapped, "q"):
@@ -354,7 +352,7 @@ def refine_grasps(
             scene = _scene(hand, tool, gravity_dir)
     iterator = idx
     if o.progress and len(idx) > 1:
-        from tqdm import tqdm
+        from tqdm import tqdm  # deferred: tqdm
 
         iterator = tqdm(idx, desc=f"refine {hand.name}", file=sys.stderr, leave=False)
     for f in iterator:
@@ -383,14 +381,10 @@ def refine_grasps(
 
 def object_parts(tool):
     """The object geometry the refinement keeps the hand out of: its convex hull's ``OBJECT_PLANES`` planes."""
-    from retarget.mapping.problem import ConvexParts
-
     return ConvexParts.from_meshes([tool.mesh], max_faces=OBJECT_PLANES)
 
 
 def _scene(hand, tool, gravity_dir):
-    from retarget.validation.mujoco_scene import SceneConfig, build_scene
-
     cfg = SceneConfig() if gravity_dir is None else SceneConfig(gravity_dir=tuple(np.asarray(gravity_dir, float)))
     # a file's decomposition is the object's own (cached, in metres whatever the file's units); a mesh made in
     # memory collides as itself
@@ -401,8 +395,6 @@ def _scene(hand, tool, gravity_dir):
 def _displacement(hand, q, T, q0, T0) -> tuple[float, float, float]:
     """(mean fingertip displacement m, wrist turn deg, palm shift m) of (q, T) from (q0, T0); the palm's shift is
     its centre's (wrist and finger-base keypoints: a root link can sit far from the hand, Shadow's at the forearm)."""
-    from retarget.validation.mujoco_scene import rotation_angle_deg
-
     tips = _tips(hand)
     disp = np.linalg.norm(hand.keypoints(q, tips, T) - hand.keypoints(q0, tips, T0), axis=1)
     turn = rotation_angle_deg(np.asarray(T)[:3, :3], np.asarray(T0)[:3, :3])
@@ -488,8 +480,6 @@ def _attempt(hand, q, T_world_wrist, tool, parts, T_wo, intent, o: RefineOptions
              run_mujoco: bool = True) -> RefinedGrasp:
     """One refinement from (q, T_world_wrist) with ``intent``, its geometric checks and (``run_mujoco`` and
     ``o.mujoco``) its MuJoCo execution; status "refined" when it was not executed but is within the limits."""
-    from retarget.validation.report import validate_grasp
-
     t0 = time.perf_counter()
     com = T_wo[:3, :3] @ tool.center_of_mass + T_wo[:3, 3]
     opt = refine_contacts(hand, q, T_world_wrist, intent, parts, T_wo, com, opt_options)
@@ -519,15 +509,11 @@ def _attempt(hand, q, T_world_wrist, tool, parts, T_wo, intent, o: RefineOptions
 
 def _checks(o: RefineOptions):
     """The geometric checks of a refined grasp: the refinement's friction and penetration limit."""
-    from retarget.validation.report import ValidationOptions
-
     return ValidationOptions(mu=o.mu, max_penetration=o.max_penetration_m)
 
 
 def _execute(hand, g: RefinedGrasp, tool, T_wo, o: RefineOptions, scene) -> RefinedGrasp:
     """The closed-loop MuJoCo execution of a refined grasp ``g``, its checks and the settled state's check."""
-    from retarget.validation.report import validate_grasp
-
     t1 = time.perf_counter()
     ex = execute_refined(scene, g.q, g.T_world_wrist, T_wo, g.contact_links, o.execute)
     checks = ex.checks_dict()

@@ -33,6 +33,7 @@ import itertools
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from hands.arrays import read_only
 from hands.robot.hand import closing_directions
@@ -81,8 +82,6 @@ def _rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def _axis_angle(axis: np.ndarray, angle: float) -> np.ndarray:
-    from scipy.spatial.transform import Rotation
-
     return Rotation.from_rotvec(np.asarray(axis, float) * angle).as_matrix()
 
 

@@ -21,11 +21,13 @@ standing upright in its own frame, such as the DexMV bottle in a camera frame).
 from __future__ import annotations
 
 import json
+import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from ..commands._args import read_pose_arg
 from ..errors import RetargetError
 
 GROUP_KEYS = ("name", "keypoints", "key", "frames", "object", "object_pose", "gravity_dir", "category", "intent",
@@ -62,7 +64,7 @@ class GraspInput:
     def object_name(self) -> str:
         """The mesh's name: its stem, or its folder's name for a dataset's generic file name (YCB's
         ``<id>/textured.obj``), so the split by object and the tables tell objects apart."""
-        from transfer.objects import mesh_name  # trimesh: not at the manifest reader's import
+        from transfer.objects import mesh_name  # deferred: trimesh (not at the manifest reader's import)
 
         return mesh_name(self.object_path) if self.object_path else ""
 
@@ -95,7 +97,7 @@ def _path(base: Path, p: str) -> str:
 
 def expand_group(entry: dict, base: Path, where: str) -> list[GraspInput]:
     """The grasps of one manifest entry (paths relative to ``base``)."""
-    from hands.human import load_keypoints
+    from hands.human import load_keypoints  # deferred: casadi, scipy, tqdm
 
     unknown = sorted(set(entry) - set(GROUP_KEYS))
     if unknown:
@@ -117,7 +119,6 @@ def expand_group(entry: dict, base: Path, where: str) -> list[GraspInput]:
             raise GraspInputError(f"{where}: object mesh not found: {obj}")
         if "object_pose" not in entry:
             raise GraspInputError(f"{where}: 'object' needs 'object_pose' (its pose in the keypoints' frame)")
-        from ..commands._args import read_pose_arg
 
         poses = read_pose_arg(_path(base, str(entry["object_pose"])))  # FILE[:KEY]
         if len(poses) != 1 and len(poses) < len(K):
@@ -147,8 +148,6 @@ def read_manifest(path) -> list[dict]:
         raise GraspInputError(f"manifest not found: {path}")
     try:
         if path.suffix.lower() == ".toml":
-            import tomllib
-
             data = tomllib.loads(path.read_text())
         elif path.suffix.lower() == ".json":
             data = json.loads(path.read_text())

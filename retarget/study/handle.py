@@ -16,6 +16,7 @@ from scipy.spatial import Delaunay
 from hands.human.model import keypoint_radii
 from hands.human.poses import closed_hand  # noqa: F401  (re-exported: the grasp the handle is fitted to)
 
+from ..errors import RetargetError
 from .grasps import GraspInput
 
 FINGER_KEYPOINTS = (6, 7, 8, 10, 11, 12, 14, 15, 16, 18, 19, 20)  # PIP, DIP, tip of index..little
@@ -46,8 +47,6 @@ def handle_for(keypoints: np.ndarray) -> tuple[float, np.ndarray]:
     idx = list(FINGER_KEYPOINTS + PALM_KEYPOINTS)
     c2, radius = largest_empty_circle(k[idx] @ B, keypoint_radii()[idx])
     if not radius > 0.005:
-        from ..errors import RetargetError
-
         raise RetargetError(f"the closed hand leaves no room for a handle (radius {radius * 1e3:.1f} mm): "
                             "open it (a smaller closure)")
     T = np.eye(4)
@@ -58,7 +57,7 @@ def handle_for(keypoints: np.ndarray) -> tuple[float, np.ndarray]:
 
 def handle_grasp(out_dir, closure: float = 0.6, length: float = 0.14, name: str = "handle"):
     """A GraspInput of the model's power grasp on a handle; writes the handle mesh to ``out_dir/<name>.obj``."""
-    import trimesh
+    import trimesh  # deferred: trimesh
 
     k = closed_hand(closure)
     radius, T = handle_for(k)

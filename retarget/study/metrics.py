@@ -13,14 +13,14 @@ import numpy as np
 
 def hull_object(obj):
     """The convex hull of a ToolObject, as a ToolObject (the collision hull of the paper's metric)."""
-    from transfer.objects import object_from_mesh
+    from transfer.objects import object_from_mesh  # deferred: trimesh, casadi, scipy
 
     return object_from_mesh(obj.mesh.convex_hull, name=f"{obj.name}_hull")
 
 
 def max_hull_penetration(hand, q, T_world_wrist, hull, T_world_object, voxel: float = 0.004) -> float:
     """Maximum penetration depth (m, >= 0) of the hand at full joints q into ``hull`` (exact, not sphere-based)."""
-    from ..validation.penetration import penetration
+    from ..validation.penetration import penetration  # deferred: trimesh, pinocchio, scipy
 
     return float(penetration(hand, q, T_world_wrist, hull, T_world_object, voxel=voxel).max_depth_m)
 

@@ -65,10 +65,10 @@ class PipelineOptions:
 def check_setup(hands, rules) -> list:
     """The loaded hands; raises one clear error for an unknown hand or a rule a hand does not have, before any
     grasp runs (a typo must not become a dataset of failed rows)."""
-    from hands.robot import load_hand
+    from hands.robot import load_hand  # deferred: pinocchio, scipy
 
-    from ..mapping.retargeter import mapping_spec
-    from ..mapping.rules import resolve_rule
+    from ..mapping.retargeter import mapping_spec  # deferred: trimesh, casadi, pinocchio
+    from ..mapping.rules import resolve_rule  # deferred: trimesh, casadi, pinocchio
 
     loaded = [load_hand(h) if isinstance(h, str) else h for h in hands]
     for hand in loaded:
@@ -80,7 +80,7 @@ def check_setup(hands, rules) -> list:
 
 
 def wxyz_from_matrix(R: np.ndarray) -> list[float]:
-    from scipy.spatial.transform import Rotation
+    from scipy.spatial.transform import Rotation  # deferred: scipy
 
     x, y, z, w = Rotation.from_matrix(np.asarray(R, float)).as_quat()
     q = np.array([w, x, y, z])
@@ -89,7 +89,7 @@ def wxyz_from_matrix(R: np.ndarray) -> list[float]:
 
 def pose_from_row(row: dict) -> np.ndarray:
     """T_world_wrist (4,4) from a row's wrist_quat_wxyz and wrist_pos."""
-    from scipy.spatial.transform import Rotation
+    from scipy.spatial.transform import Rotation  # deferred: scipy
 
     w, x, y, z = row["wrist_quat_wxyz"]
     T = np.eye(4)
@@ -110,8 +110,8 @@ class GraspPipeline:
         self.hand = hand
         self.options = options
         if refine is None and options.refine:
-            from ..refinement import RefineOptions
-            from ..refinement.step import RefineStep
+            from ..refinement import RefineOptions  # deferred: mujoco, trimesh, casadi
+            from ..refinement.step import RefineStep  # deferred: mujoco, trimesh, casadi
 
             refine = RefineStep(RefineOptions(progress=False, mujoco=options.mujoco))
         self.refine = refine
@@ -123,9 +123,9 @@ class GraspPipeline:
         """(ToolObject, its convex hull as an object, ConvexParts) of a grasp's mesh, loaded once."""
         key = (grasp.object_path, grasp.object_units)
         if key not in self._objects:
-            from transfer.objects import load_object
+            from transfer.objects import load_object  # deferred: trimesh, casadi, scipy
 
-            from ..mapping import ConvexParts
+            from ..mapping import ConvexParts  # deferred: trimesh, casadi, pinocchio
 
             obj = load_object(grasp.object_path, units=grasp.object_units)
             self._objects[key] = (obj, hull_object(obj), ConvexParts.from_meshes([obj.mesh]))
@@ -137,7 +137,7 @@ class GraspPipeline:
             parts = self.object(grasp)[2]
         key = (rule, grasp.object_path if parts is not None else None)
         if key not in self._retargeters:
-            from ..mapping import Retargeter
+            from ..mapping import Retargeter  # deferred: trimesh, casadi, pinocchio
 
             self._retargeters[key] = Retargeter(self.hand, rule, wrist=self.options.wrist,
                                                 scale=self.options.scale, object_parts=parts)
@@ -210,7 +210,11 @@ class GraspPipeline:
                                                               o.hull_voxel) * 1e3
         if not o.validate:
             return
-        from ..validation.report import MujocoOptions, ValidationOptions, validate_grasp
+        from ..validation.report import (  # deferred: trimesh, pinocchio, scipy
+            MujocoOptions,
+            ValidationOptions,
+            validate_grasp,
+        )
 
         mj = MujocoOptions() if mujoco else False
         if mujoco and o.render_dir:

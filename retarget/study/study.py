@@ -103,7 +103,7 @@ def _write_csv(path: Path, rows, columns) -> None:
 
 def plot_study(table, path) -> Path:
     """Bars per hand and rule: avg max hull penetration, convergence, keypoint error, force closure / MuJoCo."""
-    from matplotlib.figure import Figure  # no pyplot: leaves the caller's backend (a notebook's) alone
+    from matplotlib.figure import Figure  # deferred: matplotlib (no pyplot: leaves a notebook's backend alone)
 
     hands = list(dict.fromkeys(r["hand"] for r in table))
     rules = list(dict.fromkeys(r["rule"] for r in table))
@@ -136,7 +136,7 @@ def plot_study(table, path) -> Path:
 def run_study(hands, rules, grasps: list[GraspInput], options: PipelineOptions = PipelineOptions(), *,
               refine=None, progress: bool = True) -> StudyResult:
     """Every hand (Hand objects or names for ``load_hand``) × rule × grasp, with a tqdm bar (stderr)."""
-    from tqdm import tqdm
+    from tqdm import tqdm  # deferred: tqdm
 
     hands = check_setup(hands, rules)
     rows = []

@@ -15,6 +15,7 @@ import numpy as np
 
 from hands.fileio import read_npz
 from hands.robot import load_hand
+from transfer.objects import load_object
 
 from ..mapping.result import resolve_npz_aliases
 from .errors import ValidationInputError
@@ -39,8 +40,6 @@ class ObjectSpec:
     units: str = "m"
 
     def load(self):
-        from transfer.objects import load_object
-
         return load_object(self.path, units=self.units)
 
 
@@ -57,7 +56,7 @@ _WORKER: dict = {}
 
 
 def mp_current_is_child() -> bool:
-    import multiprocessing as mp
+    import multiprocessing as mp  # deferred: multiprocessing
 
     return mp.parent_process() is not None
 
@@ -96,7 +95,7 @@ def validate_frames(
     ``T_world_object``: None (object frame = world), one (4,4) pose, or (≥T, 4, 4) per frame. ``options`` go to
     :func:`validate_grasp` (``options=`` ValidationOptions, ``mujoco=``, ``gravity_dir=``). ``workers`` > 1 uses a process pool.
     """
-    from tqdm import tqdm
+    from tqdm import tqdm  # deferred: tqdm
 
     q = np.asarray(q, dtype=float)
     T_world_wrist = np.asarray(T_world_wrist, dtype=float)
@@ -133,7 +132,7 @@ def validate_frames(
             results[t.frame] = _validate_one(t)
             bar.update()
     else:
-        import multiprocessing as mp
+        import multiprocessing as mp  # deferred: multiprocessing
 
         with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_init_worker,
                                  initargs=(hand_spec, object_spec)) as pool:

@@ -30,9 +30,11 @@ the margin do not depend on the length unit. Forces are unit cone edges, so the 
 from __future__ import annotations
 
 import time
+from ctypes import c_int
 from dataclasses import dataclass, field
 from functools import lru_cache
 
+import daqp
 import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 
@@ -139,7 +141,7 @@ def contact_wrenches(points: np.ndarray, edges: np.ndarray, center: np.ndarray, 
 
 # ------------------------------------------------------------------------------------------------ QP
 def available_solvers() -> tuple[str, ...]:
-    import qpsolvers
+    import qpsolvers  # deferred: qpsolvers
 
     return tuple(qpsolvers.available_solvers)
 
@@ -159,15 +161,11 @@ def hull_distance_qp(W: np.ndarray, solver: str = "daqp") -> tuple[float, np.nda
     - any other qpsolvers backend (e.g. "osqp"): the primal QP  min ½‖Wλ‖²  s.t.  λ ≥ 0, 1ᵀλ = 1; OSQP runs at
       1e-11 tolerances with polishing so its verdict is as sharp as DAQP's.
     """
-    import qpsolvers
+    import qpsolvers  # deferred: qpsolvers
 
     W = np.asarray(W, dtype=float)
     N = W.shape[1]
     if solver == "daqp":
-        from ctypes import c_int
-
-        import daqp
-
         u, _obj, flag, info = daqp.solve(
             np.eye(6), np.zeros(6), np.ascontiguousarray(W.T), np.full(N, 1e30), np.ones(N),
             np.zeros(N, dtype=c_int),
@@ -187,7 +185,7 @@ def hull_distance_qp(W: np.ndarray, solver: str = "daqp") -> tuple[float, np.nda
         )
     P, Aeq, opts = W.T @ W, np.ones((1, N)), {}
     if solver == "osqp":
-        import scipy.sparse as sp
+        import scipy.sparse as sp  # deferred: scipy
 
         P, Aeq = sp.csc_matrix(P), sp.csc_matrix(Aeq)
         opts = dict(eps_abs=1e-11, eps_rel=1e-11, polishing=True, max_iter=200000, raise_error=False)

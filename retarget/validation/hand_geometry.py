@@ -47,7 +47,7 @@ class GeometryShape:
         if self.kind == "cylinder":
             hl, r = self.params["half_length"], self.params["radius"]
             return (np.abs(p[:, 2]) <= hl) & (p[:, 0] ** 2 + p[:, 1] ** 2 <= r * r)
-        import igl
+        import igl  # deferred: igl
 
         V = np.ascontiguousarray(self.mesh.vertices, dtype=float)
         F = np.ascontiguousarray(self.mesh.faces, dtype=np.int64)

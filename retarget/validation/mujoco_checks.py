@@ -649,7 +649,7 @@ def run_mujoco_checks(
 
     def shot(name: str):
         if render_dir is not None:
-            from .render import render_png
+            from .render import render_png  # deferred: mujoco
 
             renders.append(str(render_png(scene, render_dir / f"{render_prefix}_{name}.png")))
 

@@ -39,7 +39,9 @@ import mujoco
 import numpy as np
 
 from hands.arrays import read_only
-from hands.robot import Hand
+from hands.errors import UnknownNameError
+from hands.robot import Hand, load_urdf
+from hands.robot.mujoco_compile import compile_urdf
 from hands.robot.urdf import resolve_mesh_path
 from hands.transforms import check_transform, matrix_from_quat_wxyz, quat_wxyz_from_matrix
 from transfer.parts import ConvexDecomposition, convex_decomposition
@@ -240,8 +242,6 @@ def _urdf_text(hand: Hand) -> tuple[str, Path, list[Path]]:
 
 
 def _hand_from_urdf(hand: Hand, cfg: SceneConfig) -> _HandPart:
-    from hands.robot.mujoco_compile import compile_urdf
-
     text, base, pkg = _urdf_text(hand)
     root = ET.fromstring(text)
     for el in root.iter("mesh"):
@@ -358,8 +358,6 @@ def _hand_part(hand: Hand | str | Path, cfg: SceneConfig) -> tuple[_HandPart, Ha
         raise SceneInputError(f"hand model file not found: {p} (give a Hand, a .urdf or an MJCF .xml path)")
     head = p.read_text(errors="replace")[:4000]
     if p.suffix.lower() == ".urdf" or (p.suffix.lower() == ".xml" and "<robot" in head and "<mujoco" not in head):
-        from hands.robot import load_urdf
-
         h = load_urdf(p, check_visual=False)
         return _hand_from_urdf(h, cfg), h
     if p.suffix.lower() == ".xml":
@@ -650,8 +648,6 @@ class GraspScene:
         for k, n in enumerate(names):
             bid = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, self._body_of_link.get(n, n))
             if bid < 0:
-                from hands.errors import UnknownNameError
-
                 valid = [self.model.body(i).name for i in range(self.model.nbody)]
                 raise UnknownNameError("body", n, valid, f"the MuJoCo scene of {self.hand_name}")
             out[k, :3, :3] = self.data.xmat[bid].reshape(3, 3)

@@ -97,7 +97,7 @@ def _gravity_aligned_eyes(scn: mujoco.MjvScene, cam: mujoco.MjvCamera, R_world_g
 
 def render_png(scene: GraspScene, path: str | Path, **kwargs) -> Path:
     """Write :func:`render_image` of the current state to ``path`` (PNG); returns the path."""
-    from PIL import Image
+    from PIL import Image  # deferred: PIL
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -166,7 +166,7 @@ class MujocoOptions:
 def run_mujoco(hand, q, T_world_wrist, obj, T_world_object, options: MujocoOptions = MujocoOptions()):
     """(MujocoReport | None, reason skipped): the MuJoCo checks when their module is importable."""
     try:
-        from .mujoco_checks import run_mujoco_checks
+        from .mujoco_checks import run_mujoco_checks  # deferred: mujoco, casadi, scipy
     except ImportError as exc:
         return None, f"MuJoCo checks unavailable: {exc}"
     # the object's own convex parts (ToolObject.convex_decomposition) unless others are given
@@ -233,7 +233,7 @@ def _unit_or_default(gravity_dir) -> tuple[float, float, float]:
 def resolve_gravity_dir(gravity_dir, options: MujocoOptions) -> tuple[tuple[float, float, float], MujocoOptions]:
     """The gravity direction of the MuJoCo checks and ``options`` with it in their ``scene_config`` (unless a
     compiled ``scene`` carries it). Raises when ``gravity_dir`` contradicts the given scene or scene_config."""
-    from .mujoco_scene import SceneConfig
+    from .mujoco_scene import SceneConfig  # deferred: mujoco, casadi, scipy
 
     scene, cfg = options.scene, options.scene_config
     have = scene.config if scene is not None else cfg

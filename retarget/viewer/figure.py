@@ -11,7 +11,7 @@ def draw_scene(ax, scene: Scene, center=None, radius: float | None = None, max_f
                elev: float = 20.0, azim: float = -60.0) -> None:
     """Draw every layer on ``ax`` (projection="3d"); meshes shaded by a head light, decimated to ``max_faces``
     faces by even subsampling (a picture, not a measurement). ``center``/``radius`` frame the view (default: all)."""
-    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection  # deferred: mpl_toolkits
 
     ax.view_init(elev=elev, azim=azim)
     e, a = np.radians(elev), np.radians(azim)

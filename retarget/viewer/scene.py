@@ -52,7 +52,7 @@ class Scene:
 
 def hand_layer(hand, q, T_world_wrist, name: str | None = None, rgb=HAND_RGB) -> Layer:
     """Every collision geometry of ``hand`` at full joints q as one mesh in the world frame."""
-    from ..validation.hand_geometry import hand_geometry
+    from ..validation.hand_geometry import hand_geometry  # deferred: trimesh, pinocchio, scipy
 
     geo = hand_geometry(hand)
     poses = geo.poses(np.asarray(q, float), np.asarray(T_world_wrist, float))
@@ -95,7 +95,7 @@ def grasp_scene(hand, q, T_world_wrist, obj=None, T_world_object=None, keypoints
     if obj is not None:
         layers.append(object_layer(obj, T_world_object))
         if contacts is None:
-            from ..validation import find_contacts
+            from ..validation import find_contacts  # deferred: trimesh, pinocchio, scipy
 
             contacts = find_contacts(hand, q, T_world_wrist, obj, T_world_object).points
     if contacts is not None and len(contacts):
