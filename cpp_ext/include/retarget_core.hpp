@@ -2,6 +2,12 @@
 #include <nanobind/nanobind.h>
 
 namespace retarget_core {
+// What both extension modules carry besides their kernels: a docstring and the package's version.
+inline void describe_module(nanobind::module_& m, const char* doc) {
+    m.doc() = doc;
+    m.attr("__version__") = "0.1.0";
+}
+
 // One bind_* per kernel source file in src/.
 // hands._core (src/module.cpp):
 void bind_capsules(nanobind::module_& m);  // src/capsules.cpp

@@ -304,37 +304,44 @@ InnerOut inner_radius(const Mat6X& W, const Eigen::MatrixXd& U, int n_starts, in
     return out;
 }
 
-nb::tuple fc_min_norm_batch(const Wrenches& W, const Counts& counts, int max_iter) {
+// The batch's shapes: W (B, 6, N) and counts (B,); throws naming the one that is off.
+void check_batch(const Wrenches& W, const Counts& counts) {
     if (W.shape(1) != 6) throw std::invalid_argument("wrenches must have shape (B, 6, N)");
+    if (counts.shape(0) != W.shape(0)) throw std::invalid_argument("counts must have shape (B,)");
+}
+
+// solve(b, P) for every grasp b of the batch, P its first counts[b] wrenches (6, n), without the GIL.
+template <class Solve>
+void for_each_grasp(const Wrenches& W, const Counts& counts, Solve&& solve) {
     const size_t B = W.shape(0), N = W.shape(2);
-    if (counts.shape(0) != B) throw std::invalid_argument("counts must have shape (B,)");
+    nb::gil_scoped_release release;
+    for (size_t b = 0; b < B; ++b) solve(b, load_grasp(W.data(), N, b, grasp_count(counts, b, N)));
+}
+
+nb::tuple fc_min_norm_batch(const Wrenches& W, const Counts& counts, int max_iter) {
+    check_batch(W, counts);
+    const size_t B = W.shape(0), N = W.shape(2);
     double *dist, *lam;
     std::int64_t *iters, *status;
     auto a_dist = new_array<double>({B}, dist);
     auto a_lam = new_array<double>({B, N}, lam);
     auto a_it = new_array<std::int64_t>({B}, iters);
     auto a_st = new_array<std::int64_t>({B}, status);
-    {
-        nb::gil_scoped_release release;
-        for (size_t b = 0; b < B; ++b) {
-            const size_t n = grasp_count(counts, b, N);
-            Mat6X P = load_grasp(W.data(), N, b, n);
-            std::fill(lam + b * N, lam + (b + 1) * N, 0.0);
-            MnpOut r = wolfe_min_norm(P, lam + b * N, max_iter);
-            dist[b] = r.distance;
-            iters[b] = r.iterations;
-            status[b] = r.status;
-        }
-    }
+    for_each_grasp(W, counts, [&](size_t b, const Mat6X& P) {
+        std::fill(lam + b * N, lam + (b + 1) * N, 0.0);
+        MnpOut r = wolfe_min_norm(P, lam + b * N, max_iter);
+        dist[b] = r.distance;
+        iters[b] = r.iterations;
+        status[b] = r.status;
+    });
     return nb::make_tuple(a_dist, a_lam, a_it, a_st);
 }
 
 nb::tuple fc_inner_radius_batch(const Wrenches& W, const Counts& counts, const Dirs& dirs, int n_starts,
                                 int max_lp_iter, int max_steps) {
-    if (W.shape(1) != 6) throw std::invalid_argument("wrenches must have shape (B, 6, N)");
+    check_batch(W, counts);
     if (dirs.shape(1) != 6 || dirs.shape(0) < 1) throw std::invalid_argument("directions must be (D, 6), D >= 1");
-    const size_t B = W.shape(0), N = W.shape(2), D = dirs.shape(0);
-    if (counts.shape(0) != B) throw std::invalid_argument("counts must have shape (B,)");
+    const size_t B = W.shape(0), D = dirs.shape(0);
     Eigen::MatrixXd U(D, 6);
     for (size_t i = 0; i < D; ++i)
         for (size_t j = 0; j < 6; ++j) U(i, j) = dirs(i, j);
@@ -343,17 +350,12 @@ nb::tuple fc_inner_radius_batch(const Wrenches& W, const Counts& counts, const D
     auto a_r = new_array<double>({B}, radius);
     auto a_it = new_array<std::int64_t>({B}, iters);
     auto a_st = new_array<std::int64_t>({B}, status);
-    {
-        nb::gil_scoped_release release;
-        for (size_t b = 0; b < B; ++b) {
-            const size_t n = grasp_count(counts, b, N);
-            Mat6X P = load_grasp(W.data(), N, b, n);
-            InnerOut r = inner_radius(P, U, n_starts, max_lp_iter, max_steps);
-            radius[b] = r.radius;
-            iters[b] = r.lp_iterations;
-            status[b] = r.status;
-        }
-    }
+    for_each_grasp(W, counts, [&](size_t b, const Mat6X& P) {
+        InnerOut r = inner_radius(P, U, n_starts, max_lp_iter, max_steps);
+        radius[b] = r.radius;
+        iters[b] = r.lp_iterations;
+        status[b] = r.status;
+    });
     return nb::make_tuple(a_r, a_it, a_st);
 }
 

@@ -864,49 +864,41 @@ nb::tuple lm_solve_sequence(const std::string& lib, const std::string& name, con
 
 }  // namespace
 
+// .def_rw of each (name, member) pair, for the plain structs Python fills in before a solve; FIELD(S, f) gives
+// the pair of S::f under its own name.
+#define FIELD(S, f) #f, &S::f
+template <class C>
+void def_fields(C&) {}
+template <class C, class M, class... Rest>
+void def_fields(C& c, const char* name, M member, Rest... rest) {
+    c.def_rw(name, member);
+    def_fields(c, rest...);
+}
+
 void bind_lm_solver(nb::module_& m) {
-    nb::class_<LMProblem>(m, "LMProblem",
-                          "What the LM kernel needs of a mapping problem besides its compiled function: bounds,\n"
-                          "residual groups, restart points and the run-time penetration / self-collision data\n"
-                          "(retarget/mapping/runtime_terms.py). Set the fields, then pass it to lm_solve_sequence.")
-        .def(nb::init<>())
-        .def_rw("n_var", &LMProblem::n_var)
-        .def_rw("n_generated", &LMProblem::n_generated)
-        .def_rw("n_residuals", &LMProblem::n_residuals)
-        .def_rw("lower", &LMProblem::lower)
-        .def_rw("upper", &LMProblem::upper)
-        .def_rw("smooth", &LMProblem::smooth)
-        .def_rw("group_sizes", &LMProblem::group_sizes)
-        .def_rw("group_kernels", &LMProblem::group_kernels)
-        .def_rw("group_params", &LMProblem::group_params)
-        .def_rw("group_weights", &LMProblem::group_weights)
-        .def_rw("starts", &LMProblem::starts)
-        .def_rw("n_links", &LMProblem::n_links)
-        .def_rw("sphere_link", &LMProblem::sphere_link)
-        .def_rw("sphere_offset", &LMProblem::sphere_offset)
-        .def_rw("sphere_radius", &LMProblem::sphere_radius)
-        .def_rw("penetration_rows", &LMProblem::penetration_rows)
-        .def_rw("penetration_margin", &LMProblem::penetration_margin)
-        .def_rw("object_param", &LMProblem::object_param)
-        .def_rw("plane_normal", &LMProblem::plane_normal)
-        .def_rw("plane_offset", &LMProblem::plane_offset)
-        .def_rw("part_start", &LMProblem::part_start)
-        .def_rw("pair_a", &LMProblem::pair_a)
-        .def_rw("pair_b", &LMProblem::pair_b)
-        .def_rw("pair_group", &LMProblem::pair_group)
-        .def_rw("n_pair_groups", &LMProblem::n_pair_groups)
-        .def_rw("self_margin", &LMProblem::self_margin)
-        .def("check", &LMProblem::check, "Raise ValueError naming the first inconsistent field.");
-    nb::class_<LMSettings>(m, "LMSettings", "Solver settings of lm_solve_sequence.")
-        .def(nb::init<>())
-        .def_rw("max_iter", &LMSettings::max_iter)
-        .def_rw("gtol", &LMSettings::gtol)
-        .def_rw("ftol", &LMSettings::ftol)
-        .def_rw("xtol", &LMSettings::xtol)
-        .def_rw("lambda0", &LMSettings::lambda0)
-        .def_rw("warm_start", &LMSettings::warm_start)
-        .def_rw("restart", &LMSettings::restart)
-        .def_rw("irls_iterations", &LMSettings::irls_iterations);
+    auto problem = nb::class_<LMProblem>(
+        m, "LMProblem",
+        "What the LM kernel needs of a mapping problem besides its compiled function: bounds,\n"
+        "residual groups, restart points and the run-time penetration / self-collision data\n"
+        "(retarget/mapping/runtime_terms.py). Set the fields, then pass it to lm_solve_sequence.");
+    problem.def(nb::init<>());
+    def_fields(problem,
+               FIELD(LMProblem, n_var), FIELD(LMProblem, n_generated), FIELD(LMProblem, n_residuals),
+               FIELD(LMProblem, lower), FIELD(LMProblem, upper), FIELD(LMProblem, smooth),
+               FIELD(LMProblem, group_sizes), FIELD(LMProblem, group_kernels), FIELD(LMProblem, group_params),
+               FIELD(LMProblem, group_weights), FIELD(LMProblem, starts), FIELD(LMProblem, n_links),
+               FIELD(LMProblem, sphere_link), FIELD(LMProblem, sphere_offset), FIELD(LMProblem, sphere_radius),
+               FIELD(LMProblem, penetration_rows), FIELD(LMProblem, penetration_margin),
+               FIELD(LMProblem, object_param), FIELD(LMProblem, plane_normal), FIELD(LMProblem, plane_offset),
+               FIELD(LMProblem, part_start), FIELD(LMProblem, pair_a), FIELD(LMProblem, pair_b),
+               FIELD(LMProblem, pair_group), FIELD(LMProblem, n_pair_groups), FIELD(LMProblem, self_margin));
+    problem.def("check", &LMProblem::check, "Raise ValueError naming the first inconsistent field.");
+    auto settings = nb::class_<LMSettings>(m, "LMSettings", "Solver settings of lm_solve_sequence.");
+    settings.def(nb::init<>());
+    def_fields(settings,
+               FIELD(LMSettings, max_iter), FIELD(LMSettings, gtol), FIELD(LMSettings, ftol),
+               FIELD(LMSettings, xtol), FIELD(LMSettings, lambda0), FIELD(LMSettings, warm_start),
+               FIELD(LMSettings, restart), FIELD(LMSettings, irls_iterations));
     m.def("lm_solve_sequence", &lm_solve_sequence, nb::arg("lib"), nb::arg("name"), nb::arg("problem"),
           nb::arg("settings"), nb::arg("x0"), nb::arg("params"),
           "Projected robust Levenberg-Marquardt per frame over a compiled CasADi function\n"

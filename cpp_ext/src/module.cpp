@@ -4,11 +4,9 @@
 #include <nanobind/nanobind.h>
 #include "retarget_core.hpp"
 
-namespace nb = nanobind;
-
 NB_MODULE(_core, m) {
-    m.doc() = "retarget C++ core, geometry: batched capsule and convex-part distances on NumPy arrays";
-    m.attr("__version__") = "0.1.0";
+    retarget_core::describe_module(
+        m, "retarget C++ core, geometry: batched capsule and convex-part distances on NumPy arrays");
     retarget_core::bind_capsules(m);
     retarget_core::bind_convex_shift(m);
 }
