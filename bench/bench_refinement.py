@@ -28,6 +28,7 @@ from pathlib import Path
 os.environ.setdefault("MUJOCO_GL", "osmesa")
 
 import numpy as np  # noqa: E402
+from _tables import held_figures  # noqa: E402  (bench/, the script's folder)
 
 from hands.robot import load_hand  # noqa: E402
 from retarget.refinement import RefineOptions, refine_grasps  # noqa: E402
@@ -163,9 +164,7 @@ def main() -> None:
         mp = "-" if s["max_penetration_mm"] is None else f"{s['max_penetration_mm']:.2f}"
         smp = "-" if s["settled_max_penetration_mm"] is None else f"{s['settled_max_penetration_mm']:.2f}"
         td = "-" if s["mean_tip_displacement_mm"] is None else f"{s['mean_tip_displacement_mm']:.1f}"
-        held = [x for x in s["per_frame"] if x["status"] == "held"]
-        by_seat = sum(x["strategy"] != "refined" for x in held)
-        s_fc = sum((x["settled_fc_margin"] or 0) > 0 for x in held)
+        held, by_seat, s_fc, _, _ = held_figures(s["per_frame"])
         print(f"| {name} | {n} | {conv}/{n} | {round(s['refined_fraction'] * n)}/{n} | "
               f"{round(s['hold_fraction'] * n)}/{n} ({100 * s['hold_fraction']:.0f} %) | {by_seat} | {fc_pos}/{n} | "
               f"{s_fc}/{len(held)} | {mp} | {smp} | {sc} | {td} | {s['ms_per_grasp']:.0f} | {vh} | {vp} |", flush=True)
@@ -183,15 +182,12 @@ def ycb_row(name: str, rec: list[dict]) -> str:
     """The YCB table's row of one hand from its per-grasp records."""
     n = len(rec)
     ref = [x for x in rec if x["status"] in ("held", "refined", "not_held")]
-    held = [x for x in rec if x["status"] == "held"]
-    pen = [x["max_penetration_mm"] for x in ref if x["max_penetration_mm"] is not None]
+    held, by_seat, held_fc, pen, tips = held_figures(ref)
     spen = [x["settled_max_penetration_mm"] for x in held if x["settled_max_penetration_mm"] is not None]
-    tips = [x["tip_displacement_mm"] for x in ref if x["tip_displacement_mm"] is not None]
     return (f"| {name} | {n} | {len(ref)}/{n} | {len(held)}/{n} ({100 * len(held) / n:.0f} %) | "
-            f"{sum(x['strategy'] != 'refined' for x in held)} | {sum((x['fc_margin'] or 0) > 0 for x in rec)}/{n} | "
-            f"{sum((x['settled_fc_margin'] or 0) > 0 for x in held)}/{len(held)} | "
-            f"{max(pen) if pen else '-'} | {max(spen) if spen else '-'} | {sum(x['self_collision'] for x in rec)} | "
-            f"{np.mean(tips) if tips else float('nan'):.1f} | {np.median([x['ms'] for x in rec]):.0f} |")
+            f"{by_seat} | {sum((x['fc_margin'] or 0) > 0 for x in rec)}/{n} | {held_fc}/{len(held)} | "
+            f"{pen} | {max(spen) if spen else '-'} | {sum(x['self_collision'] for x in rec)} | "
+            f"{tips:.1f} | {np.median([x['ms'] for x in rec]):.0f} |")
 
 
 def main_ycb(args) -> None:

@@ -24,6 +24,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from _tables import held_figures  # bench/, the script's folder
 
 SHARED = Path(__file__).resolve().parents[2] / "shared"
 SIM_STABLE_MM = 20.0  # a grasp whose object moves less than this in the simulation (transfer.metrics) holds it
@@ -185,13 +186,9 @@ def main(argv=None) -> int:
         print("|---|---|---|---|---|---|---|---|")
         for hname in args.hands:
             rs = [r for r in robot_rows if r["hand"] == hname]
-            held = [r for r in rs if r["status"] == "held"]
-            pen = [r["max_penetration_mm"] for r in rs if r["max_penetration_mm"] is not None]
-            tips = [r["tip_displacement_mm"] for r in rs if r["tip_displacement_mm"] is not None]
+            held, by_seat, held_fc, pen, tips = held_figures(rs)
             print(f"| {hname} | {len(rs)} | {len(held)}/{len(rs)} ({100 * len(held) / max(len(rs), 1):.0f} %) | "
-                  f"{sum(r['strategy'] != 'refined' for r in held)} | {max(pen) if pen else '-'} | "
-                  f"{sum((r['settled_fc_margin'] or 0) > 0 for r in held)}/{len(held)} | "
-                  f"{np.mean(tips) if tips else float('nan'):.1f} | "
+                  f"{by_seat} | {pen} | {held_fc}/{len(held)} | {tips:.1f} | "
                   f"{statistics.median([r['seconds'] for r in rs]):.1f} |")
     if args.json:
         Path(args.json).write_text(json.dumps({"summary": result, "rows": rows, "robot": robot_rows}, indent=1))

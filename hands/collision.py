@@ -202,13 +202,8 @@ def reference_capsule_pair_distances(
 
 
 def reference_capsule_cross_distances(
-    segments_a: np.ndarray,
-    radii_a: np.ndarray,
-    segments_b: np.ndarray,
-    radii_b: np.ndarray,
-    *,
-    gradient: bool = True,
-    points: bool = True,
+    segments_a: np.ndarray, radii_a: np.ndarray, segments_b: np.ndarray, radii_b: np.ndarray, *,
+    gradient: bool = True, points: bool = True
 ) -> CapsuleDistances:
     """Vectorised NumPy version of :func:`capsule_cross_distances`."""
     sa, ra, sb, rb, batched = _check_cross(segments_a, radii_a, segments_b, radii_b)

@@ -16,7 +16,7 @@ import numpy as np
 from hands.arrays import read_only
 
 from .errors import ValidationInputError
-from .hand_geometry import DEFAULT_SAMPLE_SPACING, hand_geometry, object_box_world
+from .hand_geometry import DEFAULT_SAMPLE_SPACING, samples_near_object
 
 DEFAULT_CONTACT_THRESHOLD = 0.005  # m
 
@@ -75,25 +75,13 @@ def _link_distances(obj, pts, links, threshold, T_world_object) -> np.ndarray:
     return sd, need
 
 
-def find_contacts(
-    hand,
-    q,
-    T_world_wrist,
-    obj,
-    T_world_object=None,
-    *,
-    threshold: float = DEFAULT_CONTACT_THRESHOLD,
-    sample_spacing: float = DEFAULT_SAMPLE_SPACING,
-) -> ContactSet:
+def find_contacts(hand, q, T_world_wrist, obj, T_world_object=None, *, threshold: float = DEFAULT_CONTACT_THRESHOLD,
+                  sample_spacing: float = DEFAULT_SAMPLE_SPACING) -> ContactSet:
     """Contacts between ``hand`` at full joints ``q`` and wrist pose ``T_world_wrist`` and the ToolObject ``obj``
     at ``T_world_object`` (None: the object frame is the world). See the module docstring for the method."""
     if not (np.isfinite(threshold) and 0 <= threshold <= 0.05):
         raise ValidationInputError(f"contact threshold must be in 0 .. 0.05 m (metres), got {threshold}")
-    geo = hand_geometry(hand, sample_spacing)
-    poses = geo.poses(q, T_world_wrist)
-    lo, hi = object_box_world(obj, T_world_object)
-    which = geo.near(poses, lo, hi, threshold)
-    pts, gid = geo.surface_points(poses, which)
+    geo, _, _, _, pts, gid = samples_near_object(hand, q, T_world_wrist, obj, T_world_object, threshold, sample_spacing)
     empty = ContactSet(np.zeros((0, 3)), np.zeros((0, 3)), (), (), np.zeros(0), np.zeros((0, 3)), threshold,
                        sample_spacing)
     if len(pts) == 0:

@@ -146,3 +146,15 @@ def object_box_world(obj, T_world_object) -> tuple[np.ndarray, np.ndarray]:
         T = np.asarray(T_world_object, dtype=float)
         corners = corners @ T[:3, :3].T + T[:3, 3]
     return corners.min(axis=0), corners.max(axis=0)
+
+
+def samples_near_object(hand, q, T_world_wrist, obj, T_world_object, margin: float,
+                        sample_spacing: float = DEFAULT_SAMPLE_SPACING):
+    """The hand's surface samples that may touch or enter the object: (geometry, poses (G,4,4) T_world_geometry,
+    the object's world box lo (3,), hi (3,), points (S,3) world samples of the geometries whose bounding sphere
+    comes within ``margin`` of the box, their geometry index (S,))."""
+    geo = hand_geometry(hand, sample_spacing)
+    poses = geo.poses(q, T_world_wrist)
+    lo, hi = object_box_world(obj, T_world_object)
+    pts, gid = geo.surface_points(poses, geo.near(poses, lo, hi, margin))
+    return geo, poses, lo, hi, pts, gid

@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .errors import ValidationInputError
-from .hand_geometry import DEFAULT_SAMPLE_SPACING, hand_geometry, object_box_world
+from .hand_geometry import DEFAULT_SAMPLE_SPACING, samples_near_object
 
 DEFAULT_VOXEL = 0.001  # m
 MAX_VOXELS = 4_000_000
@@ -77,24 +77,12 @@ def _lattice_in_box(lo: np.ndarray, hi: np.ndarray, h: float) -> np.ndarray:
     return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
 
 
-def penetration(
-    hand,
-    q,
-    T_world_wrist,
-    obj,
-    T_world_object=None,
-    *,
-    voxel: float = DEFAULT_VOXEL,
-    sample_spacing: float = DEFAULT_SAMPLE_SPACING,
-) -> PenetrationResult:
+def penetration(hand, q, T_world_wrist, obj, T_world_object=None, *, voxel: float = DEFAULT_VOXEL,
+                sample_spacing: float = DEFAULT_SAMPLE_SPACING) -> PenetrationResult:
     """Maximum penetration depth and intersection volume of the hand at (q, T_world_wrist) and the object."""
     if not (np.isfinite(voxel) and 1e-4 <= voxel <= 0.01):
         raise ValidationInputError(f"voxel size must be in 0.1 mm .. 1 cm (metres), got {voxel}")
-    geo = hand_geometry(hand, sample_spacing)
-    poses = geo.poses(q, T_world_wrist)
-    lo, hi = object_box_world(obj, T_world_object)
-    which = geo.near(poses, lo, hi, 0.0)
-    pts, gid = geo.surface_points(poses, which)
+    geo, poses, lo, hi, pts, gid = samples_near_object(hand, q, T_world_wrist, obj, T_world_object, 0.0, sample_spacing)
     # only sd < 0 is used below: points outside the hull (sd > 0 for sure) are not queried exactly
     sd = obj.signed_distance_below(pts, 0.0, T_world_object) if len(pts) else np.zeros(0)
     depth_link: dict[str, float] = {}
