@@ -158,22 +158,35 @@ def npz_names(path, error=InputError, what: str = "file") -> list[str]:
 MAX_TOML_BYTES = 4 << 20  # hand descriptions and mappings are a few kB; a bigger "TOML" is the wrong file
 
 
-def read_toml(path, error=InputError, what: str = "TOML file") -> dict:
-    """A TOML file as a dict; missing, binary, huge, deeply nested or invalid files raise ``error`` naming it."""
+def read_toml(path, error=InputError, what: str = "TOML file", max_bytes: int | None = MAX_TOML_BYTES) -> dict:
+    """A TOML file as a dict; missing, binary, huge (over ``max_bytes``; None: any size), deeply nested or invalid
+    files raise ``error`` naming it."""
     path = Path(path)
     check_input_file(path, what, error)
     size = path.stat().st_size
-    if size > MAX_TOML_BYTES:
+    if max_bytes is not None and size > max_bytes:
         raise error(f"{what} {path} is {size / 2**20:.1f} MB, not a TOML {what.split()[0]} (at most "
-                    f"{MAX_TOML_BYTES >> 20} MB); check the path")
+                    f"{max_bytes >> 20} MB); check the path")
+    return _parse_text(path, error, what, "TOML", tomllib.loads, tomllib.TOMLDecodeError)
+
+
+def read_json(path, error=InputError, what: str = "JSON file"):
+    """A JSON file's document; missing, binary, deeply nested or invalid files raise ``error`` naming it."""
+    path = Path(path)
+    check_input_file(path, what, error)
+    return _parse_text(path, error, what, "JSON", json.loads, json.JSONDecodeError)
+
+
+def _parse_text(path: Path, error, what: str, kind: str, parse, invalid):
+    """``parse`` of a UTF-8 file's text, every failure as ``error`` naming the file (``invalid``: the parser's)."""
     try:
-        return tomllib.loads(path.read_text(encoding="utf-8"))
+        return parse(path.read_text(encoding="utf-8"))
     except UnicodeDecodeError:
         raise error(f"{what} {path} is not a text file (not UTF-8); check the path") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise error(f"{path}: not valid TOML: {exc}") from None
+    except invalid as exc:
+        raise error(f"{path}: not valid {kind}: {exc}") from None
     except RecursionError:
-        raise error(f"{path}: not valid TOML: nested too deeply") from None
+        raise error(f"{path}: not valid {kind}: nested too deeply") from None
 
 
 def _umask_mode() -> int:

@@ -17,13 +17,12 @@ tools and intents the library holds.
 """
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from hands.fileio import write_json
+from hands.fileio import read_json, write_json
 
 from .errors import TransferError
 from .grasp_synthesis import check_intent
@@ -84,12 +83,7 @@ def _array(entry: dict, key: str, shape: tuple, where: str, required: bool = Fal
 def load_library(path) -> list[LibraryGrasp]:
     """Read and check a grasp library file (module docstring)."""
     path = Path(path)
-    if not path.is_file():
-        raise TransferError(f"grasp library not found: {path}")
-    try:
-        doc = json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise TransferError(f"{path}: not JSON ({exc})") from None
+    doc = read_json(path, TransferError, "grasp library")
     if not isinstance(doc, dict) or doc.get("format") != FORMAT:
         raise TransferError(f"{path}: not a grasp library (expected \"format\": \"{FORMAT}\")")
     if doc.get("version") != VERSION:
