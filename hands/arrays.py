@@ -13,3 +13,12 @@ def read_only(a, dtype=float, *, copy: bool = True) -> np.ndarray:
     a = np.array(a, dtype=dtype, order="C") if copy else np.asarray(a, dtype=dtype, order="C")
     a.setflags(write=False)
     return a
+
+
+def freeze_arrays(obj, names) -> None:
+    """Each named field of the frozen dataclass ``obj`` that is not None as :func:`read_only` of it, its own dtype
+    kept (for ``__post_init__``: the result holds copies its caller cannot change)."""
+    for name in names:
+        v = getattr(obj, name)
+        if v is not None:
+            object.__setattr__(obj, name, read_only(v, None))

@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from hands.arrays import read_only
+from hands.arrays import freeze_arrays
 from hands.errors import UnknownNameError
 from hands.human.k2j import k2j
 
@@ -68,11 +68,8 @@ class CalibrationPairs:
     seconds: float = 0.0  # time spent making the pairs (keypoint mapping + K2J)
 
     def __post_init__(self) -> None:
-        for name in ("theta", "q_independent", "usable", "sequence", "frame", "keypoints", "scale",
-                     "rule_keypoint_error"):
-            v = getattr(self, name)
-            if v is not None:
-                object.__setattr__(self, name, read_only(v, None))
+        freeze_arrays(self, ("theta", "q_independent", "usable", "sequence", "frame", "keypoints", "scale",
+                             "rule_keypoint_error"))
 
     def __len__(self) -> int:
         return int(self.theta.shape[0])

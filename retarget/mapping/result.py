@@ -6,7 +6,7 @@ from typing import Any
 
 import numpy as np
 
-from hands.arrays import read_only
+from hands.arrays import freeze_arrays, read_only
 from hands.fileio import save_npz
 
 # Status codes shared by every solver (the C++ LM kernel returns the same integers).
@@ -44,6 +44,9 @@ def resolve_npz_aliases(arrays) -> dict:
     return out
 
 
+# SequenceResult.npz_arrays' per-frame arrays that only some mappings make (an object, contact targets, ...)
+NPZ_OPTIONAL = ("converged_mean_only", "targets", "human_keypoints", "actuators", "max_penetration", "target_shift",
+                "capture_error")
 NPZ_CONSTANTS = ("joint_names", "keypoint_names", "rule", "hand", "scale", "side", "status_names")  # SequenceResult.npz_arrays
 # A solved frame counts as converged when its mean keypoint error is at most the problem's error_tolerance
 # (20 mm) AND no keypoint of the rule is more than KEYPOINT_LIMIT (40 mm) off: a mean alone lets one keypoint be 70 mm
@@ -123,10 +126,7 @@ class MappingResult:
     max_penetration: float | None = None  # m, when an object is given (> 0 = into the object)
 
     def __post_init__(self) -> None:
-        for name in ("q", "q_independent", "actuators", "T_world_wrist", "keypoint_error"):
-            v = getattr(self, name)
-            if v is not None:
-                object.__setattr__(self, name, read_only(v, None))
+        freeze_arrays(self, ("q", "q_independent", "actuators", "T_world_wrist", "keypoint_error"))
 
     @property
     def mean_keypoint_error(self) -> float:
@@ -166,12 +166,9 @@ class SequenceResult:
     info: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        for name in ("q", "q_independent", "actuators", "T_world_wrist", "keypoint_error", "converged", "status",
-                     "iterations", "cost", "seconds", "max_penetration", "self_collision", "target_shift",
-                     "capture_error", "converged_mean_only", "targets", "human_keypoints"):
-            v = getattr(self, name)
-            if v is not None:
-                object.__setattr__(self, name, read_only(v, None))
+        freeze_arrays(self, ("q", "q_independent", "actuators", "T_world_wrist", "keypoint_error", "converged", "status",
+                             "iterations", "cost", "seconds", "max_penetration", "self_collision", "target_shift",
+                             "capture_error", "converged_mean_only", "targets", "human_keypoints"))
 
     def __len__(self) -> int:
         return int(self.q.shape[0])
@@ -244,22 +241,12 @@ class SequenceResult:
             keypoint_names=np.array(self.keypoint_names), rule=np.array(self.rule), hand=np.array(self.hand),
             scale=np.array(self.scale), status_names=np.array(STATUS_NAMES), reasons=np.array(self.frame_reasons()),
         )
-        if self.converged_mean_only is not None:
-            arrays["converged_mean_only"] = self.converged_mean_only
-        if self.targets is not None:
-            arrays["targets"] = self.targets
-        if self.human_keypoints is not None:
-            arrays["human_keypoints"] = self.human_keypoints
+        for name in NPZ_OPTIONAL:
+            if getattr(self, name) is not None:
+                arrays[name] = getattr(self, name)
         side = self.info.get("side")
         if side is not None:
             arrays["side"] = np.array(side)
-        if self.actuators is not None:
-            arrays["actuators"] = self.actuators
-        if self.max_penetration is not None:
-            arrays["max_penetration"] = self.max_penetration
-        if self.target_shift is not None:
-            arrays["target_shift"] = self.target_shift
-            arrays["capture_error"] = self.capture_error
         return with_npz_aliases(arrays)
 
     def save_npz(self, path) -> None:
