@@ -12,10 +12,21 @@ import casadi as ca
 import numpy as np
 
 
-class _NumpyOps:
+class _Ops:
+    """What both back-ends derive from their primitives (``sqrt``, ``dot``)."""
+
+    def norm(self, a):
+        return self.sqrt(self.dot(a, a))
+
+    def unit(self, a):
+        return a / self.norm(a)
+
+
+class _NumpyOps(_Ops):
     name = "numpy"
     sin, cos, sqrt, atan2, arcsin = staticmethod(np.sin), staticmethod(np.cos), staticmethod(np.sqrt), \
         staticmethod(np.arctan2), staticmethod(np.arcsin)
+    cross = staticmethod(np.cross)
 
     @staticmethod
     def vec(x, y, z):
@@ -29,21 +40,12 @@ class _NumpyOps:
     def dot(a, b):
         return np.sum(a * b, axis=-1, keepdims=True)
 
-    @staticmethod
-    def cross(a, b):
-        return np.cross(a, b)
 
-    def norm(self, a):
-        return np.sqrt(self.dot(a, a))
-
-    def unit(self, a):
-        return a / self.norm(a)
-
-
-class _CasadiOps:
+class _CasadiOps(_Ops):
     name = "casadi"
     sin, cos, sqrt, atan2, arcsin = staticmethod(ca.sin), staticmethod(ca.cos), staticmethod(ca.sqrt), \
         staticmethod(ca.atan2), staticmethod(ca.asin)
+    dot, cross = staticmethod(ca.dot), staticmethod(ca.cross)
 
     @staticmethod
     def vec(x, y, z):
@@ -52,20 +54,6 @@ class _CasadiOps:
     @staticmethod
     def comp(v, i):
         return v[i]
-
-    @staticmethod
-    def dot(a, b):
-        return ca.dot(a, b)
-
-    @staticmethod
-    def cross(a, b):
-        return ca.cross(a, b)
-
-    def norm(self, a):
-        return ca.sqrt(ca.dot(a, a))
-
-    def unit(self, a):
-        return a / self.norm(a)
 
 
 NP = _NumpyOps()
