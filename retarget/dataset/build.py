@@ -38,6 +38,9 @@ class DatasetError(RetargetError):
 
 @dataclass(frozen=True)
 class ShardTask:
+    """One shard of a build, a worker's job: up to ``shard_size`` grasps of one (hand, rule) pair, written under
+    ``id``; ``split`` maps each object to "train" or "test"."""
+
     id: str
     hand: str
     rule: str

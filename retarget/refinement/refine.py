@@ -173,7 +173,8 @@ class RefinedGrasp:
 
 @dataclass(frozen=True)
 class RefinementResult:
-    """The refined grasps of one hand on one object, in input order (``frames``), with the summary of the issue."""
+    """The refined grasps of one hand on one object, with the summary of the issue: ``grasps`` one per input frame,
+    in input order, each q in the order of ``joint_names``; ``hand`` and ``object`` name what was refined."""
 
     hand: str
     object: str

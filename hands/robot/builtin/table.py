@@ -27,6 +27,9 @@ TABLE_VERSION = 1
 
 @dataclass(frozen=True)
 class Inertial:
+    """A link's mass (kg), centre of mass ``xyz`` and inertia frame ``rpy`` in the link frame, and its inertia
+    tensor (kg·m²) as URDF's <inertial>."""
+
     mass: float
     xyz: Vec3
     rpy: Vec3
@@ -35,6 +38,8 @@ class Inertial:
 
 @dataclass(frozen=True)
 class LinkSpec:
+    """A link: its collision primitives (link frame) and, when the vendor gives them, its mass properties."""
+
     name: str
     collision: tuple[Primitive, ...] = ()
     inertial: Inertial | None = None
@@ -42,6 +47,8 @@ class LinkSpec:
 
 @dataclass(frozen=True)
 class Limit:
+    """A joint's URDF <limit>: position range (rad, or m for a prismatic joint), effort (N·m or N), velocity."""
+
     lower: float
     upper: float
     effort: float
@@ -50,6 +57,8 @@ class Limit:
 
 @dataclass(frozen=True)
 class Mimic:
+    """q = multiplier · q[joint] + offset (URDF <mimic>): a joint that follows another."""
+
     joint: str
     multiplier: float = 1.0
     offset: float = 0.0
@@ -57,6 +66,9 @@ class Mimic:
 
 @dataclass(frozen=True)
 class JointSpec:
+    """A URDF joint: its type (JOINT_TYPES), parent and child links, origin (m, rad) in the parent link, axis,
+    limits, mimic relation and damping, each None where the vendor gives none."""
+
     name: str
     type: str
     parent: str
@@ -71,7 +83,9 @@ class JointSpec:
 
 @dataclass(frozen=True)
 class HandTable:
-    """One hand (right unless mirrored), in the vendor's link and joint order."""
+    """One hand (right unless mirrored), in the vendor's link and joint order: ``lateral_axis`` the normal of the
+    mirror plane (:func:`mirror_table`), ``left_rename`` the name changes of the mirrored hand, ``source`` where the
+    numbers come from, ``header`` the file's comment lines (written back first, not compared)."""
 
     name: str
     robot_name: str
