@@ -7,9 +7,9 @@ Protocol (times simulated; :class:`ExecuteOptions`, the checks' :class:`~retarge
    a table would hold it; the wrist moves in along a smooth ramp.
 2. Close under position control, with force feedback: every actuator's target moves from the pregrasp towards the
    refined q and on beyond it along its closing direction (sign of refined − open target) by up to
-   ``overshoot_rad``; each actuator's target freezes once the hand links it moves press on the object with a
+   ``overshoot`` (rad or m); each actuator's target freezes once the hand links it moves press on the object with a
    summed normal force ≥ ``contact_force_n`` (an actuator moving no intended link only goes to the refined q).
-3. Squeeze: the frozen targets move ``squeeze_rad`` further along their closing direction.
+3. Squeeze: the frozen targets move ``squeeze`` further along their closing direction.
 4. Release the object; the hand alone holds it for ``hold_s``. The settled joint configuration and wrist pose
    here are the annotation (``settled_q``); the gravity, ±xyz disturbance (2 cm / 15°) and 10 cm lift checks of
    :mod:`retarget.validation.mujoco_checks` start from this state.
@@ -29,16 +29,19 @@ from retarget.validation.mujoco_checks import (
     CheckConfig,
     DisturbanceResult,
     ExecutionResult,
+    JointStep,
     LiftResult,
     MujocoReport,
     _run,
     approach_direction,
+    check_non_negative,
     disturbance_directions,
     disturbance_test,
     gravity_test,
     lift_test,
     open_configuration,
     plan_pregrasp,
+    slide_actuators,
 )
 from retarget.validation.mujoco_scene import GraspScene, rotation_angle_deg
 
@@ -50,12 +53,11 @@ class ExecuteOptions:
     """Closing under force feedback (step 2/3 of the module doc); the checks' own settings in ``checks``."""
 
     contact_force_n: float = 1.0
-    overshoot_rad: float = 0.5
-    overshoot_m: float = 0.01
+    overshoot: JointStep = JointStep(rad=0.5, m=0.01)
     close_s: float = 0.5
     control_period_s: float = 0.01
-    squeeze_rad: float = 0.3  # kp·δ = 0.9–1.5 N·m per joint at the built-in hands' kp (mujoco_scene.KP_PER_HAND)
-    squeeze_m: float = 0.005
+    # rad: kp·δ = 0.9–1.5 N·m per joint at the built-in hands' kp (mujoco_scene.KP_PER_HAND)
+    squeeze: JointStep = JointStep(rad=0.3, m=0.005)
     # Close every finger (not only the intended links') on to its joint limit unless it presses first: a finger
     # the refinement left short of the surface closes until it touches, as a real hand's grasp controller does.
     close_to_limit: bool = True
@@ -66,11 +68,7 @@ class ExecuteOptions:
     checks: CheckConfig = field(default_factory=CheckConfig)
 
     def __post_init__(self) -> None:
-        for k in ("contact_force_n", "overshoot_rad", "overshoot_m", "close_s", "control_period_s", "squeeze_rad",
-                  "squeeze_m"):
-            v = getattr(self, k)
-            if not (np.isfinite(v) and v >= 0):
-                raise RefinementInputError(f"ExecuteOptions.{k} must be a finite non-negative number, got {v!r}")
+        check_non_negative(self, RefinementInputError)
         if self.control_period_s <= 0:
             raise RefinementInputError("ExecuteOptions.control_period_s must be positive")
 
@@ -198,21 +196,20 @@ def execute_refined(
         name = m.body(int(m.geom_bodyid[g])).name
         body_link[g] = scene._link_of_body.get(name, name)
     intended = np.array([any(body_link.get(g) in links for g in np.flatnonzero(aff[a])) for a in range(m.nu)])
-    slide = np.array([m.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_JOINT
-                      and m.jnt_type[m.actuator_trnid[a, 0]] == mujoco.mjtJoint.mjJNT_SLIDE for a in range(m.nu)])
+    slide = slide_actuators(scene)
     # Only flexion closes on beyond the refined q: abduction and thumb rotation (range around 0) stay where the
     # refinement put them, or they would swing the fingers sideways into the object.
     flex = (direction != 0).astype(float)
     closing = (intended | o.close_all_fingers) * flex
-    over = np.where(slide, o.overshoot_m, o.overshoot_rad) * direction * closing
+    over = o.overshoot.per_actuator(slide) * direction * closing
     if o.close_to_limit:
         to_limit = _limit_in_direction(scene, direction) - ctrl_ref
         over = np.where(np.isfinite(to_limit) & (to_limit * direction > np.abs(over)), to_limit, over) * closing
-    squeeze = np.where(slide, o.squeeze_m, o.squeeze_rad) * direction * flex
+    squeeze = o.squeeze.per_actuator(slide) * direction * flex
 
     scene.reset(q_pre, T_pre, T_wo)
     pre_pen = scene.penetration_now()
-    com0, R0 = scene.object_com(), scene.object_pose()[:3, :3]
+    com0, R0 = scene.object_com(), scene.T_world_object()[:3, :3]
     scene.hold_object(True)
     ok = _run(scene, cfg.approach_s, pos_from=T_pre[:3, 3], pos_to=T_ww[:3, 3])
     phases = {"approach": scene.contacts().count}
@@ -244,8 +241,8 @@ def execute_refined(
     ok &= _run(scene, cfg.hold_s)
     phases["hold"] = scene.contacts().count
     mujoco.mj_forward(m, d)
-    com1, R1 = scene.object_com(), scene.object_pose()[:3, :3]
-    settled_q, settled_T, settled_obj = scene.hand_q(), scene.wrist_pose(), scene.object_pose()
+    com1, R1 = scene.object_com(), scene.T_world_object()[:3, :3]
+    settled_q, settled_T, settled_obj = scene.hand_q(), scene.T_world_wrist(), scene.T_world_object()
     contacts = scene.contacts()
     forces: dict[str, float] = {}
     for link, f in zip(contacts.links, contacts.normal_forces):
@@ -288,5 +285,5 @@ def _not_run(scene: GraspScene, cfg: CheckConfig) -> DisturbanceResult:
     F = cfg.disturbance_force_n if cfg.disturbance_force_n is not None else scene.object_mass * scene.config.gravity
     inf = read_only(np.full(6, np.inf))
     return DisturbanceResult(DIRECTION_LABELS, read_only(disturbance_directions(scene.config.gravity_dir)), float(F),
-                             0.0, inf, inf, read_only(np.zeros(6, bool), bool), False, cfg.max_translation_m,
-                             cfg.max_rotation_deg, True)
+                             0.0, inf, inf, read_only(np.zeros(6, bool), bool), False,
+                             cfg.max_motion.translation_m, cfg.max_motion.rotation_deg, True)

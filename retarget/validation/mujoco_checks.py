@@ -40,7 +40,7 @@ os.environ.setdefault("MUJOCO_GL", "osmesa")  # before the first mujoco import: 
 
 import time
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field, fields, is_dataclass
 from pathlib import Path
 
 import mujoco
@@ -74,22 +74,59 @@ def disturbance_directions(gravity_dir=(0.0, 0.0, -1.0)) -> np.ndarray:
 DIRECTIONS = disturbance_directions()  # the default gravity's: the world axes
 
 
+def check_non_negative(settings, error=SceneInputError) -> None:
+    """Every number field of the settings dataclass ``settings`` finite and ≥ 0 (None and nested settings, which
+    check themselves, skipped); else ``error`` naming the field."""
+    for f in fields(settings):
+        v = getattr(settings, f.name)
+        if v is None or is_dataclass(v) or isinstance(v, bool):
+            continue
+        if not np.isfinite(v) or v < 0:
+            raise error(f"{type(settings).__name__}.{f.name} must be a finite non-negative number, got {v!r}")
+
+
+@dataclass(frozen=True)
+class JointStep:
+    """One amount per joint type: ``rad`` where an actuator drives a hinge (or a tendon), ``m`` a slide joint."""
+
+    rad: float
+    m: float
+
+    def __post_init__(self) -> None:
+        check_non_negative(self)
+
+    def per_actuator(self, slide: np.ndarray) -> np.ndarray:
+        """(nu,) the amount of each actuator (``slide``: :func:`slide_actuators`)."""
+        return np.where(slide, self.m, self.rad)
+
+
+@dataclass(frozen=True)
+class MotionLimit:
+    """How far the object may move during a check and still pass: its centre of mass ``translation_m``, its
+    orientation ``rotation_deg``."""
+
+    translation_m: float = 0.02
+    rotation_deg: float = 15.0
+
+    def __post_init__(self) -> None:
+        check_non_negative(self)
+
+
 @dataclass(frozen=True)
 class CheckConfig:
-    """Times (s, simulated), distances (m), angles and magnitudes of the execution and the checks."""
+    """Times (s, simulated), distances (m), angles and magnitudes of the execution and the checks, in the order
+    of the protocol (module doc)."""
 
     backoff_m: float = 0.03
     pregrasp_depth_m: float = 0.001  # the approach may touch as deep as the grasp itself does, plus this
     approach_s: float = 0.25
     close_s: float = 0.4
     squeeze_s: float = 0.15
+    squeeze: JointStep = JointStep(rad=0.1, m=0.005)
     hold_s: float = 0.2
-    squeeze_rad: float = 0.1
-    squeeze_m: float = 0.005
     disturbance_force_n: float | None = None  # None: object mass × gravity
     disturbance_s: float = 0.5
-    max_translation_m: float = 0.02
-    max_rotation_deg: float = 15.0
+    max_motion: MotionLimit = MotionLimit()  # of the disturbance and the gravity checks
     lift_height_m: float = 0.10
     lift_s: float = 0.5
     lift_hold_s: float = 0.5
@@ -97,11 +134,7 @@ class CheckConfig:
     gravity_s: float = 1.0
 
     def __post_init__(self) -> None:
-        for k, v in asdict(self).items():
-            if v is None:
-                continue
-            if not np.isfinite(v) or v < 0:
-                raise SceneInputError(f"CheckConfig.{k} must be a finite non-negative number, got {v!r}")
+        check_non_negative(self)
         if self.lift_success_m > self.lift_height_m:
             raise SceneInputError(
                 f"CheckConfig.lift_success_m {self.lift_success_m} exceeds lift_height_m {self.lift_height_m}"
@@ -440,16 +473,19 @@ def in_place_opening(
     return full(x), float(alphas.mean())
 
 
+def slide_actuators(scene: GraspScene) -> np.ndarray:
+    """(nu,) bool: the actuators whose transmission is a slide (prismatic) joint."""
+    m = scene.model
+    return np.array([m.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_JOINT
+                     and m.jnt_type[m.actuator_trnid[a, 0]] == mujoco.mjtJoint.mjJNT_SLIDE for a in range(m.nu)],
+                    dtype=bool)
+
+
 def squeeze_targets(scene: GraspScene, ctrl_open: np.ndarray, ctrl_grasp: np.ndarray, cfg: CheckConfig) -> np.ndarray:
     """Targets δ beyond the grasp along the closing direction sign(ctrl_grasp − ctrl_open), per actuator
-    (δ = squeeze_rad for hinge/tendon transmissions, squeeze_m for slide joints); actuators that do not move
+    (δ = ``cfg.squeeze``: rad for hinge/tendon transmissions, m for slide joints); actuators that do not move
     between open and grasp (|Δ| < 1e-3) get no squeeze."""
-    m = scene.model
-    delta = np.full(m.nu, cfg.squeeze_rad)
-    for a in range(m.nu):
-        if m.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_JOINT:
-            if m.jnt_type[m.actuator_trnid[a, 0]] == mujoco.mjtJoint.mjJNT_SLIDE:
-                delta[a] = cfg.squeeze_m
+    delta = cfg.squeeze.per_actuator(slide_actuators(scene))
     diff = ctrl_grasp - ctrl_open
     return ctrl_grasp + delta * np.sign(diff) * (np.abs(diff) > 1e-3)
 
@@ -510,7 +546,7 @@ def execute_grasp(
     ctrl_squeeze = squeeze_targets(scene, scene.actuator_targets(q_open), ctrl_grasp, cfg)
     scene.reset(q_pre, T_pre, T_wo)
     pre_pen = scene.penetration_now()
-    com0, R0 = scene.object_com(), scene.object_pose()[:3, :3]
+    com0, R0 = scene.object_com(), scene.T_world_object()[:3, :3]
     if on_pregrasp is not None:
         on_pregrasp(scene)
     scene.hold_object(True)
@@ -520,7 +556,7 @@ def execute_grasp(
     scene.hold_object(False)
     ok &= _run(scene, cfg.hold_s)
     mujoco.mj_forward(scene.model, scene.data)
-    com1, R1 = scene.object_com(), scene.object_pose()[:3, :3]
+    com1, R1 = scene.object_com(), scene.T_world_object()[:3, :3]
     tracking = float(np.abs(scene.data.actuator_length - ctrl_grasp).max(initial=0.0))
     return ExecutionResult(
         q_grasp=read_only(q), q_open=read_only(q_open), T_world_pregrasp=read_only(T_pre),
@@ -534,7 +570,7 @@ def execute_grasp(
 
 
 def _pose(scene: GraspScene) -> tuple[np.ndarray, np.ndarray]:
-    return scene.object_com(), scene.object_pose()[:3, :3]
+    return scene.object_com(), scene.T_world_object()[:3, :3]
 
 
 def disturbance_test(scene: GraspScene, grasped_state: np.ndarray, cfg: CheckConfig | None = None) -> DisturbanceResult:
@@ -557,10 +593,11 @@ def disturbance_test(scene: GraspScene, grasped_state: np.ndarray, cfg: CheckCon
         trans[k] = np.linalg.norm(c1 - c0) if ok else np.inf
         rot[k] = rotation_angle_deg(R1, R0) if ok else 180.0
         ok_all &= ok
-    passed_each = (trans <= cfg.max_translation_m) & (rot <= cfg.max_rotation_deg)
+    lim = cfg.max_motion
+    passed_each = (trans <= lim.translation_m) & (rot <= lim.rotation_deg)
     return DisturbanceResult(
         DIRECTION_LABELS, directions, float(F), cfg.disturbance_s, read_only(trans), read_only(rot),
-        read_only(passed_each, bool), bool(passed_each.all()), cfg.max_translation_m, cfg.max_rotation_deg,
+        read_only(passed_each, bool), bool(passed_each.all()), lim.translation_m, lim.rotation_deg,
         bool(ok_all),
     )
 
@@ -572,14 +609,14 @@ def lift_test(scene: GraspScene, grasped_state: np.ndarray, cfg: CheckConfig | N
     scene.restore_state(grasped_state)
     scene.set_gravity(True)
     c0, _ = _pose(scene)
-    T0 = scene.wrist_pose()
-    p0 = scene.wrist_target()[:3, 3].copy()
+    T0 = scene.T_world_wrist()
+    p0 = scene.T_world_wrist_target()[:3, 3].copy()
     p1 = p0 + cfg.lift_height_m * up
     ok = _run(scene, cfg.lift_s, pos_from=p0, pos_to=p1)
     ok &= _run(scene, cfg.lift_hold_s)
     mujoco.mj_forward(scene.model, scene.data)
     c1, _ = _pose(scene)
-    T1 = scene.wrist_pose()
+    T1 = scene.T_world_wrist()
     # Slip: the object's centre in the wrist frame before and after (the wrist only translates here).
     slip = float(np.linalg.norm(T1[:3, :3].T @ (c1 - T1[:3, 3]) - T0[:3, :3].T @ (c0 - T0[:3, 3])))
     n_contacts = scene.contacts().count
@@ -601,12 +638,12 @@ def gravity_test(scene: GraspScene, grasped_state: np.ndarray, cfg: CheckConfig 
     ok = _run(scene, cfg.gravity_s)
     mujoco.mj_forward(scene.model, scene.data)
     c1, R1 = _pose(scene)
-    wrist_dev = float(np.linalg.norm(scene.wrist_pose()[:3, 3] - scene.wrist_target()[:3, 3]))
+    wrist_dev = float(np.linalg.norm(scene.T_world_wrist()[:3, 3] - scene.T_world_wrist_target()[:3, 3]))
     scene.set_gravity(False)
     disp = float(np.linalg.norm(c1 - c0)) if ok else np.inf
     return GravityResult(
-        disp, rotation_angle_deg(R1, R0) if ok else 180.0, cfg.gravity_s, cfg.max_translation_m,
-        bool(ok and disp <= cfg.max_translation_m), bool(ok), wrist_dev,
+        disp, rotation_angle_deg(R1, R0) if ok else 180.0, cfg.gravity_s, cfg.max_motion.translation_m,
+        bool(ok and disp <= cfg.max_motion.translation_m), bool(ok), wrist_dev,
     )
 
 

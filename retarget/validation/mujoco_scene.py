@@ -534,7 +534,7 @@ class GraspScene:
         return q
 
     # ------------------------------------------------------------------------------------------ state
-    def set_wrist_pose(self, T_world_wrist: np.ndarray, *, move_hand: bool = True) -> None:
+    def set_T_world_wrist(self, T_world_wrist: np.ndarray, *, move_hand: bool = True) -> None:
         """Set the mocap (wrist target) to T_world_wrist and, with ``move_hand``, the hand's root there too."""
         T = check_transform(T_world_wrist, "T_world_wrist", error=SceneInputError,
                             max_translation_m=MAX_TRANSLATION_M)
@@ -547,21 +547,24 @@ class GraspScene:
             self.data.qpos[a + 3:a + 7] = quat
             self.data.qvel[self._root_dadr:self._root_dadr + 6] = 0.0
 
-    def wrist_target(self) -> np.ndarray:
+    def T_world_wrist_target(self) -> np.ndarray:
         """T_world_mocap: where the weld holds the wrist."""
         T = np.eye(4)
         T[:3, 3] = self.data.mocap_pos[self._mocap]
         T[:3, :3] = matrix_from_quat_wxyz(self.data.mocap_quat[self._mocap])
         return T
 
-    def wrist_pose(self) -> np.ndarray:
-        """T_world_wrist of the simulated hand root (after mj_forward / mj_step)."""
+    def T_world_wrist(self) -> np.ndarray:
+        """The simulated hand root's pose (after mj_forward / mj_step)."""
+        return self._T_world_body(self._root_bid)
+
+    def _T_world_body(self, bid: int) -> np.ndarray:
         T = np.eye(4)
-        T[:3, :3] = self.data.xmat[self._root_bid].reshape(3, 3)
-        T[:3, 3] = self.data.xpos[self._root_bid]
+        T[:3, :3] = self.data.xmat[bid].reshape(3, 3)
+        T[:3, 3] = self.data.xpos[bid]
         return T
 
-    def set_object_pose(self, T_world_object: np.ndarray) -> None:
+    def set_T_world_object(self, T_world_object: np.ndarray) -> None:
         T = check_transform(T_world_object, "T_world_object", error=SceneInputError,
                             max_translation_m=MAX_TRANSLATION_M)
         a = self._obj_qadr
@@ -580,8 +583,8 @@ class GraspScene:
         """Zero state; hand at q (actuator targets at q) and the wrist and object at their poses; forward."""
         mujoco.mj_resetData(self.model, self.data)
         self.set_hand_q(q)
-        self.set_wrist_pose(T_world_wrist)
-        self.set_object_pose(T_world_object)
+        self.set_T_world_wrist(T_world_wrist)
+        self.set_T_world_object(T_world_object)
         self.data.ctrl[:] = self.actuator_targets(q)
         self.set_gravity(False)
         mujoco.mj_forward(self.model, self.data)
@@ -608,11 +611,9 @@ class GraspScene:
         """Unit world vector opposite to gravity (``-config.gravity_dir``)."""
         return self.config.up
 
-    def object_pose(self) -> np.ndarray:
-        T = np.eye(4)
-        T[:3, :3] = self.data.xmat[self._obj_bid].reshape(3, 3)
-        T[:3, 3] = self.data.xpos[self._obj_bid]
-        return T
+    def T_world_object(self) -> np.ndarray:
+        """The simulated object's pose (its body frame, the mesh's frame)."""
+        return self._T_world_body(self._obj_bid)
 
     def hold_object(self, on: bool) -> None:
         """Weld the object to the world at its current pose (on) or release it (off).
@@ -642,7 +643,7 @@ class GraspScene:
         if f_world is not None:
             self.data.xfrc_applied[self._obj_bid, :3] = f_world
 
-    def body_poses(self, names: Sequence[str]) -> np.ndarray:
+    def T_world_bodies(self, names: Sequence[str]) -> np.ndarray:
         """T_world_body (k,4,4) of named bodies (URDF links) in the current state."""
         out = np.tile(np.eye(4), (len(names), 1, 1))
         for k, n in enumerate(names):
@@ -650,8 +651,7 @@ class GraspScene:
             if bid < 0:
                 valid = [self.model.body(i).name for i in range(self.model.nbody)]
                 raise UnknownNameError("body", n, valid, f"the MuJoCo scene of {self.hand_name}")
-            out[k, :3, :3] = self.data.xmat[bid].reshape(3, 3)
-            out[k, :3, 3] = self.data.xpos[bid]
+            out[k] = self._T_world_body(bid)
         return out
 
     def contacts(self) -> MujocoContacts:

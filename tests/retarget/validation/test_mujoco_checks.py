@@ -96,7 +96,7 @@ def test_squeeze_goes_beyond_the_grasp_along_the_closing_direction(box_scene):
     ctrl_open = scene.actuator_targets(np.zeros(2))
     ctrl_grasp = scene.actuator_targets(np.array([Q_CONTACT, Q_CONTACT]))
     np.testing.assert_allclose(ctrl_grasp, [Q_CONTACT], atol=1e-12)
-    np.testing.assert_allclose(squeeze_targets(scene, ctrl_open, ctrl_grasp, cfg), [Q_CONTACT + cfg.squeeze_m])
+    np.testing.assert_allclose(squeeze_targets(scene, ctrl_open, ctrl_grasp, cfg), [Q_CONTACT + cfg.squeeze.m])
     # An actuator that does not move between open and grasp gets no squeeze.
     np.testing.assert_allclose(squeeze_targets(scene, ctrl_open, ctrl_open, cfg), ctrl_open)
 

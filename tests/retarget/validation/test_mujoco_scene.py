@@ -71,8 +71,8 @@ def test_vendor_urdf_scene_compiles_without_warnings_and_matches_pinocchio(folde
     T[:3, 3] = [0.1, -0.2, 0.3]
     scene.reset(q, T, np.eye(4))
     links = list(hand.link_names)
-    np.testing.assert_allclose(scene.body_poses(links), hand.fk(q, links, T), atol=1e-10)
-    np.testing.assert_allclose(scene.wrist_pose(), T, atol=1e-10)
+    np.testing.assert_allclose(scene.T_world_bodies(links), hand.fk(q, links, T), atol=1e-10)
+    np.testing.assert_allclose(scene.T_world_wrist(), T, atol=1e-10)
 
 
 @pytest.mark.parametrize("folder", ["schunk_svh", "inspire"])
@@ -240,7 +240,7 @@ def test_mjcf_hand_scene_matches_its_pinocchio_kinematics():
     T[:3, 3] = [0.2, 0.1, -0.3]
     scene.reset(q, T, np.eye(4))
     links = list(hand.link_names)
-    np.testing.assert_allclose(scene.body_poses(links), hand.fk(q, links, T), atol=1e-10)
+    np.testing.assert_allclose(scene.T_world_bodies(links), hand.fk(q, links, T), atol=1e-10)
 
 
 @pytest.mark.parametrize("name", ["schunk_svh", "shadow", "inspire", "allegro", "leap"])
@@ -255,4 +255,4 @@ def test_builtin_hand_scene_compiles_and_matches(name):
     T[:3, 3] = [0.0, 0.1, 0.2]
     scene.reset(q, T, np.eye(4))
     links = list(hand.link_names)
-    np.testing.assert_allclose(scene.body_poses(links), hand.fk(q, links, T), atol=1e-10)
+    np.testing.assert_allclose(scene.T_world_bodies(links), hand.fk(q, links, T), atol=1e-10)
