@@ -329,59 +329,60 @@ class CompiledKinematics:
                 v.setflags(write=False)
         self._eye = np.eye(4).ravel()
 
-    def _check(self, x, T):
+    def _check(self, x, T_world_wrist):
         x = np.asarray(x, dtype=float)
         if x.shape != (self.n_var,):
             raise InputError(
                 f"x must have shape ({self.n_var},) = [{', '.join(self.variable_names)}], got {x.shape}"
             )
-        if T is None:
+        if T_world_wrist is None:
             T = self._eye
         else:
-            T = np.asarray(T, dtype=float)
+            T = np.asarray(T_world_wrist, dtype=float)
             if T.shape != (4, 4):
-                raise InputError(f"T must be a (4,4) homogeneous transform, got shape {T.shape}")
+                raise InputError(f"T_world_wrist must be a (4,4) homogeneous transform, got shape {T.shape}")
         return x, T
 
-    def __call__(self, x, T=None, *, copy: bool = True, check: bool = True):
-        """(p, J, R, J_w) at one configuration; T = T_world_wrist (fixed) or T_ref (free), identity if None.
+    def __call__(self, x, T_world_wrist=None, *, copy: bool = True, check: bool = True):
+        """(p, J, R, J_w) at one configuration; T_world_wrist: the wrist pose (fixed) or T_ref (free), identity if
+        None.
 
         ``check`` rejects NaN/inf (and absurd magnitudes > ~1e150, through one dot product); off, NaN in
         gives NaN out. ``copy=False`` returns read-only views of the kernel's buffers, valid until the next
         call (the solver's zero-copy path).
         """
         if self._kernel is None:
-            x, T = self._check(x, T)
+            x, T = self._check(x, T_world_wrist)
             if check and not (np.isfinite(x).all() and np.isfinite(T).all()):
-                raise InputError("x or T contains NaN or inf")
+                raise InputError("x or T_world_wrist contains NaN or inf")
             outs = [np.asarray(o).ravel() for o in self.sym.kernel_fn.call([x, T.ravel()])]
             return tuple(read_only(o.reshape(s), None, copy=False) for o, s in zip(outs, self._shapes))
         x = np.asarray(x, dtype=float)
         if x.shape != (self.n_var,):
             raise InputError(f"x must have shape ({self.n_var},) = [{', '.join(self.variable_names)}], got {x.shape}")
         self._x_buf[:] = x
-        if T is None:
+        if T_world_wrist is None:
             self._T_buf[:] = self._eye
         else:
-            T = np.asarray(T, dtype=float)
+            T = np.asarray(T_world_wrist, dtype=float)
             if T.shape != (4, 4):
-                raise InputError(f"T must be a (4,4) homogeneous transform, got shape {T.shape}")
+                raise InputError(f"T_world_wrist must be a (4,4) homogeneous transform, got shape {T.shape}")
             self._T_mat[:] = T
         if check and not math.isfinite(self._x_buf.dot(self._x_buf) + self._T_buf.dot(self._T_buf)):
-            raise InputError("x or T contains NaN, inf or absurdly large values")
+            raise InputError("x or T_world_wrist contains NaN, inf or absurdly large values")
         self._kernel.run()
         if not copy:
             return self._views
         return tuple(read_only(v, None) if v.size else v for v in self._views)
 
-    def batch(self, X, T=None):
-        """(p (N,3k), J (N,3k,n_var), R (N,m,3,3), J_w (N,3m,n_var)) for X (N, n_var); one T for all."""
+    def batch(self, X, T_world_wrist=None):
+        """(p (N,3k), J (N,3k,n_var), R (N,m,3,3), J_w (N,3m,n_var)) for X (N, n_var); one T_world_wrist for all."""
         X = np.asarray(X, dtype=float)
         if X.ndim != 2 or X.shape[1] != self.n_var:
             raise InputError(f"X must have shape (N, {self.n_var}), got {X.shape}")
-        _, T = self._check(X[0] if len(X) else np.zeros(self.n_var), T)
+        _, T = self._check(X[0] if len(X) else np.zeros(self.n_var), T_world_wrist)
         if not (np.isfinite(X).all() and np.isfinite(T).all()):
-            raise InputError("X or T contains NaN or inf")
+            raise InputError("X or T_world_wrist contains NaN or inf")
         n = X.shape[0]
         if self._kernel is None:
             mapped = self.sym.kernel_fn.map(n, "serial")

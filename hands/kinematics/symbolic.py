@@ -496,27 +496,31 @@ class SymbolicFK:
             raise InputError(f"wrist_delta must have shape {q.shape[:-1] + (6,)}, got {d.shape}")
         return np.concatenate([q, d], axis=-1)
 
-    def _call(self, fn: ca.Function, x, T, parallelization: str):
+    def _call(self, fn: ca.Function, x, T_world_wrist, parallelization: str):
         x = self.check_x(x)
-        T = _check_T(T, "T")
+        T = _check_T(T_world_wrist, "T_world_wrist")
         if x.ndim == 1:
             return [np.asarray(o) for o in fn.call([x, T])]
         return batch_call(fn, x, T, parallelization=parallelization, cache=self._maps)
 
-    def positions(self, x, T=None, *, parallelization: str = "serial") -> np.ndarray:
-        """World positions (k,3) of the points; batched x (N, n_var) -> (N,k,3) via Function.map."""
-        (p,) = self._call(self.positions_fn, x, T, parallelization)
+    def positions(self, x, T_world_wrist=None, *, parallelization: str = "serial") -> np.ndarray:
+        """World positions (k,3) of the points; batched x (N, n_var) -> (N,k,3) via Function.map. ``T_world_wrist``
+        (4,4): the wrist pose ("fixed" wrist) or the reference the increments move about ("free"); None: identity."""
+        (p,) = self._call(self.positions_fn, x, T_world_wrist, parallelization)
         return read_only(p.reshape(p.shape[:-2] + (self.n_points, 3)))
 
-    def positions_jacobian(self, x, T=None, *, parallelization: str = "serial") -> tuple[np.ndarray, np.ndarray]:
-        """(p (k,3), J (k,3,n_var)); batched x (N, n_var) -> (N,k,3), (N,k,3,n_var)."""
-        p, J = self._call(self.jacobian_fn, x, T, parallelization)
+    def positions_jacobian(self, x, T_world_wrist=None, *, parallelization: str = "serial"
+                           ) -> tuple[np.ndarray, np.ndarray]:
+        """(p (k,3), J (k,3,n_var)); batched x (N, n_var) -> (N,k,3), (N,k,3,n_var); ``T_world_wrist`` as in
+        :meth:`positions`."""
+        p, J = self._call(self.jacobian_fn, x, T_world_wrist, parallelization)
         lead = p.shape[:-2]
         return read_only(p.reshape(lead + (self.n_points, 3))), read_only(J.reshape(lead + (self.n_points, 3, self.n_var)))
 
-    def orientations(self, x, T=None, *, parallelization: str = "serial") -> tuple[np.ndarray, np.ndarray]:
+    def orientations(self, x, T_world_wrist=None, *, parallelization: str = "serial"
+                     ) -> tuple[np.ndarray, np.ndarray]:
         """(R_world_frame (m,3,3), J_w (m,3,n_var)) of the orientation frames; batched as positions."""
-        R, Jw = self._call(self.orientations_fn, x, T, parallelization)
+        R, Jw = self._call(self.orientations_fn, x, T_world_wrist, parallelization)
         lead = R.shape[:-2]
         return read_only(R.reshape(lead + (self.n_frames, 3, 3))), read_only(Jw.reshape(lead + (self.n_frames, 3, self.n_var)))
 
@@ -547,7 +551,8 @@ def symbolic_fk(
     points: frame names, ``(frame, offset)`` pairs (offset p_frame_point in metres) or :class:`FramePoint`.
     orientation_frames: frames whose world rotation and angular Jacobian are wanted (e.g. the wrist/palm frame).
     independent: variable q = independent joints (q_full = A q + b inside), else the full joint vector.
-    wrist: "fixed" (T = T_world_wrist, a parameter) or "free" (x gets [δt, δθ], T = T_ref; module doc).
+    wrist: "fixed" (the parameter T_world_wrist is the wrist pose) or "free" (x gets [δt, δθ], the parameter
+        T_world_wrist is T_ref; module doc).
     """
     if wrist not in WRIST_MODES:
         raise UnknownNameError("wrist mode", wrist, WRIST_MODES, "symbolic_fk")
