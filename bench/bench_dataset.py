@@ -24,6 +24,9 @@ from pathlib import Path
 
 import numpy as np
 
+from retarget.refinement.dexmv import dexmv_manifest_entry
+from retarget.study.grasps import manifest_toml
+
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / "shared" / "data"
 HANDS = ["schunk_svh", "shadow", "inspire"]
@@ -85,17 +88,7 @@ def dexmv_manifest(folder: Path) -> Path:
     if not human.is_dir():
         raise SystemExit(f"{human} missing: the dexmv case reads ../shared")
     path = folder / "dexmv.toml"
-    path.write_text(f'''[[grasp]]
-name = "dexmv_mustard"
-keypoints = "{human / 'dexmv_relocate_mustard.npz'}"
-key = "keypoints_cam"
-frames = "40:53"
-object = "{human / 'dexmv_mustard_bottle_centered.obj'}"
-object_pose = "{human / 'dexmv_relocate_mustard.npz'}:mustard_pose_cam"
-gravity_dir = "-object_z"
-category = "bottle"
-intent = "hold"
-''')
+    path.write_text(manifest_toml([dexmv_manifest_entry(human, "40:53")]))
     return path
 
 
@@ -112,33 +105,28 @@ def ycb_entries(folder: Path) -> str:
     for oid, _, gt, keypoints, _ in ycb_grasps():
         kp = folder / f"{oid}_{gt}.npy"
         np.save(kp, np.asarray(keypoints)[None])
-        out.append(f'''[[grasp]]
-name = "{oid}_{gt}"
-keypoints = "{kp}"
-object = "{DATA / "objects" / "ycb" / oid / "textured.obj"}"
-object_pose = "{folder / 'identity.npy'}"
-gravity_dir = [0.0, 0.0, -1.0]
-category = "{oid.split('_', 1)[1]}"
-intent = "use"
-''')
-    return "\n".join(out)
+        out.append({"name": f"{oid}_{gt}", "keypoints": str(kp),
+                    "object": str(DATA / "objects" / "ycb" / oid / "textured.obj"),
+                    "T_world_object": str(folder / "identity.npy"), "gravity_dir": [0.0, 0.0, -1.0],
+                    "category": oid.split("_", 1)[1], "intent": "use"})
+    return manifest_toml(out)
 
 
 def handle_manifest(folder: Path, entries: int, frames: int) -> Path:
     sys.path.insert(0, str(ROOT))
     from retarget.study.handle import closed_hand, handle_grasp
 
-    lines = []
+    grasps = []
     for i, c in enumerate(np.linspace(0.5, 0.65, entries)):
         sub = folder / f"h{i:04d}"
         g = handle_grasp(sub, closure=float(c), name=f"handle{i:04d}")
         np.save(sub / "kp.npy", np.stack([closed_hand(float(c) + 0.002 * j) for j in range(frames)]))
         np.save(sub / "pose.npy", g.T_world_object)
-        lines += ["[[grasp]]", f'name = "h{i:04d}"', f'keypoints = "{sub / "kp.npy"}"',
-                  f'object = "{g.object_path}"', f'object_pose = "{sub / "pose.npy"}"',
-                  f'category = "{["hammer", "knife", "drill"][i % 3]}"', 'intent = "use"', ""]
+        grasps.append({"name": f"h{i:04d}", "keypoints": str(sub / "kp.npy"), "object": str(g.object_path),
+                       "T_world_object": str(sub / "pose.npy"), "category": ["hammer", "knife", "drill"][i % 3],
+                       "intent": "use"})
     path = folder / "handles.toml"
-    path.write_text("\n".join(lines))
+    path.write_text(manifest_toml(grasps))
     return path
 
 

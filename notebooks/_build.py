@@ -485,7 +485,7 @@ from retarget.study.grasps import expand_group
 grasps = expand_group({
     "name": "dexmv", "keypoints": str(HUMAN / "dexmv_relocate_mustard.npz"), "key": "keypoints_cam",
     "frames": "42:48", "object": str(HUMAN / "dexmv_mustard_bottle_centered.obj"),
-    "object_pose": f"{HUMAN / 'dexmv_relocate_mustard.npz'}:mustard_pose_cam", "gravity_dir": "-object_z",
+    "T_world_object": f"{HUMAN / 'dexmv_relocate_mustard.npz'}:mustard_pose_cam", "gravity_dir": "-object_z",
     "category": "bottle", "intent": "hold"}, HUMAN, "notebook")
 res = run_study(["schunk_svh", "shadow"], ["A", "B", "C"], grasps,
                 PipelineOptions(object_term=False, mujoco=False), progress=False)
@@ -542,7 +542,7 @@ for i, c in enumerate(CLOSURES):
     np.save(work / f"h{i}" / "kp.npy", np.stack([closed_hand(c + 0.02 * j) for j in range(4)]))
     np.save(work / f"h{i}" / "pose.npy", g.T_world_object)
     lines += ["[[grasp]]", f'name = "handle{i}"', f'keypoints = "h{i}/kp.npy"', f'object = "h{i}/handle{i}.obj"',
-              f'object_pose = "h{i}/pose.npy"', f'category = "{["hammer", "knife", "drill"][i]}"',
+              f'T_world_object = "h{i}/pose.npy"', f'category = "{["hammer", "knife", "drill"][i]}"',
               'intent = "use"', ""]
 (work / "grasps.toml").write_text("\\n".join(lines))
 print((work / "grasps.toml").read_text()[:330])'''),

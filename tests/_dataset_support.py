@@ -21,12 +21,12 @@ def handle_manifest(folder: Path, closures=CLOSURES, frames: int = 2, bad_mesh: 
         np.save(sub / "keypoints.npy", np.stack([closed_hand(c + 0.02 * j) for j in range(frames)]))
         np.save(sub / "pose.npy", g.T_world_object)
         lines += ["[[grasp]]", f'name = "handle{i}"', f'keypoints = "h{i}/keypoints.npy"', f'object = "h{i}/handle{i}.obj"',
-                  f'object_pose = "h{i}/pose.npy"', f'category = "{"handle" if i % 2 == 0 else "grip"}"',
+                  f'T_world_object = "h{i}/pose.npy"', f'category = "{"handle" if i % 2 == 0 else "grip"}"',
                   'intent = "hold"', 'gravity_dir = [0.0, 0.0, -1.0]', ""]
     if bad_mesh:
         (folder / "broken.obj").write_text("this is not a mesh\n")
         lines += ["[[grasp]]", 'name = "broken"', 'keypoints = "h0/keypoints.npy"', 'object = "broken.obj"',
-                  'object_pose = "h0/pose.npy"', 'category = "handle"', ""]
+                  'T_world_object = "h0/pose.npy"', 'category = "handle"', ""]
     path = folder / "grasps.toml"
     path.write_text("\n".join(lines))
     return path

@@ -59,9 +59,9 @@ def grasps_from_args(args: argparse.Namespace, what: str):
     if not args.keypoints:
         raise RetargetError(f"{what}: give a MANIFEST (.toml/.json) or --keypoints FILE")
     entry = {"keypoints": args.keypoints, "key": args.key}
-    for k in ("frames", "object", "object_pose"):
-        if getattr(args, k):
-            entry[k] = getattr(args, k)
+    for key, arg in (("frames", "frames"), ("object", "object"), ("T_world_object", "object_pose")):
+        if getattr(args, arg):
+            entry[key] = getattr(args, arg)
     if args.gravity_dir:
         g = args.gravity_dir
         if g != "-object_z":

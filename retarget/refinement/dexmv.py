@@ -29,6 +29,16 @@ DEXMV_STANDING_FRAMES = range(0, 40)  # the bottle on the table, untouched
 DEXMV_LIFT_FRAMES = (70, 85)  # the bottle before and at the top of the lift
 
 
+def dexmv_manifest_entry(human_dir: Path, frames: str) -> dict:
+    """The capture as a study / dataset manifest entry (:mod:`retarget.study.grasps`) of the frames ``frames``
+    ("START:STOP"): camera-frame keypoints, the bottle at its captured pose, gravity along its −z."""
+    npz = Path(human_dir) / "dexmv_relocate_mustard.npz"
+    return {"name": "dexmv_mustard", "keypoints": str(npz), "key": "keypoints_cam", "frames": frames,
+            "object": str(Path(human_dir) / "dexmv_mustard_bottle_centered.obj"),
+            "T_world_object": f"{npz}:mustard_pose_cam", "gravity_dir": "-object_z", "category": "bottle",
+            "intent": "hold"}
+
+
 def dexmv_object_poses(npz: Path) -> np.ndarray:
     """T_cam_object (123,4,4) of the DexMV bottle, rotations projected onto SO(3)."""
     return read_poses(npz, "mustard_pose_cam")

@@ -9,29 +9,35 @@ touches, and expands to one :class:`GraspInput` per selected frame::
     key = "keypoints_cam"                   # array inside an .npz (default "keypoints")
     frames = "40:53"                        # START:STOP, a list of frames, or one int (default: every frame)
     object = "human/dexmv_mustard_bottle_centered.obj"
-    object_pose = "human/dexmv_relocate_mustard.npz:mustard_pose_cam"   # one pose, or one per keypoint frame
+    T_world_object = "human/dexmv_relocate_mustard.npz:mustard_pose_cam"   # one pose, or one per keypoint frame
     gravity_dir = "-object_z"               # or [gx, gy, gz] in the keypoints' frame (default [0, 0, -1])
     category = "bottle"
     intent = "hold"
     # optional: order ("mediapipe"), units ("m"), side ("right"), object_units ("m")
 
 ``gravity_dir = "-object_z"`` says gravity points along the object's −z axis in each frame's pose (an object
-standing upright in its own frame, such as the DexMV bottle in a camera frame).
+standing upright in its own frame, such as the DexMV bottle in a camera frame). ``T_world_object`` is the object's
+pose in the keypoints' frame ("world"); manifests of 0.1 call it ``object_pose``, still read for one release
+(:data:`MANIFEST_KEY_ALIASES`). :func:`manifest_toml` writes entries back as TOML.
 """
 from __future__ import annotations
 
 import json
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from hands.fileio import check_input_file, read_json, read_toml
+
 from ..commands._args import read_pose_arg
 from ..errors import RetargetError
 
-GROUP_KEYS = ("name", "keypoints", "key", "frames", "object", "object_pose", "gravity_dir", "category", "intent",
+GROUP_KEYS = ("name", "keypoints", "key", "frames", "object", "T_world_object", "gravity_dir", "category", "intent",
               "order", "units", "side", "object_units")
+
+
+MANIFEST_KEY_ALIASES = {"object_pose": "T_world_object"}  # 0.1 name -> current name; read for one release
 
 
 class GraspInputError(RetargetError):
@@ -99,6 +105,7 @@ def expand_group(entry: dict, base: Path, where: str) -> list[GraspInput]:
     """The grasps of one manifest entry (paths relative to ``base``)."""
     from hands.human import load_keypoints  # deferred: casadi, scipy, tqdm
 
+    entry = resolve_manifest_aliases(entry, where)
     unknown = sorted(set(entry) - set(GROUP_KEYS))
     if unknown:
         raise GraspInputError(f"{where}: unknown key(s) {', '.join(unknown)}; valid keys: {', '.join(GROUP_KEYS)}")
@@ -117,10 +124,10 @@ def expand_group(entry: dict, base: Path, where: str) -> list[GraspInput]:
         obj = _path(base, obj)
         if not Path(obj).is_file():
             raise GraspInputError(f"{where}: object mesh not found: {obj}")
-        if "object_pose" not in entry:
-            raise GraspInputError(f"{where}: 'object' needs 'object_pose' (its pose in the keypoints' frame)")
+        if "T_world_object" not in entry:
+            raise GraspInputError(f"{where}: 'object' needs 'T_world_object' (its pose in the keypoints' frame)")
 
-        poses = read_pose_arg(_path(base, str(entry["object_pose"])))  # FILE[:KEY]
+        poses = read_pose_arg(_path(base, str(entry["T_world_object"])))  # FILE[:KEY]
         if len(poses) != 1 and len(poses) < len(K):
             raise GraspInputError(f"{where}: {len(poses)} object poses for {len(K)} keypoint frames; "
                                   "give one pose or one per frame")
@@ -141,20 +148,39 @@ def expand_group(entry: dict, base: Path, where: str) -> list[GraspInput]:
     return out
 
 
+def resolve_manifest_aliases(entry: dict, where: str) -> dict:
+    """A manifest entry under the current key names: a 0.1 name (:data:`MANIFEST_KEY_ALIASES`) becomes its new one;
+    both at once is an error."""
+    out = dict(entry)
+    for old, new in MANIFEST_KEY_ALIASES.items():
+        if old in out:
+            if new in out:
+                raise GraspInputError(f"{where}: give {new!r} or its old name {old!r}, not both")
+            out[new] = out.pop(old)
+    return out
+
+
+def manifest_toml(entries: list[dict]) -> str:
+    """TOML text of manifest entries (one ``[[grasp]]`` table each; values strings, numbers or lists of numbers),
+    which :func:`read_manifest` reads back."""
+    lines = []
+    for e in entries:
+        # a JSON string, number or list of numbers is the same value in TOML (basic strings share JSON's escapes)
+        lines += ["[[grasp]]", *(f"{k} = {json.dumps(v)}" for k, v in e.items()), ""]
+    return "\n".join(lines)
+
+
 def read_manifest(path) -> list[dict]:
     """The grasp entries of a TOML (``[[grasp]]`` tables) or JSON (``{"grasp": [...]}`` or a list) manifest."""
     path = Path(path)
-    if not path.is_file():
-        raise GraspInputError(f"manifest not found: {path}")
-    try:
-        if path.suffix.lower() == ".toml":
-            data = tomllib.loads(path.read_text())
-        elif path.suffix.lower() == ".json":
-            data = json.loads(path.read_text())
-        else:
-            raise GraspInputError(f"manifest {path}: unknown format {path.suffix!r}; valid: .toml, .json")
-    except (ValueError, UnicodeDecodeError) as exc:
-        raise GraspInputError(f"cannot parse manifest {path}: {exc}") from None
+    check_input_file(path, "manifest", GraspInputError)
+    suffix = path.suffix.lower()
+    if suffix == ".toml":
+        data = read_toml(path, GraspInputError, "manifest", max_bytes=None)
+    elif suffix == ".json":
+        data = read_json(path, GraspInputError, "manifest")
+    else:
+        raise GraspInputError(f"manifest {path}: unknown format {path.suffix!r}; valid: .toml, .json")
     entries = data if isinstance(data, list) else data.get("grasp") if isinstance(data, dict) else None
     if not isinstance(entries, list) or not entries or not all(isinstance(e, dict) for e in entries):
         raise GraspInputError(f"manifest {path}: expected a non-empty list of grasp tables under 'grasp'")

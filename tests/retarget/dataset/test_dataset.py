@@ -20,7 +20,9 @@ import pytest
 
 from _dataset_support import handle_manifest
 from retarget.dataset import DatasetError, build_dataset, info, read_annotations, split_objects
+from retarget.refinement.dexmv import dexmv_manifest_entry
 from retarget.study import PipelineOptions
+from retarget.study.grasps import manifest_toml
 
 OPTS = PipelineOptions(object_term=False, mujoco=False)
 HANDS, RULES = ["inspire"], ["A", "C"]
@@ -249,26 +251,10 @@ def test_refined_real_grasps_interrupted_and_resumed_give_the_uninterrupted_rows
     np.save(tmp_path / "mug_kp.npy", np.asarray(g.keypoints)[None])
     np.save(tmp_path / "eye.npy", np.eye(4))
     manifest = tmp_path / "real.toml"
-    manifest.write_text(f'''[[grasp]]
-name = "dexmv_mustard"
-keypoints = "{human / 'dexmv_relocate_mustard.npz'}"
-key = "keypoints_cam"
-frames = "44:48"
-object = "{human / 'dexmv_mustard_bottle_centered.obj'}"
-object_pose = "{human / 'dexmv_relocate_mustard.npz'}:mustard_pose_cam"
-gravity_dir = "-object_z"
-category = "bottle"
-intent = "hold"
-
-[[grasp]]
-name = "mug_power"
-keypoints = "{tmp_path / 'mug_kp.npy'}"
-object = "{mug}"
-object_pose = "{tmp_path / 'eye.npy'}"
-gravity_dir = [0.0, 0.0, -1.0]
-category = "mug"
-intent = "use"
-''')
+    mug_power = {"name": "mug_power", "keypoints": str(tmp_path / "mug_kp.npy"), "object": str(mug),
+                 "T_world_object": str(tmp_path / "eye.npy"), "gravity_dir": [0.0, 0.0, -1.0], "category": "mug",
+                 "intent": "use"}
+    manifest.write_text(manifest_toml([dexmv_manifest_entry(human, "44:48"), mug_power]))
     base = [sys.executable, "-m", "retarget.cli", "dataset", "build", str(manifest), "--hands", "allegro", "--rules",
             "C", "--workers", "1", "--shard-size", "1", "--refine"]
     env = {**os.environ, "MUJOCO_GL": "osmesa"}

@@ -39,6 +39,30 @@ def test_manifest_errors_name_the_entry_and_the_choices(tmp_path, extra, message
         load_grasps(path)
 
 
+def test_manifest_reads_the_old_object_pose_key_for_one_release(tmp_path):
+    """0.1 manifests call T_world_object ``object_pose`` (MANIFEST_KEY_ALIASES): the same grasps; both at once fail."""
+    path = handle_manifest(tmp_path, closures=(0.6,))
+    new = load_grasps(path)
+    text = path.read_text()
+    assert "T_world_object = " in text
+    path.write_text(text.replace("T_world_object = ", "object_pose = "))
+    old = load_grasps(path)
+    assert [g.id for g in old] == [g.id for g in new]
+    assert all(np.array_equal(a.T_world_object, b.T_world_object) for a, b in zip(old, new))
+    path.write_text(text.replace("T_world_object = ", 'object_pose = "h0/pose.npy"\nT_world_object = '))
+    with pytest.raises(GraspInputError, match="not both"):
+        load_grasps(path)
+
+
+def test_manifest_toml_is_read_back(tmp_path):
+    from retarget.study.grasps import manifest_toml, read_manifest
+
+    entries = [{"name": "a \"b\"", "frames": "0:2", "gravity_dir": [0.0, 0.0, -1.0], "units": "m"},
+               {"name": "c\\d", "frames": 3}]
+    (tmp_path / "m.toml").write_text(manifest_toml(entries))
+    assert read_manifest(tmp_path / "m.toml") == entries
+
+
 def test_manifest_missing_mesh_and_format(tmp_path):
     path = handle_manifest(tmp_path, closures=(0.6,))
     path.write_text(path.read_text().replace("h0/handle0.obj", "h0/nothing.obj"))
