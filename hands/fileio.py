@@ -55,7 +55,7 @@ def cache_root(path=None) -> Path:
 
 def _npy_header(f, size: int, where: str, error):
     """(shape, fortran, dtype, bytes) of the .npy stream at f, checked against the ``size`` bytes it may use."""
-    import numpy as np
+    import numpy as np  # deferred: numpy
 
     fmt = np.lib.format
     start = f.tell()
@@ -71,7 +71,7 @@ def _npy_header(f, size: int, where: str, error):
 
 def _npy_stream(f, size: int, where: str, error, mmap_path=None, base: int = 0) -> "np.ndarray":
     """The array of the .npy stream at f; memory-mapped (read-only) from ``mmap_path`` when it is given."""
-    import numpy as np
+    import numpy as np  # deferred: numpy
 
     shape, fortran, dtype, need = _npy_header(f, size, where, error)
     order = "F" if fortran else "C"
@@ -158,22 +158,35 @@ def npz_names(path, error=InputError, what: str = "file") -> list[str]:
 MAX_TOML_BYTES = 4 << 20  # hand descriptions and mappings are a few kB; a bigger "TOML" is the wrong file
 
 
-def read_toml(path, error=InputError, what: str = "TOML file") -> dict:
-    """A TOML file as a dict; missing, binary, huge, deeply nested or invalid files raise ``error`` naming it."""
+def read_toml(path, error=InputError, what: str = "TOML file", max_bytes: int | None = MAX_TOML_BYTES) -> dict:
+    """A TOML file as a dict; missing, binary, huge (over ``max_bytes``; None: any size), deeply nested or invalid
+    files raise ``error`` naming it."""
     path = Path(path)
     check_input_file(path, what, error)
     size = path.stat().st_size
-    if size > MAX_TOML_BYTES:
+    if max_bytes is not None and size > max_bytes:
         raise error(f"{what} {path} is {size / 2**20:.1f} MB, not a TOML {what.split()[0]} (at most "
-                    f"{MAX_TOML_BYTES >> 20} MB); check the path")
+                    f"{max_bytes >> 20} MB); check the path")
+    return _parse_text(path, error, what, "TOML", tomllib.loads, tomllib.TOMLDecodeError)
+
+
+def read_json(path, error=InputError, what: str = "JSON file"):
+    """A JSON file's document; missing, binary, deeply nested or invalid files raise ``error`` naming it."""
+    path = Path(path)
+    check_input_file(path, what, error)
+    return _parse_text(path, error, what, "JSON", json.loads, json.JSONDecodeError)
+
+
+def _parse_text(path: Path, error, what: str, kind: str, parse, invalid):
+    """``parse`` of a UTF-8 file's text, every failure as ``error`` naming the file (``invalid``: the parser's)."""
     try:
-        return tomllib.loads(path.read_text(encoding="utf-8"))
+        return parse(path.read_text(encoding="utf-8"))
     except UnicodeDecodeError:
         raise error(f"{what} {path} is not a text file (not UTF-8); check the path") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise error(f"{path}: not valid TOML: {exc}") from None
+    except invalid as exc:
+        raise error(f"{path}: not valid {kind}: {exc}") from None
     except RecursionError:
-        raise error(f"{path}: not valid TOML: nested too deeply") from None
+        raise error(f"{path}: not valid {kind}: nested too deeply") from None
 
 
 def _umask_mode() -> int:
@@ -218,7 +231,7 @@ def _fsync_dir(folder: Path) -> None:
 
 def save_npz(path, arrays: dict, compressed: bool = False) -> Path:
     """``np.savez`` (or ``savez_compressed``) of ``arrays`` to exactly ``path`` (no ``.npz`` appended), atomically."""
-    import numpy as np
+    import numpy as np  # deferred: numpy
 
     path = Path(path)
     with atomic_write(path) as f:
@@ -277,7 +290,7 @@ def check_output_path(path, suffixes: Iterable[str], inputs: Iterable = (), what
 
 def _copy_strings(src, dst, dtype, count: int, block: int = 4096) -> None:
     """Length-prefixed UTF-8 strings from ``src`` to ``dst`` as ``dtype`` (fixed-width unicode), block by block."""
-    import numpy as np
+    import numpy as np  # deferred: numpy
 
     while count > 0:
         k = min(block, count)
@@ -304,7 +317,7 @@ class NpzStream:
         self._const: dict = {}
 
     def append(self, **arrays) -> None:
-        import numpy as np
+        import numpy as np  # deferred: numpy
 
         for name, a in arrays.items():
             a = np.ascontiguousarray(a)
@@ -328,7 +341,7 @@ class NpzStream:
         self._const.update(arrays)
 
     def _commit(self) -> None:
-        import numpy as np
+        import numpy as np  # deferred: numpy
 
         for f, *_ in self._rows.values():
             f.close()

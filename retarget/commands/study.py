@@ -18,6 +18,9 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
+
+from ..errors import RetargetError
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -47,10 +50,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def grasps_from_args(args: argparse.Namespace, what: str):
     """GraspInputs from a manifest or from --keypoints & co (one manifest entry)."""
-    from pathlib import Path
-
-    from ..errors import RetargetError
-    from ..study.grasps import expand_group, load_grasps
+    from ..study.grasps import expand_group, load_grasps  # deferred: numpy
 
     if args.manifest and args.keypoints:
         raise RetargetError(f"{what}: give a MANIFEST or --keypoints, not both")
@@ -59,9 +59,9 @@ def grasps_from_args(args: argparse.Namespace, what: str):
     if not args.keypoints:
         raise RetargetError(f"{what}: give a MANIFEST (.toml/.json) or --keypoints FILE")
     entry = {"keypoints": args.keypoints, "key": args.key}
-    for k in ("frames", "object", "object_pose"):
-        if getattr(args, k):
-            entry[k] = getattr(args, k)
+    for key, arg in (("frames", "frames"), ("object", "object"), ("T_world_object", "object_pose")):
+        if getattr(args, arg):
+            entry[key] = getattr(args, arg)
     if args.gravity_dir:
         g = args.gravity_dir
         if g != "-object_z":
@@ -74,8 +74,7 @@ def grasps_from_args(args: argparse.Namespace, what: str):
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..errors import RetargetError
-    from ..study import PipelineOptions, run_study
+    from ..study import PipelineOptions, run_study  # deferred: numpy
 
     grasps = grasps_from_args(args, "retarget study")
     try:

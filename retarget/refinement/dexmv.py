@@ -19,6 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
+from transfer.objects import read_poses
+
 from .baseline import HUMAN_INDICES, back_off, close_fingers, config_links, finger_joints, fit_keypoints, open_fingers
 from .baseline import expand_clipped as _expand
 
@@ -27,10 +29,18 @@ DEXMV_STANDING_FRAMES = range(0, 40)  # the bottle on the table, untouched
 DEXMV_LIFT_FRAMES = (70, 85)  # the bottle before and at the top of the lift
 
 
+def dexmv_manifest_entry(human_dir: Path, frames: str) -> dict:
+    """The capture as a study / dataset manifest entry (:mod:`retarget.study.grasps`) of the frames ``frames``
+    ("START:STOP"): camera-frame keypoints, the bottle at its captured pose, gravity along its −z."""
+    npz = Path(human_dir) / "dexmv_relocate_mustard.npz"
+    return {"name": "dexmv_mustard", "keypoints": str(npz), "key": "keypoints_cam", "frames": frames,
+            "object": str(Path(human_dir) / "dexmv_mustard_bottle_centered.obj"),
+            "T_world_object": f"{npz}:mustard_pose_cam", "gravity_dir": "-object_z", "category": "bottle",
+            "intent": "hold"}
+
+
 def dexmv_object_poses(npz: Path) -> np.ndarray:
     """T_cam_object (123,4,4) of the DexMV bottle, rotations projected onto SO(3)."""
-    from transfer.objects import read_poses
-
     return read_poses(npz, "mustard_pose_cam")
 
 
@@ -43,8 +53,6 @@ def dexmv_gravity_dir(npz: Path) -> np.ndarray:
 
 def fit_dexmv_grasp(hand, yml: Path, npz: Path, obj, frame: int):
     """The grasp of ``frame`` of the DexMV sequence on ``hand``: (q, T_world_wrist, T_world_object, info)."""
-    from transfer.objects import read_poses
-
     keypoints = np.load(npz)["keypoints_cam"][frame]
     T_world_object = read_poses(npz, "mustard_pose_cam")[frame]
     links = config_links(yml)
