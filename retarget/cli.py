@@ -16,6 +16,7 @@ import traceback
 from hands.errors import HandsError
 from retarget.commands._args import CommandInterrupted
 from retarget.errors import RetargetError
+from transfer.errors import TransferError
 
 # subcommand -> module in retarget.commands defining add_arguments(parser) and run(args) -> int
 COMMANDS = {
@@ -74,8 +75,6 @@ def _os_error_line(exc: OSError) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from transfer.errors import TransferError  # deferred: numpy, trimesh, casadi
-
     parser = build_parser()
     try:
         args = parser.parse_args(argv)

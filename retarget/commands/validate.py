@@ -23,6 +23,7 @@ import numpy as np
 
 from hands.fileio import write_text
 from retarget.commands._args import number, out_path, pose_file, read_pose_arg
+from transfer.errors import TransferError
 
 from ..errors import RetargetError
 
@@ -87,8 +88,6 @@ def _summary(d: dict) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from transfer.errors import TransferError  # deferred: trimesh, casadi, scipy
-
     try:
         return _run(args)
     except TransferError as exc:  # the CLI reports every package's errors the same way
