@@ -8,6 +8,7 @@ to table resolution (1 µm, 1 µrad) and grown by 2 µm so it still encloses eve
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -48,12 +49,15 @@ def enclosing_capsule(points: np.ndarray, origin: np.ndarray, u: np.ndarray) -> 
     point i, the segment is [t₀, t₁] with t₀ = minᵢ(tᵢ + sᵢ), t₁ = maxᵢ(tᵢ − sᵢ) along u: the shortest one whose
     end spheres still reach every point beyond it. If t₀ > t₁ the capsule degenerates to a sphere.
     """
+    # np.linalg.norm's own arithmetic, spelt out: the capsule search calls this ~10⁴ times per hand, where
+    # norm's argument checks cost more than its sums
     rel = points - origin
     t = rel @ u
-    rho = np.linalg.norm(rel - t[:, None] * u, axis=1)
+    d = rel - t[:, None] * u
+    rho = np.sqrt(np.add.reduce(d * d, axis=1))
     R = float(rho.max())
     s = np.sqrt(np.maximum(R * R - rho * rho, 0.0))
-    t0, t1 = float(np.min(t + s)), float(np.max(t - s))
+    t0, t1 = float((t + s).min()), float((t - s).max())
     if t0 > t1:
         m = 0.5 * (t0 + t1)
         c = origin + m * u
@@ -62,7 +66,8 @@ def enclosing_capsule(points: np.ndarray, origin: np.ndarray, u: np.ndarray) -> 
 
 
 def _capsule_volume(a: np.ndarray, b: np.ndarray, r: float) -> float:
-    return float(np.pi * r * r * np.linalg.norm(b - a) + 4.0 / 3.0 * np.pi * r**3)
+    d = b - a
+    return float(np.pi * r * r * math.sqrt(d.dot(d)) + 4.0 / 3.0 * np.pi * r**3)  # |b - a| as np.linalg.norm
 
 
 def fit_capsule(points: np.ndarray, *, starts: np.ndarray | None = None) -> Capsule:
@@ -78,7 +83,7 @@ def fit_capsule(points: np.ndarray, *, starts: np.ndarray | None = None) -> Caps
 
         def unpack(x):
             u = u0 + x[0] * e1 + x[1] * e2
-            return centre + x[2] * e1 + x[3] * e2, u / np.linalg.norm(u)
+            return centre + x[2] * e1 + x[3] * e2, u / math.sqrt(u.dot(u))
 
         v0 = _capsule_volume(*enclosing_capsule(points, *unpack(np.zeros(4))))
 
