@@ -108,8 +108,12 @@ def test_rerun_skips_finished_shards_and_other_inputs_are_refused(built):
 
 
 def _interrupt_after_shards(cmd, env, out, shards: int, timeout: float) -> tuple[int, str]:
-    """Run a ``dataset build`` command, send SIGINT once ``shards`` shards are logged done; (exit code, stderr)."""
-    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    """Run a ``dataset build`` command, send SIGINT once ``shards`` shards are logged done; (exit code, stderr).
+
+    The build starts with SIGINT's default action whatever this process inherited: a suite launched as a
+    background job of a non-interactive shell (``cmd &``) ignores SIGINT, and its children would too."""
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     log = out / "done.log"
     deadline = time.time() + timeout
     while time.time() < deadline and not (log.exists() and log.read_text().count("\n") >= shards):
