@@ -170,9 +170,13 @@ def _run_local(out, todo, options, workers, on_done, max_restarts: int = 3) -> N
                 on_done(*fut.result())
                 pending.remove(futs[fut])
         except BrokenProcessPool:
-            # a worker died (killed, out of memory): shards it finished are on disk; redo the rest
+            # a worker died (killed, out of memory): redo the shards not on disk. Those on disk whose result the
+            # broken pool never returned (the other workers' last ones) are reported from their files.
             restarts += 1
             done = shards_on_disk(out)
+            for t in pending:
+                if t.id in done:
+                    on_done(t.id, *shard_rows(out / "shards" / f"{t.id}.parquet"), 0.0)
             pending = [t for t in pending if t.id not in done]
             if restarts > max_restarts:
                 raise DatasetError(f"worker processes died {restarts} times; {len(pending)} shards left: rerun "
@@ -263,15 +267,20 @@ def _logged(out: Path) -> set[str]:
 
 def count_rows(out) -> tuple[int, int]:
     """(rows, failed rows) of the shards on disk (reads only the status column)."""
+    n = failed = 0
+    for p in sorted((Path(out) / "shards").glob("*.parquet")):
+        rows, bad = shard_rows(p)
+        n, failed = n + rows, failed + bad
+    return n, failed
+
+
+def shard_rows(path: Path) -> tuple[int, int]:
+    """(rows, failed rows) of one shard file (reads only the status column)."""
     import pyarrow.compute as pc  # deferred: pyarrow
     import pyarrow.parquet as pq  # deferred: pyarrow
 
-    n = failed = 0
-    for p in sorted((Path(out) / "shards").glob("*.parquet")):
-        col = pq.read_table(p, columns=["status"])["status"]
-        n += len(col)
-        failed += int(pc.sum(pc.not_equal(col, "ok")).as_py() or 0)
-    return n, failed
+    col = pq.read_table(path, columns=["status"])["status"]
+    return len(col), int(pc.sum(pc.not_equal(col, "ok")).as_py() or 0)
 
 
 def info(out) -> dict:

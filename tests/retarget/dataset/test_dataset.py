@@ -278,3 +278,48 @@ def test_refined_real_grasps_interrupted_and_resumed_give_the_uninterrupted_rows
     assert resumed.returncode == 0, resumed.stderr[-2000:]
     assert json.loads(resumed.stdout.strip().splitlines()[-1])["complete"]
     assert_same_rows(_rows(out), rows)
+
+
+def test_shards_a_broken_pool_finished_but_never_returned_are_counted_once(tmp_path, monkeypatch):
+    """A killed worker breaks the pool; a shard another worker wrote to disk in that moment has no result to
+    collect. It is reported from its file, once, and not built again (otherwise the build reads incomplete)."""
+    import concurrent.futures as cf
+    from concurrent.futures.process import BrokenProcessPool
+    from types import SimpleNamespace
+
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from retarget.dataset import build as build_mod
+
+    (tmp_path / "shards").mkdir()
+
+    def write_shard(task_id, statuses):
+        pq.write_table(pa.table({"status": statuses}), tmp_path / "shards" / f"{task_id}.parquet")
+
+    class Pool:
+        made = 0
+
+        def __init__(self, *args, **kwargs):
+            Pool.made += 1
+            self.broken = Pool.made == 1
+
+        def submit(self, fn, out, task, options):
+            fut = cf.Future()
+            if self.broken:  # "a" reached the disk before the pool broke; "b" did not
+                if task.id == "a":
+                    write_shard("a", ["ok", "failed"])
+                fut.set_exception(BrokenProcessPool("a worker died"))
+            else:
+                write_shard(task.id, ["ok"])
+                fut.set_result((task.id, 1, 0, 0.1))
+            return fut
+
+        def shutdown(self, wait=True, cancel_futures=False):
+            pass
+
+    monkeypatch.setattr(cf, "ProcessPoolExecutor", Pool)
+    reported = []
+    build_mod._run_local(tmp_path, [SimpleNamespace(id="a"), SimpleNamespace(id="b")], None, 2,
+                         lambda *r: reported.append(r))
+    assert Pool.made == 2 and sorted(r[:3] for r in reported) == [("a", 2, 1), ("b", 1, 0)]
