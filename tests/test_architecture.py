@@ -145,6 +145,15 @@ def test_imports_point_downward():
     assert not bad, "imports against the layer rule (hands/ < transfer/ < retarget/): " + "; ".join(sorted(bad))
 
 
+
+FRONT_ENDS = ("retarget.cli", "retarget.commands")  # the command line: it uses the library, never the other way
+
+
+def test_the_library_does_not_import_the_command_line():
+    bad = sorted(f"{m} imports {t}" for m, targets in import_graph().items() for t in targets
+                 if not m.startswith(FRONT_ENDS) and t.startswith(FRONT_ENDS))
+    assert not bad, "library modules importing the CLI layer: " + "; ".join(bad)
+
 LOADERS = ("spec_from_file_location", "run_path", "sys.path", "import_module", "SourceFileLoader")
 
 

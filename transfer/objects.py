@@ -118,6 +118,17 @@ def _stack_poses(a: np.ndarray, source: str, project: bool = True) -> np.ndarray
     return np.stack(out)
 
 
+def read_pose_spec(spec: str | None) -> np.ndarray | None:
+    """Poses (T,4,4) from ``FILE`` or ``FILE.npz:KEY`` (the form the CLI and grasp manifests take; see
+    :func:`read_poses`, rotations projected); None for an empty spec."""
+    if not spec:
+        return None
+    path, key = spec, None
+    if ":" in spec and not Path(spec).exists():
+        path, key = spec.rsplit(":", 1)
+    return read_poses(path, key)
+
+
 def read_poses(path, key: str | None = None, project: bool = True) -> np.ndarray:
     """Object poses T_world_object (T,4,4), read-only, from .npy, .npz (``key``, or the only/first pose-shaped
     array) or text (.txt/.csv: a 4×4 or 3×4 block, or one pose per row of 12 or 16 numbers).

@@ -98,15 +98,12 @@ def pose_file(spec: str | None) -> str | None:
 
 
 def read_pose_arg(spec: str | None):
-    """Poses (T,4,4) from ``FILE`` or ``FILE.npz:KEY`` (transfer.objects.read_poses: rotations projected)."""
+    """Poses (T,4,4) from ``FILE`` or ``FILE.npz:KEY`` (transfer.objects.read_pose_spec: rotations projected)."""
     if not spec:
         return None
-    from transfer.objects import read_poses  # deferred: numpy, trimesh, casadi
+    from transfer.objects import read_pose_spec  # deferred: numpy, trimesh, casadi
 
-    path, key = spec, None
-    if ":" in spec and not Path(spec).exists():
-        path, key = spec.rsplit(":", 1)
-    return read_poses(path, key)
+    return read_pose_spec(spec)
 
 
 def progress(total: int, desc: str, quiet: bool = False, unit: str = "frame"):

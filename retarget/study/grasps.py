@@ -30,7 +30,6 @@ import numpy as np
 
 from hands.fileio import check_input_file, read_json, read_toml
 
-from ..commands._args import read_pose_arg
 from ..errors import RetargetError
 
 GROUP_KEYS = ("name", "keypoints", "key", "frames", "object", "T_world_object", "gravity_dir", "category", "intent",
@@ -127,7 +126,9 @@ def expand_group(entry: dict, base: Path, where: str) -> list[GraspInput]:
         if "T_world_object" not in entry:
             raise GraspInputError(f"{where}: 'object' needs 'T_world_object' (its pose in the keypoints' frame)")
 
-        poses = read_pose_arg(_path(base, str(entry["T_world_object"])))  # FILE[:KEY]
+        from transfer.objects import read_pose_spec  # deferred: trimesh
+
+        poses = read_pose_spec(_path(base, str(entry["T_world_object"])))  # FILE[:KEY]
         if len(poses) != 1 and len(poses) < len(K):
             raise GraspInputError(f"{where}: {len(poses)} object poses for {len(K)} keypoint frames; "
                                   "give one pose or one per frame")
