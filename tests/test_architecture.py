@@ -177,7 +177,7 @@ def test_tests_do_not_import_bench(path):
 # that needs it, so that `import retarget`, the command line and every dataset worker start without it. Every
 # other function-local import belongs at the top (the previous attempt to hoist them all: 0.26 -> 2.6 s per process).
 HEAVY_PACKAGES = {
-    "numpy": "arrays (`retarget --help` and the parsers of the command line start without it)",
+    "numpy": "arrays (`import retarget` and `import retarget.cli` start without it; building the parser does not)",
     "mujoco": "simulation", "trimesh": "mesh files", "casadi": "symbolic kinematics", "scipy": "optimisation",
     "coal": "collision", "pinocchio": "numeric kinematics", "ray": "distributed datasets (optional extra)",
     "matplotlib": "plots", "mpl_toolkits": "plots", "igl": "winding numbers", "coacd": "convex decomposition",

@@ -43,7 +43,7 @@ CFLAGS: tuple[str, ...] = ("-O3", "-shared", "-fPIC")
 # Generated kernels are one long straight-line function, and gcc's dominator optimisation ("tree SSA incremental"
 # updates) grows faster than linearly in its length: on Shadow's 292 kB object-aware kernel -O3 takes ~13 s of CPU,
 # -O1 ~15 s, -O1 -fno-tree-dominator-opts ~3 s, the kernel then running ~1.35x slower (2.9 -> 3.7-3.9 us per call,
-# ~4 % of a solve whose time is mostly the C++ core's). Small kernels (every object-free one) compile in about a
+# ~8 % more time per object-aware solve, whose time is mostly the C++ core's; bench/RESULTS.md, stop 6). Small kernels (every object-free one) compile in about a
 # second at -O3 and keep it; from LARGE_SOURCE_BYTES of C on, the fast-compiling flags are used.
 LARGE_SOURCE_BYTES = 150_000
 CFLAGS_LARGE: tuple[str, ...] = ("-O1", "-fno-tree-dominator-opts", "-shared", "-fPIC")
@@ -157,7 +157,6 @@ def compile_library(
     with lock:
         # One compiler per library: a second process (a test worker, a pool) waits here for the first one's
         # result instead of compiling the same source again.
-
         fcntl.flock(lock, fcntl.LOCK_EX)
         try:
             if lib.is_file():

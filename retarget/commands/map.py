@@ -89,7 +89,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print one JSON summary object")
     p.add_argument("--refine", action="store_true", help="then `retarget refine` the mapped poses (needs --object)")
-
     add_refine_options(p)
 
 

@@ -171,7 +171,7 @@ def self_collision_pairs(
 
 
 def _sample_gaps(hand, spheres, radii, cand, lp_id, rest_gap, Q, reach):
-    """Each candidate's smallest gap over the configurations Q (from ``rest_gap`` on), and whether it is ever its
+    """(``cand`` sorted by its link-pair id ``lp_id``.) Each candidate's smallest gap over the configurations Q (from ``rest_gap`` on), and whether it is ever its
     link pair's closest candidate while that gap is below ``reach``.
 
     Most link pairs are far apart in most samples, so per frame a ball holding its spheres bounds every gap
@@ -195,24 +195,23 @@ def _sample_gaps(hand, spheres, radii, cand, lp_id, rest_gap, Q, reach):
     fp = np.sort(np.stack([f_of[cand[:, 0]], f_of[cand[:, 1]]], axis=1), axis=1)
     fp_pairs, fp_id = np.unique(fp, axis=0, return_inverse=True)
     fp_id = fp_id.ravel()
-    balls = sphere_centres(hand, [Sphere(frames[f], tuple(ball_c[f]), 0.0) for f in range(len(frames))], Q)
+    # one forward kinematics for the spheres and the balls (appended as points)
+    balls_as = [Sphere(frames[f], tuple(ball_c[f]), 0.0) for f in range(len(frames))]
+    everything = sphere_centres(hand, [*spheres, *balls_as], Q)
+    centres, balls = everything[:, :len(spheres)], everything[:, len(spheres):]
     bound = (np.linalg.norm(balls[:, fp_pairs[:, 0]] - balls[:, fp_pairs[:, 1]], axis=-1)
              - ball_r[fp_pairs[:, 0]] - ball_r[fp_pairs[:, 1]])  # (samples, frame pairs)
     near = bound < reach
-    centres = None
-    for lp in range(int(lp_id.max()) + 1):
-        k = np.flatnonzero(lp_id == lp)
-        rows = np.flatnonzero(near[:, np.unique(fp_id[k])].any(axis=1))
+    starts = np.flatnonzero(np.r_[True, np.diff(lp_id) != 0])  # candidates come sorted by link pair
+    for k0, k1 in zip(starts, [*starts[1:], len(cand)]):
+        rows = np.flatnonzero(near[:, np.unique(fp_id[k0:k1])].any(axis=1))
         if not len(rows):
             continue
-        if centres is None:
-            centres = sphere_centres(hand, spheres, Q)
-        a, b = cand[k, 0], cand[k, 1]  # one gather per side, (rows, candidates): as sphere_gaps, to the bit
-        g = (np.linalg.norm(centres[rows[:, None], a] - centres[rows[:, None], b], axis=-1)
-             - radii[a] - radii[b])
-        min_gap[k] = np.minimum(min_gap[k], g.min(axis=0))
+        used, local = np.unique(cand[k0:k1], return_inverse=True)  # the link pair's spheres, pairs among them
+        g = sphere_gaps(centres[rows[:, None], used], radii[used], local.reshape(-1, 2))  # (rows, candidates)
+        min_gap[k0:k1] = np.minimum(min_gap[k0:k1], g.min(axis=0))
         g_link = g.min(axis=1, keepdims=True)
-        deepest[k] |= np.any((g <= g_link) & (g_link < reach), axis=0)
+        deepest[k0:k1] |= np.any((g <= g_link) & (g_link < reach), axis=0)
     return min_gap, deepest
 
 
