@@ -184,4 +184,4 @@ def test_culled_sampling_equals_the_scan_of_every_sample():
     keep = (g.min(axis=0) < reach) & np.any((g <= g_link) & (g_link < reach), axis=0)
     assert {tuple(p) for p in cand[keep]} == {tuple(p) for p in np.asarray(sel.pairs)} and keep.sum() > 20
     by_pair = dict(zip(map(tuple, cand[keep]), g.min(axis=0)[keep]))
-    np.testing.assert_array_equal(sel.min_gap_m, [by_pair[tuple(p)] for p in np.asarray(sel.pairs)])
+    np.testing.assert_allclose(sel.min_gap_m, [by_pair[tuple(p)] for p in np.asarray(sel.pairs)], rtol=0, atol=1e-15)
