@@ -186,6 +186,23 @@ class Model {
             hint_.resize(pr.sphere_radius.size() * nparts);
             for (size_t j = 0; j < pr.sphere_radius.size(); ++j)
                 for (size_t k = 0; k < nparts; ++k) hint_[j * nparts + k] = pr.part_start[k];
+            // the spheres by link, and each link's reach B_l = max_j |o_j| + r_j (see penetration)
+            link_first_.assign(static_cast<size_t>(pr.n_links) + 1, 0);
+            for (int l : pr.sphere_link) ++link_first_[static_cast<size_t>(l) + 1];
+            for (size_t l = 0; l < static_cast<size_t>(pr.n_links); ++l) link_first_[l + 1] += link_first_[l];
+            link_spheres_.resize(pr.sphere_radius.size());
+            std::vector<int> fill(link_first_.begin(), link_first_.end() - 1);
+            link_reach_.assign(static_cast<size_t>(pr.n_links), 0.0);
+            for (size_t j = 0; j < pr.sphere_radius.size(); ++j) {
+                const int l = pr.sphere_link[j];
+                link_spheres_[static_cast<size_t>(fill[static_cast<size_t>(l)]++)] = static_cast<int>(j);
+                const double* o = pr.sphere_offset.data() + 3 * j;
+                const double reach = std::sqrt(o[0] * o[0] + o[1] * o[1] + o[2] * o[2]) + pr.sphere_radius[j];
+                link_reach_[static_cast<size_t>(l)] = std::max(link_reach_[static_cast<size_t>(l)], reach);
+            }
+            link_hint_.resize(static_cast<size_t>(pr.n_links) * nparts);
+            for (size_t l = 0; l < static_cast<size_t>(pr.n_links); ++l)
+                for (size_t k = 0; k < nparts; ++k) link_hint_[l * nparts + k] = pr.part_start[k];
         }
     }
 
@@ -202,8 +219,9 @@ class Model {
         for (int i = m0_; i < m; ++i) r[i] = 0.0;
         if (m == m0_) return rc;
         clear_rows(J, m);
-        centres();
-        if (pr_.penetration_rows) penetration(p, r, J, m);
+        // self-collision needs every centre; the penetration rows only those of links near the object
+        if (pr_.n_pair_groups) centres(0, pr_.sphere_radius.size(), nullptr);
+        if (pr_.penetration_rows) penetration(p, r, J, m, pr_.n_pair_groups == 0);
         if (pr_.n_pair_groups) self_collision(r, J, m);
         return rc;
     }
@@ -229,10 +247,11 @@ class Model {
         current_ = &d->rows;
     }
 
-    // c_j = t_l + R_l o_j and the lever a_j = R_l o_j (frames_: per link t (3), R column-major (9))
-    void centres() {
-        const size_t S = pr_.sphere_radius.size();
-        for (size_t j = 0; j < S; ++j) {
+    // c_j = t_l + R_l o_j and the lever a_j = R_l o_j (frames_: per link t (3), R column-major (9)) of spheres
+    // idx[b:e] (or b:e themselves when idx is null)
+    void centres(size_t b, size_t e, const int* idx) {
+        for (size_t q = b; q < e; ++q) {
+            const size_t j = idx ? static_cast<size_t>(idx[q]) : q;
             const double* F = frames_.data() + 12 * static_cast<size_t>(pr_.sphere_link[j]);
             const double* o = pr_.sphere_offset.data() + 3 * j;
             for (int i = 0; i < 3; ++i) {
@@ -259,13 +278,45 @@ class Model {
 
     // sd = min over parts of max over faces (n_f . y - d_f), y = R_ow c + t_ow: exact inside a part, a lower
     // bound of the distance outside (so the penalty is conservative). Row g = m + r - sd where positive.
-    void penetration(const double* p, double* r, double* J, int m) {
+    // A link far from the object is skipped whole: with y_l its origin in the object frame, a plane of part k
+    // with n.y_l - d >= m + B_l keeps every sphere of the link at a part value >= m + r_j (n.y_j >= n.y_l -
+    // |o_j|), so none of its rows is active; 1 nm of slack covers the rounding of this bound against the
+    // spheres' own values (exactly the same rows). Each (link, part) remembers its separating plane.
+    void penetration(const double* p, double* r, double* J, int m, bool need_centres) {
         const double* T = p + pr_.object_param;  // row-major 4x4
-        const size_t S = pr_.sphere_radius.size();
         const size_t nparts = pr_.part_start.size() - 1;
         const double* N = pr_.plane_normal.data();
         const double* D = pr_.plane_offset.data();
-        for (size_t j = 0; j < S; ++j) {
+        for (size_t l = 0; l + 1 < link_first_.size(); ++l) {
+            const size_t b = static_cast<size_t>(link_first_[l]), e = static_cast<size_t>(link_first_[l + 1]);
+            if (b == e) continue;
+            const double* F = frames_.data() + 12 * l;
+            double yl[3];
+            for (int i = 0; i < 3; ++i) yl[i] = T[4 * i] * F[0] + T[4 * i + 1] * F[1] + T[4 * i + 2] * F[2] + T[4 * i + 3];
+            const double need = pr_.penetration_margin + link_reach_[l] + 1e-9;
+            bool far = true;
+            for (size_t k = 0; k < nparts && far; ++k) {
+                int& h = link_hint_[l * nparts + k];
+                if (N[3 * h] * yl[0] + N[3 * h + 1] * yl[1] + N[3 * h + 2] * yl[2] - D[h] >= need) continue;
+                far = false;
+                for (int f = pr_.part_start[k]; f < pr_.part_start[k + 1]; ++f)
+                    if (N[3 * f] * yl[0] + N[3 * f + 1] * yl[1] + N[3 * f + 2] * yl[2] - D[f] >= need) {
+                        h = f;
+                        far = true;
+                        break;
+                    }
+            }
+            if (far) continue;
+            if (need_centres) centres(b, e, link_spheres_.data());
+            for (size_t q = b; q < e; ++q) sphere_penetration(static_cast<size_t>(link_spheres_[q]), T, r, J, m);
+        }
+    }
+
+    void sphere_penetration(size_t j, const double* T, double* r, double* J, int m) {
+        const size_t nparts = pr_.part_start.size() - 1;
+        const double* N = pr_.plane_normal.data();
+        const double* D = pr_.plane_offset.data();
+        {
             const double* c = c_.data() + 3 * j;
             double y[3];
             for (int i = 0; i < 3; ++i) y[i] = T[4 * i] * c[0] + T[4 * i + 1] * c[1] + T[4 * i + 2] * c[2] + T[4 * i + 3];
@@ -306,7 +357,7 @@ class Model {
                 }
             }
             const double g = pr_.penetration_margin + pr_.sphere_radius[j] - best;
-            if (!(g > 0.0)) continue;
+            if (!(g > 0.0)) return;
             const int row = m0_ + static_cast<int>(j);
             r[row] = g;
             // d sd/dx = n*^T R_ow J_j: the world direction u = R_ow^T n*
@@ -357,6 +408,9 @@ class Model {
     int n_, m0_;
     std::vector<double> r0_, J0_, frames_, fjac_, c_, a_;
     std::vector<int> hint_;  // (S, n_parts): per sphere and part, the plane that ended the last scan
+    std::vector<int> link_first_, link_spheres_;  // the spheres of link l: link_spheres_[link_first_[l]:link_first_[l+1]]
+    std::vector<double> link_reach_;  // (n_links,) B_l
+    std::vector<int> link_hint_;  // (n_links, n_parts): a plane that last kept the link's spheres clear
     std::vector<Dirty> dirty_;
     std::vector<int>* current_ = nullptr;
 };

@@ -221,6 +221,21 @@ def palm_shift(
     vectors plus the parts' face normals, refined locally around the best (the search is over directions only;
     α is exact for each).
     """
+    c = np.ascontiguousarray(centres_object, float)
+    goal = np.ascontiguousarray(np.asarray(radii, float) + margin)  # (N,)
+    U = np.ascontiguousarray(np.vstack([_fibonacci_directions(directions), *parts.normals]))  # (D, 3)
+    # the frame loop is in the C++ core (hands._core.palm_shift): in NumPy its per-frame overhead was most of
+    # the mapping's time per frame with an object; _palm_shift_numpy is its reference
+    return _core.palm_shift(c, goal, *parts.stacked_planes, U, _fibonacci_directions(48), np.array(_SPREADS))
+
+
+# the two rounds of local refinement around the best grid direction (the grid is ~13° apart)
+_SPREADS = (0.12, 0.04)
+
+
+def _palm_shift_numpy(centres_object: np.ndarray, radii: np.ndarray, parts: ConvexParts, margin: float = 5e-4,
+                      directions: int = 256) -> np.ndarray:
+    """:func:`palm_shift` with the frame loop in NumPy (the reference of the C++ loop)."""
     c = np.asarray(centres_object, float)
     goal = np.asarray(radii, float) + margin  # (N,)
     U = np.vstack([_fibonacci_directions(directions), *parts.normals])  # (D, 3)
@@ -231,20 +246,16 @@ def palm_shift(
         if not np.isfinite(c[t]).all():
             continue
         sd, _ = parts.distance_and_normal(c[t])
-        # spheres already clear are not followed (a push could bring them in; the penetration term sees that)
         inside = sd < goal
         if not inside.any():
             delta[t] = 0.0
             continue
         ci, gi = c[t][inside], goal[inside]
-        # the previous frame's direction is tried first: consecutive frames shift alike, and its length bounds
-        # (prunes) the search over the grid; an extra candidate can only shorten the shift
         cand = U if u_prev is None else np.vstack([u_prev, U])
         alpha = _shift_lengths(ci, gi, parts, cand)
         k = int(np.argmin(alpha))
         u, a = cand[k], alpha[k]
-        # refine around the best direction (the first grid is ~13° apart): two rounds of local candidates
-        for spread in (0.12, 0.04):
+        for spread in _SPREADS:
             V = u + spread * local
             V /= np.linalg.norm(V, axis=1, keepdims=True)
             av = _shift_lengths(ci, gi, parts, V)

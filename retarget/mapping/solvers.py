@@ -103,7 +103,9 @@ class CompiledProblem:
             self.fallback_reason = str(exc)
             warnings.warn(f"{problem.hand_name}: mapping runs without compiled code (slower): {exc}",
                           RuntimeWarning, stacklevel=2)
-        self._core_problem = None
+        # per (smoothness, restarts): a retargeter alternates two (the sequence, then its retry of failed frames),
+        # and building one copies every plane and pair (~5 ms with an object)
+        self._core_problems: dict[tuple[float, int], object] = {}
 
     def core_problem(self, lo, hi, smooth, starts):
         """The C++ kernel's LMProblem (bounds, groups, run-time terms), built once per problem."""
@@ -150,15 +152,17 @@ def solve_lm(
     if compiled.library is not None:
 
         key = (options.smoothness, options.restarts)
-        if compiled._core_problem is None or compiled._core_problem[0] != key:
-            compiled._core_problem = (key, compiled.core_problem(lo, hi, smooth, start_points(problem, options.restarts)))
+        core = compiled._core_problems.get(key)
+        if core is None:
+            core = compiled._core_problems[key] = compiled.core_problem(lo, hi, smooth,
+                                                                        start_points(problem, options.restarts))
         st = _core.LMSettings()
         st.max_iter, st.gtol, st.ftol = options.max_iterations, options.gradient_tolerance, options.cost_tolerance
         st.xtol, st.lambda0, st.warm_start = options.step_tolerance, options.initial_damping, options.warm_start
         st.restart = 2 if options.restart_every_frame else 1
         st.irls_iterations = options.irls_iterations
         X, R, cost, it, status, sec = _core.lm_solve_sequence(
-            str(compiled.library.path), compiled.name, compiled._core_problem[1], st, x0, params)
+            str(compiled.library.path), compiled.name, core, st, x0, params)
         return RawSolution(X, R, cost, it, status, sec, "compiled")
     return _solve_lm_numpy(problem, params, x0, lo, hi, smooth, options)
 

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from _mapping_support import fk_targets, rule_correspondences, solver_bounds
+from conftest import shared_path
 from hands.robot import load_hand
 from retarget.errors import RetargetError
 from retarget.mapping import MappingOptions, ProblemOptions, Retargeter, SolverOptions, build_problem
@@ -73,9 +74,6 @@ def test_compiled_kernel_equals_numpy_twin(shadow_problems, kernel, irls):
 @pytest.fixture(scope="module")
 def inspire_object_problem():
     """Inspire, rule C, fixed wrist, self-collision on, and a box across the fingertip targets of a grasp pose."""
-    import trimesh
-
-    from retarget.mapping import ConvexParts
     from retarget.mapping.geometry import hand_spheres
     from retarget.mapping.retargeter import mapping_spec
 
@@ -91,11 +89,44 @@ def inspire_object_problem():
         T_wo = np.eye(4)
         T_wo[:3, 3] = tgt.reshape(-1, 3)[tips[1]]  # the box sits on the index tip target: the term must act
         frames.append(np.concatenate([tgt, np.eye(4).ravel(), np.linalg.inv(T_wo).ravel()]))
-    # two boxes as one object (a union of convex parts), so the min over parts is exercised
-    parts = ConvexParts.from_meshes([trimesh.creation.box((0.03, 0.03, 0.03)),
-                                     trimesh.creation.box((0.01, 0.06, 0.01))])
-    prob = build_problem(hand, corr, ProblemOptions(), spheres=spheres, object_parts=parts, self_collision=True)
+    prob = build_problem(hand, corr, ProblemOptions(), spheres=spheres, object_parts=_two_boxes(), self_collision=True)
     return hand, prob, np.array(frames)
+
+
+def _two_boxes():
+    """Two boxes as one object (a union of convex parts), so the min over parts is exercised."""
+    import trimesh
+
+    from retarget.mapping import ConvexParts
+
+    return ConvexParts.from_meshes([trimesh.creation.box((0.03, 0.03, 0.03)), trimesh.creation.box((0.01, 0.06, 0.01))])
+
+
+def test_penetration_rows_skip_only_links_clear_of_the_object(inspire_object_problem):
+    """Without self-collision the C++ core skips a link whose spheres a plane keeps clear of the object: its rows
+    (at the x the solver reaches in one step from many starts, far from and deep in the two boxes) equal the NumPy
+    twin's, which scans every sphere, to 1e-12."""
+    from retarget.mapping.geometry import hand_spheres
+    from retarget.mapping.retargeter import mapping_spec
+    from retarget.mapping.solvers import evaluate_problem
+
+    hand, _, params = inspire_object_problem
+    prob = build_problem(hand, rule_correspondences(hand, "C"), ProblemOptions(),
+                         spheres=hand_spheres(hand, mapping_spec(hand).fingers), object_parts=_two_boxes(),
+                         self_collision=False)
+    compiled = CompiledProblem(prob)
+    lo, hi = solver_bounds(prob)
+    rng = np.random.default_rng(11)
+    rt = prob.runtime
+    active = 0
+    for p in params:
+        for _ in range(6):
+            x0 = lo + rng.uniform(0, 1, prob.n_var) * (hi - lo)
+            sol = solve_lm(prob, p[None], x0, SolverOptions(max_iterations=1, restarts=0, warm_start=False), compiled)
+            r_np, _ = evaluate_problem(prob, sol.x[0], p)
+            np.testing.assert_allclose(sol.residuals[0], r_np, rtol=0, atol=1e-12)
+            active += int((r_np[rt.n_generated:rt.n_generated + rt.penetration_rows] > 0).sum())
+    assert active > 0  # some links were near the boxes (rows active), the others skipped
 
 
 def test_runtime_rows_equal_the_symbolic_objective(inspire_object_problem):
@@ -228,3 +259,39 @@ def test_shift_lengths_in_the_core_equal_numpy():
         assert np.argmin(pruned) == np.argmin(ref)
         assert pruned.min() == pytest.approx(ref.min(), rel=1e-12, abs=1e-15)
         assert np.all(pruned <= ref + 1e-15)
+
+
+def test_palm_shift_in_the_core_equals_the_numpy_loop():
+    """The contact correction's whole frame loop (C++ core: grid, the previous frame's direction, two local rounds)
+    against its NumPy reference, on the DexMV capture's proximal joints in the bottle's hull and on random spheres
+    in a three-part union (parts cleared by some spheres only, frames all clear, a non-finite frame): the same
+    shifts to 1e-12 m (the search's choices coincide)."""
+    import trimesh
+
+    from retarget.mapping import ConvexParts
+    from retarget.mapping.contact import PROXIMAL_KEYPOINTS, _palm_shift_numpy, palm_shift
+    from transfer.objects import load_object
+
+    z = np.load(shared_path("data", "human", "dexmv_relocate_mustard.npz"))
+    k = z["keypoints_cam"][40:80]
+    T = np.tile(np.eye(4), (len(k), 1, 1))
+    T[:, :3, :] = z["mustard_pose_cam"][40:80]
+    T_ow = np.linalg.inv(T)
+    c = np.einsum("tij,tkj->tki", T_ow[:, :3, :3], k[:, PROXIMAL_KEYPOINTS]) + T_ow[:, None, :3, 3]
+    bottle = ConvexParts.from_meshes([load_object(shared_path("data", "human", "dexmv_mustard_bottle_centered.obj")).mesh])
+    r = np.full(len(PROXIMAL_KEYPOINTS), 0.009)
+    got, ref = palm_shift(c, r, bottle), _palm_shift_numpy(c, r, bottle)
+    assert (np.linalg.norm(ref, axis=1) > 0.005).sum() >= 20  # the capture is inside: real shifts
+    np.testing.assert_allclose(got, ref, rtol=0, atol=1e-12)
+    meshes = [trimesh.creation.icosphere(subdivisions=2, radius=0.03).apply_translation([0.045 * j, 0, 0])
+              for j in range(3)]
+    parts = ConvexParts.from_meshes(meshes, max_faces=64)
+    rng = np.random.default_rng(5)
+    c = rng.uniform([-0.04, -0.03, -0.03], [0.13, 0.03, 0.03], (12, 20, 3))
+    c[3] += 1.0  # a frame whose spheres all clear
+    c[7, 2] = np.nan  # a non-finite frame
+    radii = rng.uniform(0.002, 0.01, 20)
+    got, ref = palm_shift(c, radii, parts), _palm_shift_numpy(c, radii, parts)
+    np.testing.assert_array_equal(np.isnan(got), np.isnan(ref))
+    np.testing.assert_allclose(got, ref, rtol=0, atol=1e-12)
+    assert (got[3] == 0).all() and np.isnan(got[7]).all() and (np.linalg.norm(got, axis=1) > 0.01).sum() >= 8
