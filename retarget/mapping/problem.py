@@ -297,6 +297,7 @@ def build_problem(
     spheres: Sequence[Sphere] = (),
     object_parts: ConvexParts | None = None,
     self_collision: bool = False,
+    on_kernel: Callable[[ca.Function], object] | None = None,
 ) -> MappingProblem:
     """Compose the keypoint cost, penetration and self-collision penalties and the limits into a problem.
 
@@ -306,7 +307,8 @@ def build_problem(
     run time from those link poses (C++ kernel, or :mod:`retarget.mapping.runtime_terms` in NumPy) with the
     object's planes as data, so a new object, margin or weight compiles nothing. ``residual_fn`` /
     ``residual_jacobian_fn`` are the whole objective in CasADi SX (IPOPT, tests, finite differences); they are
-    never compiled.
+    never compiled. ``on_kernel(kernel_fn)`` is called as soon as the kernel exists, before the self-collision
+    pairs are sampled: the retargeter starts its compile there, so gcc and the sampling share the cores.
     """
     corr = tuple(correspondences)
     if not corr:
@@ -346,11 +348,23 @@ def build_problem(
         if L else ca.SX(0, 1)
     frame_jac = ca.vertcat(*[ca.vertcat(sym.J[3 * (K + l):3 * (K + l) + 3, :], sym.J_w[3 * l:3 * l + 3, :])
                              for l in range(L)]) if L else ca.SX(0, x.numel())
+    # Names that are the same in every process (str hashes are salted per process), so that the compiled
+    # library's cache key, which includes the generated source, hits across runs. The kernel's name depends on
+    # the hand, the rule, the wrist mode, the keypoint cost and which links carry spheres: nothing else.
+    kernel_ident = repr((hand.name, hand.joint_names, corr, options.wrist, options.keypoint_cost,
+                         options.wrist_regularisation, links))
+    ktag = "mapk_" + hashlib.sha1(kernel_ident.encode()).hexdigest()[:10]
+    # its parameter is p without T_object_world (which comes last): the same function with and without an object
+    kernel_fn = ca.Function(ktag, [x, ca.vertcat(targets, T_flat)],
+                            [ca.densify(r0), ca.densify(J0), ca.densify(frames_out), ca.densify(frame_jac)],
+                            ["x", "p"], ["r", "J", "frames", "frame_jacobian"],
+                            {"cse": True})  # shared subexpressions once: ~20 % fewer operations, smaller C
+    if on_kernel is not None:
+        on_kernel(kernel_fn)
     selection = None
     if self_collision and spheres:
         # only pairs that can collide where the validation looks, and that are clear at rest; one residual per
         # link pair, its deepest sphere overlap (rule, numbers and why in retarget.mapping.self_collision)
-
         selection = self_collision_pairs(hand, spheres, margin=options.self_collision_margin)
     pairs = np.asarray(selection.pairs) if selection is not None else np.zeros((0, 2), int)
     obj_at = 3 * K + 16
@@ -370,18 +384,6 @@ def build_problem(
         p_parts.append(ca.SX.sym("T_object_world", 16))
         layout["T_object_world"] = (obj_at, obj_at + 16)
     p = ca.vertcat(*p_parts)
-    # Names that are the same in every process (str hashes are salted per process), so that the compiled
-    # library's cache key, which includes the generated source, hits across runs. The kernel's name depends on
-    # the hand, the rule, the wrist mode, the keypoint cost and which links carry spheres: nothing else.
-    kernel_ident = repr((hand.name, hand.joint_names, corr, options.wrist, options.keypoint_cost,
-                         options.wrist_regularisation, links))
-    ktag = "mapk_" + hashlib.sha1(kernel_ident.encode()).hexdigest()[:10]
-    # its parameter is p without T_object_world (which comes last): the same function with and without an object
-    kernel_fn = ca.Function(ktag, [x, ca.vertcat(targets, T_flat)],
-                            [ca.densify(r0), ca.densify(J0), ca.densify(frames_out), ca.densify(frame_jac)],
-                            ["x", "p"], ["r", "J", "frames", "frame_jacobian"],
-                            {"cse": True})  # shared subexpressions once: ~20 % fewer operations, smaller C
-
     def symbolic():
         """The whole objective in SX (built on first use: large for many spheres, parts and pairs)."""
         full = Terms(list(terms.residuals), list(terms.groups), list(terms.jacobians))

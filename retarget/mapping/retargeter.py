@@ -29,7 +29,7 @@ from .problem import ConvexParts, ProblemOptions, build_problem
 from .result import KEYPOINT_LIMIT, MappingResult, SequenceResult, classify_frames
 from .rules import PIP_KEYPOINTS, Rule, resolve_rule
 from .sides import left_keypoints, left_wrist_frames
-from .solvers import CompiledProblem, IpoptSolver, SolverOptions, solve_lm
+from .solvers import CompiledProblem, IpoptSolver, SolverOptions, solve_lm, start_compile
 
 SCALE_MODES = ("auto", "optimise")
 SOLVERS = ("lm", "ipopt")
@@ -191,8 +191,11 @@ class Retargeter:
         spheres: tuple[Sphere, ...] = ()
         if object_parts is not None or contact.self_collision:
             spheres = hand_spheres(hand, self.spec.fingers, spacing=contact.sphere_spacing)
+        # with self-collision the kernel compiles while the pairs are sampled (solvers.start_compile)
+        prefetch = start_compile if options.solver == "lm" and contact.self_collision and spheres else None
         self.problem = build_problem(hand, self.correspondences, self.problem_options, spheres=spheres,
-                                     object_parts=object_parts, self_collision=contact.self_collision)
+                                     object_parts=object_parts, self_collision=contact.self_collision,
+                                     on_kernel=prefetch)
         self.object_parts = object_parts
         # Lift targets out of the object only when there is an object (see retarget.mapping.contact).
         self.contact_targets = bool(contact.contact_targets) and object_parts is not None

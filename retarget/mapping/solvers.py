@@ -17,6 +17,7 @@
 from __future__ import annotations
 
 import ctypes
+import threading
 import time
 import warnings
 from dataclasses import dataclass
@@ -128,6 +129,24 @@ class CompiledProblem:
         c.n_pair_groups, c.self_margin = rt.n_pair_groups, rt.self_margin
         c.check()
         return c
+
+
+def start_compile(kernel_fn) -> threading.Thread:
+    """Compile a problem's kernel in a background thread and return it (started). gcc runs as a process of its
+    own, so the caller's Python work meanwhile (the self-collision pair sampling, ~2 s cold) shares the two
+    cores with it instead of queueing behind it. :class:`CompiledProblem` then finds the library in the cache, or
+    waits on its build lock (:func:`hands.kinematics.codegen.compile_library`) while it is being built. This
+    thread reports nothing: a failed build is built again by CompiledProblem, which says why."""
+
+    def build():
+        try:
+            compile_library([kernel_fn], kernel_fn.name())
+        except Exception:  # noqa: BLE001 - CompiledProblem repeats the build and reports its error
+            pass
+
+    thread = threading.Thread(target=build, name=f"compile {kernel_fn.name()}", daemon=True)
+    thread.start()
+    return thread
 
 
 def solve_lm(

@@ -295,3 +295,36 @@ def test_palm_shift_in_the_core_equals_the_numpy_loop():
     np.testing.assert_array_equal(np.isnan(got), np.isnan(ref))
     np.testing.assert_allclose(got, ref, rtol=0, atol=1e-12)
     assert (got[3] == 0).all() and np.isnan(got[7]).all() and (np.linalg.norm(got, axis=1) > 0.01).sum() >= 8
+
+
+def test_the_kernel_compiles_while_the_pairs_are_sampled(tmp_path, monkeypatch):
+    """With self-collision, build_problem hands its kernel to ``on_kernel`` before it samples the pairs, and the
+    retargeter's background compile (solvers.start_compile) leaves the library that CompiledProblem then loads
+    from the cache: built once, in an empty cache."""
+    import retarget.mapping.problem as problem_module
+    from retarget.mapping.geometry import hand_spheres
+    from retarget.mapping.retargeter import mapping_spec
+    from retarget.mapping.solvers import start_compile
+
+    monkeypatch.setenv("RETARGET_CACHE_DIR", str(tmp_path))
+    hand = load_hand("inspire")
+    events, threads = [], []
+    sample = problem_module.self_collision_pairs
+
+    def recorded_sampling(*a, **kw):
+        events.append("pairs")
+        return sample(*a, **kw)
+
+    def prefetch(fn):
+        events.append("kernel")
+        threads.append(start_compile(fn))
+
+    monkeypatch.setattr(problem_module, "self_collision_pairs", recorded_sampling)
+    prob = build_problem(hand, rule_correspondences(hand, "C"), ProblemOptions(),
+                         spheres=hand_spheres(hand, mapping_spec(hand).fingers), self_collision=True,
+                         on_kernel=prefetch)
+    assert events == ["kernel", "pairs"]
+    threads[0].join(timeout=300)
+    compiled = CompiledProblem(prob)
+    assert compiled.backend == "compiled" and not compiled.library.compiled_now
+    assert compiled.library.path.parent.parent == tmp_path
