@@ -29,7 +29,7 @@ from .problem import ConvexParts, ProblemOptions, build_problem
 from .result import KEYPOINT_LIMIT, MappingResult, SequenceResult, classify_frames
 from .rules import PIP_KEYPOINTS, Rule, resolve_rule
 from .sides import left_keypoints, left_wrist_frames
-from .solvers import CompiledProblem, IpoptSolver, SolverOptions, solve_lm, start_compile
+from .solvers import OBJECT_IRLS_ITERATIONS, CompiledProblem, IpoptSolver, SolverOptions, solve_lm, start_compile
 
 SCALE_MODES = ("auto", "optimise")
 SOLVERS = ("lm", "ipopt")
@@ -188,6 +188,10 @@ class Retargeter:
         self.problem_options = replace(options.problem or ProblemOptions(), wrist=wrist)
         if isinstance(object_parts, ToolObject):
             object_parts = ConvexParts.from_object(object_parts)
+        if options.solver_options.irls_iterations is None:  # the default: see SolverOptions.irls_iterations
+            irls = OBJECT_IRLS_ITERATIONS if object_parts is not None else 0
+            options = replace(options, solver_options=replace(options.solver_options, irls_iterations=irls))
+            self.options = options
         spheres: tuple[Sphere, ...] = ()
         if object_parts is not None or contact.self_collision:
             spheres = hand_spheres(hand, self.spec.fingers, spacing=contact.sphere_spacing)
@@ -355,14 +359,17 @@ class Retargeter:
         return self._ipopt.solve(params, self.x0, warm_start=self.options.solver_options.warm_start)
 
     def _retry_failed(self, params, raw):
-        """Frames that did not converge (solver test or mean error tolerance) are solved again from the open hand
-        and ``retry_restarts`` quasi-random starts; the lower-cost solution of the two is kept, its status and the
-        iterations and time of both attempts are reported. A warm start that led into a poor local minimum (e.g.
-        after the contact correction jumps) is recovered; a frame that fails both ways stays failed."""
-        # the mean-error verdict: a poor local minimum shows in the mean; a keypoint the hand cannot reach
-        # (past the per-keypoint limit) is not helped by restarts, which would only cost time
+        """Frames that did not converge (solver test, mean error tolerance or per-keypoint limit) are solved again
+        from the open hand and ``retry_restarts`` quasi-random starts; the lower-cost solution of the two is kept,
+        its status and the iterations and time of both attempts are reported. A warm start that led into a poor
+        local minimum (e.g. after the contact correction jumps) is recovered; a frame that fails both ways stays
+        failed."""
+        # every verdict, the per-keypoint limit too: on DexMV with the bottle a warm start carried from one poor
+        # frame leaves the following ones converged by the mean but a keypoint past the limit, and restarts
+        # recover them (Shadow 0.90 -> 0.975 converged, every built-in hand as many or more, bench/RESULTS.md);
+        # a keypoint the hand cannot reach costs the retry's time on that frame only
         ok = self._classify(raw.status, self._keypoint_errors(raw.residuals), np.ones(len(raw.status), bool))
-        bad = np.flatnonzero(~ok.converged_mean_only & np.isfinite(params).all(axis=1))
+        bad = np.flatnonzero(~ok.converged & np.isfinite(params).all(axis=1))
         if not len(bad):
             return raw
         opts = replace(self.options.solver_options, restarts=self.options.retry_restarts, restart_every_frame=True,

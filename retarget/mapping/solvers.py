@@ -39,7 +39,7 @@ SOLVERS = ("lm", "ipopt")
 
 @dataclass(frozen=True)
 class SolverOptions:
-    max_iterations: int = 100
+    max_iterations: int = 300  # hard object frames need ~200 from a warm start (DexMV 49, Shadow); most take < 30
     gradient_tolerance: float = 1e-9
     cost_tolerance: float = 1e-5  # stop when an accepted step lowers the objective by less than this·(F + 1)
     step_tolerance: float = 1e-9
@@ -50,18 +50,25 @@ class SolverOptions:
     restart_every_frame: bool = False  # also on warm-started frames (for independent poses)
     # 0: the robust kernels enter the Gauss-Newton model by their exact Hessian in r. k > 0: on warm-started
     # frames the first k accepted steps use their IRLS weight w·rho'(u)/u instead (the quadratic touching rho
-    # from above: far fewer rejected steps, ~2x faster on the real sequences, bench/RESULTS.md), convergence
-    # being declared only in the exact phase; cold starts and restarts stay exact (an IRLS start from far away
-    # picks other basins). See cpp_ext/src/lm_solver.cpp, Solver::objective.
-    irls_iterations: int = 0
+    # from above: far fewer rejected steps), convergence being declared only in the exact phase; cold starts and
+    # restarts stay exact (an IRLS start from far away picks other basins). See cpp_ext/src/lm_solver.cpp,
+    # Solver::objective. None: the retargeter's choice, OBJECT_IRLS_ITERATIONS with an object (its frames take
+    # ~25 % fewer iterations, with the retry of every unconverged frame converging as many or more frames on
+    # all five built-in hands, bench/RESULTS.md), 0 without (object-free mapping as measured before); solve_lm
+    # reads None as 0.
+    irls_iterations: int | None = None
 
     def __post_init__(self) -> None:
-        if self.irls_iterations < 0:
+        if self.irls_iterations is not None and self.irls_iterations < 0:
             raise RetargetError(f"irls_iterations must be >= 0, got {self.irls_iterations}")
         if self.max_iterations < 1:
             raise RetargetError(f"max_iterations must be >= 1, got {self.max_iterations}")
         if self.smoothness < 0:
             raise RetargetError(f"smoothness must be >= 0, got {self.smoothness}")
+
+
+# SolverOptions.irls_iterations=None with an object (see there)
+OBJECT_IRLS_ITERATIONS = 2
 
 
 @dataclass(frozen=True)
@@ -179,7 +186,7 @@ def solve_lm(
         st.max_iter, st.gtol, st.ftol = options.max_iterations, options.gradient_tolerance, options.cost_tolerance
         st.xtol, st.lambda0, st.warm_start = options.step_tolerance, options.initial_damping, options.warm_start
         st.restart = 2 if options.restart_every_frame else 1
-        st.irls_iterations = options.irls_iterations
+        st.irls_iterations = options.irls_iterations or 0
         X, R, cost, it, status, sec = _core.lm_solve_sequence(
             str(compiled.library.path), compiled.name, core, st, x0, params)
         return RawSolution(X, R, cost, it, status, sec, "compiled")
@@ -328,7 +335,7 @@ def _solve_lm_numpy(problem, params, x0, lo, hi, smooth, options) -> RawSolution
             continue
         cold = not options.warm_start or prev is None
         x, r, F, it, st = frame(x0 if cold else warm, p, prev if options.smoothness > 0 else None,
-                                0 if cold else options.irls_iterations)  # as in the C++ kernel
+                                0 if cold else options.irls_iterations or 0)  # as in the C++ kernel
         if options.restart_every_frame or cold:
             for xs0 in restart_points:
                 xs, rs, Fs, its, sts = frame(xs0, p, prev if options.smoothness > 0 else None, 0)
