@@ -6,6 +6,14 @@ from pathlib import Path
 
 import pytest
 
+# One BLAS thread per process: the suite runs two pytest workers on two cores, and the dataset tests' builds start
+# worker processes of their own. OpenBLAS's default (a thread per core, spinning while it waits) then oversubscribes
+# the cores with threads that burn CPU on the small matrices the library multiplies (22x22 normal equations): the
+# DexMV re-seat refinement took 34 s wall and 37 s CPU with two threads, 29 s and 27 s with one, on a loaded
+# machine. Set before NumPy loads (subprocesses and xdist workers inherit it); a value given outside is kept.
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
 REPO = Path(__file__).resolve().parents[1]  # the checkout (tests/ mirror its packages: tests/hands/robot/...)
 TEST_DATA = Path(__file__).resolve().parent / "data"  # small files the tests ship
 SHARED = Path(os.environ.get("RETARGET_SHARED", Path(__file__).resolve().parents[2] / "shared"))

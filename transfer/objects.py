@@ -26,6 +26,7 @@ every query takes world points with an optional ``T_world_object`` (p_object = R
 from __future__ import annotations
 
 import warnings
+import weakref
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -60,6 +61,13 @@ def _igl():
             "signed distance needs libigl (generalized winding numbers, AABB closest points): pip install libigl"
         ) from None
     return igl
+
+
+# ToolObject -> (mesh hash, V, F, AABB tree, fast-winding-number tree): libigl's point_mesh_squared_distance and
+# fast_winding_number(V, F, Q) build both trees on every call (30-100 ms on a 16k-face scan, for queries of a few
+# hundred points that take under a millisecond); the same trees, built once, give the same numbers bit for bit.
+# Kept beside the object (not on it: the trees do not pickle) and rebuilt when the mesh's arrays change.
+_SPATIAL_TREES: "weakref.WeakKeyDictionary[ToolObject, tuple]" = weakref.WeakKeyDictionary()
 
 
 # ---------------------------------------------------------------------------------------------------- poses
@@ -341,6 +349,20 @@ class ToolObject:
     def _F(self) -> np.ndarray:
         return np.ascontiguousarray(self.mesh.faces, dtype=np.int64)
 
+    def _trees(self):
+        """(V, F, igl.AABB, igl.FastWindingNumberBVH) of the mesh, built on first use and kept while the mesh's
+        vertices and faces are unchanged (see _SPATIAL_TREES)."""
+        key = (hash(self.mesh.vertices), hash(self.mesh.faces))
+        got = _SPATIAL_TREES.get(self)
+        if got is None or got[0] != key:
+            igl = _igl()
+            V, F = self._V(), self._F()
+            tree, fwn = igl.AABB(), igl.FastWindingNumberBVH()
+            tree.init(V, F)
+            fwn.init(V, F)
+            got = _SPATIAL_TREES[self] = (key, V, F, tree, fwn)
+        return got[1:]
+
     # -------------------------------------------------------------- queries
     @staticmethod
     def _points(points, T_world_object) -> np.ndarray:
@@ -356,7 +378,7 @@ class ToolObject:
         p = self._points(points, T_world_object)
         if len(p) == 0:
             return np.zeros(0)
-        return np.asarray(_igl().fast_winding_number(self._V(), self._F(), p), dtype=float)
+        return np.asarray(self._trees()[3].winding_number(p), dtype=float)
 
     def contains(self, points, T_world_object=None) -> np.ndarray:
         """Inside test (N,) bool: w > ½."""
@@ -367,8 +389,8 @@ class ToolObject:
         p = self._points(points, T_world_object)
         if len(p) == 0:
             return np.zeros((0, 3)), np.zeros(0), np.zeros(0, np.int64), np.zeros((0, 3))
-        igl = _igl()
-        d2, face, c = igl.point_mesh_squared_distance(p, self._V(), self._F())
+        V, F, tree, _ = self._trees()
+        d2, face, c = tree.squared_distance(V, F, p)
         n = np.asarray(self.mesh.face_normals)[face]
         if T_world_object is not None:
             T = check_transform(T_world_object, "T_world_object", error=ObjectError)
@@ -425,12 +447,11 @@ class ToolObject:
         p = self._points(points, T_world_object)
         if len(p) == 0:
             return np.zeros(0), np.zeros((0, 3))
-        igl = _igl()
-        V, F = self._V(), self._F()
+        V, F, tree, fwn = self._trees()
         # exact closest points (AABB tree) and the winding-number sign; igl.signed_distance's fast-winding
         # mode returns distances that are off by ~1e-6 m
-        d2, face, c = igl.point_mesh_squared_distance(p, V, F)
-        w = np.asarray(igl.fast_winding_number(V, F, p), dtype=float)
+        d2, face, c = tree.squared_distance(V, F, p)
+        w = np.asarray(fwn.winding_number(p), dtype=float)
         diff = p - c
         dist = np.linalg.norm(diff, axis=1)
         sd = np.where(w > 0.5, -dist, dist)
