@@ -337,11 +337,15 @@ def test_reseat_makes_dexmv_grasps_hold_that_the_refined_pose_drops(shadow_dexmv
 
     hand, kp, T_wo, bottle, seq = shadow_dexmv_mapped
     g = dexmv_gravity_dir(shared_path("data", "human", "dexmv_relocate_mustard.npz"))
-    plain = refine_grasps(hand, seq, bottle, T_wo, keypoints=kp, gravity_dir=g,
+    # without re-seats (the last frame: the run repeats what the full one's first attempt does, so once is enough)
+    plain = refine_grasps(hand, seq, bottle, T_wo, keypoints=kp, frames=[len(kp) - 1], gravity_dir=g,
                           options=RefineOptions(progress=False, max_reseats=0))
     assert not any(x.held for x in plain.grasps)
     assert all(x.attempts == 1 and x.strategy == "refined" for x in plain.grasps)
     res = refine_grasps(hand, seq, bottle, T_wo, keypoints=kp, gravity_dir=g, options=RefineOptions(progress=False))
+    # refined in place, both frames drop the bottle (each grasp's first attempt, the plain refinement)
+    assert all(x.attempt_log[0][:2] == ("refined", "not_held") for x in res.grasps), [x.attempt_log for x in res.grasps]
+    assert plain.grasps[0].reason == res.grasps[-1].attempt_log[0][2]
     held = [x for x in res.grasps if x.held]
     assert held, [x.attempt_log for x in res.grasps]
     for x in held:
