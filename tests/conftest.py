@@ -32,15 +32,22 @@ def shared_dir() -> Path:
     return shared_path()
 
 
-# A test marked slow counts as this many quick ones when files are ordered for the workers.
+# A test marked slow counts as this many quick ones when files are ordered for the workers; one that takes far
+# longer than its peers says how many with ``@pytest.mark.slow(weight=N)``.
 SLOW_WEIGHT = 25
+
+
+def _weight(item) -> int:
+    slow = item.get_closest_marker("slow")
+    return 1 if slow is None else int(slow.kwargs.get("weight", SLOW_WEIGHT))
 
 
 def pytest_collection_modifyitems(session, config, items):
     """Heaviest files first. ``./dev test`` hands whole files to two workers (``--dist loadfile``) in collection
     order, one at a time as each worker frees up; a long file started last keeps one core busy alone for minutes.
-    The weight of a file is its number of tests, a slow-marked test counting SLOW_WEIGHT."""
+    The weight of a file is its number of tests, a slow-marked test counting SLOW_WEIGHT (or its marker's
+    ``weight``)."""
     weight: dict[Path, int] = {}
     for it in items:
-        weight[it.path] = weight.get(it.path, 0) + (SLOW_WEIGHT if it.get_closest_marker("slow") else 1)
+        weight[it.path] = weight.get(it.path, 0) + _weight(it)
     items.sort(key=lambda it: -weight[it.path])  # stable: a file's tests keep their order

@@ -50,7 +50,8 @@ def test_refined_build_rows_carry_the_settled_annotation_and_resume_the_same(tmp
     assert_same_rows(rows, read_rows(tmp_path / "ref"))
 
 
-@pytest.mark.slow
+# the suite's longest test (every row refined twice, three CLI processes): its file starts first (tests/conftest.py)
+@pytest.mark.slow(weight=150)
 @pytest.mark.shared
 def test_refined_real_grasps_interrupted_and_resumed_give_the_uninterrupted_rows(tmp_path):
     """The issue's set in small: DexMV frames (the bottle at its captured pose) and a human grasp the refinement
