@@ -312,60 +312,59 @@ class Model {
         }
     }
 
+    // Sphere j's row (when active) against every part, scanned from its hints.
     void sphere_penetration(size_t j, const double* T, double* r, double* J, int m) {
         const size_t nparts = pr_.part_start.size() - 1;
         const double* N = pr_.plane_normal.data();
         const double* D = pr_.plane_offset.data();
-        {
-            const double* c = c_.data() + 3 * j;
-            double y[3];
-            for (int i = 0; i < 3; ++i) y[i] = T[4 * i] * c[0] + T[4 * i + 1] * c[1] + T[4 * i + 2] * c[2] + T[4 * i + 3];
-            double best = std::numeric_limits<double>::infinity();
-            int best_f = 0;
-            const double tau = pr_.penetration_margin + pr_.sphere_radius[j];  // the row is active iff sd < tau
-            int* hint = hint_.data() + j * nparts;
-            for (size_t k = 0; k < nparts; ++k) {
-                double mx = -std::numeric_limits<double>::infinity();
-                int fk = pr_.part_start[k];
-                // a part's value is a max: once a partial max reaches min(best, tau) the part can neither be the
-                // minimum nor make the row active, so the rest of its planes is skipped (exactly the same row;
-                // decompositions put each part's bounding box first, ConvexParts.from_meshes(box_planes=True)).
-                // The plane that ended this sphere's scan of the part last time is tried first: between LM
-                // steps and frames a sphere moves little, so it usually ends the scan again at once.
-                const double cutoff = std::min(best, tau);
-                const int h = hint[k];
-                const double vh = N[3 * h] * y[0] + N[3 * h + 1] * y[1] + N[3 * h + 2] * y[2] - D[h];
-                if (vh >= cutoff) {
-                    if (vh < best) {
-                        best = vh;
-                        best_f = h;
-                    }
-                    continue;
+        const double* c = c_.data() + 3 * j;
+        double y[3];
+        for (int i = 0; i < 3; ++i) y[i] = T[4 * i] * c[0] + T[4 * i + 1] * c[1] + T[4 * i + 2] * c[2] + T[4 * i + 3];
+        double best = std::numeric_limits<double>::infinity();
+        int best_f = 0;
+        const double tau = pr_.penetration_margin + pr_.sphere_radius[j];  // the row is active iff sd < tau
+        int* hint = hint_.data() + j * nparts;
+        for (size_t k = 0; k < nparts; ++k) {
+            double mx = -std::numeric_limits<double>::infinity();
+            int fk = pr_.part_start[k];
+            // a part's value is a max: once a partial max reaches min(best, tau) the part can neither be the
+            // minimum nor make the row active, so the rest of its planes is skipped (exactly the same row;
+            // decompositions put each part's bounding box first, ConvexParts.from_meshes(box_planes=True)).
+            // The plane that ended this sphere's scan of the part last time is tried first: between LM
+            // steps and frames a sphere moves little, so it usually ends the scan again at once.
+            const double cutoff = std::min(best, tau);
+            const int h = hint[k];
+            const double vh = N[3 * h] * y[0] + N[3 * h + 1] * y[1] + N[3 * h + 2] * y[2] - D[h];
+            if (vh >= cutoff) {
+                if (vh < best) {
+                    best = vh;
+                    best_f = h;
                 }
-                for (int f = pr_.part_start[k]; f < pr_.part_start[k + 1]; ++f) {
-                    const double v = N[3 * f] * y[0] + N[3 * f + 1] * y[1] + N[3 * f + 2] * y[2] - D[f];
-                    if (v > mx) {
-                        mx = v;
-                        fk = f;
-                        if (mx >= cutoff) break;
-                    }
-                }
-                hint[k] = fk;
-                if (mx < best) {
-                    best = mx;
-                    best_f = fk;
+                continue;
+            }
+            for (int f = pr_.part_start[k]; f < pr_.part_start[k + 1]; ++f) {
+                const double v = N[3 * f] * y[0] + N[3 * f + 1] * y[1] + N[3 * f + 2] * y[2] - D[f];
+                if (v > mx) {
+                    mx = v;
+                    fk = f;
+                    if (mx >= cutoff) break;
                 }
             }
-            const double g = pr_.penetration_margin + pr_.sphere_radius[j] - best;
-            if (!(g > 0.0)) return;
-            const int row = m0_ + static_cast<int>(j);
-            r[row] = g;
-            // d sd/dx = n*^T R_ow J_j: the world direction u = R_ow^T n*
-            const double* nf = N + 3 * best_f;
-            double u[3];
-            for (int i = 0; i < 3; ++i) u[i] = T[i] * nf[0] + T[4 + i] * nf[1] + T[8 + i] * nf[2];
-            add_direction_row(j, u, -1.0, J, m, row);
+            hint[k] = fk;
+            if (mx < best) {
+                best = mx;
+                best_f = fk;
+            }
         }
+        const double g = tau - best;
+        if (!(g > 0.0)) return;
+        const int row = m0_ + static_cast<int>(j);
+        r[row] = g;
+        // d sd/dx = n*^T R_ow J_j: the world direction u = R_ow^T n*
+        const double* nf = N + 3 * best_f;
+        double u[3];
+        for (int i = 0; i < 3; ++i) u[i] = T[i] * nf[0] + T[4 + i] * nf[1] + T[8 + i] * nf[2];
+        add_direction_row(j, u, -1.0, J, m, row);
     }
 
     // One row per group: its deepest pair's overlap r_a + r_b + m - |c_a - c_b| (first maximum on ties).

@@ -190,8 +190,8 @@ class Retargeter:
             object_parts = ConvexParts.from_object(object_parts)
         if options.solver_options.irls_iterations is None:  # the default: see SolverOptions.irls_iterations
             irls = OBJECT_IRLS_ITERATIONS if object_parts is not None else 0
-            options = replace(options, solver_options=replace(options.solver_options, irls_iterations=irls))
-            self.options = options
+            self.options = options = replace(options, solver_options=replace(options.solver_options,
+                                                                             irls_iterations=irls))
         spheres: tuple[Sphere, ...] = ()
         if object_parts is not None or contact.self_collision:
             spheres = hand_spheres(hand, self.spec.fingers, spacing=contact.sphere_spacing)
