@@ -420,13 +420,17 @@ class ToolObject:
             n, d = n[pick], d[pick]
         return np.ascontiguousarray(n), np.ascontiguousarray(d), np.array([0, len(n)], np.int32)
 
-    def hull_lower_bound(self, points, T_world_object=None) -> np.ndarray:
+    def hull_lower_bound(self, points, T_world_object=None, level: float | None = None) -> np.ndarray:
         """(N,) max over the convex hull's face planes of n·p − d: ≤ the distance to the hull ≤ the distance to the
         object for a point outside the hull (the hull contains every vertex), ≤ 0 inside it. Microseconds per
-        thousand points (C++ core), against the exact query's tenths of a second."""
+        thousand points (C++ core), against the exact query's tenths of a second. With ``level`` (m): that value
+        where it is ≤ ``level``, and some lower bound of it above ``level`` elsewhere (the scan of a point stops at
+        its first plane above ``level``: several times faster for samples away from the object)."""
         p = np.ascontiguousarray(self._points(points, T_world_object), float)
         if len(p) == 0:
             return np.zeros(0)
+        if level is not None:
+            return _core.convex_distance_below(p, *self._hull_planes, float(level))
         return _core.convex_distance_and_normal(p, *self._hull_planes)[0]
 
     def signed_distance_below(self, points, level: float, T_world_object=None) -> np.ndarray:
@@ -434,7 +438,7 @@ class ToolObject:
         elsewhere: points whose :meth:`hull_lower_bound` exceeds ``level`` are not queried. For checks that only
         look at distances up to a level (penetration: 0, contacts: their threshold)."""
         p = self._points(points, T_world_object)
-        lb = self.hull_lower_bound(p)
+        lb = self.hull_lower_bound(p, level=level)
         out = lb.copy()
         near = np.flatnonzero(lb <= level)
         if len(near):

@@ -287,6 +287,35 @@ nb::tuple distance_and_normal(CArr2 p, CArr2 normals, CArr1 offsets, IArr1 part_
     return nb::make_tuple(sd_arr, n_arr);
 }
 
+// The same sd where it is <= level, and some value > level (a lower bound of sd) elsewhere: a part's scan stops at
+// the first plane above level, which for points well outside a hull is one of its first few planes. The checks
+// that only look at distances up to a level (penetration: 0, contacts: their threshold) need no more.
+NumpyArray<double> distance_below(CArr2 p, CArr2 normals, CArr1 offsets, IArr1 part_start, double level) {
+    const size_t N = p.shape(0);
+    if (p.shape(1) != 3) throw std::invalid_argument("p must be (N, 3)");
+    const Planes P = check_planes(normals, offsets, part_start);
+    double* sd;
+    NumpyArray<double> sd_arr = new_array<double>({N}, sd);
+    for (size_t i = 0; i < N; ++i) {
+        const double* pi = p.data() + 3 * i;
+        const double x = pi[0], y = pi[1], z = pi[2];
+        double best = std::numeric_limits<double>::infinity();
+        for (size_t k = 0; k + 1 < P.K; ++k) {
+            double mx = -std::numeric_limits<double>::infinity();
+            for (int f = P.start[k]; f < P.start[k + 1]; ++f) {
+                const double v = P.n[3 * f] * x + P.n[3 * f + 1] * y + P.n[3 * f + 2] * z - P.d[f];
+                if (v > mx) {
+                    mx = v;
+                    if (mx > level) break;
+                }
+            }
+            best = std::min(best, mx);
+        }
+        sd[i] = best;
+    }
+    return sd_arr;
+}
+
 }  // namespace
 
 void bind_convex_shift(nb::module_& m) {
@@ -302,6 +331,10 @@ void bind_convex_shift(nb::module_& m) {
           "delta (T,3): per frame the shortest translation found over directions U (then refined by rounds of\n"
           "u + spreads[r] * local, normalised) taking every sphere c[t] (N,3) that does not clear the parts to\n"
           "sd >= goal (N,); 0 where all clear, NaN for non-finite frames (retarget.mapping.contact.palm_shift).");
+    m.def("convex_distance_below", &distance_below, nb::arg("p"), nb::arg("normals"), nb::arg("offsets"),
+          nb::arg("part_start"), nb::arg("level"),
+          "sd (N,): convex_distance_and_normal's distance where it is <= level, and a lower bound of it that is\n"
+          "> level elsewhere (each part's scan stops at its first plane above level).");
     m.def("convex_distance_and_normal", &distance_and_normal, nb::arg("p"), nb::arg("normals"), nb::arg("offsets"),
           nb::arg("part_start"),
           "(sd (N,), normal (N,3)): per point p (N,3) the min over convex parts of the max over the part's planes\n"

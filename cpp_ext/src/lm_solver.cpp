@@ -129,6 +129,18 @@ struct LMProblem {
     std::vector<int> pair_a, pair_b, pair_group;  // grouped sphere pairs
     int n_pair_groups = 0;
     double self_margin = 0.0;
+    // The contact refinement's rows (retarget/refinement/core.py), after the self-collision groups: per
+    // intended contact link k the signed distance of its nearest sphere, min_j sd(c_j) - r_j over
+    // contact_spheres[contact_first[k]:contact_first[k+1]]; then, with fc_rows = 6, the net wrench of the contacts
+    // about fc_center (object frame), [sum u_k; sum (p_k - c) x n_k / fc_length] / K (ForceClosureRows).
+    int contact_rows = 0;
+    std::vector<int> contact_first, contact_spheres;
+    int fc_rows = 0;
+    std::vector<double> fc_center;
+    double fc_length = 0.1;
+    // (n_var) or empty: the smoothness term pulls every frame towards anchor (the refinement's fidelity to the
+    // mapped pose) instead of towards the previous frame's solution.
+    std::vector<double> anchor;
 
     void check() const {
         auto need = [](bool ok, const std::string& what) {
@@ -147,8 +159,21 @@ struct LMProblem {
             total += group_sizes[k];
         }
         need(total == n_residuals, "group sizes must add up to n_residuals");
-        need(n_residuals == n_generated + penetration_rows + n_pair_groups,
-             "n_residuals must be n_generated + penetration_rows + n_pair_groups");
+        need(n_residuals == n_generated + penetration_rows + n_pair_groups + contact_rows + fc_rows,
+             "n_residuals must be n_generated + penetration_rows + n_pair_groups + contact_rows + fc_rows");
+        need(anchor.empty() || anchor.size() == n, "anchor must be empty or have n_var entries");
+        need(contact_rows >= 0 && (fc_rows == 0 || fc_rows == 6), "contact_rows >= 0, fc_rows 0 or 6");
+        if (contact_rows || fc_rows) {
+            need(penetration_rows > 0, "contact rows need the object (penetration rows)");
+            need(contact_rows > 0, "force-closure rows need contact rows");
+            need(contact_first.size() == static_cast<size_t>(contact_rows) + 1 && contact_first.front() == 0 &&
+                     contact_first.back() == static_cast<int>(contact_spheres.size()),
+                 "contact_first must run from 0 to len(contact_spheres) with contact_rows + 1 entries");
+            for (int k = 0; k < contact_rows; ++k)
+                need(contact_first[k + 1] > contact_first[k], "every contact row needs at least one sphere");
+            for (int j : contact_spheres) need(j >= 0 && j < static_cast<int>(S), "contact sphere out of range");
+            need(fc_rows == 0 || (fc_center.size() == 3 && fc_length > 0), "fc_center (3) and fc_length > 0");
+        }
         need(starts.size() % n == 0, "starts must hold whole rows of n_var");
         need(sphere_link.size() == S && sphere_offset.size() == 3 * S, "sphere_link, sphere_offset (S,3), sphere_radius (S)");
         for (int l : sphere_link) need(l >= 0 && l < n_links, "sphere_link out of range");
@@ -223,6 +248,7 @@ class Model {
         if (pr_.n_pair_groups) centres(0, pr_.sphere_radius.size(), nullptr);
         if (pr_.penetration_rows) penetration(p, r, J, m, pr_.n_pair_groups == 0);
         if (pr_.n_pair_groups) self_collision(r, J, m);
+        if (pr_.contact_rows) contact(p, r, J, m);
         return rc;
     }
 
@@ -312,50 +338,15 @@ class Model {
         }
     }
 
-    // Sphere j's row (when active) against every part, scanned from its hints.
+    // Sphere j's row (when active) against every part, scanned from its hints (part_sd).
     void sphere_penetration(size_t j, const double* T, double* r, double* J, int m) {
-        const size_t nparts = pr_.part_start.size() - 1;
         const double* N = pr_.plane_normal.data();
-        const double* D = pr_.plane_offset.data();
         const double* c = c_.data() + 3 * j;
         double y[3];
         for (int i = 0; i < 3; ++i) y[i] = T[4 * i] * c[0] + T[4 * i + 1] * c[1] + T[4 * i + 2] * c[2] + T[4 * i + 3];
-        double best = std::numeric_limits<double>::infinity();
         int best_f = 0;
         const double tau = pr_.penetration_margin + pr_.sphere_radius[j];  // the row is active iff sd < tau
-        int* hint = hint_.data() + j * nparts;
-        for (size_t k = 0; k < nparts; ++k) {
-            double mx = -std::numeric_limits<double>::infinity();
-            int fk = pr_.part_start[k];
-            // a part's value is a max: once a partial max reaches min(best, tau) the part can neither be the
-            // minimum nor make the row active, so the rest of its planes is skipped (exactly the same row;
-            // decompositions put each part's bounding box first, ConvexParts.from_meshes(box_planes=True)).
-            // The plane that ended this sphere's scan of the part last time is tried first: between LM
-            // steps and frames a sphere moves little, so it usually ends the scan again at once.
-            const double cutoff = std::min(best, tau);
-            const int h = hint[k];
-            const double vh = N[3 * h] * y[0] + N[3 * h + 1] * y[1] + N[3 * h + 2] * y[2] - D[h];
-            if (vh >= cutoff) {
-                if (vh < best) {
-                    best = vh;
-                    best_f = h;
-                }
-                continue;
-            }
-            for (int f = pr_.part_start[k]; f < pr_.part_start[k + 1]; ++f) {
-                const double v = N[3 * f] * y[0] + N[3 * f + 1] * y[1] + N[3 * f + 2] * y[2] - D[f];
-                if (v > mx) {
-                    mx = v;
-                    fk = f;
-                    if (mx >= cutoff) break;
-                }
-            }
-            hint[k] = fk;
-            if (mx < best) {
-                best = mx;
-                best_f = fk;
-            }
-        }
+        const double best = part_sd(j, y, tau, &best_f);
         const double g = tau - best;
         if (!(g > 0.0)) return;
         const int row = m0_ + static_cast<int>(j);
@@ -398,6 +389,144 @@ class Model {
         }
     }
 
+    // sd(y) = min over parts of max over faces (n_f . y - d_f), exact where it is below cutoff, else some value >=
+    // cutoff; *face the attaining plane. A part's value is a max: once a partial max reaches min(best, cutoff) the
+    // part can neither be the minimum nor matter below cutoff, so the rest of its planes is skipped
+    // (decompositions put each part's bounding box first, ConvexParts.from_meshes(box_planes=True)). The plane
+    // that ended sphere j's scan of the part last time is tried first: between LM steps and frames a sphere moves
+    // little, so it usually ends the scan again at once.
+    double part_sd(size_t j, const double* y, double cutoff, int* face) {
+        const size_t nparts = pr_.part_start.size() - 1;
+        const double* N = pr_.plane_normal.data();
+        const double* D = pr_.plane_offset.data();
+        int* hint = hint_.data() + j * nparts;
+        double best = std::numeric_limits<double>::infinity();
+        for (size_t k = 0; k < nparts; ++k) {
+            double mx = -std::numeric_limits<double>::infinity();
+            int fk = pr_.part_start[k];
+            const double cut = std::min(best, cutoff);
+            const int h = hint[k];
+            const double vh = N[3 * h] * y[0] + N[3 * h + 1] * y[1] + N[3 * h + 2] * y[2] - D[h];
+            if (vh >= cut) {
+                if (vh < best) {
+                    best = vh;
+                    *face = h;
+                }
+                continue;
+            }
+            for (int f = pr_.part_start[k]; f < pr_.part_start[k + 1]; ++f) {
+                const double v = N[3 * f] * y[0] + N[3 * f + 1] * y[1] + N[3 * f + 2] * y[2] - D[f];
+                if (v > mx) {
+                    mx = v;
+                    fk = f;
+                    if (mx >= cut) break;
+                }
+            }
+            hint[k] = fk;
+            if (mx < best) {
+                best = mx;
+                *face = fk;
+            }
+        }
+        return best;
+    }
+
+    // The contact rows, then the force-closure rows (LMProblem). Row k: the nearest sphere j_k of link k,
+    // sd(c_j) - r_j, with d/dx = u^T J_j (u = R_ow^T n*, the attaining face's outward world normal). Wrench of
+    // the contacts (p_k = c_j - r_j u the sphere's point towards the object, n_k = -u inward, d_k = c - p_k,
+    // e_k = d_k / |d_k|): rows [sum e_k; sum (p_k - c) x n_k / L] / K; the face normals are constant per face, so
+    // d e_k/dx = -(I - e e^T) J_p / |d_k| and d[(p_k - c) x n_k]/dx = -[n_k]x J_p, J_p = J_j (retarget/refinement/optimise.py
+    // is the NumPy original of these formulas).
+    void contact(const double* p, double* r, double* J, int m) {
+        const double* T = p + pr_.object_param;
+        const double* N = pr_.plane_normal.data();
+        const int K = pr_.contact_rows;
+        const int row0 = m0_ + pr_.penetration_rows + pr_.n_pair_groups;
+        centres(0, pr_.contact_spheres.size(), pr_.contact_spheres.data());
+        best_j_.resize(static_cast<size_t>(K));
+        best_u_.resize(3 * static_cast<size_t>(K));
+        for (int k = 0; k < K; ++k) {
+            double best = std::numeric_limits<double>::infinity();
+            int bj = -1, bf = 0;
+            for (int q = pr_.contact_first[k]; q < pr_.contact_first[k + 1]; ++q) {
+                const size_t j = static_cast<size_t>(pr_.contact_spheres[q]);
+                const double* c = c_.data() + 3 * j;
+                double y[3];
+                for (int i = 0; i < 3; ++i)
+                    y[i] = T[4 * i] * c[0] + T[4 * i + 1] * c[1] + T[4 * i + 2] * c[2] + T[4 * i + 3];
+                const double rj = pr_.sphere_radius[j];
+                int f = 0;
+                const double sd = part_sd(j, y, best + rj, &f) - rj;
+                if (bj < 0 || sd < best) {
+                    best = sd;
+                    bj = static_cast<int>(j);
+                    bf = f;
+                }
+            }
+            double* u = best_u_.data() + 3 * k;
+            const double* nf = N + 3 * bf;
+            for (int i = 0; i < 3; ++i) u[i] = T[i] * nf[0] + T[4 + i] * nf[1] + T[8 + i] * nf[2];
+            best_j_[static_cast<size_t>(k)] = bj;
+            r[row0 + k] = best;
+            add_direction_row(static_cast<size_t>(bj), u, 1.0, J, m, row0 + k);
+        }
+        if (!pr_.fc_rows) return;
+        const int fc0 = row0 + K;
+        const double* co = pr_.fc_center.data();
+        double cw[3];  // the centre in the world: R_ow^T (c_o - t_ow)
+        for (int i = 0; i < 3; ++i)
+            cw[i] = T[i] * (co[0] - T[3]) + T[4 + i] * (co[1] - T[7]) + T[8 + i] * (co[2] - T[11]);
+        const double inv_k = 1.0 / K, inv_lk = 1.0 / (pr_.fc_length * K);
+        double force[3] = {0, 0, 0}, torque[3] = {0, 0, 0};
+        fc_e_.resize(3 * static_cast<size_t>(K));
+        fc_dist_.resize(static_cast<size_t>(K));
+        for (int k = 0; k < K; ++k) {
+            const size_t j = static_cast<size_t>(best_j_[static_cast<size_t>(k)]);
+            const double* u = best_u_.data() + 3 * k;
+            const double* c = c_.data() + 3 * j;
+            const double rj = pr_.sphere_radius[j];
+            double pk[3], d[3];
+            for (int i = 0; i < 3; ++i) {
+                pk[i] = c[i] - rj * u[i];
+                d[i] = cw[i] - pk[i];
+            }
+            const double dist = std::sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]) + 1e-9;
+            double* e = fc_e_.data() + 3 * k;
+            for (int i = 0; i < 3; ++i) {
+                e[i] = d[i] / dist;
+                force[i] += e[i];
+            }
+            fc_dist_[static_cast<size_t>(k)] = dist;
+            const double a[3] = {pk[0] - cw[0], pk[1] - cw[1], pk[2] - cw[2]};  // a x n, n = -u
+            torque[0] -= a[1] * u[2] - a[2] * u[1];
+            torque[1] -= a[2] * u[0] - a[0] * u[2];
+            torque[2] -= a[0] * u[1] - a[1] * u[0];
+        }
+        for (int i = 0; i < 3; ++i) {
+            r[fc0 + i] = force[i] * inv_k;
+            r[fc0 + 3 + i] = torque[i] * inv_lk;
+        }
+        for (int i = 0; i < 3; ++i) {
+            for (int k = 0; k < K; ++k) {
+                const size_t j = static_cast<size_t>(best_j_[static_cast<size_t>(k)]);
+                const double* e = fc_e_.data() + 3 * k;
+                const double* u = best_u_.data() + 3 * k;
+                const double s = -1.0 / fc_dist_[static_cast<size_t>(k)];
+                // force row i: -(e_i - e e_i)/|d| (the symmetric projector's row i)
+                const double v[3] = {s * ((i == 0) - e[0] * e[i]), s * ((i == 1) - e[1] * e[i]),
+                                     s * ((i == 2) - e[2] * e[i])};
+                add_direction_row(j, v, inv_k, J, m, fc0 + i);
+                // torque row i: e_i^T (-[n]x) J_p = (n x e_i)^T J_p, n = -u; (n x e_i)_{i+1} = n_{i+2},
+                // (n x e_i)_{i+2} = -n_{i+1}
+                double vt[3] = {0, 0, 0};
+                const int i1 = (i + 1) % 3, i2 = (i + 2) % 3;
+                vt[i1] = -u[i2];
+                vt[i2] = u[i1];
+                add_direction_row(j, vt, inv_lk, J, m, fc0 + 3 + i);
+            }
+        }
+    }
+
     struct Dirty {
         double* buffer;
         std::vector<int> rows;
@@ -410,6 +539,8 @@ class Model {
     std::vector<int> link_first_, link_spheres_;  // the spheres of link l: link_spheres_[link_first_[l]:link_first_[l+1]]
     std::vector<double> link_reach_;  // (n_links,) B_l
     std::vector<int> link_hint_;  // (n_links, n_parts): a plane that last kept the link's spheres clear
+    std::vector<int> best_j_;  // contact rows: per row its nearest sphere, the face normal (world), the wrench terms
+    std::vector<double> best_u_, fc_e_, fc_dist_;
     std::vector<Dirty> dirty_;
     std::vector<int>* current_ = nullptr;
 };
@@ -423,6 +554,11 @@ struct Options {
     int max_rejects = 12;
     double stall_gtol = 1e-5;
     int irls_iterations = 0;  // warm-started solves: the first accepted steps use the IRLS model (Solver::objective)
+    // 0: Nielsen's gain-ratio update of the damping (the mapping); 1: Marquardt's fixed factors, lambda / 3 after an
+    // accepted step and x 4 after a rejected one (the contact refinement: its hinge walls and nearest-sphere
+    // switches make the quadratic model's gain ratio a poor guide, and the gain-ratio update then damps to a halt
+    // on a slope the fixed factors keep descending).
+    int damping = 0;
 };
 
 // lm_solve_sequence's settings: the per-solve options and how frames start.
@@ -758,8 +894,12 @@ class Solver {
                     accepted = true;
                     break;
                 }
-                lambda *= nu;  // Nielsen's update: grow faster after repeated rejections
-                nu *= 2.0;
+                if (o_.damping == 1) {
+                    lambda *= 4.0;
+                } else {
+                    lambda *= nu;  // Nielsen's update: grow faster after repeated rejections
+                    nu *= 2.0;
+                }
             }
             if (!accepted) {
                 // No descent even with heavy damping (tiny gradient steps): a stationary point to rounding
@@ -777,8 +917,12 @@ class Solver {
             r_.swap(rt_);  // the trial point's residual and Jacobian become the current ones: no re-evaluation
             J_.swap(Jt_);
             F = Ft;
-            double t = 2.0 * rho_gain - 1.0;
-            lambda = std::max(lambda * std::max(1.0 / 3.0, 1.0 - t * t * t), 1e-12);
+            if (o_.damping == 1) {
+                lambda = std::max(lambda / 3.0, 1e-9);
+            } else {
+                double t = 2.0 * rho_gain - 1.0;
+                lambda = std::max(lambda * std::max(1.0 / 3.0, 1.0 - t * t * t), 1e-12);
+            }
             nu = 2.0;
             const bool small_cost = dF <= o_.ftol * (F + 1.0);
             const bool small_step = dx <= o_.xtol * (x.norm() + o_.xtol);
@@ -839,6 +983,9 @@ nb::tuple lm_solve_sequence(const std::string& lib, const std::string& name, con
     if (settings.restart < 0 || settings.restart > 2)
         throw std::invalid_argument("restart must be 0 (never), 1 (cold frames), 2 (every frame)");
     if (settings.irls_iterations < 0) throw std::invalid_argument("irls_iterations must be >= 0");
+    if (settings.damping < 0 || settings.damping > 1)
+        throw std::invalid_argument("damping must be 0 (Nielsen) or 1 (Marquardt's fixed factors)");
+    if (settings.max_rejects < 1) throw std::invalid_argument("max_rejects must be >= 1");
     if (settings.max_iter < 1) throw std::invalid_argument("max_iter must be >= 1");
     Groups groups;
     int start = 0;
@@ -879,6 +1026,9 @@ nb::tuple lm_solve_sequence(const std::string& lib, const std::string& name, con
         Eigen::VectorXd x0v = Eigen::Map<const Eigen::VectorXd>(x0.data(), n);
         Eigen::VectorXd warm = x0v, x(n), r(m), prev(n);
         bool have_prev = false;
+        const bool anchored = !pr.anchor.empty();
+        Eigen::VectorXd anchor = anchored ? Eigen::VectorXd(Eigen::Map<const Eigen::VectorXd>(pr.anchor.data(), n))
+                                          : Eigen::VectorXd();
         for (int t = 0; t < T; ++t) {
             auto tic = std::chrono::steady_clock::now();
             const double* p = params.data() + static_cast<size_t>(t) * P;
@@ -895,7 +1045,8 @@ nb::tuple lm_solve_sequence(const std::string& lib, const std::string& name, con
             // The IRLS opening only where the start is the previous frame's solution: from a cold start its long
             // first steps choose a different (on the real sequences often worse) basin than the exact model,
             // and the basin chosen on a cold frame is carried through the whole sequence.
-            int st = solver.solve(x, p, xlo, xhi, have_prev ? &prev : nullptr, F, it, r, cold ? 0 : opt.irls_iterations);
+            const Eigen::VectorXd* pull = anchored ? &anchor : have_prev ? &prev : nullptr;
+            int st = solver.solve(x, p, xlo, xhi, pull, F, it, r, cold ? 0 : opt.irls_iterations);
             // Multi-start: from every row of `starts` too, keeping the lowest objective (restart 1: cold
             // frames only, i.e. the first frame or every frame without warm start; restart 2: every frame).
             if (restart == 2 || (restart == 1 && cold)) {
@@ -904,7 +1055,7 @@ nb::tuple lm_solve_sequence(const std::string& lib, const std::string& name, con
                     xs = Eigen::Map<const Eigen::VectorXd>(pr.starts.data() + k * n, n);
                     double Fs;
                     int its;
-                    int sts = solver.solve(xs, p, xlo, xhi, have_prev ? &prev : nullptr, Fs, its, rs, 0);
+                    int sts = solver.solve(xs, p, xlo, xhi, pull, Fs, its, rs, 0);
                     it += its;
                     bool better = (sts <= CONVERGED_STEP && (st > CONVERGED_STEP || Fs < F)) ||
                                   (st > CONVERGED_STEP && sts > CONVERGED_STEP && Fs < F);
@@ -936,6 +1087,26 @@ nb::tuple lm_solve_sequence(const std::string& lib, const std::string& name, con
                           owned<double, 1>(seconds, {Ts}));
 }
 
+// r (m,) and J (m, n) of the whole problem at one point, as the solver sees them (tests: finite differences,
+// the NumPy twins).
+nb::tuple lm_evaluate(const std::string& lib, const std::string& name, const LMProblem& pr, CArr1 x, CArr1 p) {
+    pr.check();
+    const int n = pr.n_var, m = pr.n_residuals;
+    if (static_cast<int>(x.shape(0)) != n) throw std::invalid_argument("x must have n_var entries");
+    if (pr.penetration_rows && pr.object_param + 16 > static_cast<int>(p.shape(0)))
+        throw std::invalid_argument("p is too short for T_object_world at object_param");
+    CasadiFunction f(lib, name);
+    Model model(f, pr);
+    auto* r = new std::vector<double>(static_cast<size_t>(m), 0.0);
+    std::vector<double> Jc(static_cast<size_t>(m) * n, 0.0);
+    model(x.data(), p.data(), r->data(), Jc.data());
+    auto* J = new std::vector<double>(static_cast<size_t>(m) * n);
+    for (int i = 0; i < m; ++i)
+        for (int j = 0; j < n; ++j) (*J)[static_cast<size_t>(i) * n + j] = Jc[static_cast<size_t>(j) * m + i];
+    return nb::make_tuple(owned<double, 1>(r, {static_cast<size_t>(m)}),
+                          owned<double, 2>(J, {static_cast<size_t>(m), static_cast<size_t>(n)}));
+}
+
 }  // namespace
 
 // .def_rw of each (name, member) pair, for the plain structs Python fills in before a solve; FIELD(S, f) gives
@@ -965,14 +1136,18 @@ void bind_lm_solver(nb::module_& m) {
                FIELD(LMProblem, penetration_rows), FIELD(LMProblem, penetration_margin),
                FIELD(LMProblem, object_param), FIELD(LMProblem, plane_normal), FIELD(LMProblem, plane_offset),
                FIELD(LMProblem, part_start), FIELD(LMProblem, pair_a), FIELD(LMProblem, pair_b),
-               FIELD(LMProblem, pair_group), FIELD(LMProblem, n_pair_groups), FIELD(LMProblem, self_margin));
+               FIELD(LMProblem, pair_group), FIELD(LMProblem, n_pair_groups), FIELD(LMProblem, self_margin),
+               FIELD(LMProblem, contact_rows), FIELD(LMProblem, contact_first), FIELD(LMProblem, contact_spheres),
+               FIELD(LMProblem, fc_rows), FIELD(LMProblem, fc_center), FIELD(LMProblem, fc_length),
+               FIELD(LMProblem, anchor));
     problem.def("check", &LMProblem::check, "Raise ValueError naming the first inconsistent field.");
     auto settings = nb::class_<LMSettings>(m, "LMSettings", "Solver settings of lm_solve_sequence.");
     settings.def(nb::init<>());
     def_fields(settings,
                FIELD(LMSettings, max_iter), FIELD(LMSettings, gtol), FIELD(LMSettings, ftol),
                FIELD(LMSettings, xtol), FIELD(LMSettings, lambda0), FIELD(LMSettings, warm_start),
-               FIELD(LMSettings, restart), FIELD(LMSettings, irls_iterations));
+               FIELD(LMSettings, restart), FIELD(LMSettings, irls_iterations), FIELD(LMSettings, damping),
+               FIELD(LMSettings, max_rejects));
     m.def("lm_solve_sequence", &lm_solve_sequence, nb::arg("lib"), nb::arg("name"), nb::arg("problem"),
           nb::arg("settings"), nb::arg("x0"), nb::arg("params"),
           "Projected robust Levenberg-Marquardt per frame over a compiled CasADi function\n"
@@ -985,6 +1160,8 @@ void bind_lm_solver(nb::module_& m) {
           "kept (iterations add up). settings.irls_iterations: on warm-started solves, the first accepted steps\n"
           "use the robust kernels' IRLS weight w rho'(u)/u in the Gauss-Newton model, the rest their exact\n"
           "Hessian in r; convergence is only declared in the exact phase.");
+    m.def("lm_evaluate", &lm_evaluate, nb::arg("lib"), nb::arg("name"), nb::arg("problem"), nb::arg("x"),
+          nb::arg("p"), "(r (m,), J (m, n)): the problem's residuals and Jacobian at x for parameters p (one frame).");
     m.attr("LM_STATUS") = nb::make_tuple("converged_gradient", "converged_cost", "converged_step", "max_iterations",
                                          "nonfinite_residual", "no_descent_step", "skipped_nonfinite_input");
 }

@@ -298,6 +298,7 @@ def build_problem(
     object_parts: ConvexParts | None = None,
     self_collision: bool = False,
     on_kernel: Callable[[ca.Function], object] | None = None,
+    link_poses: bool = False,
 ) -> MappingProblem:
     """Compose the keypoint cost, penetration and self-collision penalties and the limits into a problem.
 
@@ -309,13 +310,15 @@ def build_problem(
     ``residual_jacobian_fn`` are the whole objective in CasADi SX (IPOPT, tests, finite differences); they are
     never compiled. ``on_kernel(kernel_fn)`` is called as soon as the kernel exists, before the self-collision
     pairs are sampled: the retargeter starts its compile there, so gcc and the sampling share the cores.
+    ``link_poses``: the kernel outputs the poses and Jacobians of the links carrying ``spheres`` even without an
+    object or self-collision term (the contact refinement adds run-time rows of its own on them).
     """
     corr = tuple(correspondences)
     if not corr:
         raise RetargetError("a mapping problem needs at least one keypoint correspondence")
     points = [FramePoint(c.frame, c.offset) for c in corr]
     spheres = tuple(spheres)
-    use_spheres = bool(spheres) and (object_parts is not None or self_collision)
+    use_spheres = bool(spheres) and (object_parts is not None or self_collision or link_poses)
     if object_parts is not None and not spheres:
         raise RetargetError("an object penetration term needs the hand's collision spheres (spheres=...)")
     # links carrying spheres: their origins are extra FK points and their rotations orientation frames; a

@@ -20,9 +20,18 @@ condition of force closure with frictionless contacts; the QP margin of
 rather than n_i because face normals are constant per face (no gradient): u_i pulls the thumb round to the
 side opposite the fingers, which the capture's own thumb often is not (DexMV).
 
-Solved by a projected Levenberg–Marquardt (:meth:`ContactProblem.solve`) with the analytic Jacobian: Pinocchio frame Jacobians (``Hand.jacobians(independent=True, wrist=True)``) turned into point
-Jacobians J_p = J_v − [p − o]× J_ω, times the left Jacobian of exp6 for the wrist columns. No per-object
-compile: every term is evaluated numerically, so a new object costs nothing before the first grasp.
+Solved by a projected Levenberg–Marquardt with the analytic Jacobian, in one of two backends
+(:meth:`ContactProblem.solve`):
+
+* ``core`` (the default when a compiler is present): the C++ LM kernel of the mapping with these rows computed
+  in C++ from the link poses of a small per-hand compiled kinematics library (:mod:`.kernel`; ~10 ms a grasp);
+* ``numpy`` (:meth:`ContactProblem.solve_numpy`, the reference and the no-compiler fallback): Pinocchio frame
+  Jacobians (``Hand.jacobians(independent=True, wrist=True)``) turned into point Jacobians J_p = J_v − [p − o]× J_ω,
+  times the left Jacobian of exp6 for the wrist columns (tenths of a second a grasp).
+
+Both use the same residuals, weights, bounds and stopping rule (λ / 3 after an accepted step, × 4 after a
+rejected one); the wrist's local coordinates differ (module :mod:`.kernel`), so on this non-convex objective
+they can end in different local minima. No per-object compile: the object is data to both.
 """
 from __future__ import annotations
 
@@ -35,7 +44,7 @@ import pinocchio as pin
 
 from hands.arrays import read_only
 from retarget.mapping.geometry import hand_spheres
-from retarget.mapping.problem import ConvexParts, Sphere
+from retarget.mapping.problem import ConvexParts, independent_bounds
 from retarget.mapping.self_collision import self_collision_pairs
 from retarget.validation.hand_geometry import hand_geometry
 
@@ -93,6 +102,7 @@ class OptimiseResult:
     seconds: float
     solver_status: int
     solver_message: str
+    backend: str = "numpy"  # "core": the C++ kernel (retarget.refinement.kernel); "numpy": ContactProblem.solve_numpy
 
     @property
     def contacts_made(self) -> int:
@@ -100,6 +110,7 @@ class OptimiseResult:
 
 
 _SETUP_CACHE: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+BACKENDS = ("auto", "core", "numpy")
 
 
 def hand_model(hand):
@@ -129,58 +140,66 @@ class ContactProblem:
         self.T_wo = np.asarray(T_world_object, float)
         self.T0 = np.asarray(T_world_wrist0, float)
         self.center = np.asarray(center_world, float)
-        self.q_ind0 = np.clip(hand.coupling.reduce(np.asarray(q0, float))[0], hand.lower_independent,
-                              hand.upper_independent)
+        # the independent joints' range that keeps every coupled joint inside its own limits (the mapping's):
+        # FK past a coupled joint's limit would be clipped afterwards, away from the pose the solver optimised
+        self.q_lo, self.q_hi = independent_bounds(hand)
+        self.q_ind0 = np.clip(hand.coupling.reduce(np.asarray(q0, float))[0], self.q_lo, self.q_hi)
         self.n = hand.n_independent
         self.links = intent.unique_links
         spheres, self.pairs = hand_model(hand)
         # The cover's mesh links are only vertex samples (r = 0): surface samples of every link near the object
         # join them as points (penetration rows only, never pairs), so a mesh face cannot slip into the object
-        # between its vertices.
-        self.spheres = tuple(spheres) + self._surface_points(q0, T_world_wrist0)
-        self.radii = np.array([s.radius for s in self.spheres], float)
-        self.frames = sorted({s.frame for s in self.spheres})
-        self.frame_idx = np.array([self.frames.index(s.frame) for s in self.spheres], int)
-        self.sphere_frame = [s.frame for s in self.spheres]
-        self.off = np.array([s.offset for s in self.spheres], float).reshape(-1, 3)
-        self.link_spheres = {l: np.flatnonzero([s.link == l or s.frame == l for s in self.spheres]) for l in self.links}
+        # between its vertices. The cover comes first (the pairs index it), then the samples: ``sphere_frame``,
+        # ``off``, ``radii`` describe both; ``cover`` is the cover's Sphere tuple.
+        self.cover = tuple(spheres)
+        self.n_cover = len(spheres)
+        s_links, s_off = self._surface_points(q0, T_world_wrist0)
+        self.sphere_frame = [s.frame for s in spheres] + list(s_links)
+        self.radii = np.r_[[s.radius for s in spheres], np.zeros(len(s_links))]
+        self.off = np.vstack([np.array([s.offset for s in spheres], float).reshape(-1, 3), s_off])
+        self.frames = sorted(set(self.sphere_frame))
+        where = {f: i for i, f in enumerate(self.frames)}
+        self.frame_idx = np.array([where[f] for f in self.sphere_frame], int)
+        cover_link = np.array([s.link for s in spheres] + [""] * len(s_links))
+        frame_arr = np.array(self.sphere_frame)
+        self.link_spheres = {l: np.flatnonzero((cover_link == l) | (frame_arr == l)) for l in self.links}
         missing = [l for l, g in self.link_spheres.items() if not len(g)]
         if missing:
             raise RefinementInputError(f"intended contact links without collision geometry: {missing}")
         self._cache_x = None
         self._w_pen = self.opt.penetration_weight
 
-    def _surface_points(self, q0, T0) -> tuple:
+    def _surface_points(self, q0, T0) -> tuple[tuple[str, ...], np.ndarray]:
         """Surface samples (``surface_spacing_m``) of the collision geometry of links within ``surface_reach_m``
-        of the object at the mapped pose, as radius-0 spheres on their links (at most ``max_surface_points``)."""
+        of the object at the mapped pose (at most ``max_surface_points``): their links and offsets (N,3) in those
+        links' frames, radius-0 spheres of the problem."""
         o = self.opt
         if o.max_surface_points <= 0:
-            return ()
+            return (), np.zeros((0, 3))
         h = self.hand
         q0 = np.clip(np.asarray(q0, float), h.lower, h.upper)
         geo = hand_geometry(h, o.surface_spacing_m)
         pts, gid = geo.surface_points(geo.poses(q0, T0))
         R, t = self.T_wo[:3, :3], self.T_wo[:3, 3]
         sd = self.parts.signed_distance((pts - t) @ R)
-        links = np.array([geo.shapes[g].link for g in gid])
-        near = np.isin(links, np.unique(links[sd < o.surface_reach_m]))
-        idx = np.flatnonzero(near)
+        link_id = geo.shape_link[gid]
+        idx = np.flatnonzero(np.isin(link_id, np.unique(link_id[sd < o.surface_reach_m])))
         if len(idx) > o.max_surface_points:
             idx = idx[np.linspace(0, len(idx) - 1, o.max_surface_points).astype(int)]
-        out = []
-        uniq = sorted(set(links[idx]))
-        T_links = dict(zip(uniq, h.fk(q0, uniq, T0)))
-        for i in idx:
-            T = T_links[links[i]]
-            off = T[:3, :3].T @ (pts[i] - T[:3, 3])
-            out.append(Sphere(links[i], tuple(float(v) for v in off), 0.0, None, links[i]))
-        return tuple(out)
+        if not len(idx):
+            return (), np.zeros((0, 3))
+        uniq = sorted({geo.link_names[k] for k in link_id[idx]})
+        T_links = h.fk(q0, uniq, T0)
+        which = np.searchsorted(uniq, np.array(geo.link_names)[link_id[idx]])
+        T = T_links[which]
+        off = np.einsum("kji,kj->ki", T[:, :3, :3], pts[idx] - T[:, :3, 3])  # R_lᵀ (p − t_l)
+        return tuple(uniq[k] for k in which), off
 
     # ------------------------------------------------------------------ variables
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         o = self.opt
         w = np.r_[[o.max_wrist_shift_m] * 3, [o.max_wrist_turn_rad] * 3]
-        return np.r_[self.hand.lower_independent, -w], np.r_[self.hand.upper_independent, w]
+        return np.r_[self.q_lo, -w], np.r_[self.q_hi, w]
 
     def x0(self) -> np.ndarray:
         return np.r_[self.q_ind0, np.zeros(6)]
@@ -203,6 +222,12 @@ class ContactProblem:
         if self._cache_x is not None and np.array_equal(x, self._cache_x):
             return self._cache
         q, T = self.pose(x)
+        self._cache_x = x.copy()
+        self._cache = self._at_pose(q, T)
+        return self._cache
+
+    def _at_pose(self, q, T):
+        """(q, T, sphere centres, sd per sphere, outward world normals, nearest sphere per intended link)."""
         F = self.hand.fk(q, self.frames, T)[self.frame_idx]
         c = np.einsum("kij,kj->ki", F[:, :3, :3], self.off) + F[:, :3, 3]
         R, t = self.T_wo[:3, :3], self.T_wo[:3, 3]
@@ -210,9 +235,7 @@ class ContactProblem:
         sd = sd_c - self.radii
         nrm = n_obj @ R.T  # outward world normals
         link_sp = np.array([g[np.argmin(sd[g])] for g in (self.link_spheres[l] for l in self.links)], int)
-        self._cache_x = x.copy()
-        self._cache = (q, T, c, sd, nrm, link_sp)
-        return self._cache
+        return q, T, c, sd, nrm, link_sp
 
     def _point_jacobians(self, q, T, frames, points) -> np.ndarray:
         """(k,3,n+6) Jacobians of world points rigidly attached to ``frames`` w.r.t. [q_ind; world twist]."""
@@ -238,15 +261,7 @@ class ContactProblem:
         rows.append(o.contact_weight * sd[c_idx])  # intended links on the surface
         viol = o.penetration_margin_m - sd  # every sphere out of the object
         rows.append(self._w_pen * np.maximum(viol, 0.0))
-        # force-closure surrogate: net wrench of unit inward normals at the intended contacts
-        k = max(len(c_idx), 1)
-        L = 0.1
-        n_in = -nrm[c_idx]
-        p_c = c[c_idx] + self.radii[c_idx, None] * n_in  # the sphere's point towards the object
-        d_c = self.center - p_c
-        dist_c = np.linalg.norm(d_c, axis=1, keepdims=True) + 1e-9
-        u = d_c / dist_c  # unit directions to the centre of mass: a smooth stand-in for the inward normals
-        wrench = np.r_[u.sum(0), np.cross(p_c - self.center, n_in).sum(0) / L] / k
+        wrench, (k, L, n_in, u, dist_c) = self._wrench(c, nrm, c_idx)
         rows.append(o.fc_weight * wrench)
         sc_r, sc_data = self._self_collision(q, T, c)
         rows.append(o.self_collision_weight * sc_r)
@@ -265,10 +280,10 @@ class ContactProblem:
         Jl[self.n:, self.n:] = pin.Jexp6(pin.Motion(-xi[:3], -xi[3:])) @ Ad
         act = np.flatnonzero(viol > 0)
         used = np.unique(np.r_[c_idx, act]).astype(int)
-        Jp = np.zeros((len(self.spheres), 3, m))
+        Jp = np.zeros((len(self.sphere_frame), 3, m))
         Jp[used] = self._point_jacobians(q, T, [self.sphere_frame[i] for i in used], c[used])
         Jc = o.contact_weight * np.einsum("ki,kin->kn", nrm[c_idx], Jp[c_idx])
-        Jg = np.zeros((len(self.spheres), m))
+        Jg = np.zeros((len(self.sphere_frame), m))
         Jg[act] = -self._w_pen * np.einsum("ki,kin->kn", nrm[act], Jp[act])
         # d/dx Σ (p_i − c) × n_i = Σ −[n_i]× J_p,i (normals constant per face)
         Jt = -np.cross(n_in[:, :, None], Jp[c_idx], axis=1).sum(0) / (L * k)
@@ -283,6 +298,19 @@ class ContactProblem:
         Jf[self.n + 3:, self.n + 3:] = o.wrist_fidelity_m_per_rad * np.eye(3)
         J = np.vstack([Jc, Jg, Jfc, Jsc]) @ Jl
         return r, np.vstack([J, Jf])
+
+    def _wrench(self, c, nrm, c_idx):
+        """The force-closure surrogate: the net wrench of unit inward normals at the intended contacts (module doc),
+        and what its Jacobian needs."""
+        k = max(len(c_idx), 1)
+        L = 0.1
+        n_in = -nrm[c_idx]
+        p_c = c[c_idx] + self.radii[c_idx, None] * n_in  # the sphere's point towards the object
+        d_c = self.center - p_c
+        dist_c = np.linalg.norm(d_c, axis=1, keepdims=True) + 1e-9
+        u = d_c / dist_c  # unit directions to the centre of mass: a smooth stand-in for the inward normals
+        wrench = np.r_[u.sum(0), np.cross(p_c - self.center, n_in).sum(0) / L] / k
+        return wrench, (k, L, n_in, u, dist_c)
 
     def _self_collision(self, q, T, c):
         if not len(self.pairs):
@@ -311,7 +339,31 @@ class ContactProblem:
         return J
 
     # ------------------------------------------------------------------ solve
-    def solve(self) -> OptimiseResult:
+    def stages(self) -> tuple[tuple[float, int], ...]:
+        """(penetration weight, iterations) of the two stages: soft so the hand can wrap, then nearly hard."""
+        o = self.opt
+        return ((o.penetration_weight, o.max_evaluations), (o.final_penetration_weight, o.final_evaluations))
+
+    def solve(self, backend: str = "auto") -> OptimiseResult:
+        """The refinement (two penetration-weight stages, :meth:`stages`) in the C++ kernel (``backend`` "core",
+        :mod:`.kernel`) or in NumPy ("numpy", :meth:`solve_numpy`); "auto": the kernel when it is compiled."""
+        if backend not in BACKENDS:
+            raise RefinementInputError(f"unknown refinement backend {backend!r}; valid: {', '.join(BACKENDS)}")
+        if backend != "numpy":
+            from .kernel import KernelProblem, refinement_kernel  # deferred: compiles on first use
+
+            kernel = refinement_kernel(self.hand, self.cover)
+            if kernel.available:
+                t0 = time.perf_counter()
+                sol = KernelProblem(self, kernel).solve(self.stages())
+                return self._result_at(sol.q_independent, sol.q, sol.T_world_wrist, sol.cost, sol.iterations,
+                                       time.perf_counter() - t0, sol.status, sol.message, "core")
+            if backend == "core":
+                raise RefinementInputError(f"{self.hand.name}: no compiled refinement kernel "
+                                           f"({kernel.compiled.fallback_reason}); valid backends: numpy, auto")
+        return self.solve_numpy()
+
+    def solve_numpy(self) -> OptimiseResult:
         """Two projected Levenberg–Marquardt stages (penetration weight soft, then final): steps from (JᵀJ + λ diag(JᵀJ)) δ = −Jᵀr clipped into the bounds, λ
         lowered after a step that decreases the cost and raised until one does. The normal equations are
         (n+6)² whatever the number of residual rows (hundreds of sphere and pair hinges)."""
@@ -319,9 +371,7 @@ class ContactProblem:
         lo, hi = self.bounds()
         x = np.clip(self.x0(), lo, hi)
         nfev = 0
-        # two stages on the penetration weight (a continuation): soft so the hand can wrap, then nearly hard
-        for w_pen, iters in ((self.opt.penetration_weight, self.opt.max_evaluations),
-                             (self.opt.final_penetration_weight, self.opt.final_evaluations)):
+        for w_pen, iters in self.stages():
             self._w_pen = w_pen
             x, cost, n, status, message = self._lm(x, lo, hi, iters)
             nfev += n
@@ -362,20 +412,24 @@ class ContactProblem:
 
     def result(self, x, cost, nfev, seconds, status, message) -> OptimiseResult:
         x = np.asarray(x, float)
-        q, T, c, sd, nrm, c_idx = self._evaluate(x)
+        q, T = self.pose(x)
+        return self._result_at(x[:self.n], q, T, cost, nfev, seconds, status, message, "numpy")
+
+    def _result_at(self, q_ind, q, T, cost, nfev, seconds, status, message, backend) -> OptimiseResult:
+        _, _, c, sd, nrm, c_idx = self._at_pose(q, T)
         sc, _ = self._self_collision(q, T, c)
-        k = len(c_idx)
-        wrench = self.residuals(x)[k + len(sd):k + len(sd) + 6] / max(self.opt.fc_weight, 1e-12)
+        wrench, _ = self._wrench(c, nrm, c_idx)
         return OptimiseResult(
-            q=read_only(q), q_independent=read_only(x[:self.n]), T_world_wrist=read_only(T), links=self.links,
+            q=read_only(q), q_independent=read_only(q_ind), T_world_wrist=read_only(T), links=self.links,
             contact_gaps_m=read_only(sd[c_idx]), max_penetration_m=float(max(0.0, -sd.min())),
             self_overlap_m=float(max(0.0, sc.max(initial=0.0) - self.opt.self_collision_margin_m)),
             net_wrench=float(np.linalg.norm(wrench)), cost=float(cost), iterations=int(nfev), seconds=float(seconds),
-            solver_status=int(status), solver_message=str(message),
+            solver_status=int(status), solver_message=str(message), backend=backend,
         )
 
 
 def refine_contacts(hand, q, T_world_wrist, intent: ContactIntent, parts: ConvexParts, T_world_object,
-                    center_world, options: OptimiseOptions | None = None) -> OptimiseResult:
-    """Solve the contact refinement of one grasp from the mapped (q, T_world_wrist) (module doc)."""
-    return ContactProblem(hand, intent, parts, T_world_object, q, T_world_wrist, center_world, options).solve()
+                    center_world, options: OptimiseOptions | None = None, backend: str = "auto") -> OptimiseResult:
+    """Solve the contact refinement of one grasp from the mapped (q, T_world_wrist) (module doc; ``backend`` as
+    :meth:`ContactProblem.solve`)."""
+    return ContactProblem(hand, intent, parts, T_world_object, q, T_world_wrist, center_world, options).solve(backend)

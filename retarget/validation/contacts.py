@@ -58,16 +58,25 @@ class ContactSet:
 PER_LINK_EXACT = 16
 
 
-def _link_distances(obj, pts, links, threshold, T_world_object) -> np.ndarray:
+def _by_link(link_id: np.ndarray) -> list[np.ndarray]:
+    """The sample indices of each link present, links in order of first appearance (a stable grouping)."""
+    order = np.argsort(link_id, kind="stable")
+    ids, start = np.unique(link_id[order], return_index=True)
+    groups = np.split(order, start[1:])
+    return [groups[k] for k in np.argsort([g[0] for g in groups], kind="stable")]
+
+
+def _link_distances(obj, pts, groups, threshold, T_world_object) -> np.ndarray:
     """Signed distances of the samples: exact where the hull's lower bound allows a contact (≤ ``threshold``) and,
-    per link, at its ``PER_LINK_EXACT`` samples of smallest lower bound (so ``min_distance_per_link`` is an exact
-    sample distance); the hull's lower bound elsewhere (those samples cannot be contacts)."""
-    lb = obj.hull_lower_bound(pts, T_world_object)
+    per link (``groups``: its sample indices), at its ``PER_LINK_EXACT`` samples of smallest lower bound (so
+    ``min_distance_per_link`` is an exact sample distance); the hull's lower bound elsewhere (those samples cannot
+    be contacts)."""
+    lb = obj.hull_lower_bound(pts, T_world_object, level=threshold)  # exact only up to the threshold
     need = lb <= threshold
-    for link in dict.fromkeys(links):
-        sel = np.flatnonzero(links == link)
+    for sel in groups:
         if not need[sel].any():
-            need[sel[np.argsort(lb[sel])[:PER_LINK_EXACT]]] = True
+            lb_sel = obj.hull_lower_bound(pts[sel], T_world_object)  # this link's bounds in full: its nearest samples
+            need[sel[np.argsort(lb_sel)[:PER_LINK_EXACT]]] = True
     sd = lb.copy()
     idx = np.flatnonzero(need)
     if len(idx):
@@ -86,14 +95,15 @@ def find_contacts(hand, q, T_world_wrist, obj, T_world_object=None, *, threshold
                        sample_spacing)
     if len(pts) == 0:
         return empty
-    links = np.array([geo.shapes[g].link for g in gid])
-    sd, exact = _link_distances(obj, pts, links, threshold, T_world_object)
+    link_id = geo.shape_link[gid]
+    groups = _by_link(link_id)
+    sd, exact = _link_distances(obj, pts, groups, threshold, T_world_object)
     per_link = {}
     best = []
-    for link in dict.fromkeys(links):
-        sel = np.flatnonzero((links == link) & exact)
+    for g in groups:
+        sel = g[exact[g]]
         j = sel[np.argmin(sd[sel])]
-        per_link[str(link)] = float(sd[j])
+        per_link[geo.link_names[link_id[j]]] = float(sd[j])
         if sd[j] <= threshold:
             best.append(j)
     if not best:
@@ -103,7 +113,7 @@ def find_contacts(hand, q, T_world_wrist, obj, T_world_object=None, *, threshold
     c, _, _, n_out = obj.closest_points(pts[best], T_world_object)
     n_in = -n_out / np.linalg.norm(n_out, axis=1, keepdims=True)
     return ContactSet(
-        points=c, normals=n_in, links=tuple(str(links[j]) for j in best),
+        points=c, normals=n_in, links=tuple(geo.link_names[link_id[j]] for j in best),
         geometries=tuple(geo.shapes[gid[j]].name for j in best), distances=sd[best], hand_points=pts[best],
         threshold=threshold, sample_spacing=sample_spacing, min_distance_per_link=per_link,
     )

@@ -101,6 +101,11 @@ class HandGeometry:
         )
         if not self.shapes:
             raise ValidationInputError(f"hand {hand.name!r} has no collision geometry: cannot test contacts")
+        # per geometry its link's name and a link index (first appearance order): samples map to links by indexing
+        names = [s.link for s in self.shapes]
+        self.link_names: tuple[str, ...] = tuple(dict.fromkeys(names))
+        self.shape_link = np.array([self.link_names.index(n) for n in names], np.int64)
+        self.shape_link.flags.writeable = False
 
     def poses(self, q, T_world_wrist=None) -> np.ndarray:
         """T_world_geometry (G,4,4) at the full joint vector q."""

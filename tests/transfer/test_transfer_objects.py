@@ -275,6 +275,10 @@ def test_hull_lower_bound_and_the_culled_distance_are_exact_where_they_must_be()
     exact = obj.signed_distance(pw, T)
     lb = obj.hull_lower_bound(pw, T)
     assert np.all(lb <= exact + 1e-9)
+    for level in (-0.01, 0.0, 0.005):  # the early-exit bound: the full one up to the level, above it elsewhere
+        lb_level = obj.hull_lower_bound(pw, T, level=level)
+        np.testing.assert_allclose(lb_level[lb <= level], lb[lb <= level], rtol=0, atol=1e-15)
+        assert np.all(lb_level[lb > level] > level) and np.all(lb_level <= lb)
     for level in (0.0, 0.005):
         cut = obj.signed_distance_below(pw, level, T)
         sel = (exact <= level) | (cut <= level)

@@ -113,7 +113,48 @@ def test_contact_jacobian_matches_finite_differences(inspire):
     assert err.max() < 1e-4 + 1e-3 * np.abs(J_fd[smooth]).max()
 
 
-def test_refinement_closes_the_gap_without_penetration(inspire):
+def test_kernel_rows_are_the_numpy_problem_and_their_jacobian_its_derivative(inspire):
+    """The C++ kernel's rows (retarget.refinement.kernel) at a perturbed pose: penetration, self-collision,
+    contact and force-closure rows equal ContactProblem's NumPy values before weighting; its Jacobian equals central
+    differences of its own rows where they are smooth."""
+    from retarget.refinement.kernel import KernelProblem, refinement_kernel
+
+    q = inspire.coupling.expand(0.3 * inspire.upper_independent + 0.7 * inspire.lower_independent)
+    obj, T_wo = box_in_front(inspire, q, half=0.03)
+    tip, mcp = inspire.keypoints(q, ["index_tip", "index_mcp"])
+    T_wo[:3, 3] -= 0.02 * (tip - mcp) / np.linalg.norm(tip - mcp)  # the box's face 5 mm behind the index tip
+    P = _problem(inspire, q, obj, T_wo, intent_for_grasp_type(inspire, "power"))
+    kernel = refinement_kernel(inspire, P.cover)
+    if not kernel.available:
+        pytest.skip(f"no compiled kernel: {kernel.compiled.fallback_reason}")
+    K = KernelProblem(P, kernel)
+    rng = np.random.default_rng(1)
+    x = np.clip(np.asarray(K.core.anchor) + np.r_[0.1 * rng.standard_normal(P.n), 2e-3 * rng.standard_normal(3),
+                                                   0.02 * rng.standard_normal(3)], K.core.lower, K.core.upper)
+    r, J = K.evaluate(x)
+    q_x, T_x = K.pose(x)
+    _, _, c, sd, nrm, c_idx = P._at_pose(q_x, T_x)
+    a, S = K.rows["penetration"]
+    pen = np.maximum(P.opt.penetration_margin_m - sd, 0.0)
+    assert (pen > 0).sum() >= 3  # the case exercises the penetration rows
+    np.testing.assert_allclose(r[a:a + S], pen, rtol=0, atol=1e-12)
+    a, n_pairs = K.rows["self_collision"]
+    np.testing.assert_allclose(r[a:a + n_pairs], P._self_collision(q_x, T_x, c)[0], rtol=0, atol=1e-12)
+    a, k = K.rows["contact"]
+    np.testing.assert_allclose(r[a:a + k], sd[c_idx], rtol=0, atol=1e-12)
+    a, _ = K.rows["force_closure"]
+    np.testing.assert_allclose(r[a:a + 6], P._wrench(c, nrm, c_idx)[0], rtol=0, atol=1e-12)
+    eps = 1e-7
+    J_fd = np.stack([(K.evaluate(x + eps * e)[0] - K.evaluate(x - eps * e)[0]) / (2 * eps)
+                     for e in np.eye(len(x))], 1)
+    act = np.flatnonzero(r != 0)
+    smooth = act[np.all(np.abs(J_fd[act]) < 1e3, axis=1)]  # hinge kinks and nearest-sphere switches are not
+    assert len(smooth) > 0.9 * len(act)
+    assert np.abs(J - J_fd)[smooth].max() < 1e-5 * max(1.0, np.abs(J_fd[smooth]).max())
+
+
+@pytest.mark.parametrize("backend", ["core", "numpy"])
+def test_refinement_closes_the_gap_without_penetration(inspire, backend):
     q = inspire.coupling.expand(0.3 * inspire.upper_independent + 0.7 * inspire.lower_independent)
     obj, T_wo = box_in_front(inspire, q)
     intent = intent_for_grasp_type(inspire, "precision")
@@ -128,8 +169,10 @@ def test_refinement_closes_the_gap_without_penetration(inspire):
     P = _problem(inspire, q, obj, T_wo, intent, no_fc)
     r0 = P.result(P.x0(), 0.0, 0, 0.0, 0, "start")
     assert 0.006 < r0.contact_gaps_m[1] < 0.013
-    r = P.solve()
-    assert r.iterations >= 1 and r.solver_message in ("converged_gradient", "converged_cost", "max_iterations")
+    r = P.solve(backend)
+    assert r.backend == backend
+    assert r.iterations >= 1 and r.solver_message in ("converged_gradient", "converged_cost", "converged_step",
+                                                      "max_iterations")
     assert r.contact_gaps_m[1] < r0.contact_gaps_m[1] - 0.003  # the index tip moved onto the box
     assert r.contact_gaps_m[1:].max() < 0.004  # index and middle tips within 4 mm (the execution closes the rest)
     assert r.contact_gaps_m[0] < r0.contact_gaps_m[0]  # the thumb closer than it started
