@@ -141,7 +141,7 @@ def main() -> None:
     records = {}
     print("| hand | grasps | mapped converged | refined | held (every MuJoCo check) | held by re-seat | FC margin > 0 "
           "(refined q) | FC margin > 0 (settled, held) | max pen. mm (refined q) | max pen. mm (settled, held) "
-          "| self-coll. | mean tip displ. mm | ms/grasp (median) | vendor held | vendor hull pen. mm |")
+          "| self-coll. | mean tip displ. mm | ms/grasp wall / CPU (median) | vendor held | vendor hull pen. mm |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for name in args.hands:
         hand = load_hand(name)
@@ -167,7 +167,8 @@ def main() -> None:
         held, by_seat, s_fc, _, _ = held_figures(s["per_frame"])
         print(f"| {name} | {n} | {conv}/{n} | {round(s['refined_fraction'] * n)}/{n} | "
               f"{round(s['hold_fraction'] * n)}/{n} ({100 * s['hold_fraction']:.0f} %) | {by_seat} | {fc_pos}/{n} | "
-              f"{s_fc}/{len(held)} | {mp} | {smp} | {sc} | {td} | {s['ms_per_grasp']:.0f} | {vh} | {vp} |", flush=True)
+              f"{s_fc}/{len(held)} | {mp} | {smp} | {sc} | {td} | {s['ms_per_grasp']:.0f} / {s['cpu_ms_per_grasp']:.0f} "
+              f"| {vh} | {vp} |", flush=True)
         for x in s["per_frame"]:
             print(f"    {x['dexmv_frame']}: {x['status']} [{x['strategy']}, {x['attempts']} attempts]: {x['reason']} "
                   f"(fc {x['fc_margin']}, settled fc {x['settled_fc_margin']}, pen {x['max_penetration_mm']} mm, "
@@ -187,7 +188,13 @@ def ycb_row(name: str, rec: list[dict]) -> str:
     return (f"| {name} | {n} | {len(ref)}/{n} | {len(held)}/{n} ({100 * len(held) / n:.0f} %) | "
             f"{by_seat} | {sum((x['fc_margin'] or 0) > 0 for x in rec)}/{n} | {held_fc}/{len(held)} | "
             f"{pen} | {max(spen) if spen else '-'} | {sum(x['self_collision'] for x in rec)} | "
-            f"{tips:.1f} | {np.median([x['ms'] for x in rec]):.0f} |")
+            f"{tips:.1f} | {np.median([x['ms'] for x in rec]):.0f} / {_cpu(rec)} |")
+
+
+def _cpu(rec: list[dict]) -> str:
+    """The median CPU ms per grasp ('-' in records written before it was recorded)."""
+    cpu = [x["cpu_ms"] for x in rec if x.get("cpu_ms") is not None]
+    return f"{np.median(cpu):.0f}" if cpu else "-"
 
 
 def main_ycb(args) -> None:
@@ -195,7 +202,7 @@ def main_ycb(args) -> None:
     print(f"human grasps: {sum(g[4] for g in grasps)}/{len(grasps)} usable (synthesis verdict)")
     print("| hand | grasps | refined | held (every MuJoCo check) | held by re-seat | FC margin > 0 (refined q) "
           "| FC margin > 0 (settled, held) | max pen. mm (refined q) | max pen. mm (settled, held) | self-coll. "
-          "| mean tip displ. mm | ms/grasp (median) |")
+          "| mean tip displ. mm | ms/grasp wall / CPU (median) |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     records = {}
     for name in args.hands:

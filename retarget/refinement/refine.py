@@ -119,6 +119,9 @@ class RefinedGrasp:
     optimise_seconds: float = 0.0
     mujoco_seconds: float = 0.0
     seconds: float = 0.0
+    # the process's CPU time over the grasp (wall ``seconds`` grows with other work on a shared machine; the
+    # refinement runs on one thread, so this is its own time)
+    cpu_seconds: float = float("nan")
     checks: dict = field(default_factory=dict)
     optimisation: OptimiseResult | None = None
     execution: ExecutionOutcome | None = None
@@ -160,7 +163,8 @@ class RefinedGrasp:
             "max_penetration_mm": num(self.max_penetration_m, 1000), "self_collision": bool(self.self_collision),
             "tip_displacement_mm": num(self.tip_displacement_m, 1000), "iterations": self.iterations,
             "optimise_ms": round(1000 * self.optimise_seconds, 1), "mujoco_ms": round(1000 * self.mujoco_seconds, 1),
-            "ms": round(1000 * self.seconds, 1), "checks": dict(self.checks),
+            "ms": round(1000 * self.seconds, 1), "cpu_ms": num(self.cpu_seconds, 1000, 1),
+            "checks": dict(self.checks),
             "strategy": self.strategy, "attempts": self.attempts,
             "attempt_log": [{"strategy": a, "status": b, "reason": c} for a, b, c in self.attempt_log], "mapping_converged": bool(self.mapping_converged),
             "wrist_turn_deg": num(self.wrist_turn_deg, 1, 1), "wrist_shift_mm": num(self.wrist_shift_m, 1000, 1),
@@ -202,6 +206,8 @@ class RefinementResult:
             "self_collision_fraction": sum(x.self_collision for x in refined) / n if n else 0.0,
             "mean_tip_displacement_mm": 1000 * float(np.mean(tips)) if tips else None,
             "ms_per_grasp": 1000 * float(np.median([x.seconds for x in g])) if n else None,
+            "cpu_ms_per_grasp": 1000 * float(np.nanmedian([x.cpu_seconds for x in g])) if n and any(
+                np.isfinite(x.cpu_seconds) for x in g) else None,
             "statuses": {s: sum(x.status == s for x in g) for s in STATUSES if any(x.status == s for x in g)},
             "per_frame": [x.to_dict() for x in g],
         }
@@ -411,7 +417,7 @@ def refine_one(hand, q, T_world_wrist, tool, parts, T_world_object, *, keypoints
     the palm placed on the object, then the same refinement with the grasp type's intent; more rounds while none
     held, :data:`.reseat.RESEAT_ROUNDS`), the first that holds kept. Numbers (displacement, times) are from the
     mapped pose and over every attempt."""
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     o = options or RefineOptions()
     T_wo = np.asarray(T_world_object, float)
     if intent is None:
@@ -441,7 +447,7 @@ def refine_one(hand, q, T_world_wrist, tool, parts, T_world_object, *, keypoints
     disp, turn, shift = _displacement(hand, best.q, best.T_world_wrist, q, T_world_wrist)
     return replace(best, q_mapped=read_only(q), T_world_wrist_mapped=read_only(T_world_wrist), tip_displacement_m=disp,
                    wrist_turn_deg=turn, wrist_shift_m=shift, attempt_log=tuple(log), optimise_seconds=t_opt,
-                   mujoco_seconds=t_mj, seconds=time.perf_counter() - t0)
+                   mujoco_seconds=t_mj, seconds=time.perf_counter() - t0, cpu_seconds=time.process_time() - c0)
 
 
 def _reseat_round(hand, q, T_world_wrist, tool, parts, T_wo, intent, o: RefineOptions, scene, frame, round_,
