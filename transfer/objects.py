@@ -381,8 +381,14 @@ class ToolObject:
         return np.asarray(self._trees()[3].winding_number(p), dtype=float)
 
     def contains(self, points, T_world_object=None) -> np.ndarray:
-        """Inside test (N,) bool: w > ½."""
-        return self.winding_number(points, T_world_object) > 0.5
+        """Inside test (N,) bool: w > ½. Only points inside the hull's bounding planes get a winding number: from a
+        point outside the convex hull every triangle lies in an open half-space away from it, so |w| < ½ there."""
+        p = self._points(points, T_world_object)
+        out = np.zeros(len(p), bool)
+        near = np.flatnonzero(self.hull_lower_bound(p, level=0.0) <= 0.0)
+        if len(near):
+            out[near] = self.winding_number(p[near]) > 0.5
+        return out
 
     def closest_points(self, points, T_world_object=None):
         """(closest (N,3), distance (N,), face (N,), outward normal (N,3)) — world frame when a pose is given."""

@@ -73,10 +73,13 @@ def _link_distances(obj, pts, groups, threshold, T_world_object) -> np.ndarray:
     be contacts)."""
     lb = obj.hull_lower_bound(pts, T_world_object, level=threshold)  # exact only up to the threshold
     need = lb <= threshold
-    for sel in groups:
-        if not need[sel].any():
-            lb_sel = obj.hull_lower_bound(pts[sel], T_world_object)  # this link's bounds in full: its nearest samples
-            need[sel[np.argsort(lb_sel)[:PER_LINK_EXACT]]] = True
+    far = [sel for sel in groups if not need[sel].any()]
+    if far:  # links with no sample within the threshold: their bounds in full (one call), for their nearest samples
+        idx = np.concatenate(far)
+        full = np.empty(len(pts))
+        full[idx] = obj.hull_lower_bound(pts[idx], T_world_object)
+        for sel in far:
+            need[sel[np.argsort(full[sel])[:PER_LINK_EXACT]]] = True
     sd = lb.copy()
     idx = np.flatnonzero(need)
     if len(idx):
@@ -84,20 +87,56 @@ def _link_distances(obj, pts, groups, threshold, T_world_object) -> np.ndarray:
     return sd, need
 
 
-def find_contacts(hand, q, T_world_wrist, obj, T_world_object=None, *, threshold: float = DEFAULT_CONTACT_THRESHOLD,
-                  sample_spacing: float = DEFAULT_SAMPLE_SPACING) -> ContactSet:
-    """Contacts between ``hand`` at full joints ``q`` and wrist pose ``T_world_wrist`` and the ToolObject ``obj``
-    at ``T_world_object`` (None: the object frame is the world). See the module docstring for the method."""
+@dataclass(frozen=True, eq=False)
+class NearSamples:
+    """The hand's surface samples near the object at one grasp (:func:`near_samples`): ``geo``, ``poses``, the
+    object's world box ``lo``/``hi``, ``points`` (S,3), ``gid`` (S,) as :func:`samples_near_object` gives them for
+    ``threshold``; ``sd`` (S,) their signed distances, exact where ``exact`` (every sample within ``threshold``, and
+    each link's nearest few), a lower bound above ``threshold`` elsewhere. One computation serves a grasp's contact
+    and penetration checks (:func:`retarget.validation.report.validate_grasp`)."""
+
+    geo: object
+    poses: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+    points: np.ndarray
+    gid: np.ndarray
+    sd: np.ndarray
+    exact: np.ndarray
+    threshold: float
+    sample_spacing: float
+
+
+def near_samples(hand, q, T_world_wrist, obj, T_world_object=None, *, threshold: float = DEFAULT_CONTACT_THRESHOLD,
+                 sample_spacing: float = DEFAULT_SAMPLE_SPACING) -> NearSamples:
+    """The :class:`NearSamples` of a grasp (the distances :func:`find_contacts` needs)."""
     if not (np.isfinite(threshold) and 0 <= threshold <= 0.05):
         raise ValidationInputError(f"contact threshold must be in 0 .. 0.05 m (metres), got {threshold}")
-    geo, _, _, _, pts, gid = samples_near_object(hand, q, T_world_wrist, obj, T_world_object, threshold, sample_spacing)
+    geo, poses, lo, hi, pts, gid = samples_near_object(hand, q, T_world_wrist, obj, T_world_object, threshold,
+                                                       sample_spacing)
+    if len(pts):
+        sd, exact = _link_distances(obj, pts, _by_link(geo.shape_link[gid]), threshold, T_world_object)
+    else:
+        sd, exact = np.zeros(0), np.zeros(0, bool)
+    return NearSamples(geo, poses, lo, hi, pts, gid, sd, exact, float(threshold), float(sample_spacing))
+
+
+def find_contacts(hand, q, T_world_wrist, obj, T_world_object=None, *, threshold: float = DEFAULT_CONTACT_THRESHOLD,
+                  sample_spacing: float = DEFAULT_SAMPLE_SPACING, samples: NearSamples | None = None) -> ContactSet:
+    """Contacts between ``hand`` at full joints ``q`` and wrist pose ``T_world_wrist`` and the ToolObject ``obj``
+    at ``T_world_object`` (None: the object frame is the world). See the module docstring for the method.
+    ``samples``: this grasp's :func:`near_samples` for the same threshold and spacing, if already computed."""
+    if samples is None or samples.threshold != threshold or samples.sample_spacing != sample_spacing:
+        samples = near_samples(hand, q, T_world_wrist, obj, T_world_object, threshold=threshold,
+                               sample_spacing=sample_spacing)
+    geo, pts, gid = samples.geo, samples.points, samples.gid
     empty = ContactSet(np.zeros((0, 3)), np.zeros((0, 3)), (), (), np.zeros(0), np.zeros((0, 3)), threshold,
                        sample_spacing)
     if len(pts) == 0:
         return empty
     link_id = geo.shape_link[gid]
     groups = _by_link(link_id)
-    sd, exact = _link_distances(obj, pts, groups, threshold, T_world_object)
+    sd, exact = samples.sd, samples.exact
     per_link = {}
     best = []
     for g in groups:

@@ -78,13 +78,21 @@ def _lattice_in_box(lo: np.ndarray, hi: np.ndarray, h: float) -> np.ndarray:
 
 
 def penetration(hand, q, T_world_wrist, obj, T_world_object=None, *, voxel: float = DEFAULT_VOXEL,
-                sample_spacing: float = DEFAULT_SAMPLE_SPACING) -> PenetrationResult:
-    """Maximum penetration depth and intersection volume of the hand at (q, T_world_wrist) and the object."""
+                sample_spacing: float = DEFAULT_SAMPLE_SPACING, samples=None) -> PenetrationResult:
+    """Maximum penetration depth and intersection volume of the hand at (q, T_world_wrist) and the object.
+    ``samples``: this grasp's :func:`retarget.validation.contacts.near_samples` at the same spacing, if already
+    computed (the contact check's: its extra geometries lie outside the object's box, and its distances are exact
+    wherever they are ≤ 0, all this check reads)."""
     if not (np.isfinite(voxel) and 1e-4 <= voxel <= 0.01):
         raise ValidationInputError(f"voxel size must be in 0.1 mm .. 1 cm (metres), got {voxel}")
-    geo, poses, lo, hi, pts, gid = samples_near_object(hand, q, T_world_wrist, obj, T_world_object, 0.0, sample_spacing)
-    # only sd < 0 is used below: points outside the hull (sd > 0 for sure) are not queried exactly
-    sd = obj.signed_distance_below(pts, 0.0, T_world_object) if len(pts) else np.zeros(0)
+    if samples is not None and samples.sample_spacing == sample_spacing and samples.threshold >= 0:
+        geo, poses, lo, hi, pts, gid, sd = (samples.geo, samples.poses, samples.lo, samples.hi, samples.points,
+                                            samples.gid, samples.sd)
+    else:
+        geo, poses, lo, hi, pts, gid = samples_near_object(hand, q, T_world_wrist, obj, T_world_object, 0.0,
+                                                           sample_spacing)
+        # only sd < 0 is used below: points outside the hull (sd > 0 for sure) are not queried exactly
+        sd = obj.signed_distance_below(pts, 0.0, T_world_object) if len(pts) else np.zeros(0)
     depth_link: dict[str, float] = {}
     for g in np.unique(gid[sd < 0]) if len(sd) else []:
         link = geo.shapes[g].link

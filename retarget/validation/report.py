@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from .contacts import DEFAULT_CONTACT_THRESHOLD, ContactSet, find_contacts
+from .contacts import DEFAULT_CONTACT_THRESHOLD, ContactSet, find_contacts, near_samples
 from .errors import ValidationInputError
 from .force_closure import DEFAULT_K, ForceClosureResult, force_closure
 from .gravity import unit_gravity_dir
@@ -200,15 +200,19 @@ def validate_grasp(
         g_dir, mj_options = resolve_gravity_dir(gravity_dir, mj_options)
     else:
         g_dir = _unit_or_default(gravity_dir)
+    # one set of samples and distances for the contact and the penetration checks
+    near = near_samples(hand, q, T_world_wrist, obj, T_world_object, threshold=o.contact_threshold,
+                        sample_spacing=o.sample_spacing)
     contacts = find_contacts(hand, q, T_world_wrist, obj, T_world_object, threshold=o.contact_threshold,
-                             sample_spacing=o.sample_spacing)
+                             sample_spacing=o.sample_spacing, samples=near)
     fc = None
     if len(contacts):
         com = obj.center_of_mass if T_world_object is None else (
             np.asarray(T_world_object)[:3, :3] @ obj.center_of_mass + np.asarray(T_world_object)[:3, 3]
         )
         fc = force_closure(contacts.points, contacts.normals, o.mu, o.k, center=com)
-    pen = penetration(hand, q, T_world_wrist, obj, T_world_object, voxel=o.voxel, sample_spacing=o.sample_spacing)
+    pen = penetration(hand, q, T_world_wrist, obj, T_world_object, voxel=o.voxel, sample_spacing=o.sample_spacing,
+                      samples=near)
     sc = self_collision(hand, q)
     mj, skipped = None, "not requested (pass mujoco=True)"
     if mj_options is not None:

@@ -285,6 +285,9 @@ def test_hull_lower_bound_and_the_culled_distance_are_exact_where_they_must_be()
         np.testing.assert_allclose(cut[sel], exact[sel], atol=1e-12)
         assert np.all(cut[~sel] > level)
     assert (exact < 0).any() and ((exact > 0) & (lb < 0)).any()  # the hole: outside the torus, inside its hull
+    # contains asks the winding number only inside the hull's planes: the same verdict as asking it everywhere
+    far = np.vstack([pw, T[:3, 3] + rng.uniform(-0.2, 0.2, size=(2000, 3))])
+    np.testing.assert_array_equal(obj.contains(far, T), obj.winding_number(far, T) > 0.5)
 
 
 def test_a_mesh_file_in_millimetres_is_decomposed_in_metres(tmp_path):

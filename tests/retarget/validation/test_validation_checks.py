@@ -87,6 +87,22 @@ def test_a_buried_link_counts_its_whole_volume_and_its_depth(probe):
     assert res.volume_m3 == pytest.approx(2 * 4 / 3 * np.pi * R_TIP**3, rel=0.03)
 
 
+@pytest.mark.parametrize("depth", [-0.004, 0.003])
+def test_the_report_shares_one_set_of_samples_between_contacts_and_penetration(probe, depth):
+    """validate_grasp computes the samples and distances once (contacts.near_samples) for both checks: each gives
+    what it gives computed on its own."""
+    from retarget.validation.report import validate_grasp
+
+    obj, T = box_above_tip(-depth)
+    rep = validate_grasp(probe, np.zeros(2), None, obj, T)
+    alone = penetration(probe, np.zeros(2), None, obj, T)
+    assert rep.penetration.to_dict() == alone.to_dict() and (alone.max_depth_m > 0) == (depth > 0)
+    c = find_contacts(probe, np.zeros(2), None, obj, T)
+    assert rep.contacts.links == c.links and len(c) == 1
+    np.testing.assert_array_equal(rep.contacts.distances, c.distances)
+    np.testing.assert_array_equal(rep.contacts.points, c.points)
+
+
 def test_no_penetration_is_zero(probe):
     obj, T = box_above_tip(0.004)
     res = penetration(probe, np.zeros(2), None, obj, T)
