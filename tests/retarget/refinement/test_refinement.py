@@ -153,6 +153,23 @@ def test_kernel_rows_are_the_numpy_problem_and_their_jacobian_its_derivative(ins
     assert np.abs(J - J_fd)[smooth].max() < 1e-5 * max(1.0, np.abs(J_fd[smooth]).max())
 
 
+def test_without_a_compiled_kernel_the_refinement_runs_in_numpy_and_says_so(inspire, monkeypatch):
+    import types
+
+    import retarget.refinement.kernel as kernel_module
+
+    q = inspire.coupling.expand(0.3 * inspire.upper_independent + 0.7 * inspire.lower_independent)
+    obj, T_wo = box_in_front(inspire, q)
+    P = _problem(inspire, q, obj, T_wo, intent_for_grasp_type(inspire, "precision"), OptimiseOptions(max_evaluations=3))
+    missing = types.SimpleNamespace(available=False, compiled=types.SimpleNamespace(fallback_reason="no gcc here"))
+    monkeypatch.setattr(kernel_module, "refinement_kernel", lambda hand, spheres: missing)
+    assert P.solve().backend == "numpy"
+    with pytest.raises(RefinementInputError, match="no gcc here.*valid backends: numpy, auto"):
+        P.solve("core")
+    with pytest.raises(RefinementInputError, match="valid: auto, core, numpy"):
+        P.solve("fortran")
+
+
 @pytest.mark.parametrize("backend", ["core", "numpy"])
 def test_refinement_closes_the_gap_without_penetration(inspire, backend):
     q = inspire.coupling.expand(0.3 * inspire.upper_independent + 0.7 * inspire.lower_independent)
