@@ -44,6 +44,7 @@ import pinocchio as pin
 
 from hands.arrays import read_only
 from retarget.mapping.geometry import hand_spheres
+from retarget.errors import RetargetError
 from retarget.mapping.problem import ConvexParts, independent_bounds
 from retarget.mapping.self_collision import self_collision_pairs
 from retarget.validation.hand_geometry import hand_geometry
@@ -142,7 +143,10 @@ class ContactProblem:
         self.center = np.asarray(center_world, float)
         # the independent joints' range that keeps every coupled joint inside its own limits (the mapping's):
         # FK past a coupled joint's limit would be clipped afterwards, away from the pose the solver optimised
-        self.q_lo, self.q_hi = independent_bounds(hand)
+        try:
+            self.q_lo, self.q_hi = independent_bounds(hand)
+        except RetargetError:  # a joint coupled to several independent ones: their own limits (clipped after)
+            self.q_lo, self.q_hi = np.asarray(hand.lower_independent), np.asarray(hand.upper_independent)
         self.q_ind0 = np.clip(hand.coupling.reduce(np.asarray(q0, float))[0], self.q_lo, self.q_hi)
         self.n = hand.n_independent
         self.links = intent.unique_links
