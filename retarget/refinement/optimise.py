@@ -43,8 +43,8 @@ import numpy as np
 import pinocchio as pin
 
 from hands.arrays import read_only
-from retarget.mapping.geometry import hand_spheres
 from retarget.errors import RetargetError
+from retarget.mapping.geometry import hand_spheres
 from retarget.mapping.problem import ConvexParts, independent_bounds
 from retarget.mapping.self_collision import self_collision_pairs
 from retarget.validation.hand_geometry import hand_geometry
