@@ -452,34 +452,43 @@ def refine_one(hand, q, T_world_wrist, tool, parts, T_world_object, *, keypoints
 
 def _reseat_round(hand, q, T_world_wrist, tool, parts, T_wo, intent, o: RefineOptions, scene, frame, round_,
                   log: list) -> tuple[RefinedGrasp | None, RefinedGrasp | None, float, float]:
-    """One round of re-seats (``round_`` an entry of :data:`.reseat.RESEAT_ROUNDS`): every seat refined first
-    (tenths of a second each), then the ones within the geometric limits executed, force closure of the refined q
-    first (fewest degrees of turn among equals), until one holds. Appends every attempt to ``log``; returns (the
-    held grasp or None, the first executed failure or None, optimisation s, MuJoCo s)."""
+    """One round of re-seats (``round_`` an entry of :data:`.reseat.RESEAT_ROUNDS`): the seats, fewest degrees of
+    turn first (each from each start), are refined and checked one after another; a refined seat whose q is
+    force closure is executed at once, the others after every force-closure seat failed (in the same order),
+    until one holds. That is the order of refining every seat first and sorting them force closure first, without
+    refining the seats after the one that holds. Appends every attempt to ``log``; returns (the held grasp or None,
+    the first executed failure or None, optimisation s, MuJoCo s)."""
     thumb, rolls, axis_seats = round_
     starts = ("mapped", "preshape") if o.reseat_start == "both" else (o.reseat_start,)
     t_opt = t_mj = 0.0
-    seats = []
+    failed: RefinedGrasp | None = None
+    deferred: list[tuple[str, RefinedGrasp]] = []
+
+    def execute(label: str, g: RefinedGrasp) -> RefinedGrasp:
+        nonlocal t_mj, failed
+        g = replace(_execute(hand, g, tool, T_wo, o, scene), strategy=label)
+        t_mj += g.mujoco_seconds
+        log.append((label, g.status, g.reason))
+        if not g.held:
+            failed = failed or g
+        return g
+
     for cand in reseat_candidates(hand, q, T_world_wrist, tool, parts, T_wo, max_candidates=o.max_reseats,
                                   thumb=thumb, rolls_deg=rolls, axis_seats=axis_seats):
-        for k, start in enumerate(starts):
+        for start in starts:
             label = f"{cand.label} from {start}" + (", thumb opposed" if thumb == "opposed" else "")
             g = _attempt(hand, q if start == "mapped" else cand.q, cand.T_world_wrist, tool, parts, T_wo, intent, o,
                          o.reseat_optimise, scene, frame, run_mujoco=False)
             t_opt += g.optimise_seconds
-            if g.status == "refined":
-                seats.append((cand.cost, k, label, g))
-            else:
+            if g.status != "refined":
                 log.append((label, g.status, g.reason))
-    seats.sort(key=lambda x: (not x[3].fc_margin > 0, x[0], x[1]))
-    failed = None
-    for _, _, label, g in seats:
-        g = replace(_execute(hand, g, tool, T_wo, o, scene), strategy=label)
-        t_mj += g.mujoco_seconds
-        log.append((label, g.status, g.reason))
-        if g.held:
+            elif not g.fc_margin > 0:
+                deferred.append((label, g))
+            elif (g := execute(label, g)).held:
+                return g, failed, t_opt, t_mj
+    for label, g in deferred:
+        if (g := execute(label, g)).held:
             return g, failed, t_opt, t_mj
-        failed = failed or g
     return None, failed, t_opt, t_mj
 
 
