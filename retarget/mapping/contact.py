@@ -5,9 +5,14 @@ inside the bottle), and a robot link is thicker than the point that stands for i
 target inside the object pits the keypoint cost against the penetration term, and the solver settles in
 between: in the object, far from the target, or both. The retargeter therefore corrects each frame in three steps:
 
-1. :func:`palm_shift` of the captured hand: the shortest translation that puts its proximal joints
-   (:data:`PROXIMAL_KEYPOINTS`) a finger radius clear of the object; the whole hand and the robot's reference
-   pose move with it (a capture with these inside is misregistered as a whole);
+1. :func:`palm_shift` of the captured hand, in the frames whose capture shows it is misregistered
+   (:func:`misregistered`: the skin of its proximal joints :data:`PROXIMAL_KEYPOINTS`, the human hand model's
+   radii there, deeper in the object than ``skin_tolerance``): the shortest translation that puts those joints a
+   robot finger radius clear of the object; the whole hand and the robot's reference pose move with it. A capture
+   whose skin is clear (a hand wrapped round a thin handle: its joints are a human finger radius from the surface,
+   which is closer than a robot finger radius) is taken where it is: the robot's thicker links are the
+   penetration term's to resolve, not a reason to move the whole hand (it moved a human grasp on the YCB hammer's
+   handle by 9-12 mm on Allegro and LEAP);
 2. the same for the robot palm's spheres at the reference pose (root reference and wrist target move);
 3. finger targets: a keypoint that touches in the capture (within the retargeter's ``contact_distance``) goes to
    where it touched, on the offset surface {p : sd(p) = c_i + m} (:func:`snap_to_surface`, c_i the robot link's
@@ -29,6 +34,7 @@ import numpy as np
 
 import hands._core as _core
 from hands.arrays import read_only
+from hands.human.model import BONES, TEMPLATE_BONE_LENGTHS, keypoint_radii
 from hands.keypoints import KEYPOINT_INDEX
 
 from ..errors import RetargetError
@@ -39,6 +45,9 @@ from .self_collision import sphere_centres
 # wrist, thumb CMC and MCP, the finger MCPs and PIPs (MediaPipe indices): the joints that carry the fingers. A
 # capture with these inside the object is misregistered as a whole; it is translated out before any finger is lifted.
 PROXIMAL_KEYPOINTS = (0, 1, 2, 5, 6, 9, 10, 13, 14, 17, 18)
+# the human hand model's radius at each of them (its template hand; scaled to the captured hand's size per frame):
+# how deep the joint is under the skin
+_PROXIMAL_HUMAN_RADII = read_only(keypoint_radii()[list(PROXIMAL_KEYPOINTS)])
 
 
 @dataclass(frozen=True)
@@ -47,6 +56,12 @@ class ContactOptions:
 
     ``contact_targets`` (with an object): correct the captured targets before aiming at them (this module's
     three steps); ``contact_distance`` (m): a captured keypoint this close to the surface touched it (step 3);
+    ``skin_tolerance`` (m): how deep the captured hand's skin at its proximal joints may be in the object before
+    the capture counts as misregistered and is shifted out as a whole (step 1, :func:`misregistered`): a grasping
+    hand's soft tissue gives by a few millimetres where the rigid capsules of the human hand model do not, and an
+    object model of convex parts stands out of the real surface by as much (the human hand model's power grasps of
+    the YCB hammer, clear of its scan, are up to 2.5 mm inside its V-HACD parts at those joints; the DexMV bottle
+    capture is up to 43 mm inside);
     ``sphere_spacing`` (m): between the collision spheres along a link (:func:`retarget.mapping.geometry.hand_spheres`);
     ``self_collision``: penalise finger–finger sphere overlaps in the problem.
     """
@@ -55,10 +70,13 @@ class ContactOptions:
     contact_distance: float = 0.015
     sphere_spacing: float = 0.015
     self_collision: bool = False
+    skin_tolerance: float = 0.003
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.contact_distance) and self.contact_distance >= 0):
             raise RetargetError(f"contact_distance must be >= 0 (m), got {self.contact_distance}")
+        if not (np.isfinite(self.skin_tolerance) and self.skin_tolerance >= 0):
+            raise RetargetError(f"skin_tolerance must be >= 0 (m), got {self.skin_tolerance}")
         if not (np.isfinite(self.sphere_spacing) and self.sphere_spacing > 0):
             raise RetargetError(f"sphere_spacing must be > 0 (m), got {self.sphere_spacing}")
 
@@ -96,12 +114,28 @@ def scaled_targets(keypoints: np.ndarray, human_index, scale: float) -> np.ndarr
     return wrist + scale * (keypoints[:, list(human_index)] - wrist)
 
 
+def misregistered(proximal_object: np.ndarray, keypoints: np.ndarray, parts: ConvexParts,
+                  skin_tolerance: float) -> np.ndarray:
+    """(T,) bool: the captured hand's skin at its proximal joints ``proximal_object`` (T, 11, 3), object frame,
+    is deeper than ``skin_tolerance`` (m) in the object somewhere: max_j (s_t r_j − sd(p_j)) > tolerance, r_j the
+    human hand model's radius at joint j (:func:`hands.human.model.keypoint_radii`) and s_t the captured hand's
+    size relative to the model's template (its 20 bone lengths' sum, frame ``keypoints`` (T, 21, 3)). A hand's
+    skin cannot be in a solid object, so a frame where it is deeper than the tolerance is misregistered (its
+    hand or object pose is off); one with non-finite joints is not."""
+    k = np.asarray(keypoints, float)
+    a, b = np.array([bone[1:] for bone in BONES]).T
+    size = np.linalg.norm(k[:, b] - k[:, a], axis=-1).sum(axis=1) / float(np.sum(TEMPLATE_BONE_LENGTHS))
+    sd = parts.signed_distance(proximal_object.reshape(-1, 3)).reshape(proximal_object.shape[:2])
+    with np.errstate(invalid="ignore"):  # NaN frames compare False
+        return np.max(size[:, None] * _PROXIMAL_HUMAN_RADII - sd, axis=1) > skin_tolerance
+
+
 def correct_targets(model: ContactModel, parts: ConvexParts, keypoints: np.ndarray, scale: float,
                     T_world_root: np.ndarray, T_world_object: np.ndarray, *, margin: float,
-                    contact_distance: float) -> tuple[np.ndarray, np.ndarray]:
+                    contact_distance: float, skin_tolerance: float = 0.003) -> tuple[np.ndarray, np.ndarray]:
     """Corrected targets (T, K, 3) and root reference poses (T, 4, 4) of captured (T, 21, 3) keypoints against
     the object at ``T_world_object`` (T, 4, 4): the three steps of the module docstring. ``margin``: the
-    penetration term's (m)."""
+    penetration term's (m); ``skin_tolerance``: :class:`ContactOptions`'."""
     T_wo = T_world_object
     T_ow = np.linalg.inv(T_wo)
     T_root = np.array(T_world_root, dtype=float, copy=True)
@@ -112,9 +146,11 @@ def correct_targets(model: ContactModel, parts: ConvexParts, keypoints: np.ndarr
     def to_world(p):
         return np.einsum("tij,tkj->tki", T_wo[:, :3, :3], p) + T_wo[:, None, :3, 3]
 
-    # 1. the captured hand as a whole: its proximal joints must clear the object by a finger's radius
-    d_obj = palm_shift(to_obj(keypoints[:, PROXIMAL_KEYPOINTS]), np.full(len(PROXIMAL_KEYPOINTS),
-                       model.finger_radius), parts, margin)
+    # 1. a misregistered capture as a whole: its proximal joints must clear the object by a robot finger's radius
+    #    (where it was captured says nothing about where the robot hand fits); a registered one stays
+    proximal = to_obj(keypoints[:, PROXIMAL_KEYPOINTS])
+    d_obj = palm_shift(proximal, np.full(len(PROXIMAL_KEYPOINTS), model.finger_radius), parts, margin)
+    d_obj = np.where(misregistered(proximal, keypoints, parts, skin_tolerance)[:, None], d_obj, 0.0)
     d_hand = np.einsum("tij,tj->ti", T_wo[:, :3, :3], np.nan_to_num(d_obj))
     k = keypoints + d_hand[:, None, :]
     T_root[:, :3, 3] += d_hand

@@ -285,7 +285,8 @@ class Retargeter:
             if self.contact_model is not None and self.object_parts is not None:  # built together
                 targets, T_world_root = correct_targets(
                     self.contact_model, self.object_parts, k, scale, T_world_root, T_wo,
-                    margin=self.problem_options.penetration_margin, contact_distance=self.contact.contact_distance)
+                    margin=self.problem_options.penetration_margin, contact_distance=self.contact.contact_distance,
+                    skin_tolerance=self.contact.skin_tolerance)
         parts = [targets.reshape(T, -1), T_world_root.reshape(T, 16)]
         if T_ow is not None:
             parts.append(T_ow.reshape(T, 16))
@@ -362,8 +363,9 @@ class Retargeter:
         """Frames that did not converge (solver test, mean error tolerance or per-keypoint limit) are solved again
         from the open hand and ``retry_restarts`` quasi-random starts; the lower-cost solution of the two is kept,
         its status and the iterations and time of both attempts are reported. A warm start that led into a poor
-        local minimum (e.g. after the contact correction jumps) is recovered; a frame that fails both ways stays
-        failed."""
+        local minimum (e.g. after the contact correction jumps) is recovered. With an object, a frame that still
+        fails gets a third start, the object-free solution (:meth:`_retry_from_object_free`); a frame that fails
+        every way stays failed."""
         # every verdict, the per-keypoint limit too: on DexMV with the bottle a warm start carried from one poor
         # frame leaves the following ones converged by the mean but a keypoint past the limit, and restarts
         # recover them (Shadow 0.90 -> 0.975 converged, every built-in hand as many or more, bench/RESULTS.md);
@@ -382,7 +384,36 @@ class Retargeter:
             out[k][bad[better]] = getattr(again, k)[better]
         out["iterations"][bad] += again.iterations
         out["seconds"][bad] += again.seconds
+        if self.problem.has_object:
+            self._retry_from_object_free(params, bad, out)
         return replace(raw, **out)
+
+    def _retry_from_object_free(self, params, bad, out) -> None:
+        """The frames ``bad`` that still fail (in ``out``, updated in place) are solved once more, from the
+        object-free solution of the same targets. From the open hand the object stands between a finger and a
+        target on its far side (a thumb round a handle): the descent stops against it. The object-free solution has
+        every finger on its own side already, so the penetration term only has to push it out locally. The lower
+        cost is kept, as above."""
+        ok = self._classify(out["status"], self._keypoint_errors(out["residuals"]), np.ones(len(out["status"]), bool))
+        bad = bad[~ok.converged[bad]]
+        if not len(bad):
+            return
+        # the object-free problem is this one with the object out of reach: T_object_world translated by 1 km makes
+        # every penetration row inactive (the same rows, targets and reference poses; nothing else to build)
+        a, b = self.problem.param_layout["T_object_world"]
+        far = np.array(params[bad], copy=True)
+        T_far = np.eye(4)
+        T_far[:3, 3] = 1e3
+        far[:, a:b] = T_far.ravel()
+        free = solve_lm(self.problem, far, self.x0, self.options.solver_options, self._compiled)
+        cold = replace(self.options.solver_options, warm_start=False)
+        for i, t in enumerate(bad):
+            sol = solve_lm(self.problem, params[t:t + 1], free.x[i], cold, self._compiled)
+            if sol.cost[0] < out["cost"][t]:
+                for k in ("x", "residuals", "cost", "status"):
+                    out[k][t] = getattr(sol, k)[0]
+            out["iterations"][t] += free.iterations[i] + sol.iterations[0]
+            out["seconds"][t] += free.seconds[i] + sol.seconds[0]
 
     def _classify(self, status, err, finite):
         return classify_frames(status, err, finite, self.problem_options.error_tolerance, self.options.keypoint_limit)

@@ -8,7 +8,7 @@ import trimesh
 from conftest import shared_path
 from hands.robot import load_hand
 from retarget.mapping import ContactOptions, ConvexParts, ProblemOptions, Retargeter, build_problem, resolve_rule
-from retarget.mapping.contact import keypoint_clearances, lift_targets, palm_shift
+from retarget.mapping.contact import PROXIMAL_KEYPOINTS, keypoint_clearances, lift_targets, misregistered, palm_shift
 from retarget.mapping.geometry import hand_spheres
 from retarget.mapping.retargeter import mapping_spec
 
@@ -200,3 +200,36 @@ def test_palm_model_covers_the_real_palm_surface(name):
         covered = (in_sphere | near_point).any(axis=1)
         worst = max(worst, float(np.mean(~covered)))
     assert worst <= 0.01, worst  # at most 1 % of samples (between the thinned points) uncovered
+
+
+
+
+def test_a_capture_counts_as_misregistered_only_when_its_skin_is_in_the_object():
+    """The human hand model's template hand above a slab's top face, placed so that the deepest skin of its
+    proximal joints (joint height above the face minus the model's radius there) is ``depth`` in: misregistered
+    only past the skin tolerance (3 mm). A hand 1.2 x the template's size has 1.2 x thicker fingers: placed by the
+    template's radii, its skin is deeper."""
+    from hands.human import HumanHandModel
+    from hands.human.model import keypoint_radii
+
+    slab = ConvexParts.from_meshes([trimesh.creation.box((0.5, 0.5, 0.2))])  # top face z = 0.1, wider than a hand
+    model = HumanHandModel()
+    kp = np.asarray(model.keypoints(model.params()))
+    kp = kp - kp.mean(axis=0)
+    r = keypoint_radii()[list(PROXIMAL_KEYPOINTS)]
+
+    def verdict(k, depth):
+        z = k[list(PROXIMAL_KEYPOINTS), 2] - r  # the skin below each joint, template radii
+        k = k + [0.0, 0.0, 0.1 - depth - z.min()]
+        return misregistered(k[None, list(PROXIMAL_KEYPOINTS)], k[None], slab, 0.003).tolist()
+
+    assert verdict(kp, -0.005) == [False]  # skin 5 mm clear
+    assert verdict(kp, 0.0) == [False]  # on the surface
+    assert verdict(kp, 0.002) == [False]  # 2 mm in: within the tolerance (soft tissue, the part model)
+    assert verdict(kp, 0.004) == [True]  # 4 mm in
+    assert verdict(kp, 0.03) == [True]  # joints deep inside, as in the DexMV bottle capture
+    # 1.2 x the size, placed 1 mm in by the template's radii: its own radii (x 1.2, up to 15.6 mm) put it > 3 mm in
+    assert verdict(1.2 * kp, 0.001) == [True]
+    assert verdict(1.2 * kp, 0.001 - 0.2 * r.max()) == [False]  # lifted by the radii's difference: 1 mm in
+    nan = np.full((1, 21, 3), np.nan)
+    assert misregistered(nan[:, list(PROXIMAL_KEYPOINTS)], nan, slab, 0.003).tolist() == [False]

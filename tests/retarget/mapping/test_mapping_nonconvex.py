@@ -81,8 +81,8 @@ def test_hammer_handle_grasp_maps_as_without_the_object(hammer):
 def test_human_hammer_grasp_maps_as_without_the_object(hammer):
     """A human power grasp on the hammer made with the human hand model (synthesize_grasp, seed 0: on the handle)
     and 10 frames of its fingers opening and closing, mapped on Shadow with the real shape and the contact
-    correction off: within 5 mm of the object-free error, >= 95 % converged, <= 1 mm into the real shape. With the
-    correction on (the retargeter's default) Shadow does not meet it (bench/RESULTS.md, issue 11)."""
+    correction off: within 5 mm of the object-free error, >= 95 % converged, <= 1 mm into the real shape (the
+    default correction: the next test)."""
     from transfer.objects import load_object
 
     seq = hammer_sequence(load_object(_ycb("048_hammer")), hammer, seed=0, frames=10)
@@ -91,6 +91,25 @@ def test_human_hammer_grasp_maps_as_without_the_object(hammer):
     _, free, _ = map_and_measure(hand, seq.keypoints, None, hammer.exact)
     _, obj, depth = map_and_measure(hand, seq.keypoints, hammer.dec, hammer.exact, contact_targets=False)
     out = (np.mean(obj.converged), np.mean(free.keypoint_error), np.mean(obj.keypoint_error), np.max(depth))
+    assert out[0] >= 0.95, out
+    assert out[2] <= out[1] + 0.005, out
+    assert out[3] <= 1e-3, out
+
+
+@pytest.mark.parametrize("name", ["shadow", "allegro"])
+def test_human_hammer_grasp_maps_as_without_the_object_with_the_contact_correction(hammer, name):
+    """The same grasp with the retargeter's default contact correction: the capture's skin is clear of the
+    handle, so the hand is not shifted as a whole (retarget.mapping.contact.misregistered); the capture error
+    (against the human keypoints) within 5 mm of the object-free error, >= 95 % converged, <= 1 mm into the real
+    shape. Measured on seed 0, 10 frames: Shadow 1.00, +2.5 mm, Allegro 1.00, +1.7 mm, 0.0 mm deep; the other
+    hands and seeds are in bench/RESULTS.md (SVH +5.7 mm here, Inspire and LEAP do not meet it)."""
+    from transfer.objects import load_object
+
+    seq = hammer_sequence(load_object(_ycb("048_hammer")), hammer, seed=0, frames=10)
+    hand = load_hand(name)
+    _, free, _ = map_and_measure(hand, seq.keypoints, None, hammer.exact)
+    _, obj, depth = map_and_measure(hand, seq.keypoints, hammer.dec, hammer.exact)
+    out = (np.mean(obj.converged), np.mean(free.keypoint_error), np.mean(obj.capture_error), np.max(depth))
     assert out[0] >= 0.95, out
     assert out[2] <= out[1] + 0.005, out
     assert out[3] <= 1e-3, out
