@@ -13,7 +13,8 @@ between: in the object, far from the target, or both. The retargeter therefore c
    which is closer than a robot finger radius) is taken where it is: the robot's thicker links are the
    penetration term's to resolve, not a reason to move the whole hand (it moved a human grasp on the YCB hammer's
    handle by 9-12 mm on Allegro and LEAP);
-2. the same for the robot palm's spheres at the reference pose (root reference and wrist target move);
+2. the same for the robot palm's spheres at the reference pose: the root reference (the solver's start) moves,
+   and the wrist target with it in the frames step 1 found misregistered;
 3. finger targets: a keypoint that touches in the capture (within the retargeter's ``contact_distance``) goes to
    where it touched, on the offset surface {p : sd(p) = c_i + m} (:func:`snap_to_surface`, c_i the robot link's
    radius there, :func:`keypoint_clearances`); any other target closer than c_i + m is moved out to it
@@ -149,13 +150,16 @@ def correct_targets(model: ContactModel, parts: ConvexParts, keypoints: np.ndarr
     # 1. a misregistered capture as a whole: its proximal joints must clear the object by a robot finger's radius
     #    (where it was captured says nothing about where the robot hand fits); a registered one stays
     proximal = to_obj(keypoints[:, PROXIMAL_KEYPOINTS])
+    shown = misregistered(proximal, keypoints, parts, skin_tolerance)
     d_obj = palm_shift(proximal, np.full(len(PROXIMAL_KEYPOINTS), model.finger_radius), parts, margin)
-    d_obj = np.where(misregistered(proximal, keypoints, parts, skin_tolerance)[:, None], d_obj, 0.0)
+    d_obj = np.where(shown[:, None], d_obj, 0.0)
     d_hand = np.einsum("tij,tj->ti", T_wo[:, :3, :3], np.nan_to_num(d_obj))
     k = keypoints + d_hand[:, None, :]
     T_root[:, :3, 3] += d_hand
     out = scaled_targets(k, model.human_index, scale)
-    # 2. the robot palm at the reference pose
+    # 2. the robot palm at the reference pose: the solver starts with it out of the object; the wrist target moves
+    #    with it only where the capture is misregistered (a registered wrist is where the capture put it: a thicker
+    #    robot palm backs off from it by the penetration term, in the direction the fingers' targets allow)
     d_palm = np.zeros((len(T_root), 3))
     if len(model.palm_radii):
         T_obj_root = T_ow @ T_root
@@ -163,7 +167,7 @@ def correct_targets(model: ContactModel, parts: ConvexParts, keypoints: np.ndarr
         d_palm = np.einsum("tij,tj->ti", T_wo[:, :3, :3],
                            np.nan_to_num(palm_shift(c_obj, model.palm_radii, parts, margin)))
         T_root[:, :3, 3] += d_palm
-    out[:, model.is_wrist] += d_palm[:, None, :]
+    out[:, model.is_wrist] += np.where(shown[:, None], d_palm, 0.0)[:, None, :]
     # 3. keypoints touching in the capture keep touching: the robot point goes to where the human one touched,
     #    at the robot's clearance; the others keep their scaled place, lifted out if inside
     fingers = ~model.is_wrist

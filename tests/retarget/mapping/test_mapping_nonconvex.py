@@ -99,10 +99,10 @@ def test_human_hammer_grasp_maps_as_without_the_object(hammer):
 @pytest.mark.parametrize("name", ["shadow", "allegro"])
 def test_human_hammer_grasp_maps_as_without_the_object_with_the_contact_correction(hammer, name):
     """The same grasp with the retargeter's default contact correction: the capture's skin is clear of the
-    handle, so the hand is not shifted as a whole (retarget.mapping.contact.misregistered); the capture error
-    (against the human keypoints) within 5 mm of the object-free error, >= 95 % converged, <= 1 mm into the real
-    shape. Measured on seed 0, 10 frames: Shadow 1.00, +2.5 mm, Allegro 1.00, +1.7 mm, 0.0 mm deep; the other
-    hands and seeds are in bench/RESULTS.md (SVH +5.7 mm here, Inspire and LEAP do not meet it)."""
+    handle, so neither the hand nor its wrist target is shifted as a whole (retarget.mapping.contact.misregistered);
+    the capture error (against the human keypoints) within 5 mm of the object-free error, >= 95 % converged,
+    <= 1 mm into the real shape. Measured on seed 0, 10 frames: Shadow 1.00, +2.1 mm, Allegro 1.00, +0.4 mm,
+    0.0 mm deep; the other hands and seeds are in bench/RESULTS.md (here SVH 0.90, +5.0 mm, LEAP +6.9 mm)."""
     from transfer.objects import load_object
 
     seq = hammer_sequence(load_object(_ycb("048_hammer")), hammer, seed=0, frames=10)
