@@ -133,10 +133,12 @@ def misregistered(proximal_object: np.ndarray, keypoints: np.ndarray, parts: Con
 
 def correct_targets(model: ContactModel, parts: ConvexParts, keypoints: np.ndarray, scale: float,
                     T_world_root: np.ndarray, T_world_object: np.ndarray, *, margin: float,
-                    contact_distance: float, skin_tolerance: float = 0.003) -> tuple[np.ndarray, np.ndarray]:
-    """Corrected targets (T, K, 3) and root reference poses (T, 4, 4) of captured (T, 21, 3) keypoints against
-    the object at ``T_world_object`` (T, 4, 4): the three steps of the module docstring. ``margin``: the
-    penetration term's (m); ``skin_tolerance``: :class:`ContactOptions`'."""
+                    contact_distance: float, skin_tolerance: float = 0.003
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Corrected targets (T, K, 3), root reference poses (T, 4, 4) and the frames found misregistered (T,) bool
+    (:func:`misregistered`) of captured (T, 21, 3) keypoints against the object at ``T_world_object`` (T, 4, 4):
+    the three steps of the module docstring. ``margin``: the penetration term's (m); ``skin_tolerance``:
+    :class:`ContactOptions`'."""
     T_wo = T_world_object
     T_ow = np.linalg.inv(T_wo)
     T_root = np.array(T_world_root, dtype=float, copy=True)
@@ -178,7 +180,7 @@ def correct_targets(model: ContactModel, parts: ConvexParts, keypoints: np.ndarr
     snapped = snap_to_surface(human_obj, parts, clear, margin)
     lifted = lift_targets(to_obj(out[:, fingers]), parts, clear, margin)
     out[:, fingers] = to_world(np.where(touching[..., None], snapped, lifted))
-    return out, T_root
+    return out, T_root, shown
 
 
 def keypoint_clearances(hand, correspondences, spheres: Sequence[Sphere], slack: float = 2e-3) -> np.ndarray:

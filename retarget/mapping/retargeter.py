@@ -126,6 +126,8 @@ class FrameParams:
     finite: np.ndarray  # (T,) the frames with finite keypoints
     targets: np.ndarray  # (T, K, 3) what each frame aims at (after the contact correction, if any)
     capture_targets: np.ndarray  # (T, K, 3) the scaled captured keypoints, before any correction
+    # (T,) bool: frames the contact correction found misregistered (contact.misregistered); None without it
+    misregistered: np.ndarray | None = None
 
 
 class Retargeter:
@@ -274,6 +276,7 @@ class Retargeter:
         capture = self._scaled_targets(k, scale)
         targets = capture
         T_ow = None
+        shown = None
         if self.problem.has_object:
             if T_world_object is None:
                 raise RetargetError("this retargeter was built with an object: give T_world_object (4,4) or (T,4,4)")
@@ -283,14 +286,14 @@ class Retargeter:
                 raise RetargetError(f"T_world_object must be (4,4) or ({T},4,4), got {np.shape(T_world_object)}")
             T_ow = np.linalg.inv(T_wo)
             if self.contact_model is not None and self.object_parts is not None:  # built together
-                targets, T_world_root = correct_targets(
+                targets, T_world_root, shown = correct_targets(
                     self.contact_model, self.object_parts, k, scale, T_world_root, T_wo,
                     margin=self.problem_options.penetration_margin, contact_distance=self.contact.contact_distance,
                     skin_tolerance=self.contact.skin_tolerance)
         parts = [targets.reshape(T, -1), T_world_root.reshape(T, 16)]
         if T_ow is not None:
             parts.append(T_ow.reshape(T, 16))
-        return FrameParams(np.concatenate(parts, axis=1), T_world_root, finite, targets, capture)
+        return FrameParams(np.concatenate(parts, axis=1), T_world_root, finite, targets, capture, shown)
 
     def capture_targets(self, keypoints: np.ndarray, scale: float, input_mirror=None) -> np.ndarray:
         """(T, K, 3) the human keypoints of the rule, scaled about the human wrist (side-mirrored for a left hand,
@@ -333,7 +336,8 @@ class Retargeter:
         )
 
         def err(s: float) -> float:
-            raw = self._solve(self.frame_params(ks, s, T_wo).params)
+            fp = self.frame_params(ks, s, T_wo)
+            raw = self._solve(fp.params, fp.misregistered)
             e = self._keypoint_errors(raw.residuals)
             # Error relative to the human size the robot is scaled to: compares scales fairly.
             return float(np.nanmean(e) / s)
@@ -353,19 +357,20 @@ class Retargeter:
                 fb = err(b)
         return float(0.5 * (lo + hi))
 
-    def _solve(self, params):
+    def _solve(self, params, misregistered=None):
         if self.options.solver == "lm":
             raw = solve_lm(self.problem, params, self.x0, self.options.solver_options, self._compiled)
-            return self._retry_failed(params, raw) if self.options.retry_restarts else raw
+            return self._retry_failed(params, raw, misregistered) if self.options.retry_restarts else raw
         return self._ipopt.solve(params, self.x0, warm_start=self.options.solver_options.warm_start)
 
-    def _retry_failed(self, params, raw):
+    def _retry_failed(self, params, raw, misregistered=None):
         """Frames that did not converge (solver test, mean error tolerance or per-keypoint limit) are solved again
         from the open hand and ``retry_restarts`` quasi-random starts; the lower-cost solution of the two is kept,
         its status and the iterations and time of both attempts are reported. A warm start that led into a poor
         local minimum (e.g. after the contact correction jumps) is recovered. With an object, a frame that still
-        fails gets a third start, the object-free solution (:meth:`_retry_from_object_free`); a frame that fails
-        every way stays failed."""
+        fails gets a third start, the object-free solution (:meth:`_retry_from_object_free`), unless the contact
+        correction found it misregistered (``misregistered`` (T,) bool): there the capture is in the object, and so
+        is its object-free solution. A frame that fails every way stays failed."""
         # every verdict, the per-keypoint limit too: on DexMV with the bottle a warm start carried from one poor
         # frame leaves the following ones converged by the mean but a keypoint past the limit, and restarts
         # recover them (Shadow 0.90 -> 0.975 converged, every built-in hand as many or more, bench/RESULTS.md);
@@ -385,7 +390,7 @@ class Retargeter:
         out["iterations"][bad] += again.iterations
         out["seconds"][bad] += again.seconds
         if self.problem.has_object:
-            self._retry_from_object_free(params, bad, out)
+            self._retry_from_object_free(params, bad if misregistered is None else bad[~misregistered[bad]], out)
         return replace(raw, **out)
 
     def _retry_from_object_free(self, params, bad, out) -> None:
@@ -437,7 +442,7 @@ class Retargeter:
         t_scale = time.perf_counter() - tic
         tic = time.perf_counter()
         fp = self.frame_params(k, s, T_world_object)
-        raw = self._solve(fp.params)
+        raw = self._solve(fp.params, fp.misregistered)
         out = self._assemble(raw, fp.T_world_root, fp.finite, s, k.shape[0])
         # what each frame aimed at, and the whole human hand as scaled (and side-mirrored): for `retarget render`
         out = replace(out, targets=fp.targets, human_keypoints=scaled_targets(k, range(21), s))
