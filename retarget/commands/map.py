@@ -2,7 +2,8 @@
 
 KEYPOINTS is a (21,3) or (T,21,3) array in metres (.npy, .npz with key `keypoints` or --key, .json). With
 --object the robot is kept out of the object's convex hull (penalty) and the captured targets are corrected
-first (hand shifted out of the object, fingertips lifted onto its surface; --no-contact-targets leaves them as
+first (the hand shifted out of the object where its capture is misregistered, its skin in the object; fingertips
+lifted onto the surface; --no-contact-targets leaves them as
 captured); --object-pose gives its pose, one (4,4) / (3,4) or one per frame. --json prints one summary object; --out writes q (T,n), T_world_wrist (T,4,4),
 keypoint_error (T,K), converged (T,), rule and hand to exactly that .npz path (it must end in .npz; it is written
 atomically, chunk by chunk, and never replaces an input). Long sequences are mapped in chunks of --chunk frames

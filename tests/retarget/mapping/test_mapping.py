@@ -241,3 +241,5 @@ def test_mapping_options_are_checked_when_made():
         MappingOptions(keypoint_limit=float("nan"))
     with pytest.raises(RetargetError, match="contact_distance must be >= 0"):
         ContactOptions(contact_distance=-0.01)
+    with pytest.raises(RetargetError, match="skin_tolerance must be >= 0"):
+        ContactOptions(skin_tolerance=float("nan"))
