@@ -62,7 +62,7 @@ class ContactOptions:
     hand's soft tissue gives by a few millimetres where the rigid capsules of the human hand model do not, and an
     object model of convex parts stands out of the real surface by as much (the human hand model's power grasps of
     the YCB hammer, clear of its scan, are up to 2.5 mm inside its V-HACD parts at those joints; the DexMV bottle
-    capture is up to 43 mm inside);
+    capture's skin there is up to 43 mm inside, deeper than 3 mm in 35 of its frames 40-79);
     ``sphere_spacing`` (m): between the collision spheres along a link (:func:`retarget.mapping.geometry.hand_spheres`);
     ``self_collision``: penalise finger–finger sphere overlaps in the problem.
     """
