@@ -141,7 +141,8 @@ def main() -> None:
     records = {}
     print("| hand | grasps | mapped converged | refined | held (every MuJoCo check) | held by re-seat | FC margin > 0 "
           "(refined q) | FC margin > 0 (settled, held) | max pen. mm (refined q) | max pen. mm (settled, held) "
-          "| self-coll. | mean tip displ. mm | ms/grasp wall / CPU (median) | vendor held | vendor hull pen. mm |")
+          "| self-coll. (refined q / settled) | mean tip displ. mm | ms/grasp wall / CPU (median) | vendor held "
+          "| vendor hull pen. mm |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for name in args.hands:
         hand = load_hand(name)
@@ -158,7 +159,8 @@ def main() -> None:
         n = s["frames"]
         conv = int(np.sum(mapped["converged"]))
         fc_pos = sum((x["fc_margin"] or 0) > 0 for x in s["per_frame"])
-        sc = sum(x["self_collision"] for x in s["per_frame"])
+        sc = f"{sum(x['self_collision'] for x in s['per_frame'])} / " \
+             f"{sum(bool(x.get('settled_self_collision')) for x in s['per_frame'])}"
         vh = "-" if v_held is None else f"{sum(v_held)}/{len(v_held)}"
         vp = "-" if not v_pen else f"{1000 * max(v_pen):.2f}"
         mp = "-" if s["max_penetration_mm"] is None else f"{s['max_penetration_mm']:.2f}"
@@ -187,7 +189,8 @@ def ycb_row(name: str, rec: list[dict]) -> str:
     spen = [x["settled_max_penetration_mm"] for x in held if x["settled_max_penetration_mm"] is not None]
     return (f"| {name} | {n} | {len(ref)}/{n} | {len(held)}/{n} ({100 * len(held) / n:.0f} %) | "
             f"{by_seat} | {sum((x['fc_margin'] or 0) > 0 for x in rec)}/{n} | {held_fc}/{len(held)} | "
-            f"{pen} | {max(spen) if spen else '-'} | {sum(x['self_collision'] for x in rec)} | "
+            f"{pen} | {max(spen) if spen else '-'} | {sum(x['self_collision'] for x in rec)} / "
+            f"{sum(bool(x.get('settled_self_collision')) for x in rec)} | "
             f"{tips:.1f} | {np.median([x['ms'] for x in rec]):.0f} / {_cpu(rec)} |")
 
 
@@ -201,8 +204,8 @@ def main_ycb(args) -> None:
     grasps = ycb_grasps()
     print(f"human grasps: {sum(g[4] for g in grasps)}/{len(grasps)} usable (synthesis verdict)")
     print("| hand | grasps | refined | held (every MuJoCo check) | held by re-seat | FC margin > 0 (refined q) "
-          "| FC margin > 0 (settled, held) | max pen. mm (refined q) | max pen. mm (settled, held) | self-coll. "
-          "| mean tip displ. mm | ms/grasp wall / CPU (median) |")
+          "| FC margin > 0 (settled, held) | max pen. mm (refined q) | max pen. mm (settled, held) "
+          "| self-coll. (refined q / settled) | mean tip displ. mm | ms/grasp wall / CPU (median) |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     records = {}
     for name in args.hands:

@@ -49,6 +49,7 @@ from retarget.mapping.problem import ConvexParts, independent_bounds
 from retarget.mapping.self_collision import self_collision_pairs
 from retarget.validation.hand_geometry import hand_geometry
 
+from . import kernel as _kernel
 from .errors import RefinementInputError
 from .intent import ContactIntent
 
@@ -354,12 +355,10 @@ class ContactProblem:
         if backend not in BACKENDS:
             raise RefinementInputError(f"unknown refinement backend {backend!r}; valid: {', '.join(BACKENDS)}")
         if backend != "numpy":
-            from .kernel import KernelProblem, refinement_kernel  # deferred: compiles on first use
-
-            kernel = refinement_kernel(self.hand, self.cover)
+            kernel = _kernel.refinement_kernel(self.hand, self.cover)  # compiled on first use per hand
             if kernel.available:
                 t0 = time.perf_counter()
-                sol = KernelProblem(self, kernel).solve(self.stages())
+                sol = _kernel.KernelProblem(self, kernel).solve(self.stages())
                 return self._result_at(sol.q_independent, sol.q, sol.T_world_wrist, sol.cost, sol.iterations,
                                        time.perf_counter() - t0, sol.status, sol.message, "core")
             if backend == "core":

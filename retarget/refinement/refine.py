@@ -136,6 +136,7 @@ class RefinedGrasp:
     settled_fc_margin: float = float("nan")
     settled_max_penetration_m: float = float("nan")
     settled_touching_links: tuple[str, ...] = ()
+    settled_self_collision: bool | None = None  # the geometric self-collision check of the settled state (held only)
 
     @property
     def attempts(self) -> int:
@@ -171,6 +172,7 @@ class RefinedGrasp:
             "settled_fc_margin": num(self.settled_fc_margin, 1, 5),
             "settled_max_penetration_mm": num(self.settled_max_penetration_m, 1000),
             "settled_touching_links": list(self.settled_touching_links),
+            "settled_self_collision": self.settled_self_collision,
             "solver": None if self.optimisation is None else self.optimisation.solver_message,
         }
 
@@ -204,6 +206,7 @@ class RefinementResult:
             "settled_max_penetration_mm": 1000 * float(np.max(s_pen)) if s_pen else None,
             "max_penetration_mm": 1000 * float(np.max(pen)) if pen else None,
             "self_collision_fraction": sum(x.self_collision for x in refined) / n if n else 0.0,
+            "settled_self_collision_fraction": sum(bool(x.settled_self_collision) for x in held) / n if n else 0.0,
             "mean_tip_displacement_mm": 1000 * float(np.mean(tips)) if tips else None,
             "ms_per_grasp": 1000 * float(np.median([x.seconds for x in g])) if n else None,
             "cpu_ms_per_grasp": 1000 * float(np.nanmedian([x.cpu_seconds for x in g])) if n and any(
@@ -243,6 +246,7 @@ class RefinementResult:
             T_world_object_settled=stack("T_world_object_settled", (4, 4)),
             settled_fc_margin=np.array([x.settled_fc_margin for x in g], float),
             settled_max_penetration=np.array([x.settled_max_penetration_m for x in g], float),
+            settled_self_collision=np.array([bool(x.settled_self_collision) for x in g], bool),  # held grasps only
             mapping_converged=np.array([x.mapping_converged for x in g], bool),
             hand=np.array(self.hand), object=np.array(self.object),
         )))
@@ -544,6 +548,7 @@ def _execute(hand, g: RefinedGrasp, tool, T_wo, o: RefineOptions, scene) -> Refi
                                options=_checks(o))
         settled = dict(T_world_object_settled=ex.T_world_object_settled, settled_fc_margin=s_rep.fc_margin,
                        settled_max_penetration_m=s_rep.penetration.max_depth_m,
+                       settled_self_collision=bool(s_rep.self_collision.in_collision),
                        settled_touching_links=tuple(sorted(set(s_rep.contacts.links))))
     return replace(g, status=status, reason="; ".join(failed) or "held: every MuJoCo check passed",
                    settled_q=settled_q, T_world_wrist_settled=ex.T_world_wrist_settled, checks=checks,
