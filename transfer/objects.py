@@ -69,6 +69,25 @@ def _igl():
 # Kept beside the object (not on it: the trees do not pickle) and rebuilt when the mesh's arrays change.
 _SPATIAL_TREES: "weakref.WeakKeyDictionary[ToolObject, tuple]" = weakref.WeakKeyDictionary()
 
+CONVEX_TOLERANCE_M = 1e-9  # a vertex this far in front of a face's plane still counts as behind it
+
+
+def _convex_planes(V: np.ndarray, F: np.ndarray):
+    """(unit normals (F,3), offsets (F,), part_start [0, F]) of the faces' planes when every vertex of the closed,
+    outward-oriented mesh (V, F) lies on or behind every one of them (within CONVEX_TOLERANCE_M): the mesh is the
+    boundary of a convex solid. None otherwise (a non-convex mesh fails on its first block of faces)."""
+    tri = V[F]
+    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    area2 = np.linalg.norm(n, axis=1)
+    if len(F) < 4 or not np.all(area2 > 1e-14):  # a degenerate face has no plane to trust
+        return None
+    n = n / area2[:, None]
+    d = np.einsum("ij,ij->i", n, tri[:, 0])
+    for k in range(0, len(F), 256):
+        if float((V @ n[k:k + 256].T - d[k:k + 256]).max()) > CONVEX_TOLERANCE_M:
+            return None
+    return np.ascontiguousarray(n), np.ascontiguousarray(d), np.array([0, len(F)], np.int32)
+
 
 # ---------------------------------------------------------------------------------------------------- poses
 
@@ -350,8 +369,8 @@ class ToolObject:
         return np.ascontiguousarray(self.mesh.faces, dtype=np.int64)
 
     def _trees(self):
-        """(V, F, igl.AABB, igl.FastWindingNumberBVH) of the mesh, built on first use and kept while the mesh's
-        vertices and faces are unchanged (see _SPATIAL_TREES)."""
+        """(V, F, igl.AABB, igl.FastWindingNumberBVH, the face planes when the mesh is convex or None) of the
+        mesh, built on first use and kept while the mesh's vertices and faces are unchanged (see _SPATIAL_TREES)."""
         key = (hash(self.mesh.vertices), hash(self.mesh.faces))
         got = _SPATIAL_TREES.get(self)
         if got is None or got[0] != key:
@@ -360,7 +379,7 @@ class ToolObject:
             tree, fwn = igl.AABB(), igl.FastWindingNumberBVH()
             tree.init(V, F)
             fwn.init(V, F)
-            got = _SPATIAL_TREES[self] = (key, V, F, tree, fwn)
+            got = _SPATIAL_TREES[self] = (key, V, F, tree, fwn, _convex_planes(V, F) if self.watertight else None)
         return got[1:]
 
     # -------------------------------------------------------------- queries
@@ -389,7 +408,7 @@ class ToolObject:
         p = self._points(points, T_world_object)
         if len(p) == 0:
             return np.zeros((0, 3)), np.zeros(0), np.zeros(0, np.int64), np.zeros((0, 3))
-        V, F, tree, _ = self._trees()
+        V, F, tree, _, _ = self._trees()
         d2, face, c = tree.squared_distance(V, F, p)
         n = np.asarray(self.mesh.face_normals)[face]
         if T_world_object is not None:
@@ -447,9 +466,25 @@ class ToolObject:
         p = self._points(points, T_world_object)
         if len(p) == 0:
             return np.zeros(0), np.zeros((0, 3))
-        V, F, tree, fwn = self._trees()
-        # exact closest points (AABB tree) and the winding-number sign; igl.signed_distance's fast-winding
-        # mode returns distances that are off by ~1e-6 m
+        V, F, tree, fwn, planes = self._trees()
+        if planes is not None:
+            # a closed convex mesh: a point strictly inside is as deep as its nearest face plane, and that
+            # plane's normal is the gradient (the C++ core: microseconds against the AABB tree's ~20 us a point
+            # deep inside); the points on or outside a plane take the general path below
+            inside_sd, inside_grad = _core.convex_distance_and_normal(p, *planes)
+            sd, grad = np.asarray(inside_sd, dtype=float).copy(), np.asarray(inside_grad, dtype=float).copy()
+            rest = np.flatnonzero(sd >= 0)
+            if len(rest):
+                sd[rest], grad[rest] = self._closest_point_signed_distance(p[rest], V, F, tree, fwn)
+        else:
+            sd, grad = self._closest_point_signed_distance(p, V, F, tree, fwn)
+        if T_world_object is not None:
+            grad = grad @ check_transform(T_world_object, "T_world_object", error=ObjectError)[:3, :3].T
+        return np.asarray(sd, dtype=float), grad
+
+    def _closest_point_signed_distance(self, p, V, F, tree, fwn) -> tuple[np.ndarray, np.ndarray]:
+        """(sd, ∇sd) in the object frame from the exact closest points (AABB tree) and the winding-number sign;
+        igl.signed_distance's fast-winding mode returns distances that are off by ~1e-6 m."""
         d2, face, c = tree.squared_distance(V, F, p)
         w = np.asarray(fwn.winding_number(p), dtype=float)
         diff = p - c
@@ -459,9 +494,7 @@ class ToolObject:
         grad = np.asarray(self.mesh.face_normals)[face].copy()
         ok = dist > 1e-9
         grad[ok] = sign[ok, None] * diff[ok] / dist[ok, None]
-        if T_world_object is not None:
-            grad = grad @ check_transform(T_world_object, "T_world_object", error=ObjectError)[:3, :3].T
-        return np.asarray(sd, dtype=float), grad
+        return sd, grad
 
     # -------------------------------------------------------------- fast path
     @cached_property

@@ -283,6 +283,31 @@ def test_hull_lower_bound_and_the_culled_distance_are_exact_where_they_must_be()
     assert (exact < 0).any() and ((exact > 0) & (lb < 0)).any()  # the hole: outside the torus, inside its hull
 
 
+def test_a_convex_mesh_inside_takes_its_face_planes_with_the_closest_point_answer():
+    """A closed convex mesh (a hull, a cylinder) answers points inside from its face planes: the same signed
+    distance and gradient as the closest-point query (AABB tree, winding-number sign) to rounding; a non-convex
+    mesh (a torus) and an open one keep the closest-point query everywhere."""
+    torus = object_from_mesh(trimesh.creation.torus(0.05, 0.015), name="torus")
+    hull = object_from_mesh(torus.mesh.convex_hull, name="torus hull")
+    cylinder = object_from_mesh(trimesh.creation.cylinder(0.02, 0.1, sections=48), name="cylinder")
+    box = trimesh.creation.box((0.05, 0.05, 0.05))
+    open_box = object_from_mesh(trimesh.Trimesh(box.vertices, box.faces[2:], process=False), name="open box")
+    assert torus._trees()[4] is None and open_box._trees()[4] is None
+    rng = np.random.default_rng(3)
+    for obj in (hull, cylinder):
+        V, F, tree, fwn, planes = obj._trees()
+        assert planes is not None and len(planes[0]) == len(F)
+        T = np.eye(4)
+        T[:3, :3], T[:3, 3] = random_rotation(rng), [0.2, 0.1, -0.3]
+        p = rng.uniform(obj.bounds[0] - 0.01, obj.bounds[1] + 0.01, size=(4000, 3))
+        sd, g = obj.signed_distance_and_gradient(p @ T[:3, :3].T + T[:3, 3], T)
+        sd0, g0 = obj._closest_point_signed_distance(p, V, F, tree, fwn)
+        inside = sd0 < -1e-6  # (the gradient of a point equidistant from two faces is either face's normal)
+        assert inside.mean() > 0.2 and (sd0 > 0).mean() > 0.2
+        np.testing.assert_allclose(sd, sd0, atol=1e-12)
+        np.testing.assert_allclose(g[inside] @ T[:3, :3], g0[inside], atol=1e-6)
+
+
 def test_a_mesh_file_in_millimetres_is_decomposed_in_metres(tmp_path):
     """The one decomposition path (ToolObject.convex_decomposition) serves a file read in other units too: its
     mesh scaled to metres is decomposed (what `retarget map --object-units mm` collides with)."""
