@@ -474,7 +474,7 @@ def rule_study() -> nbformat.NotebookNode:
 `retarget.study.run_study` runs hands × rules × grasps through the per-grasp pipeline (map → validate) and tabulates
 the paper's metrics — the **average maximum penetration** (mm) of the mapped robot hand into the tool's collision
 hull and the **convergence rate** — with keypoint error and force closure. Here: the DexMV bottle grasp (contact
-frames 42–47) on the Schunk SVH and the Shadow hand, rules A, B and C, mapped on the keypoints alone as the paper
+frames 42–44) on the Schunk SVH and the Shadow hand, rules A, B and C, mapped on the keypoints alone as the paper
 does (`object_term=False`), MuJoCo skipped to keep the notebook short (`retarget study` runs it by default). The
 paper's reference (a drill, its own hand): rule A 29.2 mm / 0 %, B 4.2 mm / 100 %, C 3.1 mm / 100 %."""),
         ("code", SETUP + '''
@@ -484,7 +484,7 @@ from retarget.study.grasps import expand_group
 
 grasps = expand_group({
     "name": "dexmv", "keypoints": str(HUMAN / "dexmv_relocate_mustard.npz"), "key": "keypoints_cam",
-    "frames": "42:48", "object": str(HUMAN / "dexmv_mustard_bottle_centered.obj"),
+    "frames": "42:45", "object": str(HUMAN / "dexmv_mustard_bottle_centered.obj"),
     "T_world_object": f"{HUMAN / 'dexmv_relocate_mustard.npz'}:mustard_pose_cam", "gravity_dir": "-object_z",
     "category": "bottle", "intent": "hold"}, HUMAN, "notebook")
 res = run_study(["schunk_svh", "shadow"], ["A", "B", "C"], grasps,
@@ -524,7 +524,7 @@ def dataset_exploration() -> nbformat.NotebookNode:
 `retarget dataset build` turns human grasps (a manifest of keypoint files, objects, poses, categories, intents)
 into validated annotations for several hands, as Parquet shards (schema: `retarget.dataset.schema`), split by
 object 8.5 : 1.5. Here a small one that needs no files: the human hand model's power grasps on handles fitted to
-it (`retarget.study.handle`), three handles × four frames, on the Inspire and Allegro hands, rule C, mapped on the
+it (`retarget.study.handle`), three handles × two frames, on the Inspire and Allegro hands, rule C, mapped on the
 keypoints alone and checked without MuJoCo (seconds instead of minutes)."""),
         ("code", SETUP + '''
 
@@ -539,7 +539,7 @@ CLOSURES = [0.5, 0.58, 0.66]
 lines = []
 for i, c in enumerate(CLOSURES):
     g = handle_grasp(work / f"h{i}", closure=c, name=f"handle{i}")
-    np.save(work / f"h{i}" / "kp.npy", np.stack([closed_hand(c + 0.02 * j) for j in range(4)]))
+    np.save(work / f"h{i}" / "kp.npy", np.stack([closed_hand(c + 0.02 * j) for j in range(2)]))
     np.save(work / f"h{i}" / "pose.npy", g.T_world_object)
     lines += ["[[grasp]]", f'name = "handle{i}"', f'keypoints = "h{i}/kp.npy"', f'object = "h{i}/handle{i}.obj"',
               f'T_world_object = "h{i}/pose.npy"', f'category = "{["hammer", "knife", "drill"][i]}"',
@@ -555,7 +555,7 @@ rep = build_dataset(work / "grasps.toml", ["inspire", "allegro"], work / "ds", r
 print(rep)
 d = info(work / "ds")
 print({k: d[k] for k in ("annotations", "passed", "by_hand", "by_split", "by_status")})
-assert rep.complete and d["annotations"] == 24'''),
+assert rep.complete and d["annotations"] == 12'''),
         ("md", "Every row holds the hand pose (R as wxyz, T), the joint angles, the actuator commands and every check:"),
         ("code", '''\
 t = read_annotations(work / "ds")
