@@ -307,3 +307,22 @@ def test_heavy_closure_sees_chains():
     assert "mujoco" in heavy["retarget.validation.mujoco_scene"]
     assert heavy["hands.arrays"] == {"numpy"}
     assert not heavy["retarget"] and not heavy["retarget.cli"]  # the front door and the CLI load names lazily
+
+
+def test_building_the_command_line_parser_loads_no_heavy_package():
+    """Every `retarget` process builds the parser of every subcommand: it loads no heavy package beyond NumPy
+    (the mapping's, MuJoCo's, trimesh's imports are ~0.9 s of CPU a process; the suite starts dozens), and the
+    names the parser offers are the library's."""
+    import subprocess
+    import sys
+
+    from retarget.commands.refine import GRASP_TYPE_NAMES
+    from retarget.refinement.intent import GRASP_TYPES
+
+    assert GRASP_TYPE_NAMES == tuple(GRASP_TYPES)
+    code = ("import sys; from retarget.cli import build_parser; build_parser(); "
+            "print(' '.join(sorted({m.split('.')[0] for m in sys.modules} & set(sys.argv[1:]))))")
+    heavy = sorted(set(HEAVY_PACKAGES) - {"numpy"})
+    out = subprocess.run([sys.executable, "-c", code, *heavy], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == [], f"building the parser loads {out.stdout.strip()}"

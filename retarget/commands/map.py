@@ -21,8 +21,6 @@ import sys
 import numpy as np
 
 from hands.fileio import NpzStream
-from hands.human.keypoints_io import open_keypoints
-from hands.robot import load_hand
 from retarget.commands import refine
 from retarget.commands._args import (
     SCALE_RANGE,
@@ -38,11 +36,9 @@ from retarget.commands._args import (
 )
 from retarget.commands.refine import add_refine_options
 from retarget.errors import RetargetError
-from retarget.joint_mapping import map_linear_cli
-from retarget.mapping import ContactOptions, KeypointCost, MappingOptions, ProblemOptions, Retargeter, SolverOptions
-from retarget.mapping.problem import ConvexParts
-from retarget.mapping.result import NPZ_CONSTANTS, STATUS_NAMES
-from transfer.objects import load_object
+
+# (the mapping and the hand, keypoint and mesh loaders are imported by run: every `retarget` command builds this
+# command's parser, and their imports (SciPy's optimisers, trimesh, Pinocchio, CasADi) are ~0.9 s of CPU a process)
 
 CHUNK_FRAMES = 5000  # ~11 MB of solver state per chunk: memory stays flat however long the sequence
 SCALE_SAMPLE = 10000  # frames the scale is resolved on (all of them in shorter sequences)
@@ -113,6 +109,8 @@ class _Summary:
         s[1] += int(np.size(values))
 
     def add(self, seq) -> None:
+        from retarget.mapping.result import STATUS_NAMES  # deferred: casadi, scipy
+
         if self.first is None:
             self.first = seq.summary()
         err = seq.keypoint_error
@@ -171,6 +169,21 @@ def _scale_sample(kp, frames: range, T_world_object):
 
 
 def run(args: argparse.Namespace) -> int:
+    from hands.human.keypoints_io import open_keypoints  # deferred: scipy
+    from hands.robot import load_hand  # deferred: pinocchio, scipy
+    from retarget.joint_mapping import map_linear_cli  # deferred: scipy
+    from retarget.mapping import (  # deferred: casadi, scipy, trimesh
+        ContactOptions,
+        KeypointCost,
+        MappingOptions,
+        ProblemOptions,
+        Retargeter,
+        SolverOptions,
+    )
+    from retarget.mapping.problem import ConvexParts  # deferred: casadi
+    from retarget.mapping.result import NPZ_CONSTANTS  # deferred: casadi, scipy
+    from transfer.objects import load_object  # deferred: trimesh
+
     out = out_path(args.out, (".npz",), inputs=[args.keypoints, args.object, pose_file(args.object_pose)])
     if args.object and not args.object_pose:
         raise RetargetError("--object needs --object-pose (the object's pose in the keypoints' frame)")

@@ -32,11 +32,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true", help="print one JSON summary object")
 
 
+# retarget.refinement.intent.GRASP_TYPES's names (tests/test_architecture.py checks): the parser of every command
+# is built at start-up, and importing retarget.refinement loads MuJoCo, trimesh and SciPy
+GRASP_TYPE_NAMES = ("power", "precision")
+
+
 def add_refine_options(p: argparse.ArgumentParser) -> None:
     """The options `retarget map --refine` shares with `retarget refine`."""
-    from retarget.refinement.intent import GRASP_TYPES  # deferred: numpy, mujoco, trimesh
-
-    p.add_argument("--grasp-type", default="power", choices=list(GRASP_TYPES),
+    p.add_argument("--grasp-type", default="power", choices=GRASP_TYPE_NAMES,
                    help="intent without a capture (default power: all fingertips + palm)")
     p.add_argument("--gravity-dir", type=float, nargs=3, metavar=("GX", "GY", "GZ"),
                    help="direction of gravity in the world frame (default 0 0 -1)")

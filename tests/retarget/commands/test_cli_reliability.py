@@ -38,12 +38,11 @@ def _one_line(err: str) -> str:
 
 def test_bad_out_paths_fail_before_the_work(tmp_path, capsys, grasp_kp, monkeypatch):
     kp, _ = grasp_kp
-    import retarget.commands.map as map_cmd
+    import retarget.mapping
 
     # the output is checked first: building a retargeter here would be a failure of the check (patched where the
-    # command looks it up: patching retarget.mapping left None bound in the command module for the rest of the
-    # process when this test was the first to import it)
-    monkeypatch.setattr(map_cmd, "Retargeter", None)
+    # command looks it up when it runs: its run() imports it from retarget.mapping)
+    monkeypatch.setattr(retarget.mapping, "Retargeter", None)
     (tmp_path / "d").mkdir()
     cases = {
         tmp_path / "res.txt": "must end in .npz",
