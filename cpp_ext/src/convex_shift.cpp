@@ -138,8 +138,10 @@ class ShiftSpheres {
 };
 
 // min over parts of max over the part's planes of n.p - d (exact inside, a lower bound outside); the attaining
-// plane's index in best_f.
-double part_distance(const Planes& P, const double* p, int* best_f = nullptr) {
+// plane's index in best_f. With a finite level, exact only where it is <= level: a part's scan also stops at its
+// first plane above level, so elsewhere the value is some lower bound > level (convex_distance_below).
+double part_distance(const Planes& P, const double* p, int* best_f = nullptr,
+                     double level = std::numeric_limits<double>::infinity()) {
     const double x = p[0], y = p[1], z = p[2];
     double best = std::numeric_limits<double>::infinity();
     int bf = 0;
@@ -152,7 +154,7 @@ double part_distance(const Planes& P, const double* p, int* best_f = nullptr) {
                 m = s;
                 mf = f;
             }
-            if (m >= best) break;  // this part cannot beat the best one any more
+            if (m >= best || m > level) break;  // this part cannot beat the best one, or it is above the level
         }
         if (m < best) {
             best = m;
@@ -287,32 +289,16 @@ nb::tuple distance_and_normal(CArr2 p, CArr2 normals, CArr1 offsets, IArr1 part_
     return nb::make_tuple(sd_arr, n_arr);
 }
 
-// The same sd where it is <= level, and some value > level (a lower bound of sd) elsewhere: a part's scan stops at
-// the first plane above level, which for points well outside a hull is one of its first few planes. The checks
-// that only look at distances up to a level (penetration: 0, contacts: their threshold) need no more.
+// part_distance with a level: the same sd where it is <= level, and some value > level (a lower bound of sd)
+// elsewhere; for points well outside a hull the scan stops at one of its first few planes. The checks that only
+// look at distances up to a level (penetration: 0, contacts: their threshold) need no more.
 NumpyArray<double> distance_below(CArr2 p, CArr2 normals, CArr1 offsets, IArr1 part_start, double level) {
     const size_t N = p.shape(0);
     if (p.shape(1) != 3) throw std::invalid_argument("p must be (N, 3)");
     const Planes P = check_planes(normals, offsets, part_start);
     double* sd;
     NumpyArray<double> sd_arr = new_array<double>({N}, sd);
-    for (size_t i = 0; i < N; ++i) {
-        const double* pi = p.data() + 3 * i;
-        const double x = pi[0], y = pi[1], z = pi[2];
-        double best = std::numeric_limits<double>::infinity();
-        for (size_t k = 0; k + 1 < P.K; ++k) {
-            double mx = -std::numeric_limits<double>::infinity();
-            for (int f = P.start[k]; f < P.start[k + 1]; ++f) {
-                const double v = P.n[3 * f] * x + P.n[3 * f + 1] * y + P.n[3 * f + 2] * z - P.d[f];
-                if (v > mx) {
-                    mx = v;
-                    if (mx > level) break;
-                }
-            }
-            best = std::min(best, mx);
-        }
-        sd[i] = best;
-    }
+    for (size_t i = 0; i < N; ++i) sd[i] = part_distance(P, p.data() + 3 * i, nullptr, level);
     return sd_arr;
 }
 

@@ -129,10 +129,10 @@ struct LMProblem {
     std::vector<int> pair_a, pair_b, pair_group;  // grouped sphere pairs
     int n_pair_groups = 0;
     double self_margin = 0.0;
-    // The contact refinement's rows (retarget/refinement/core.py), after the self-collision groups: per
+    // The contact refinement's rows (retarget/refinement/kernel.py), after the self-collision groups: per
     // intended contact link k the signed distance of its nearest sphere, min_j sd(c_j) - r_j over
     // contact_spheres[contact_first[k]:contact_first[k+1]]; then, with fc_rows = 6, the net wrench of the contacts
-    // about fc_center (object frame), [sum u_k; sum (p_k - c) x n_k / fc_length] / K (ForceClosureRows).
+    // about fc_center (object frame), [sum e_k; sum (p_k - c) x n_k / fc_length] / K (Model::contact).
     int contact_rows = 0;
     std::vector<int> contact_first, contact_spheres;
     int fc_rows = 0;
@@ -288,6 +288,11 @@ class Model {
         }
     }
 
+    // y = R_ow c + t_ow: world point c in the object frame (T row-major T_object_world)
+    static void object_point(const double* T, const double* c, double* y) {
+        for (int i = 0; i < 3; ++i) y[i] = T[4 * i] * c[0] + T[4 * i + 1] * c[1] + T[4 * i + 2] * c[2] + T[4 * i + 3];
+    }
+
     // J[row, :] += s * u^T J_j = s * (u^T Jv_l + (a_j x u)^T Jw_l)   (J_j = Jv_l - [a_j]x Jw_l, u^T [a]x = (u x a)^T)
     void add_direction_row(size_t j, const double* u, double s, double* J, int m, int row) {
         const double* a = a_.data() + 3 * j;
@@ -318,7 +323,7 @@ class Model {
             if (b == e) continue;
             const double* F = frames_.data() + 12 * l;
             double yl[3];
-            for (int i = 0; i < 3; ++i) yl[i] = T[4 * i] * F[0] + T[4 * i + 1] * F[1] + T[4 * i + 2] * F[2] + T[4 * i + 3];
+            object_point(T, F, yl);
             const double need = pr_.penetration_margin + link_reach_[l] + 1e-9;
             bool far = true;
             for (size_t k = 0; k < nparts && far; ++k) {
@@ -343,7 +348,7 @@ class Model {
         const double* N = pr_.plane_normal.data();
         const double* c = c_.data() + 3 * j;
         double y[3];
-        for (int i = 0; i < 3; ++i) y[i] = T[4 * i] * c[0] + T[4 * i + 1] * c[1] + T[4 * i + 2] * c[2] + T[4 * i + 3];
+        object_point(T, c, y);
         int best_f = 0;
         const double tau = pr_.penetration_margin + pr_.sphere_radius[j];  // the row is active iff sd < tau
         const double best = part_sd(j, y, tau, &best_f);
@@ -450,10 +455,8 @@ class Model {
             int bj = -1, bf = 0;
             for (int q = pr_.contact_first[k]; q < pr_.contact_first[k + 1]; ++q) {
                 const size_t j = static_cast<size_t>(pr_.contact_spheres[q]);
-                const double* c = c_.data() + 3 * j;
                 double y[3];
-                for (int i = 0; i < 3; ++i)
-                    y[i] = T[4 * i] * c[0] + T[4 * i + 1] * c[1] + T[4 * i + 2] * c[2] + T[4 * i + 3];
+                object_point(T, c_.data() + 3 * j, y);
                 const double rj = pr_.sphere_radius[j];
                 int f = 0;
                 const double sd = part_sd(j, y, best + rj, &f) - rj;

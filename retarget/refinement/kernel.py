@@ -92,35 +92,31 @@ class KernelProblem:
         if missing:  # the cover's links are the kernel's; surface samples come from the same collision links
             raise ValueError(f"refinement kernel: spheres on links without a pose output: {missing}")
         n = cp.n
-        self.n_var = n + 6
         pr = kernel.problem
         sizes, kinds, params, _ = pr.group_arrays()
         S, P, K = len(cp.sphere_frame), len(cp.pairs), len(cp.links)
         fc = o.fc_weight > 0
         c = _core.LMProblem()
-        c.n_var, c.n_generated = self.n_var, pr.runtime.n_generated
+        c.n_var, c.n_generated = n + 6, pr.runtime.n_generated
         lo, hi = cp.bounds()
         c.lower, c.upper = lo.tolist(), hi.tolist()
         L = np.r_[[o.joint_fidelity_m_per_rad] * n, [o.wrist_fidelity_translation] * 3, [o.wrist_fidelity_m_per_rad] * 3]
         c.smooth = (COST_SCALE * L ** 2).tolist()
         c.anchor = np.clip(cp.x0(), lo, hi).tolist()
-        self._pen_group = len(sizes)
-        g_sizes = sizes.tolist() + [S]
-        g_weights = [0.0] * len(sizes) + [COST_SCALE * cp._w_pen ** 2]
-        if P:
-            g_sizes.append(P)
-            g_weights.append(COST_SCALE * o.self_collision_weight ** 2)
-        g_sizes.append(K)
-        g_weights.append(COST_SCALE * o.contact_weight ** 2)
-        if fc:
-            g_sizes.append(6)
-            g_weights.append(COST_SCALE * o.fc_weight ** 2)
-        extra = len(g_sizes) - len(sizes)
-        c.group_sizes = g_sizes
-        c.group_kernels = kinds.tolist() + [0] * extra
-        c.group_params = params.tolist() + [0.0] * extra
-        c.group_weights = g_weights
-        c.n_residuals = int(sum(g_sizes))
+        # the run-time row groups after the kernel's generated ones (weight 0 here): (name, rows, weight)
+        run_time = [("penetration", S, o.penetration_weight), ("self_collision", P, o.self_collision_weight),
+                    ("contact", K, o.contact_weight)] + ([("force_closure", 6, o.fc_weight)] if fc else [])
+        run_time = [g for g in run_time if g[1]]
+        self.rows, at = {}, pr.runtime.n_generated
+        for name, rows, _ in run_time:
+            self.rows[name] = (at, rows)
+            at += rows
+        self._pen_group = len(sizes)  # penetration is the first run-time group (S > 0: the cover is never empty)
+        c.group_sizes = sizes.tolist() + [g[1] for g in run_time]
+        c.group_kernels = kinds.tolist() + [0] * len(run_time)
+        c.group_params = params.tolist() + [0.0] * len(run_time)
+        c.group_weights = [0.0] * len(sizes) + [COST_SCALE * g[2] ** 2 for g in run_time]
+        c.n_residuals = at
         c.starts = []
         c.n_links = len(links)
         c.sphere_link = [index[f] for f in cp.sphere_frame]
@@ -145,10 +141,6 @@ class KernelProblem:
         self.core = c
         T_ow = np.linalg.inv(cp.T_wo)
         self.params = np.concatenate([np.zeros(self.object_param - 16), cp.T0.ravel(), T_ow.ravel()])
-        self.rows = dict(penetration=(int(sizes.sum()), S), self_collision=(int(sizes.sum()) + S, P),
-                         contact=(int(sizes.sum()) + S + P, K))
-        if fc:
-            self.rows["force_closure"] = (int(sizes.sum()) + S + P + K, 6)
 
     def set_penetration_weight(self, w: float) -> None:
         weights = list(self.core.group_weights)

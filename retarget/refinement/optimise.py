@@ -157,7 +157,6 @@ class ContactProblem:
         # between its vertices. The cover comes first (the pairs index it), then the samples: ``sphere_frame``,
         # ``off``, ``radii`` describe both; ``cover`` is the cover's Sphere tuple.
         self.cover = tuple(spheres)
-        self.n_cover = len(spheres)
         s_links, s_off = self._surface_points(q0, T_world_wrist0)
         self.sphere_frame = [s.frame for s in spheres] + list(s_links)
         self.radii = np.r_[[s.radius for s in spheres], np.zeros(len(s_links))]

@@ -105,6 +105,8 @@ class NearSamples:
     exact: np.ndarray
     threshold: float
     sample_spacing: float
+    link_id: np.ndarray  # (S,) each sample's link (index into geo.link_names)
+    groups: list  # the sample indices of each link present, in order of first appearance (_by_link)
 
 
 def near_samples(hand, q, T_world_wrist, obj, T_world_object=None, *, threshold: float = DEFAULT_CONTACT_THRESHOLD,
@@ -114,11 +116,14 @@ def near_samples(hand, q, T_world_wrist, obj, T_world_object=None, *, threshold:
         raise ValidationInputError(f"contact threshold must be in 0 .. 0.05 m (metres), got {threshold}")
     geo, poses, lo, hi, pts, gid = samples_near_object(hand, q, T_world_wrist, obj, T_world_object, threshold,
                                                        sample_spacing)
+    link_id = geo.shape_link[gid]
+    groups = _by_link(link_id) if len(pts) else []
     if len(pts):
-        sd, exact = _link_distances(obj, pts, _by_link(geo.shape_link[gid]), threshold, T_world_object)
+        sd, exact = _link_distances(obj, pts, groups, threshold, T_world_object)
     else:
         sd, exact = np.zeros(0), np.zeros(0, bool)
-    return NearSamples(geo, poses, lo, hi, pts, gid, sd, exact, float(threshold), float(sample_spacing))
+    return NearSamples(geo, poses, lo, hi, pts, gid, sd, exact, float(threshold), float(sample_spacing), link_id,
+                       groups)
 
 
 def find_contacts(hand, q, T_world_wrist, obj, T_world_object=None, *, threshold: float = DEFAULT_CONTACT_THRESHOLD,
@@ -134,9 +139,7 @@ def find_contacts(hand, q, T_world_wrist, obj, T_world_object=None, *, threshold
                        sample_spacing)
     if len(pts) == 0:
         return empty
-    link_id = geo.shape_link[gid]
-    groups = _by_link(link_id)
-    sd, exact = samples.sd, samples.exact
+    link_id, groups, sd, exact = samples.link_id, samples.groups, samples.sd, samples.exact
     per_link = {}
     best = []
     for g in groups:

@@ -85,7 +85,7 @@ def penetration(hand, q, T_world_wrist, obj, T_world_object=None, *, voxel: floa
     wherever they are ≤ 0, all this check reads)."""
     if not (np.isfinite(voxel) and 1e-4 <= voxel <= 0.01):
         raise ValidationInputError(f"voxel size must be in 0.1 mm .. 1 cm (metres), got {voxel}")
-    if samples is not None and samples.sample_spacing == sample_spacing and samples.threshold >= 0:
+    if samples is not None and samples.sample_spacing == sample_spacing:
         geo, poses, lo, hi, pts, gid, sd = (samples.geo, samples.poses, samples.lo, samples.hi, samples.points,
                                             samples.gid, samples.sd)
     else:
