@@ -27,7 +27,9 @@ from pathlib import Path
 
 import numpy as np
 import trimesh
+from scipy.spatial import ConvexHull
 
+import hands._core as _core
 from hands.arrays import read_only
 from hands.fileio import cache_root, read_npz, save_npz
 
@@ -37,6 +39,10 @@ VHACD_SIBLING = "collision_vhacd.stl"
 COACD_THRESHOLD = 0.05
 MAX_EXTENT_M = 1.5  # an object larger than this is a mesh in millimetres (a YCB scan in mm spans ~200)
 MIN_VOLUME_M3 = 1e-9  # 1 mm³
+# decompositions that approximate the mesh beside them (grown to contain it); "given" and "file" parts are the
+# caller's own choice and are used as given
+APPROXIMATE_METHODS = ("sibling-vhacd", "coacd")
+COVER_TOLERANCE_M = 1e-4
 
 
 @dataclass(frozen=True, eq=False)
@@ -46,7 +52,8 @@ class ConvexDecomposition:
     ``parts``: convex pieces (vertices (k,3), faces (f,3)); ``method``: where they came from ("given", "file",
     "sibling-vhacd", "mesh-parts", "coacd", "convex-hull"); ``volume_m3`` the parts' total volume;
     ``com_object`` (3,) their centroid; ``inertia_per_density`` (3,3) about the centroid per kg/m³ (multiply by
-    a density); ``visual`` the full mesh for rendering (or None); ``warnings`` what was approximated.
+    a density); ``visual`` the full mesh for rendering (or None); ``warnings`` what was approximated;
+    ``grown_m`` how far an approximate decomposition's parts were grown to contain the mesh (:func:`cover_surface`).
     """
 
     parts: tuple[tuple[np.ndarray, np.ndarray], ...]
@@ -57,6 +64,7 @@ class ConvexDecomposition:
     inertia_per_density: np.ndarray
     visual: tuple[np.ndarray, np.ndarray] | None
     warnings: tuple[str, ...] = ()
+    grown_m: float = 0.0  # how far the parts were grown to contain the mesh (:func:`cover_surface`), m
 
     @property
     def extent_m(self) -> float:
@@ -260,8 +268,53 @@ def _coacd_or_hull(V, F, source: str, decompose: str, threshold: float, warns: l
     return [(V, F)], "convex-hull"
 
 
+def _planes(V: np.ndarray) -> np.ndarray:
+    """(f,4) outward unit normals and offsets of a convex part's hull: n·x + d is the signed distance to a face's
+    plane, and the largest over the faces is ≥ 0 exactly outside the part."""
+    return np.asarray(ConvexHull(V).equations, float)
+
+
+def cover_surface(hulls: Sequence[tuple[np.ndarray, np.ndarray]], surface: np.ndarray,
+                  tolerance_m: float = COVER_TOLERANCE_M) -> tuple[list, float]:
+    """Convex parts grown to contain the points of ``surface`` (N,3) that lie outside all of them: each such point
+    joins the part nearest to it (the largest plane distance, the exact distance's lower bound, is smallest) and
+    the part becomes the hull of its vertices and its points. Returns (parts, the largest distance a point was
+    outside, m; ≤ 0 when none was).
+
+    Why: an approximate decomposition (V-HACD, CoACD) lies up to several millimetres inside the scanned surface in
+    places, so a finger resting on the parts (in MuJoCo, in the mapping) is that deep in the object itself."""
+    P = np.ascontiguousarray(surface, dtype=float)
+    planes = [_planes(V) for V, _ in hulls]
+    n = np.ascontiguousarray(np.vstack([E[:, :3] for E in planes]))
+    d = np.ascontiguousarray(np.concatenate([-E[:, 3] for E in planes]))
+    start = np.concatenate([[0], np.cumsum([len(E) for E in planes])]).astype(np.int32)
+    # exact where ≤ the tolerance, a lower bound above it: enough to find the points no part contains
+    sd = _core.convex_distance_below(P, n, d, start, float(tolerance_m))
+    outside = np.flatnonzero(sd > tolerance_m)
+    if not len(outside):
+        return list(hulls), float(sd.max(initial=-np.inf))
+    Q = np.ascontiguousarray(P[outside])
+    per_part = np.stack([_core.convex_distance_and_normal(Q, np.ascontiguousarray(E[:, :3]),
+                                                          np.ascontiguousarray(-E[:, 3]),
+                                                          np.array([0, len(E)], np.int32))[0] for E in planes], axis=1)
+    nearest = np.argmin(per_part, axis=1)
+    out = list(hulls)
+    for k in np.unique(nearest):
+        out[k] = _hull_part(np.vstack([hulls[k][0], Q[nearest == k]]))
+    return out, float(per_part.min(1).max())
+
+
+def _surface_points(V: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """A mesh's vertices, edge midpoints and face centroids: a triangle whose corners fall on different parts
+    bulges out of both between them."""
+    T = V[F]
+    mid = np.concatenate([(T[:, 0] + T[:, 1]), (T[:, 1] + T[:, 2]), (T[:, 2] + T[:, 0])]) / 2
+    return np.vstack([V, mid, T.mean(1)])
+
+
 def _decomposition(raw_parts, method: str, source: str, visual, warns: list[str]) -> ConvexDecomposition:
-    """The checked parts' hulls and their mass properties."""
+    """The checked parts' hulls and their mass properties; an approximate decomposition of a mesh that is also
+    given (``visual``) grown to contain the mesh's vertices (:func:`cover_surface`)."""
     if not raw_parts:
         raise ObjectError(f"{source}: the collision file has no parts with faces")
     for V, F in raw_parts:
@@ -269,10 +322,17 @@ def _decomposition(raw_parts, method: str, source: str, visual, warns: list[str]
             raise ObjectError(f"{source}: a part's vertices must be a finite (k,3) array, got {V.shape}")
     _check_units(np.vstack([p[0] for p in raw_parts]), source)
     hulls = [_hull_part(V) for V, _ in raw_parts]
+    grown = 0.0
+    if visual is not None and method in APPROXIMATE_METHODS and len(hulls) > 1:
+        hulls, grown = cover_surface(hulls, _surface_points(*visual))
+        if grown > COVER_TOLERANCE_M:
+            warns.append(f"{source}: the {method} parts grown by up to {1000 * grown:.1f} mm to contain the mesh's "
+                         "surface")
     vol, com, inertia = mass_properties_per_density(hulls)
     parts = tuple((read_only(V), read_only(F, np.int32)) for V, F in hulls)
     vis = None if visual is None else (read_only(visual[0]), read_only(visual[1], np.int32))
-    return ConvexDecomposition(parts, method, source, vol, read_only(com), read_only(inertia), vis, tuple(warns))
+    return ConvexDecomposition(parts, method, source, vol, read_only(com), read_only(inertia), vis, tuple(warns),
+                               grown)
 
 
 def _check_units(V: np.ndarray, source: str) -> None:

@@ -56,8 +56,10 @@ class ExecuteOptions:
     overshoot: JointStep = JointStep(rad=0.5, m=0.01)
     close_s: float = 0.5
     control_period_s: float = 0.01
-    # rad: kp·δ = 0.9–1.5 N·m per joint at the built-in hands' kp (mujoco_scene.KP_PER_HAND)
-    squeeze: JointStep = JointStep(rad=0.3, m=0.005)
+    # rad: kp·δ = 0.15–0.25 N·m per joint at the built-in hands' kp (3–5 N·m/rad, mujoco_scene.KP_PER_HAND);
+    # 0.3 rad held as many grasps and pressed the fingers 3–7 mm into the object, 0.1 rad up to 2.3 mm
+    # (bench/RESULTS.md, "Refinement")
+    squeeze: JointStep = JointStep(rad=0.05, m=0.005)
     # Close every finger (not only the intended links') on to its joint limit unless it presses first: a finger
     # the refinement left short of the surface closes until it touches, as a real hand's grasp controller does.
     close_to_limit: bool = True
@@ -262,11 +264,11 @@ def execute_refined(
     if o.stop_at_first_failure and not grav.passed:
         dist, lift, not_run = _not_run(scene, cfg), LiftResult(0.0, -np.inf, np.inf, 0, cfg.lift_success_m, False,
                                                                True), ("disturbance", "lift")
-        sim_time = ex.sim_time_s + grav.duration_s
+        sim_time = ex.sim_time_s + grav.simulated_s
     else:
         dist = disturbance_test(scene, grasped, cfg)
         lift = lift_test(scene, grasped, cfg)
-        sim_time = ex.sim_time_s + grav.duration_s + 6 * dist.duration_s + cfg.lift_s + cfg.lift_hold_s
+        sim_time = ex.sim_time_s + grav.simulated_s + dist.simulated_s + cfg.lift_s + cfg.lift_hold_s
     stable = ex.stable and grav.stable and dist.stable and lift.stable
     passed = bool(stable and dist.passed and lift.passed and grav.passed)
     report = MujocoReport(
@@ -286,4 +288,4 @@ def _not_run(scene: GraspScene, cfg: CheckConfig) -> DisturbanceResult:
     inf = read_only(np.full(6, np.inf))
     return DisturbanceResult(DIRECTION_LABELS, read_only(disturbance_directions(scene.config.gravity_dir)), float(F),
                              0.0, inf, inf, read_only(np.zeros(6, bool), bool), False,
-                             cfg.max_motion.translation_m, cfg.max_motion.rotation_deg, True)
+                             cfg.max_motion.translation_m, cfg.max_motion.rotation_deg, True, 0.0)

@@ -132,6 +132,10 @@ class CheckConfig:
     lift_hold_s: float = 0.5
     lift_success_m: float = 0.08
     gravity_s: float = 1.0
+    # A check stops as soon as the object has moved this many times its motion limit (``max_motion``): it has
+    # failed (a falling or pushed-out object does not come back into a static hand), and the rest of the
+    # check's time would only be spent watching it fall. 0: every check runs its whole time.
+    fail_fast_factor: float = 2.0
 
     def __post_init__(self) -> None:
         check_non_negative(self)
@@ -194,6 +198,7 @@ class DisturbanceResult:
     max_translation_m: float
     max_rotation_deg: float
     stable: bool
+    simulated_s: float = float("nan")  # all six directions (less than 6 × duration_s when one failed fast)
 
     @property
     def worst_translation_m(self) -> float:
@@ -236,6 +241,7 @@ class GravityResult:
     passed: bool
     stable: bool
     wrist_deviation_m: float = 0.0
+    simulated_s: float = float("nan")  # less than duration_s when the check failed fast
 
 
 @dataclass(frozen=True)
@@ -394,6 +400,31 @@ def _run(scene: GraspScene, seconds: float, ctrl_from=None, ctrl_to=None, pos_fr
             mujoco.mj_step(m, d)
     # MuJoCo resets a state whose accelerations blow up and counts it: a phase with new counts is unusable.
     return bool(np.all(np.isfinite(d.qpos)) and _bad_count(scene) == bad0)
+
+
+def _run_watched(scene: GraspScene, seconds: float, cfg: CheckConfig, c0: np.ndarray, R0: np.ndarray
+                 ) -> tuple[bool, float]:
+    """:func:`_run` without ramps, stopped once the object's centre of mass is ``cfg.fail_fast_factor`` times the
+    motion limit from ``c0`` (or it turned that many times the rotation limit from ``R0``); (ok, seconds run)."""
+    m, d = scene.model, scene.data
+    n = _steps(scene, seconds)
+    f = cfg.fail_fast_factor
+    if f <= 0:
+        return _run(scene, seconds), n * m.opt.timestep
+    bad0 = _bad_count(scene)
+    chunk = max(1, _steps(scene, 0.02))
+    done = 0
+    lim = cfg.max_motion
+    while done < n:
+        k = min(chunk, n - done)
+        mujoco.mj_step(m, d, nstep=k)
+        done += k
+        if not np.all(np.isfinite(d.qpos)):
+            return False, done * m.opt.timestep
+        c, R = _pose(scene)
+        if np.linalg.norm(c - c0) > f * lim.translation_m or rotation_angle_deg(R, R0) > f * lim.rotation_deg:
+            break
+    return _bad_count(scene) == bad0, done * m.opt.timestep
 
 
 def _bad_count(scene: GraspScene) -> int:
@@ -580,13 +611,14 @@ def disturbance_test(scene: GraspScene, grasped_state: np.ndarray, cfg: CheckCon
     cfg = cfg or CheckConfig()
     F = cfg.disturbance_force_n if cfg.disturbance_force_n is not None else scene.object_mass * scene.config.gravity
     directions = disturbance_directions(scene.config.gravity_dir)
-    trans, rot, ok_all = np.zeros(6), np.zeros(6), True
+    trans, rot, ok_all, simulated = np.zeros(6), np.zeros(6), True, 0.0
     for k, dvec in enumerate(directions):
         scene.restore_state(grasped_state)
         scene.set_gravity(False)
         c0, R0 = _pose(scene)
         scene.apply_object_force(F * dvec)
-        ok = _run(scene, cfg.disturbance_s)
+        ok, ran = _run_watched(scene, cfg.disturbance_s, cfg, c0, R0)
+        simulated += ran
         scene.apply_object_force(None)
         mujoco.mj_forward(scene.model, scene.data)
         c1, R1 = _pose(scene)
@@ -598,7 +630,7 @@ def disturbance_test(scene: GraspScene, grasped_state: np.ndarray, cfg: CheckCon
     return DisturbanceResult(
         DIRECTION_LABELS, directions, float(F), cfg.disturbance_s, read_only(trans), read_only(rot),
         read_only(passed_each, bool), bool(passed_each.all()), lim.translation_m, lim.rotation_deg,
-        bool(ok_all),
+        bool(ok_all), simulated,
     )
 
 
@@ -635,7 +667,7 @@ def gravity_test(scene: GraspScene, grasped_state: np.ndarray, cfg: CheckConfig 
     scene.restore_state(grasped_state)
     scene.set_gravity(True)
     c0, R0 = _pose(scene)
-    ok = _run(scene, cfg.gravity_s)
+    ok, ran = _run_watched(scene, cfg.gravity_s, cfg, c0, R0)
     mujoco.mj_forward(scene.model, scene.data)
     c1, R1 = _pose(scene)
     wrist_dev = float(np.linalg.norm(scene.T_world_wrist()[:3, 3] - scene.T_world_wrist_target()[:3, 3]))
@@ -643,7 +675,7 @@ def gravity_test(scene: GraspScene, grasped_state: np.ndarray, cfg: CheckConfig 
     disp = float(np.linalg.norm(c1 - c0)) if ok else np.inf
     return GravityResult(
         disp, rotation_angle_deg(R1, R0) if ok else 180.0, cfg.gravity_s, cfg.max_motion.translation_m,
-        bool(ok and disp <= cfg.max_motion.translation_m), bool(ok), wrist_dev,
+        bool(ok and disp <= cfg.max_motion.translation_m), bool(ok), wrist_dev, ran,
     )
 
 
@@ -698,9 +730,9 @@ def run_mujoco_checks(
     grasped = scene.save_state()
     sim_time = ex.sim_time_s
     grav = gravity_test(scene, grasped, cfg)
-    sim_time += grav.duration_s
+    sim_time += grav.simulated_s
     dist = disturbance_test(scene, grasped, cfg)
-    sim_time += 6 * dist.duration_s
+    sim_time += dist.simulated_s
     lift = lift_test(scene, grasped, cfg)
     sim_time += cfg.lift_s + cfg.lift_hold_s
     shot("after")

@@ -48,6 +48,7 @@ from transfer.parts import ConvexDecomposition, convex_decomposition
 
 from ..errors import RetargetError
 from .gravity import unit_gravity_dir
+from .self_collision import self_collision_checker
 
 
 class SimulationError(RetargetError):
@@ -79,6 +80,7 @@ DEFAULT_KP = 4.0
 EFFORT_PLAUSIBLE_NM = 100.0
 
 HAND_CONTYPE, HAND_CONAFFINITY = 2, 0
+HAND_SELF_BIT = 4  # hand-hand contacts (SceneConfig.self_contacts): both contype and conaffinity
 OBJECT_CONTYPE, OBJECT_CONAFFINITY = 1, 2
 OBJECT_BODY = "grasp_object"
 URDF_WORLD_RENAME = "urdf_world_link"
@@ -125,6 +127,15 @@ class SceneConfig:
     joint_armature: float = 1e-3
     joint_damping: float = 0.05
     impratio: float = 10.0
+    # Hand-object contacts (the object geoms' priority sets them): time constant (None: 2 timesteps, the stiffest
+    # MuJoCo integrates stably) and damping ratio. MuJoCo's default 0.02 s lets a squeezing finger sink 3–7 mm
+    # into the object; 2 timesteps keeps it under 1 mm (bench/RESULTS.md, "Refinement").
+    contact_timeconst: float | None = None
+    contact_dampratio: float = 1.0
+    contact_solimp: tuple[float, float, float] = (0.9, 0.95, 0.001)
+    # Hand links collide with each other on exactly the link pairs the geometric self-collision check tests
+    # (retarget.validation.self_collision): a squeeze cannot press one finger into another (URDF hands only).
+    self_contacts: bool = True
     gravity: float = 9.81
     gravity_dir: tuple[float, float, float] = (0.0, 0.0, -1.0)
     strict: bool = True
@@ -138,6 +149,12 @@ class SceneConfig:
                 raise SceneInputError(f"SceneConfig.{name} must be a positive finite number, got {v!r}")
         if self.timestep > 0.01:
             raise SceneInputError(f"SceneConfig.timestep {self.timestep} s is too coarse for finger contacts (≤ 0.01 s)")
+        if self.contact_timeconst is not None and not (np.isfinite(self.contact_timeconst)
+                                                       and self.contact_timeconst >= 2 * self.timestep):
+            raise SceneInputError(f"SceneConfig.contact_timeconst must be at least 2 timesteps ({2 * self.timestep} s) "
+                                  f"or None, got {self.contact_timeconst!r}")
+        if not (np.isfinite(self.contact_dampratio) and self.contact_dampratio > 0):
+            raise SceneInputError(f"SceneConfig.contact_dampratio must be positive, got {self.contact_dampratio!r}")
         if self.object_mass is not None and not (np.isfinite(self.object_mass) and self.object_mass > 0):
             raise SceneInputError(f"SceneConfig.object_mass must be positive (kg), got {self.object_mass!r}")
         if self.kp is not None and not (np.isfinite(self.kp) and self.kp > 0):
@@ -148,6 +165,12 @@ class SceneConfig:
     def up(self) -> np.ndarray:
         """Unit world vector opposite to gravity."""
         return -np.asarray(self.gravity_dir)
+
+    @property
+    def contact_solref(self) -> tuple[float, float]:
+        """MuJoCo solref (time constant s, damping ratio) of the hand-object contacts."""
+        tc = 2 * self.timestep if self.contact_timeconst is None else self.contact_timeconst
+        return float(tc), float(self.contact_dampratio)
 
 
 def gravity_frame(gravity_dir) -> np.ndarray:
@@ -405,12 +428,16 @@ class GraspScene:
             name="wrist_weld", type=mujoco.mjtEq.mjEQ_WELD, objtype=mujoco.mjtObj.mjOBJ_BODY, name1=WRIST_MOCAP,
             name2=part.root_body, data=weld.tolist(), solref=[2 * cfg.timestep, 1.0],
         )
+        self_bits = HAND_SELF_BIT if cfg.self_contacts and hand is not None and part.kind == "urdf" else 0
         for b in hand_bodies:
             b.gravcomp = 1.0
             for g in b.geoms:
                 if g.contype or g.conaffinity:
-                    g.contype, g.conaffinity = HAND_CONTYPE, HAND_CONAFFINITY
+                    g.contype, g.conaffinity = HAND_CONTYPE | self_bits, HAND_CONAFFINITY | self_bits
                     g.friction = [cfg.friction, cfg.torsional_friction, cfg.rolling_friction]
+                    g.solref, g.solimp = list(cfg.contact_solref), [*cfg.contact_solimp, 0.5, 2.0]
+        if self_bits:
+            self._exclude_unchecked_pairs(spec, hand_bodies, hand, part.root_body)
         self._add_object(spec, obj, cfg)
         # Holds the object where it is while the hand closes (inactive until hold_object(True)): see there.
         spec.add_equality(
@@ -479,6 +506,18 @@ class GraspScene:
 
     # ------------------------------------------------------------------------------------------ building
     @staticmethod
+    def _exclude_unchecked_pairs(spec: mujoco.MjSpec, bodies: list, hand: Hand, root_body: str) -> None:
+        """MuJoCo excludes for every pair of hand bodies with geoms that the self-collision check does not test
+        (adjacent, overlapping at rest, joint end stops): those touch by design."""
+        checked = set(self_collision_checker(hand).checked_link_pairs)
+        named = [(b.name, hand.root_link if b.name == root_body else b.name) for b in bodies
+                 if any(g.contype for g in b.geoms)]
+        for i, (body_a, link_a) in enumerate(named):
+            for body_b, link_b in named[i + 1:]:
+                if tuple(sorted((link_a, link_b))) not in checked:
+                    spec.add_exclude(bodyname1=body_a, bodyname2=body_b)
+
+    @staticmethod
     def _add_object(spec: mujoco.MjSpec, obj: ConvexDecomposition, cfg: SceneConfig) -> None:
         mass = cfg.object_mass if cfg.object_mass is not None else cfg.density * obj.volume_m3
         density = mass / obj.volume_m3
@@ -499,6 +538,7 @@ class GraspScene:
                 name=f"{OBJECT_BODY}_part{k}", type=mujoco.mjtGeom.mjGEOM_MESH, meshname=mesh.name,
                 contype=OBJECT_CONTYPE, conaffinity=OBJECT_CONAFFINITY, condim=4, priority=1,
                 friction=[cfg.friction, cfg.torsional_friction, cfg.rolling_friction],
+                solref=[cfg.contact_solref[0], cfg.contact_solref[1]], solimp=[*cfg.contact_solimp, 0.5, 2.0],
                 rgba=[0.85, 0.65, 0.1, 1.0 if obj.visual is None else 0.0], group=3 if obj.visual else 0,
             )
         if obj.visual is not None:

@@ -237,9 +237,14 @@ class SelfCollisionChecker:
 _CACHE: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 
 
+def self_collision_checker(hand) -> SelfCollisionChecker:
+    """The hand's checker with the default rule and tolerance, built once per Hand."""
+    if hand not in _CACHE:
+        _CACHE[hand] = SelfCollisionChecker(hand)
+    return _CACHE[hand]
+
+
 def self_collision(hand, q) -> SelfCollisionResult:
     """Self-collision of ``hand`` at full joints ``q`` (default rule and tolerance; the filtered pairs are
     cached per hand)."""
-    if hand not in _CACHE:
-        _CACHE[hand] = SelfCollisionChecker(hand)
-    return _CACHE[hand].check(q)
+    return self_collision_checker(hand).check(q)

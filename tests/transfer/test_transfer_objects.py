@@ -15,6 +15,7 @@ from transfer.objects import (
     read_poses,
     to_object_frame,
 )
+from transfer.parts import convex_decomposition, cover_surface
 
 YCB = ("048_hammer", "035_power_drill", "025_mug", "065-a_cups", "065-d_cups", "043_phillips_screwdriver",
        "044_flat_screwdriver", "022_windex_bottle", "021_bleach_cleanser", "006_mustard_bottle")
@@ -112,6 +113,44 @@ def test_vhacd_collision_parts_give_the_union_of_convex_parts():
     ours = obj.contains(p)
     clear = margin > 1e-4
     assert len(cc) > 3 and np.array_equal(ours[clear], inside_union[clear])
+
+
+def _outside_union(parts, p):
+    """Largest plane distance (≥ 0 outside) of points p to the nearest of the convex parts."""
+    from scipy.spatial import ConvexHull
+
+    return np.min([(p @ e[:, :3].T + e[:, 3]).max(1) for e in (ConvexHull(V).equations for V, _ in parts)], axis=0)
+
+
+def test_cover_surface_grows_only_the_nearest_part_to_contain_points_outside():
+    a = trimesh.creation.box((0.02, 0.02, 0.02))
+    b = trimesh.creation.box((0.02, 0.02, 0.02))
+    b.apply_translation([0.05, 0, 0])
+    parts = [(np.asarray(m.vertices), np.asarray(m.faces)) for m in (a, b)]
+    pts = np.array([[0.013, 0.0, 0.0], [0.05, 0.0, 0.0128], [0.0, 0.005, 0.005]])  # 3 mm off a, 2.8 mm off b, inside a
+    grown, depth = cover_surface(parts, pts)
+    assert depth == pytest.approx(0.003)
+    assert np.all(_outside_union(grown, pts) <= 1e-9)
+    np.testing.assert_allclose(np.sort(grown[0][0], 0)[-1], [0.013, 0.01, 0.01])  # a reaches the 3 mm point ...
+    np.testing.assert_allclose(np.sort(grown[1][0], 0)[-1], [0.06, 0.01, 0.0128])  # ... b the other one
+    same, d0 = cover_surface(parts, pts[2:])
+    assert d0 <= 0 and same[0] is parts[0] and same[1] is parts[1]  # nothing outside: the parts as they were
+
+
+@pytest.mark.shared
+@pytest.mark.parametrize("ycb_id", ["025_mug", "048_hammer"])
+def test_vhacd_parts_are_grown_to_contain_the_scan(ycb_id):
+    """V-HACD's parts lie millimetres inside the scan in places: the decomposition used everywhere contains it."""
+    path = shared_path("data", "objects", "ycb", ycb_id, "textured.obj")
+    dec = load_object(path).convex_decomposition()
+    raw = convex_decomposition(collision=path.with_name("collision_vhacd.stl"))  # the shipped parts, as given
+    assert dec.method == "sibling-vhacd" and raw.method == "file" and len(dec.parts) == len(raw.parts)
+    scan = trimesh.load(str(path), force="mesh", process=False)
+    p, _ = trimesh.sample.sample_surface(scan, 5000, seed=1)
+    before, after = _outside_union(raw.parts, p), _outside_union(dec.parts, p)
+    assert before.max() > 0.003 and after.max() < 0.001  # 3.5–4.6 mm outside the shipped parts, < 1 mm now
+    assert 0.003 < dec.grown_m < 0.006 and "grown by up to" in dec.warnings[0]
+    assert dec.volume_m3 < 1.3 * raw.volume_m3  # grown by millimetres (thin walls: up to a fifth more), not filled in
 
 
 @pytest.mark.shared

@@ -45,7 +45,7 @@ def hammer():
 def mug_case(mug):
     """Inspire with the index straight through the mug handle's opening, the other fingers curled: a pose whose
     fingertip target is in the opening and which is clear of the real shape (searched over placements)."""
-    assert mug.opening.clearance > 0.009 and mug.opening.hull_depth > 0.012
+    assert mug.opening.clearance > 0.0085 and mug.opening.hull_depth > 0.012  # 9 mm free round its centre
     case = robot_mug_case(load_hand("inspire"), mug)
     assert case.depth < 1e-4, f"no clear placement of the pose through the handle (deepest {case.depth * 1e3:.1f} mm)"
     return case

@@ -3,6 +3,8 @@ two prismatic fingers of a test gripper (mimic-coupled, one actuator). Closed on
 every disturbance, lift and gravity; opened, the box falls and every check fails."""
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import trimesh
@@ -72,7 +74,8 @@ def test_opened_gripper_drops_the_box(box_scene):
     T_ww, T_wo = gripper_poses()
     q = open_configuration(scene)
     np.testing.assert_array_equal(q, [0.0, 0.0])
-    r = run_mujoco_checks(None, q, T_ww, None, T_wo, scene=scene, config=QUICK)
+    # every check its whole time (no fail-fast stop): the physics below is exact
+    r = run_mujoco_checks(None, q, T_ww, None, T_wo, scene=scene, config=replace(QUICK, fail_fast_factor=0.0))
     assert r.stable and not r.passed
     assert not r.disturbance.passed and not r.lift.passed and not r.gravity.passed
     assert r.execution.contacts.count == 0
@@ -88,6 +91,14 @@ def test_opened_gripper_drops_the_box(box_scene):
     assert tr["+y"] == pytest.approx(0.025, abs=0.002) and tr["-y"] == pytest.approx(0.025, abs=0.002)
     assert tr["+z"] == pytest.approx(0.04, abs=0.002)
     assert not r.disturbance.passed_each.any()
+    # The default stops each check once the object is twice its limit away: the same verdicts, in free fall the
+    # same ½ g t² at the time it stopped, less simulated time.
+    fast = run_mujoco_checks(None, q, T_ww, None, T_wo, scene=scene, config=QUICK)
+    assert fast.passed == r.passed and fast.gravity.passed == r.gravity.passed
+    np.testing.assert_array_equal(fast.disturbance.passed_each, r.disturbance.passed_each)
+    assert 0.04 < fast.gravity.displacement_m < 0.06 and fast.gravity.simulated_s < 0.5 * QUICK.gravity_s
+    assert fast.gravity.displacement_m == pytest.approx(0.5 * 9.81 * fast.gravity.simulated_s**2, rel=0.02)
+    assert np.all(fast.disturbance.translation_m > 0.02) and fast.sim_time_s < r.sim_time_s - 0.5
 
 
 def test_squeeze_goes_beyond_the_grasp_along_the_closing_direction(box_scene):

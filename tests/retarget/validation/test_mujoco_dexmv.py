@@ -89,7 +89,9 @@ def test_fitted_dexmv_grasp_holds_in_mujoco_and_opened_fails(grasp, bottle):
     print(f"{name} opened: {json.dumps(_mujoco_row(broken))}")
     mb = broken.mujoco
     assert not (mb.disturbance.passed or mb.lift.passed or mb.gravity.passed or mb.passed or broken.passed)
-    assert mb.gravity.displacement_m > 0.05 and mb.lift.object_lift_m < 0.0
+    # the object falls: the check stops once it is fail_fast_factor × its limit away
+    assert mb.gravity.displacement_m > 2 * mb.gravity.max_translation_m and mb.gravity.simulated_s < 0.5
+    assert mb.lift.object_lift_m < 0.0
     if name == "shadow":
         pytest.xfail("the fitted Shadow grasp touches the bottle with one finger after closing and drops it "
                      "(see the report); the mapping's object-aware output is the intended source")

@@ -85,7 +85,8 @@ def test_mapped_dexmv_grasp_validated_end_to_end(mapped, bottle):
         assert rep.mujoco.stable and rep.mujoco.sim_warnings == {}
         # what it does not give yet: a grasp. One-sided contacts, no closure; the bottle falls (g·1 s ≈ 4.9 m)
         assert not rep.is_force_closure and len(rep.contacts) <= 3
-        assert rep.mujoco.gravity.displacement_m > 1.0 and rep.mujoco.lift.object_lift_m < -1.0
+        # dropped: the gravity check stops once the object is twice its limit away; the lift runs its time
+        assert rep.mujoco.gravity.displacement_m > 0.04 and rep.mujoco.lift.object_lift_m < -1.0
         assert not (rep.mujoco.disturbance.passed or rep.mujoco.lift.passed or rep.passed)
     # why: the capture's thumb is far from the bottle, and the mapped thumb is too
     sd_h, _ = bottle.signed_distance_and_gradient(kp, T_wo)
@@ -107,4 +108,4 @@ def test_opened_mapped_grasp_fails_every_check(mapped, bottle):
     mj = rep.mujoco
     assert not (rep.is_force_closure or mj.disturbance.passed or mj.lift.passed or mj.gravity.passed or mj.passed
                 or rep.passed)
-    assert mj.gravity.displacement_m > 0.05 and mj.lift.object_lift_m < 0.0
+    assert mj.gravity.displacement_m > 0.04 and mj.lift.object_lift_m < 0.0

@@ -99,7 +99,9 @@ def test_mimic_joints_become_equalities_from_the_coupling(folder, mug):
 
 def test_coupled_joints_follow_their_source_in_simulation(mug):
     hand = load_urdf(shared_path("data", "hands", "schunk_svh", VENDOR["schunk_svh"]))
-    scene = build_scene(hand, mug)
+    # mid-range q has the vendor SVH's fingers through each other (the geometric check says so too): no hand-hand
+    # contacts here, only the couplings are under test
+    scene = build_scene(hand, mug, SceneConfig(self_contacts=False))
     T_far = np.eye(4)
     T_far[:3, 3] = [1.0, 0.0, 0.0]  # the object out of reach
     q_ind = 0.5 * (hand.lower_independent + hand.upper_independent)
@@ -177,7 +179,8 @@ def test_scene_mass_is_density_times_volume_or_given(mug):
 
 def test_ycb_object_uses_its_shipped_vhacd_parts(mug):
     assert mug.method == "sibling-vhacd" and len(mug.parts) > 20
-    assert mug.visual is not None and mug.warnings == ()
+    # V-HACD's parts lie up to 3.5 mm inside the scan: grown to contain it (transfer.parts.cover_surface)
+    assert mug.visual is not None and len(mug.warnings) == 1 and "grown by up to" in mug.warnings[0]
     # The mug is hollow: its parts hold ~0.2 L of material, far below its ~0.9 L convex hull.
     hull = trimesh.Trimesh(*mug.visual, process=False).convex_hull.volume
     assert 1e-4 < mug.volume_m3 < 0.5 * hull
