@@ -16,10 +16,14 @@ How the scene is composed (every number is a field of :class:`SceneConfig`, stat
   timesteps): moving the mocap drives the hand with real velocities, so friction carries a held object in the
   lift, and the object's weight cannot push the wrist (the deviation is reported, micrometres). Hand bodies have
   gravity compensation (``gravcomp=1``): gravity acts on the object, not on the fingers' own links.
-- Hand-hand contacts are off (contype 2 / conaffinity 0): self-collision is checked geometrically elsewhere, and
-  a pose that jams its own fingers would say nothing about the grasp.
-- Object: a free body whose collision is a set of convex parts (:mod:`transfer.parts`), with mass and inertia
-  from the parts' volume times a density (or a given mass), friction μ on every hand and object geom.
+- Hand-hand contacts (URDF hands, ``self_contacts``): on exactly the link pairs the geometric self-collision
+  check tests (:mod:`.self_collision`: not adjacent links, not pairs that overlap at rest or at a joint's own end
+  stop), so squeezing cannot press one finger into another; MJCF hands keep no hand-hand contacts.
+- Contacts are as stiff as the timestep integrates (solref time constant two timesteps, ``contact_timeconst``):
+  MuJoCo's default 0.02 s lets a squeezing finger sink millimetres into the object.
+- Object: a free body whose collision is a set of convex parts (:mod:`transfer.parts`; an approximate
+  decomposition is grown to contain the scan), with mass and inertia from the parts' volume times a density (or a
+  given mass), friction μ on every hand and object geom.
 """
 from __future__ import annotations
 
