@@ -95,6 +95,21 @@ class ExecutionOutcome:
     def passed(self) -> bool:
         return bool(self.report.passed)
 
+    @property
+    def hold_margin(self) -> float:
+        """1 − the largest fraction of its limit the object used in any check (gravity displacement, each
+        disturbance's translation and rotation, the height the lift may lose): 1 when it did not move, ≤ 0 when a
+        check failed, NaN when a check was not run. A grasp that passes at 0.1 slid to within a tenth of failing."""
+        r = self.report
+        if self.not_run:
+            return float("nan")
+        cfg = r.check_config
+        lim = cfg.max_motion
+        used = max(r.gravity.displacement_m / lim.translation_m, r.disturbance.worst_translation_m / lim.translation_m,
+                   r.disturbance.worst_rotation_deg / lim.rotation_deg,
+                   (cfg.lift_height_m - r.lift.object_lift_m) / (cfg.lift_height_m - cfg.lift_success_m))
+        return float(1.0 - used)
+
     def checks_dict(self) -> dict:
         r = self.report
         return {"gravity": bool(r.gravity.passed), "disturbance": bool(r.disturbance.passed),

@@ -123,6 +123,7 @@ class RefinedGrasp:
     # refinement runs on one thread, so this is its own time)
     cpu_seconds: float = float("nan")
     checks: dict = field(default_factory=dict)
+    hold_margin: float = float("nan")  # ExecutionOutcome.hold_margin of the MuJoCo execution (NaN: not executed)
     optimisation: OptimiseResult | None = None
     execution: ExecutionOutcome | None = None
     strategy: str = ""  # "refined" (the mapped pose refined) or the re-seat that held (:mod:`.reseat`)
@@ -165,7 +166,7 @@ class RefinedGrasp:
             "tip_displacement_mm": num(self.tip_displacement_m, 1000), "iterations": self.iterations,
             "optimise_ms": round(1000 * self.optimise_seconds, 1), "mujoco_ms": round(1000 * self.mujoco_seconds, 1),
             "ms": round(1000 * self.seconds, 1), "cpu_ms": num(self.cpu_seconds, 1000, 1),
-            "checks": dict(self.checks),
+            "checks": dict(self.checks), "hold_margin": num(self.hold_margin, 1, 3),
             "strategy": self.strategy, "attempts": self.attempts,
             "attempt_log": [{"strategy": a, "status": b, "reason": c} for a, b, c in self.attempt_log], "mapping_converged": bool(self.mapping_converged),
             "wrist_turn_deg": num(self.wrist_turn_deg, 1, 1), "wrist_shift_mm": num(self.wrist_shift_m, 1000, 1),
@@ -217,7 +218,7 @@ class RefinementResult:
 
     def save_npz(self, path) -> None:
         """q, joint_names, T_world_wrist (refined, as ``retarget map`` writes them) plus settled_q,
-        T_world_wrist_settled, q_mapped, T_world_wrist_mapped, status, reason, frame, contact links, checks (the
+        T_world_wrist_settled, q_mapped, T_world_wrist_mapped, status, reason, frame, contact links, checks, hold_margin (the
         renamed keys also under their 0.1 names, :data:`retarget.mapping.result.NPZ_KEY_ALIASES`)."""
         g = self.grasps
         n = len(self.joint_names)
@@ -239,6 +240,7 @@ class RefinementResult:
             touching_links=np.array([";".join(x.touching_links) for x in g]),
             check_names=np.array(checks),
             checks=np.array([[bool(x.checks.get(c, False)) for c in checks] for x in g], bool).reshape(-1, 4),
+            hold_margin=np.array([x.hold_margin for x in g], float),
             fc_margin=np.array([x.fc_margin for x in g], float),
             max_penetration=np.array([x.max_penetration_m for x in g], float),
             tip_displacement=np.array([x.tip_displacement_m for x in g], float),
@@ -552,5 +554,6 @@ def _execute(hand, g: RefinedGrasp, tool, T_wo, o: RefineOptions, scene) -> Refi
                        settled_touching_links=tuple(sorted(set(s_rep.contacts.links))))
     return replace(g, status=status, reason="; ".join(failed) or "held: every MuJoCo check passed",
                    settled_q=settled_q, T_world_wrist_settled=ex.T_world_wrist_settled, checks=checks,
+                   hold_margin=ex.hold_margin,
                    mujoco_seconds=time.perf_counter() - t1, seconds=g.seconds + time.perf_counter() - t1, execution=ex,
                    **settled)

@@ -373,6 +373,7 @@ def test_refine_command_json_and_npz(tmp_path, inspire, capsys):
         np.testing.assert_array_equal(z[old], z[new])
     assert list(z["status"]) == [d["per_frame"][0]["status"], d["per_frame"][1]["status"]]
     assert list(z["mapping_converged"]) == [True, False] and z["strategy"].shape == (2,)
+    assert np.isnan(z["hold_margin"]).all()  # --no-mujoco: nothing executed
     assert ContactIntent  # the intent type is part of the public API
 
 
@@ -415,6 +416,11 @@ def test_reseat_makes_dexmv_grasps_hold_that_the_refined_pose_drops(shadow_dexmv
         assert x.max_penetration_m <= 0.001 and not x.self_collision
         assert np.isfinite(x.settled_fc_margin) and x.settled_max_penetration_m < 0.005
         assert np.isfinite(x.tip_displacement_m) and x.wrist_turn_deg > 0
+        # the hold margin: the object used less than its limits in every check, and it is the report's numbers
+        r, lim = x.execution.report, x.execution.report.check_config.max_motion
+        assert 0 < x.hold_margin <= 1 - r.gravity.displacement_m / lim.translation_m + 1e-12
+        assert x.hold_margin <= 1 - r.disturbance.worst_rotation_deg / lim.rotation_deg + 1e-12
     for x in res.grasps:
         if not x.held:
             assert "re-seats tried, none held" in x.reason
+            assert not x.hold_margin > 0  # failed (≤ 0) or a check not run (NaN)
