@@ -42,6 +42,7 @@ using casadi_int = long long int;
 using EvalFn = int (*)(const double**, double**, casadi_int*, double*, int);
 using WorkFn = int (*)(casadi_int*, casadi_int*, casadi_int*, casadi_int*);
 using CountFn = casadi_int (*)(void);
+using SparsityFn = const casadi_int* (*)(casadi_int);
 
 enum Status : int {
     CONVERGED_GRADIENT = 0,
@@ -63,6 +64,7 @@ class CasadiFunction {
         auto work = reinterpret_cast<WorkFn>(dlsym(handle_, (name + "_work").c_str()));
         auto n_in = reinterpret_cast<CountFn>(dlsym(handle_, (name + "_n_in").c_str()));
         auto n_out = reinterpret_cast<CountFn>(dlsym(handle_, (name + "_n_out").c_str()));
+        sparsity_out_ = reinterpret_cast<SparsityFn>(dlsym(handle_, (name + "_sparsity_out").c_str()));
         if (!eval_ || !work || !n_in || !n_out) {
             dlclose(handle_);
             throw std::runtime_error("library " + lib + " does not export CasADi function '" + name + "'");
@@ -95,9 +97,14 @@ class CasadiFunction {
         return eval_(arg_.data(), res_.data(), iw_.data(), w_.data(), 0);
     }
 
+    // Output i's pattern in CasADi's compressed form {nrow, ncol, colind (ncol + 1), row (nnz)}, or {nrow, ncol,
+    // 1} when it is dense; null if the library does not say.
+    const casadi_int* sparsity_out(int i) const { return sparsity_out_ ? sparsity_out_(i) : nullptr; }
+
   private:
     void* handle_ = nullptr;
     EvalFn eval_ = nullptr;
+    SparsityFn sparsity_out_ = nullptr;
     std::vector<const double*> arg_;
     std::vector<double*> res_;
     std::vector<casadi_int> iw_;
@@ -198,14 +205,40 @@ struct LMProblem {
 };
 
 
+// The column-compressed pattern of a compiled output (nrow x ncol): its nonzeros' rows, column by column. The
+// mapping's kernel returns its keypoint Jacobian and link Jacobians sparse (retarget/mapping/problem.py): about
+// three quarters of their entries are structural zeros (a finger's points do not move with another finger's
+// joints), which a dense output writes on every call. A dense output (a kernel built before) reads the same way.
+struct Pattern {
+    std::vector<int> colind, row;  // column c: entries colind[c]:colind[c+1], at rows row[k]
+
+    Pattern(const CasadiFunction& f, int i, int nrow, int ncol, const char* what) {
+        const casadi_int* sp = f.sparsity_out(i);
+        if (sp && (sp[0] != nrow || sp[1] != ncol))
+            throw std::invalid_argument(std::string("the compiled ") + what + " does not have the problem's shape");
+        colind.resize(static_cast<size_t>(ncol) + 1);
+        if (!sp || sp[2] == 1) {  // dense
+            for (int c = 0; c <= ncol; ++c) colind[static_cast<size_t>(c)] = c * nrow;
+            row.resize(static_cast<size_t>(nrow) * ncol);
+            for (size_t k = 0; k < row.size(); ++k) row[k] = static_cast<int>(k % static_cast<size_t>(nrow));
+        } else {
+            for (int c = 0; c <= ncol; ++c) colind[static_cast<size_t>(c)] = static_cast<int>(sp[2 + c]);
+            row.assign(sp + 3 + ncol, sp + 3 + ncol + colind.back());
+        }
+    }
+    size_t nnz() const { return row.size(); }
+};
+
 // r(x, p) and J(x, p) of the whole problem: the compiled rows, then the run-time rows.
 class Model {
   public:
     Model(CasadiFunction& f, const LMProblem& pr)
         : f_(f), pr_(pr), n_(pr.n_var), m0_(pr.n_generated), r0_(pr.n_generated),
-          J0_(static_cast<size_t>(pr.n_generated) * pr.n_var), frames_(12 * static_cast<size_t>(pr.n_links)),
-          fjac_(6 * static_cast<size_t>(pr.n_links) * pr.n_var), c_(3 * pr.sphere_radius.size()),
+          J0_pattern_(f, 1, pr.n_generated, pr.n_var, "keypoint Jacobian"),
+          fjac_pattern_(f, 3, 6 * pr.n_links, pr.n_var, "link Jacobian"), J0_(J0_pattern_.nnz()),
+          frames_(12 * static_cast<size_t>(pr.n_links)), fjac_(fjac_pattern_.nnz()), c_(3 * pr.sphere_radius.size()),
           a_(3 * pr.sphere_radius.size()) {
+        link_columns();
         if (pr.penetration_rows) {  // every sphere starts each part's scan at the part's first plane
             const size_t nparts = pr.part_start.size() - 1;
             hint_.resize(pr.sphere_radius.size() * nparts);
@@ -236,14 +269,16 @@ class Model {
         const int m = pr_.n_residuals;
         const int rc = f_(x, p, r0_.data(), J0_.data(), frames_.data(), fjac_.data());
         for (int i = 0; i < m0_; ++i) r[i] = r0_[i];
+        // J's structural zeros are zero from clear_rows' first sight of the buffer: only the nonzeros are written
+        clear_rows(J, m);
+        const int* ci = J0_pattern_.colind.data();
+        const int* rows = J0_pattern_.row.data();
         for (int j = 0; j < n_; ++j) {
-            const double* src = J0_.data() + static_cast<size_t>(j) * m0_;
             double* dst = J + static_cast<size_t>(j) * m;
-            for (int i = 0; i < m0_; ++i) dst[i] = src[i];
+            for (int k = ci[j]; k < ci[j + 1]; ++k) dst[rows[k]] = J0_[static_cast<size_t>(k)];
         }
         for (int i = m0_; i < m; ++i) r[i] = 0.0;
         if (m == m0_) return rc;
-        clear_rows(J, m);
         // self-collision needs every centre; the penetration rows only those of links near the object
         if (pr_.n_pair_groups) centres(0, pr_.sphere_radius.size(), nullptr);
         if (pr_.penetration_rows) penetration(p, r, J, m, pr_.n_pair_groups == 0);
@@ -254,7 +289,8 @@ class Model {
 
   private:
     // The run-time rows of J are zero except the active ones: per output buffer (the solver alternates two),
-    // remember which rows were written and clear only those (the whole block the first time it is seen).
+    // remember which rows were written and clear only those (the whole of J the first time it is seen: the
+    // compiled rows' structural zeros too, which are never written).
     void clear_rows(double* J, int m) {
         Dirty* d = nullptr;
         for (auto& e : dirty_)
@@ -263,8 +299,7 @@ class Model {
             dirty_.reserve(4);
             dirty_.push_back({J, {}});
             d = &dirty_.back();
-            for (int j = 0; j < n_; ++j)
-                for (int i = m0_; i < m; ++i) J[static_cast<size_t>(j) * m + i] = 0.0;
+            std::fill(J, J + static_cast<size_t>(n_) * m, 0.0);
         } else {
             for (int row : d->rows)
                 for (int j = 0; j < n_; ++j) J[static_cast<size_t>(j) * m + row] = 0.0;
@@ -293,17 +328,50 @@ class Model {
         for (int i = 0; i < 3; ++i) y[i] = T[4 * i] * c[0] + T[4 * i + 1] * c[1] + T[4 * i + 2] * c[2] + T[4 * i + 3];
     }
 
-    // J[row, :] += s * u^T J_j = s * (u^T Jv_l + (a_j x u)^T Jw_l)   (J_j = Jv_l - [a_j]x Jw_l, u^T [a]x = (u x a)^T)
+    // Per link, the columns where its Jacobian (rows 6l:6l+6 of the frame Jacobian) has a nonzero, and for each
+    // the six entries' places in fjac_ (-1: a structural zero).
+    void link_columns() {
+        const size_t L = static_cast<size_t>(pr_.n_links);
+        link_col_first_.assign(L + 1, 0);
+        std::vector<std::vector<int>> cols(L), offs(L);
+        std::vector<int> at(6 * L, -1);
+        std::vector<size_t> touched;
+        for (int c = 0; c < n_; ++c) {
+            touched.clear();
+            for (int k = fjac_pattern_.colind[static_cast<size_t>(c)]; k < fjac_pattern_.colind[static_cast<size_t>(c) + 1]; ++k) {
+                const size_t r = static_cast<size_t>(fjac_pattern_.row[static_cast<size_t>(k)]), l = r / 6;
+                if (touched.empty() || touched.back() != l) touched.push_back(l);
+                at[r] = k;
+            }
+            for (size_t l : touched) {
+                cols[l].push_back(c);
+                for (size_t i = 0; i < 6; ++i) {
+                    offs[l].push_back(at[6 * l + i]);
+                    at[6 * l + i] = -1;
+                }
+            }
+        }
+        for (size_t l = 0; l < L; ++l) {
+            link_col_first_[l + 1] = link_col_first_[l] + static_cast<int>(cols[l].size());
+            link_cols_.insert(link_cols_.end(), cols[l].begin(), cols[l].end());
+            link_offs_.insert(link_offs_.end(), offs[l].begin(), offs[l].end());
+        }
+    }
+
+    // J[row, :] += s * u^T J_j = s * (u^T Jv_l + (a_j x u)^T Jw_l)   (J_j = Jv_l - [a_j]x Jw_l, u^T [a]x = (u x a)^T).
+    // Only the link's nonzero columns: in another one the sum is a zero, and adding it leaves J's entry as it is
+    // (J's entries are never -0: they start at +0 and only sums are added).
     void add_direction_row(size_t j, const double* u, double s, double* J, int m, int row) {
         const double* a = a_.data() + 3 * j;
         const double w[3] = {a[1] * u[2] - a[2] * u[1], a[2] * u[0] - a[0] * u[2], a[0] * u[1] - a[1] * u[0]};
         if (current_->empty() || current_->back() != row) current_->push_back(row);
-        const size_t ld = 6 * static_cast<size_t>(pr_.n_links);
-        const double* base = fjac_.data() + 6 * static_cast<size_t>(pr_.sphere_link[j]);
-        for (int c = 0; c < n_; ++c) {
-            const double* col = base + static_cast<size_t>(c) * ld;
+        const size_t l = static_cast<size_t>(pr_.sphere_link[j]);
+        for (int q = link_col_first_[l]; q < link_col_first_[l + 1]; ++q) {
+            const int* o = link_offs_.data() + 6 * static_cast<size_t>(q);
+            double col[6];
+            for (int i = 0; i < 6; ++i) col[i] = o[i] >= 0 ? fjac_[static_cast<size_t>(o[i])] : 0.0;
             const double v = u[0] * col[0] + u[1] * col[1] + u[2] * col[2] + (w[0] * col[3] + w[1] * col[4] + w[2] * col[5]);
-            J[static_cast<size_t>(c) * m + row] += s * v;
+            J[static_cast<size_t>(link_cols_[static_cast<size_t>(q)]) * m + row] += s * v;
         }
     }
 
@@ -537,7 +605,10 @@ class Model {
     CasadiFunction& f_;
     const LMProblem& pr_;
     int n_, m0_;
-    std::vector<double> r0_, J0_, frames_, fjac_, c_, a_;
+    std::vector<double> r0_;
+    Pattern J0_pattern_, fjac_pattern_;
+    std::vector<double> J0_, frames_, fjac_, c_, a_;  // J0_, fjac_: the nonzeros of J0_pattern_, fjac_pattern_
+    std::vector<int> link_col_first_, link_cols_, link_offs_;  // see link_columns
     std::vector<int> hint_;  // (S, n_parts): per sphere and part, the plane that ended the last scan
     std::vector<int> link_first_, link_spheres_;  // the spheres of link l: link_spheres_[link_first_[l]:link_first_[l+1]]
     std::vector<double> link_reach_;  // (n_links,) B_l
