@@ -82,9 +82,10 @@ class ShiftSpheres {
     }
 
     // alpha (D,) into out for directions U (D,3): see shift_lengths below. NU (D, F), if given, holds n_f.U[d]
-    // (palm_shift computes its fixed grid's once for a whole sequence); bound: prune against it from the start.
+    // and TOP (D, K - 1) each part's face most aligned with U[d] (top_faces: palm_shift computes both once for its
+    // fixed grid, for a whole sequence); bound: prune against it from the start.
     void lengths(const Planes& P, const double* U, size_t D, bool prune, double* out, const double* NU = nullptr,
-                 double bound = std::numeric_limits<double>::infinity()) {
+                 double bound = std::numeric_limits<double>::infinity(), const int* TOP = nullptr) {
         const size_t F = P.F, N = N_;
         const double inf = std::numeric_limits<double>::infinity();
         double best_dir = bound;  // the smallest alpha so far (prune: a direction stops once it cannot beat it)
@@ -101,9 +102,7 @@ class ShiftSpheres {
             for (size_t k : active_parts_) {
                 const int f0 = P.start[k], f1 = P.start[k + 1];
                 // the face most aligned with u: its length bounds each sphere's alpha from above
-                int top = f0;
-                for (int f = f0 + 1; f < f1; ++f)
-                    if (nu[f] > nu[top]) top = f;
+                const int top = TOP ? TOP[d * (P.K - 1) + k] : top_face(nu, f0, f1);
                 const bool bounded = nu[top] > 1e-9;
                 for (size_t pos = 0; pos < N; ++pos) {
                     const size_t i = order_[pos];
@@ -112,8 +111,10 @@ class ShiftSpheres {
                     // alpha_i is a min over faces that includes this quotient, so a sphere whose quotient does
                     // not exceed a cannot raise a (exactly: the same rounded quotient is in the min)
                     if (bounded && num[top] / nu[top] <= a) continue;
+                    // ... and for the same reason the scan of the faces stops once its partial min is at or
+                    // below a (a >= 0: a is then unchanged); only a sphere that raises a is scanned to the end
                     double best = inf;
-                    for (int f = f0; f < f1; ++f)
+                    for (int f = f0; f < f1 && best > a; ++f)
                         if (nu[f] > 1e-9) best = std::min(best, num[f] / nu[f]);
                     a = std::max(a, std::max(best, 0.0));
                     if (prune && a >= best_dir) {
@@ -128,6 +129,14 @@ class ShiftSpheres {
             out[d] = a;
             best_dir = std::min(best_dir, a);
         }
+    }
+
+    // The first face of f0:f1 with the largest n_f.u (nu (F,)).
+    static int top_face(const double* nu, int f0, int f1) {
+        int top = f0;
+        for (int f = f0 + 1; f < f1; ++f)
+            if (nu[f] > nu[top]) top = f;
+        return top;
     }
 
   private:
@@ -208,9 +217,13 @@ NumpyArray<double> palm_shift(CArr3 c, CArr1 goal, CArr2 normals, CArr1 offsets,
     const double nan = std::numeric_limits<double>::quiet_NaN();
     ShiftSpheres w;
     std::vector<double> ci, gi, alpha(D), V(3 * L), av(L), NU(D * P.F);
-    for (size_t d = 0; d < D; ++d)  // the grid's n_f.u, once for the sequence
+    std::vector<int> TOP(D * (P.K - 1));
+    for (size_t d = 0; d < D; ++d) {  // the grid's n_f.u and most aligned faces, once for the sequence
         for (size_t f = 0; f < P.F; ++f)
             NU[d * P.F + f] = P.n[3 * f] * U(d, 0) + P.n[3 * f + 1] * U(d, 1) + P.n[3 * f + 2] * U(d, 2);
+        for (size_t k = 0; k + 1 < P.K; ++k)
+            TOP[d * (P.K - 1) + k] = ShiftSpheres::top_face(NU.data() + d * P.F, P.start[k], P.start[k + 1]);
+    }
     double u_prev[3] = {0.0, 0.0, 0.0};
     bool have_prev = false;
     for (size_t t = 0; t < T; ++t) {
@@ -242,7 +255,7 @@ NumpyArray<double> palm_shift(CArr3 c, CArr1 goal, CArr2 normals, CArr1 offsets,
             w.lengths(P, u_prev, 1, true, &a);
             std::copy(u_prev, u_prev + 3, u);
         }
-        w.lengths(P, U.data(), D, true, alpha.data(), NU.data(), a);
+        w.lengths(P, U.data(), D, true, alpha.data(), NU.data(), a, TOP.data());
         const size_t k = static_cast<size_t>(std::min_element(alpha.begin(), alpha.end()) - alpha.begin());
         if (!have_prev || alpha[k] < a) {
             std::copy(U.data() + 3 * k, U.data() + 3 * k + 3, u);
