@@ -30,6 +30,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -133,14 +134,14 @@ def misregistered(proximal_object: np.ndarray, keypoints: np.ndarray, parts: Con
 
 def correct_targets(model: ContactModel, parts: ConvexParts, keypoints: np.ndarray, scale: float,
                     T_world_root: np.ndarray, T_world_object: np.ndarray, *, margin: float,
-                    contact_distance: float, skin_tolerance: float = 0.003
+                    contact_distance: float, skin_tolerance: float = 0.003, T_object_world: np.ndarray | None = None
                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Corrected targets (T, K, 3), root reference poses (T, 4, 4) and the frames found misregistered (T,) bool
     (:func:`misregistered`) of captured (T, 21, 3) keypoints against the object at ``T_world_object`` (T, 4, 4):
     the three steps of the module docstring. ``margin``: the penetration term's (m); ``skin_tolerance``:
-    :class:`ContactOptions`'."""
+    :class:`ContactOptions`'; ``T_object_world``: the inverse poses, if the caller has them already."""
     T_wo = T_world_object
-    T_ow = np.linalg.inv(T_wo)
+    T_ow = np.linalg.inv(T_wo) if T_object_world is None else T_object_world
     T_root = np.array(T_world_root, dtype=float, copy=True)
 
     def to_obj(p):
@@ -242,12 +243,14 @@ def _to_offset_surface(points, parts: ConvexParts, clearance, margin: float, ite
     return flat.reshape(p.shape)
 
 
+@lru_cache(maxsize=8)
 def _fibonacci_directions(n: int) -> np.ndarray:
+    """n near-uniform unit vectors (read-only: computed once per n, palm_shift asks for the same two per call)."""
     i = np.arange(n) + 0.5
     z = 1 - 2 * i / n
     phi = np.pi * (1 + 5 ** 0.5) * i
     rho = np.sqrt(1 - z * z)
-    return np.column_stack([rho * np.cos(phi), rho * np.sin(phi), z])
+    return read_only(np.column_stack([rho * np.cos(phi), rho * np.sin(phi), z]))
 
 
 def palm_shift(

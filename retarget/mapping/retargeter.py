@@ -289,7 +289,7 @@ class Retargeter:
                 targets, T_world_root, shown = correct_targets(
                     self.contact_model, self.object_parts, k, scale, T_world_root, T_wo,
                     margin=self.problem_options.penetration_margin, contact_distance=self.contact.contact_distance,
-                    skin_tolerance=self.contact.skin_tolerance)
+                    skin_tolerance=self.contact.skin_tolerance, T_object_world=T_ow)
         parts = [targets.reshape(T, -1), T_world_root.reshape(T, 16)]
         if T_ow is not None:
             parts.append(T_ow.reshape(T, 16))
@@ -443,14 +443,15 @@ class Retargeter:
         tic = time.perf_counter()
         fp = self.frame_params(k, s, T_world_object)
         raw = self._solve(fp.params, fp.misregistered)
-        out = self._assemble(raw, fp.T_world_root, fp.finite, s, k.shape[0])
         # what each frame aimed at, and the whole human hand as scaled (and side-mirrored): for `retarget render`
-        out = replace(out, targets=fp.targets, human_keypoints=scaled_targets(k, range(21), s))
+        extra = dict(targets=fp.targets, human_keypoints=scaled_targets(k, range(21), s))
         if self.contact_targets:
             K = len(self.correspondences)
             robot = fp.targets + raw.residuals[:, :3 * K].reshape(-1, K, 3)
-            out = replace(out, target_shift=np.linalg.norm(fp.targets - fp.capture_targets, axis=2),
-                          capture_error=np.linalg.norm(robot - fp.capture_targets, axis=2))
+            extra.update(target_shift=np.linalg.norm(fp.targets - fp.capture_targets, axis=2),
+                         capture_error=np.linalg.norm(robot - fp.capture_targets, axis=2))
+        # built with every field at once (each SequenceResult freezes all its arrays); only the timing comes after
+        out = self._assemble(raw, fp.T_world_root, fp.finite, s, k.shape[0], **extra)
         overhead = (time.perf_counter() - tic - float(np.sum(raw.seconds))) / max(k.shape[0], 1)
         seconds = raw.seconds + max(overhead, 0.0)
         return replace(out, seconds=seconds, info={
@@ -464,7 +465,8 @@ class Retargeter:
         return self.map_sequence(np.asarray(keypoints)[None] if np.ndim(keypoints) == 2 else keypoints,
                                  T_world_object, scale=scale).frame(0)
 
-    def _assemble(self, raw, T_world_root, finite, scale: float, T: int) -> SequenceResult:
+    def _assemble(self, raw, T_world_root, finite, scale: float, T: int, **fields) -> SequenceResult:
+        """The SequenceResult of a solve, with ``fields`` (its optional fields: targets, ...) set too."""
         hand = self.hand
         n_ind = hand.n_independent
         q_ind = raw.x[:, :n_ind]
@@ -486,11 +488,12 @@ class Retargeter:
             hand=hand.name, rule=self.rule.name, joint_names=hand.joint_names,
             keypoint_names=tuple(c.keypoint for c in self.correspondences), q=q, q_independent=q_ind,
             actuators=act, T_world_wrist=wrist, keypoint_error=err, converged=verdict.converged, status=verdict.status,
-            iterations=raw.iterations, cost=raw.cost, seconds=raw.seconds, scale=scale, max_penetration=pen,
+            iterations=raw.iterations, cost=raw.cost, scale=scale, max_penetration=pen,
             converged_mean_only=verdict.converged_mean_only,
             info={"wrist": self.problem_options.wrist, "solver": self.options.solver, "side": self.side,
                   "error_tolerance_mm": self.problem_options.error_tolerance * 1e3,
                   "keypoint_limit_mm": self.options.keypoint_limit * 1e3, **self.morphology.info()},
+            seconds=raw.seconds, **fields,
         )
 
     def _penetration(self, raw) -> np.ndarray:

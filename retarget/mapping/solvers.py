@@ -170,17 +170,13 @@ def solve_lm(
     x0 = np.ascontiguousarray(x0, dtype=float)
     if x0.shape != (problem.n_var,):
         raise RetargetError(f"x0 must be ({problem.n_var},), got {x0.shape}")
-    smooth = np.full(problem.n_var, float(options.smoothness))
-    lo = np.ascontiguousarray(np.where(np.isfinite(problem.lower), problem.lower, -1e30))
-    hi = np.ascontiguousarray(np.where(np.isfinite(problem.upper), problem.upper, 1e30))
     if compiled is None:
         compiled = CompiledProblem(problem)
     if compiled.library is not None:
-
         key = (options.smoothness, options.restarts)
         core = compiled._core_problems.get(key)
         if core is None:
-            core = compiled._core_problems[key] = compiled.core_problem(lo, hi, smooth,
+            core = compiled._core_problems[key] = compiled.core_problem(*_box_and_smoothness(problem, options),
                                                                         start_points(problem, options.restarts))
         st = _core.LMSettings()
         st.max_iter, st.gtol, st.ftol = options.max_iterations, options.gradient_tolerance, options.cost_tolerance
@@ -190,7 +186,14 @@ def solve_lm(
         X, R, cost, it, status, sec = _core.lm_solve_sequence(
             str(compiled.library.path), compiled.name, core, st, x0, params)
         return RawSolution(X, R, cost, it, status, sec, "compiled")
-    return _solve_lm_numpy(problem, params, x0, lo, hi, smooth, options)
+    return _solve_lm_numpy(problem, params, x0, *_box_and_smoothness(problem, options), options)
+
+
+def _box_and_smoothness(problem: MappingProblem, options: SolverOptions) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The solvers' bounds (infinite ones as ±1e30) and per-variable smoothness weights."""
+    lo = np.ascontiguousarray(np.where(np.isfinite(problem.lower), problem.lower, -1e30))
+    hi = np.ascontiguousarray(np.where(np.isfinite(problem.upper), problem.upper, 1e30))
+    return lo, hi, np.full(problem.n_var, float(options.smoothness))
 
 
 def evaluate_problem(problem: MappingProblem, x: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
