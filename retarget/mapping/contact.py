@@ -145,10 +145,10 @@ def correct_targets(model: ContactModel, parts: ConvexParts, keypoints: np.ndarr
     T_root = np.array(T_world_root, dtype=float, copy=True)
 
     def to_obj(p):
-        return np.einsum("tij,tkj->tki", T_ow[:, :3, :3], p) + T_ow[:, None, :3, 3]
+        return rotate(T_ow[:, :3, :3], p) + T_ow[:, None, :3, 3]
 
     def to_world(p):
-        return np.einsum("tij,tkj->tki", T_wo[:, :3, :3], p) + T_wo[:, None, :3, 3]
+        return rotate(T_wo[:, :3, :3], p) + T_wo[:, None, :3, 3]
 
     # 1. a misregistered capture as a whole: its proximal joints must clear the object by a robot finger's radius
     #    (where it was captured says nothing about where the robot hand fits); a registered one stays
@@ -156,7 +156,7 @@ def correct_targets(model: ContactModel, parts: ConvexParts, keypoints: np.ndarr
     shown = misregistered(proximal, keypoints, parts, skin_tolerance)
     d_obj = palm_shift(proximal, np.full(len(PROXIMAL_KEYPOINTS), model.finger_radius), parts, margin)
     d_obj = np.where(shown[:, None], d_obj, 0.0)
-    d_hand = np.einsum("tij,tj->ti", T_wo[:, :3, :3], np.nan_to_num(d_obj))
+    d_hand = rotate(T_wo[:, :3, :3], np.nan_to_num(d_obj)[:, None])[:, 0]
     k = keypoints + d_hand[:, None, :]
     T_root[:, :3, 3] += d_hand
     out = scaled_targets(k, model.human_index, scale)
@@ -166,9 +166,8 @@ def correct_targets(model: ContactModel, parts: ConvexParts, keypoints: np.ndarr
     d_palm = np.zeros((len(T_root), 3))
     if len(model.palm_radii):
         T_obj_root = T_ow @ T_root
-        c_obj = np.einsum("tij,kj->tki", T_obj_root[:, :3, :3], model.palm_centres) + T_obj_root[:, None, :3, 3]
-        d_palm = np.einsum("tij,tj->ti", T_wo[:, :3, :3],
-                           np.nan_to_num(palm_shift(c_obj, model.palm_radii, parts, margin)))
+        c_obj = rotate(T_obj_root[:, :3, :3], model.palm_centres[None]) + T_obj_root[:, None, :3, 3]
+        d_palm = rotate(T_wo[:, :3, :3], np.nan_to_num(palm_shift(c_obj, model.palm_radii, parts, margin))[:, None])[:, 0]
         T_root[:, :3, 3] += d_palm
     out[:, model.is_wrist] += np.where(shown[:, None], d_palm, 0.0)[:, None, :]
     # 3. keypoints touching in the capture keep touching: the robot point goes to where the human one touched,
@@ -182,6 +181,23 @@ def correct_targets(model: ContactModel, parts: ConvexParts, keypoints: np.ndarr
     lifted = lift_targets(to_obj(out[:, fingers]), parts, clear, margin)
     out[:, fingers] = to_world(np.where(touching[..., None], snapped, lifted))
     return out, T_root, shown
+
+
+def rotate(R: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """(T, K, 3): rotations R (T, 3, 3) applied to points p (T, K, 3) (or (1, K, 3), the same for every t),
+    out[t, k, i] = sum_j R[t, i, j] p[t, k, j].
+
+    The terms are added in the order ``np.einsum`` added them where the mapping's figures were made (NumPy 2.4,
+    AVX2: (j=0 + j=2) + j=1, and a zero is +0), which the correction used before: the same targets to the last
+    bit (a warm-started DexMV sequence changes which frames converge on a last-bit change; bench/RESULTS.md), now
+    in a fixed order whatever NumPy's SIMD loop, at a quarter of einsum's time on these small axes (its iterator
+    cost ~1.3 ms of a 40-frame sequence, a third of the correction)."""
+    x, y, z = p[..., 0], p[..., 1], p[..., 2]
+    out = np.empty(np.broadcast_shapes(p.shape, (len(R), 1, 3)))
+    for i in range(3):
+        r = R[:, i, :, None]  # (T, 3, 1): row i, against the K points
+        out[..., i] = ((r[:, 0] * x + r[:, 2] * z) + r[:, 1] * y) + 0.0
+    return out
 
 
 def keypoint_clearances(hand, correspondences, spheres: Sequence[Sphere], slack: float = 2e-3) -> np.ndarray:
