@@ -13,6 +13,9 @@
 #include <limits>
 #include <stdexcept>
 #include <vector>
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
 
 #include "numpy_array.hpp"
 #include "retarget_core.hpp"
@@ -54,6 +57,7 @@ class ShiftSpheres {
         N_ = N;
         num_.resize(N * F);
         nu_.resize(F);
+        nu_up_.resize(F);
         for (size_t i = 0; i < N; ++i)
             for (size_t f = 0; f < F; ++f)
                 num_[i * F + f] = goal[i] - (P.n[3 * f] * c[3 * i] + P.n[3 * f + 1] * c[3 * i + 1] +
@@ -81,22 +85,28 @@ class ShiftSpheres {
         std::stable_sort(order_.begin(), order_.end(), [&](size_t x, size_t y) { return deficit_[x] > deficit_[y]; });
     }
 
-    // alpha (D,) into out for directions U (D,3): see shift_lengths below. NU (D, F), if given, holds n_f.U[d]
-    // and TOP (D, K - 1) each part's face most aligned with U[d] (top_faces: palm_shift computes both once for its
-    // fixed grid, for a whole sequence); bound: prune against it from the start.
+    // alpha (D,) into out for directions U (D,3): see shift_lengths below. NU (D, F), if given, holds n_f.U[d],
+    // NU_UP (D, F) up_scaled(NU) and TOP (D, K - 1) each part's face most aligned with U[d] (palm_shift computes
+    // them once for its fixed grid, for a whole sequence); bound: prune against it from the start.
     void lengths(const Planes& P, const double* U, size_t D, bool prune, double* out, const double* NU = nullptr,
-                 double bound = std::numeric_limits<double>::infinity(), const int* TOP = nullptr) {
+                 double bound = std::numeric_limits<double>::infinity(), const int* TOP = nullptr,
+                 const double* NU_UP = nullptr) {
         const size_t F = P.F, N = N_;
         const double inf = std::numeric_limits<double>::infinity();
         double best_dir = bound;  // the smallest alpha so far (prune: a direction stops once it cannot beat it)
         for (size_t d = 0; d < D; ++d) {
             const double* nu = NU ? NU + d * F : nu_.data();
+            const double* nu_up = NU ? NU_UP + d * F : nu_up_.data();
             if (!NU) {
                 const double* u = U + 3 * d;
                 for (size_t k : active_parts_)
-                    for (int f = P.start[k]; f < P.start[k + 1]; ++f)
+                    for (int f = P.start[k]; f < P.start[k + 1]; ++f) {
                         nu_[f] = P.n[3 * f] * u[0] + P.n[3 * f + 1] * u[1] + P.n[3 * f + 2] * u[2];
+                        nu_up_[f] = up_scaled(nu_[f]);
+                    }
             }
+            // the division-free tests below are only sure away from underflow
+            const bool sure_bound = prune && best_dir >= 1e-200 && best_dir < inf;
             double a = 0.0;
             size_t hit = N;  // the position in order_ of the sphere that stopped this direction
             for (size_t k : active_parts_) {
@@ -104,17 +114,54 @@ class ShiftSpheres {
                 // the face most aligned with u: its length bounds each sphere's alpha from above
                 const int top = TOP ? TOP[d * (P.K - 1) + k] : top_face(nu, f0, f1);
                 const bool bounded = nu[top] > 1e-9;
+                const double nu_top_dn = nu[top] * (1.0 - 1e-15);
                 for (size_t pos = 0; pos < N; ++pos) {
                     const size_t i = order_[pos];
                     if (!inside_[k * N + i]) continue;
                     const double* num = num_.data() + i * F;
                     // alpha_i is a min over faces that includes this quotient, so a sphere whose quotient does
-                    // not exceed a cannot raise a (exactly: the same rounded quotient is in the min)
+                    // not exceed a cannot raise a (exactly: the same rounded quotient is in the min). First
+                    // without dividing: num <= a * nu (1 - 1e-15), rounded, implies num / nu <= a exactly, and
+                    // rounding the quotient keeps it <= a (a >= 0 is a double)
+                    if (bounded && (a == 0.0 || a >= 1e-200) && num[top] <= a * nu_top_dn) continue;
                     if (bounded && num[top] / nu[top] <= a) continue;
-                    // ... and for the same reason the scan of the faces stops once its partial min is at or
-                    // below a (a >= 0: a is then unchanged); only a sphere that raises a is scanned to the end
+                    // A sphere with num_f >= best_dir * up_scaled(nu_f) on every face it is bounded by (n_f.u >
+                    // 0) has every rounded quotient, hence alpha_i, >= best_dir, so the scan below would stop
+                    // the direction at this sphere: stop it without dividing (out[d] >= best_dir either way,
+                    // which is all a pruned entry promises)
+                    if (sure_bound) {
+                        bool stops = true;
+#if defined(__SSE2__)
+                        const __m128d B = _mm_set1_pd(best_dir);
+                        int f = f0;
+                        for (; f + 1 < f1 && stops; f += 2)
+                            stops = _mm_movemask_pd(_mm_cmpge_pd(_mm_loadu_pd(num + f),
+                                                                 _mm_mul_pd(B, _mm_loadu_pd(nu_up + f)))) == 3;
+                        for (; f < f1; ++f) stops &= num[f] >= best_dir * nu_up[f];
+#else
+                        for (int f = f0; f < f1; ++f) stops &= num[f] >= best_dir * nu_up[f];
+#endif
+                        if (stops) {
+                            a = best_dir;
+                            hit = pos;
+                            break;
+                        }
+                    }
+                    // ... and the scan of the faces stops once its partial min is at or below a (a >= 0: a is
+                    // then unchanged); only a sphere that raises a is scanned to the end
                     double best = inf;
-                    for (int f = f0; f < f1 && best > a; ++f)
+                    int f = f0;
+#if defined(__SSE2__)
+                    // two faces at a time (the same quotients, and a min does not depend on the order)
+                    const __m128d eps = _mm_set1_pd(1e-9), none = _mm_set1_pd(inf);
+                    for (; f + 1 < f1 && best > a; f += 2) {
+                        const __m128d n2 = _mm_loadu_pd(nu + f), in2 = _mm_cmpgt_pd(n2, eps);
+                        const __m128d q = _mm_div_pd(_mm_loadu_pd(num + f), n2);
+                        const __m128d v = _mm_or_pd(_mm_and_pd(in2, q), _mm_andnot_pd(in2, none));
+                        best = std::min(best, _mm_cvtsd_f64(_mm_min_sd(v, _mm_unpackhi_pd(v, v))));
+                    }
+#endif
+                    for (; f < f1 && best > a; ++f)
                         if (nu[f] > 1e-9) best = std::min(best, num[f] / nu[f]);
                     a = std::max(a, std::max(best, 0.0));
                     if (prune && a >= best_dir) {
@@ -131,6 +178,12 @@ class ShiftSpheres {
         }
     }
 
+    // n_f.u scaled up by 1e-15 (rounded: B * up_scaled(nu) > B * nu exactly for B in [1e-200, inf)), or -inf
+    // for a face the direction does not run into (n_f.u <= 1e-9: not in alpha's min; B * -inf passes any test)
+    static double up_scaled(double nu) {
+        return nu > 1e-9 ? nu * (1.0 + 1e-15) : -std::numeric_limits<double>::infinity();
+    }
+
     // The first face of f0:f1 with the largest n_f.u (nu (F,)).
     static int top_face(const double* nu, int f0, int f1) {
         int top = f0;
@@ -141,7 +194,7 @@ class ShiftSpheres {
 
   private:
     size_t N_ = 0;
-    std::vector<double> num_, nu_, deficit_;
+    std::vector<double> num_, nu_, nu_up_, deficit_;
     std::vector<char> inside_;
     std::vector<size_t> active_parts_, order_;
 };
@@ -218,9 +271,12 @@ NumpyArray<double> palm_shift(CArr3 c, CArr1 goal, CArr2 normals, CArr1 offsets,
     ShiftSpheres w;
     std::vector<double> ci, gi, alpha(D), V(3 * L), av(L), NU(D * P.F);
     std::vector<int> TOP(D * (P.K - 1));
+    std::vector<double> NU_UP(D * P.F);
     for (size_t d = 0; d < D; ++d) {  // the grid's n_f.u and most aligned faces, once for the sequence
-        for (size_t f = 0; f < P.F; ++f)
+        for (size_t f = 0; f < P.F; ++f) {
             NU[d * P.F + f] = P.n[3 * f] * U(d, 0) + P.n[3 * f + 1] * U(d, 1) + P.n[3 * f + 2] * U(d, 2);
+            NU_UP[d * P.F + f] = ShiftSpheres::up_scaled(NU[d * P.F + f]);
+        }
         for (size_t k = 0; k + 1 < P.K; ++k)
             TOP[d * (P.K - 1) + k] = ShiftSpheres::top_face(NU.data() + d * P.F, P.start[k], P.start[k + 1]);
     }
@@ -255,7 +311,7 @@ NumpyArray<double> palm_shift(CArr3 c, CArr1 goal, CArr2 normals, CArr1 offsets,
             w.lengths(P, u_prev, 1, true, &a);
             std::copy(u_prev, u_prev + 3, u);
         }
-        w.lengths(P, U.data(), D, true, alpha.data(), NU.data(), a, TOP.data());
+        w.lengths(P, U.data(), D, true, alpha.data(), NU.data(), a, TOP.data(), NU_UP.data());
         const size_t k = static_cast<size_t>(std::min_element(alpha.begin(), alpha.end()) - alpha.begin());
         if (!have_prev || alpha[k] < a) {
             std::copy(U.data() + 3 * k, U.data() + 3 * k + 3, u);
