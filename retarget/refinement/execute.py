@@ -65,7 +65,8 @@ class ExecuteOptions:
     close_to_limit: bool = True
     close_all_fingers: bool = True
     # A grasp that drops the object under gravity fails the disturbance and lift checks too: they are then not
-    # simulated (reported not run, failed), two thirds of a failing attempt's simulated time.
+    # simulated (reported not run, failed), two thirds of a failing attempt's simulated time; one that fails a
+    # disturbance direction is not pushed along the others or lifted.
     stop_at_first_failure: bool = True
     checks: CheckConfig = field(default_factory=CheckConfig)
 
@@ -89,7 +90,7 @@ class ExecutionOutcome:
     report: MujocoReport
     phase_contacts: dict = field(default_factory=dict)
     T_world_object_settled: np.ndarray | None = None  # T_world_object (4,4) at the settled state
-    not_run: tuple[str, ...] = ()  # checks skipped after the gravity check failed (``stop_at_first_failure``)
+    not_run: tuple[str, ...] = ()  # checks skipped after one failed (``stop_at_first_failure``)
 
     @property
     def passed(self) -> bool:
@@ -277,13 +278,18 @@ def execute_refined(
     grav = gravity_test(scene, grasped, cfg)
     not_run: tuple[str, ...] = ()
     if o.stop_at_first_failure and not grav.passed:
-        dist, lift, not_run = _not_run(scene, cfg), LiftResult(0.0, -np.inf, np.inf, 0, cfg.lift_success_m, False,
-                                                               True), ("disturbance", "lift")
+        dist, lift, not_run = _not_run(scene, cfg), _lift_not_run(cfg), ("disturbance", "lift")
         sim_time = ex.sim_time_s + grav.simulated_s
     else:
-        dist = disturbance_test(scene, grasped, cfg)
-        lift = lift_test(scene, grasped, cfg)
-        sim_time = ex.sim_time_s + grav.simulated_s + dist.simulated_s + cfg.lift_s + cfg.lift_hold_s
+        # stopping too at the first disturbance direction that fails: the directions after it and the lift are
+        # recorded failed, not simulated (a failing attempt's last 1–4 simulated seconds)
+        dist = disturbance_test(scene, grasped, cfg, stop_at_failure=o.stop_at_first_failure)
+        if o.stop_at_first_failure and not dist.passed:
+            lift, not_run = _lift_not_run(cfg), ("lift",)
+            sim_time = ex.sim_time_s + grav.simulated_s + dist.simulated_s
+        else:
+            lift = lift_test(scene, grasped, cfg)
+            sim_time = ex.sim_time_s + grav.simulated_s + dist.simulated_s + cfg.lift_s + cfg.lift_hold_s
     stable = ex.stable and grav.stable and dist.stable and lift.stable
     passed = bool(stable and dist.passed and lift.passed and grav.passed)
     report = MujocoReport(
@@ -295,6 +301,11 @@ def execute_refined(
     )
     return ExecutionOutcome(read_only(settled_q), read_only(settled_T), forces, read_only(frozen, bool), report,
                             phases, read_only(settled_obj), not_run)
+
+
+def _lift_not_run(cfg: CheckConfig) -> LiftResult:
+    """The lift check's record when it was not simulated: failed, the object never lifted."""
+    return LiftResult(0.0, -np.inf, np.inf, 0, cfg.lift_success_m, False, True)
 
 
 def _not_run(scene: GraspScene, cfg: CheckConfig) -> DisturbanceResult:

@@ -604,15 +604,20 @@ def _pose(scene: GraspScene) -> tuple[np.ndarray, np.ndarray]:
     return scene.object_com(), scene.T_world_object()[:3, :3]
 
 
-def disturbance_test(scene: GraspScene, grasped_state: np.ndarray, cfg: CheckConfig | None = None) -> DisturbanceResult:
+def disturbance_test(scene: GraspScene, grasped_state: np.ndarray, cfg: CheckConfig | None = None, *,
+                     stop_at_failure: bool = False) -> DisturbanceResult:
     """(a) From the grasped state, gravity off, force F along ±x, ±y, ±z of the gravity-aligned frame
     (:func:`disturbance_directions`) in turn at the object's centre of mass; per direction the displacement
-    |c_T − c_0| and rotation angle of R_T R_0ᵀ."""
+    |c_T − c_0| and rotation angle of R_T R_0ᵀ. ``stop_at_failure``: the directions after the first that fails are
+    not simulated (recorded as failed, displacement inf, rotation 180°)."""
     cfg = cfg or CheckConfig()
     F = cfg.disturbance_force_n if cfg.disturbance_force_n is not None else scene.object_mass * scene.config.gravity
     directions = disturbance_directions(scene.config.gravity_dir)
-    trans, rot, ok_all, simulated = np.zeros(6), np.zeros(6), True, 0.0
+    lim = cfg.max_motion
+    trans, rot, ok_all, simulated = np.full(6, np.inf), np.full(6, 180.0), True, 0.0
     for k, dvec in enumerate(directions):
+        if stop_at_failure and k and not (trans[k - 1] <= lim.translation_m and rot[k - 1] <= lim.rotation_deg):
+            break
         scene.restore_state(grasped_state)
         scene.set_gravity(False)
         c0, R0 = _pose(scene)
@@ -625,7 +630,6 @@ def disturbance_test(scene: GraspScene, grasped_state: np.ndarray, cfg: CheckCon
         trans[k] = np.linalg.norm(c1 - c0) if ok else np.inf
         rot[k] = rotation_angle_deg(R1, R0) if ok else 180.0
         ok_all &= ok
-    lim = cfg.max_motion
     passed_each = (trans <= lim.translation_m) & (rot <= lim.rotation_deg)
     return DisturbanceResult(
         DIRECTION_LABELS, directions, float(F), cfg.disturbance_s, read_only(trans), read_only(rot),

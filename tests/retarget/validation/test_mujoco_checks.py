@@ -13,6 +13,7 @@ from _validation_grasp_fit import BOX_HALF, GRIPPER_URDF, Q_CONTACT, gripper_han
 from retarget.validation.mujoco_checks import (
     DIRECTION_LABELS,
     CheckConfig,
+    disturbance_test,
     execute_grasp,
     open_configuration,
     run_mujoco_checks,
@@ -99,6 +100,10 @@ def test_opened_gripper_drops_the_box(box_scene):
     assert 0.04 < fast.gravity.displacement_m < 0.06 and fast.gravity.simulated_s < 0.5 * QUICK.gravity_s
     assert fast.gravity.displacement_m == pytest.approx(0.5 * 9.81 * fast.gravity.simulated_s**2, rel=0.02)
     assert np.all(fast.disturbance.translation_m > 0.02) and fast.sim_time_s < r.sim_time_s - 0.5
+    # stop_at_failure: the directions after the first failed one are recorded failed, not simulated
+    one = disturbance_test(scene, scene.save_state(), QUICK, stop_at_failure=True)
+    assert not one.passed and not one.passed_each.any() and np.isfinite(one.translation_m[0])
+    assert np.isinf(one.translation_m[1:]).all() and one.simulated_s <= QUICK.disturbance_s
 
 
 def test_squeeze_goes_beyond_the_grasp_along_the_closing_direction(box_scene):
