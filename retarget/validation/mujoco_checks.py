@@ -450,8 +450,7 @@ def pregrasp_opening(
         for s in np.linspace(0.0, 1.0, samples):
             T = T_grasp.copy()
             T[:3, 3] = T_pre[:3, 3] + s * (T_grasp[:3, 3] - T_pre[:3, 3])
-            scene.reset(q_pre, T, T_world_object)
-            if scene.penetration_now() > allowed_depth_m:
+            if scene.penetration_at(q_pre, T, T_world_object) > allowed_depth_m:
                 free = False
                 break
         if free:
@@ -463,8 +462,7 @@ def _path_free(scene, q_pre, T_pre, T_grasp, T_world_object, allowed_depth_m, sa
     for s in np.linspace(0.0, 1.0, samples):
         T = T_grasp.copy()
         T[:3, 3] = T_pre[:3, 3] + s * (T_grasp[:3, 3] - T_pre[:3, 3])
-        scene.reset(q_pre, T, T_world_object)
-        if scene.penetration_now() > allowed_depth_m:
+        if scene.penetration_at(q_pre, T, T_world_object) > allowed_depth_m:
             return False
     return True
 
@@ -497,8 +495,7 @@ def in_place_opening(
         for a in fractions:
             trial = x.copy()
             trial[k] = x_grasp[k] + a * (x_open[k] - x_grasp[k])
-            scene.reset(full(trial), T_grasp, T_world_object)
-            if scene.penetration_now() <= allowed_depth_m:
+            if scene.penetration_at(full(trial), T_grasp, T_world_object) <= allowed_depth_m:
                 x, alphas[k] = trial, float(a)
                 break
     return full(x), float(alphas.mean())

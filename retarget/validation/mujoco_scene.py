@@ -729,6 +729,25 @@ class GraspScene:
         c = self.contacts()
         return float(max(c.depths.max(initial=0.0), 0.0))
 
+    def penetration_at(self, q: np.ndarray, T_world_wrist: np.ndarray, T_world_object: np.ndarray) -> float:
+        """:meth:`penetration_now` after :meth:`reset` to (q, T_world_wrist, T_world_object), from the kinematics and
+        the collision detection alone (no dynamics): the pregrasp search asks it of dozens of trial poses. The state
+        is left at those positions with stale velocities and forces: :meth:`reset` before simulating."""
+        m, d = self.model, self.data
+        d.qpos[:] = m.qpos0
+        self.set_hand_q(q)
+        self.set_T_world_wrist(T_world_wrist)
+        self.set_T_world_object(T_world_object)
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_collision(m, d)
+        deepest = 0.0
+        for i in range(d.ncon):
+            c = d.contact[i]
+            g1, g2 = int(c.geom1), int(c.geom2)
+            if (self._hand_geom[g1] and self._obj_geom[g2]) or (self._hand_geom[g2] and self._obj_geom[g1]):
+                deepest = max(deepest, -float(c.dist))
+        return deepest
+
     def warning_counts(self) -> dict[str, int]:
         return {
             mujoco.mjtWarning(i).name: int(self.data.warning[i].number)

@@ -97,6 +97,25 @@ def test_mimic_joints_become_equalities_from_the_coupling(folder, mug):
             np.testing.assert_allclose(np.array(e.data)[:2], [C.b[i], C.A[i, k]], atol=1e-9)
 
 
+def test_penetration_at_is_reset_and_penetration_now(mug):
+    """The pregrasp search's kinematics-and-collision probe gives reset + forward's depth, bitwise, at poses that
+    touch, sink into and miss the mug, with the hand's links colliding with each other too."""
+    hand = load_urdf(shared_path("data", "hands", "schunk_svh", VENDOR["schunk_svh"]))
+    scene = build_scene(hand, mug)
+    rng = np.random.default_rng(4)
+    depths = []
+    for _ in range(12):
+        q = np.clip(hand.coupling.expand(rng.uniform(hand.lower_independent, hand.upper_independent)), hand.lower,
+                    hand.upper)
+        T_ww, T_wo = np.eye(4), np.eye(4)
+        T_wo[:3, 3] = rng.uniform(-0.06, 0.06, 3) + [0.0, 0.0, 0.12]
+        probe = scene.penetration_at(q, T_ww, T_wo)
+        scene.reset(q, T_ww, T_wo)
+        assert probe == scene.penetration_now()
+        depths.append(probe)
+    assert max(depths) > 0.005 and min(depths) == 0.0  # some poses sink in, some miss
+
+
 def test_coupled_joints_follow_their_source_in_simulation(mug):
     hand = load_urdf(shared_path("data", "hands", "schunk_svh", VENDOR["schunk_svh"]))
     # mid-range q has the vendor SVH's fingers through each other (the geometric check says so too): no hand-hand
