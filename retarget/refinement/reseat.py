@@ -220,19 +220,21 @@ def reseat_candidates(hand, q, T_world_wrist, tool, parts, T_world_object, *, ro
             pts = (cs[None] + np.asarray(slides, float)[:, None, None] * towards - T_wo[:3, 3]) @ T_wo[:3, :3]
             return (parts.signed_distance(pts) - rad).min(axis=1)
 
+        def gap(s):
+            return float(gaps_at([s])[0])
+
         # slide along ``towards`` (negative: away from the object): the first touch from 15 cm back, on a 1 cm
-        # grid, then twice on a 64-step grid inside the step that touched (to 2.4 µm; a slide too far would pass
-        # through a thin object and out of it again, so the first touch, not any root)
+        # grid and then by bisection to 0.6 µm (a slide too far would pass through a thin object and out of it
+        # again). A slide costs one pass over every sphere, so the bisection's 14 passes beat any finer grid.
         grid = np.arange(-0.15, max_palm_travel_m + 1e-9, 0.01)
         gaps = gaps_at(grid)
         if gaps[0] < standoff_m or not (gaps <= standoff_m).any():
             continue  # touching even backed off, or the object beyond the palm's reach from this side
         k = int(np.argmax(gaps <= standoff_m))
         lo, hi = grid[k - 1], grid[k]
-        for _ in range(2):
-            fine = np.linspace(lo, hi, 65)
-            j = int(np.argmax(gaps_at(fine[1:]) <= standoff_m))  # fine[-1] = hi touches, so some j does
-            lo, hi = fine[j], fine[j + 1]
+        for _ in range(14):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if gap(mid) > standoff_m else (lo, mid)
         T[:3, 3] += lo * towards
         turn = rotation_angle_deg(R, np.eye(3))
         shift = float(np.linalg.norm(start + lo * towards - p))
