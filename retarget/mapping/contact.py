@@ -134,12 +134,13 @@ def misregistered(proximal_object: np.ndarray, keypoints: np.ndarray, parts: Con
 
 def correct_targets(model: ContactModel, parts: ConvexParts, keypoints: np.ndarray, scale: float,
                     T_world_root: np.ndarray, T_world_object: np.ndarray, *, margin: float,
-                    contact_distance: float, skin_tolerance: float = 0.003, T_object_world: np.ndarray | None = None
-                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                    contact_distance: float, skin_tolerance: float = 0.003, T_object_world: np.ndarray | None = None,
+                    treat_as_misregistered: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Corrected targets (T, K, 3), root reference poses (T, 4, 4) and the frames found misregistered (T,) bool
     (:func:`misregistered`) of captured (T, 21, 3) keypoints against the object at ``T_world_object`` (T, 4, 4):
     the three steps of the module docstring. ``margin``: the penetration term's (m); ``skin_tolerance``:
-    :class:`ContactOptions`'; ``T_object_world``: the inverse poses, if the caller has them already."""
+    :class:`ContactOptions`'; ``T_object_world``: the inverse poses, if the caller has them already;
+    ``treat_as_misregistered``: every frame corrected as a misregistered one (the retargeter's last retry)."""
     T_wo = T_world_object
     T_ow = np.linalg.inv(T_wo) if T_object_world is None else T_object_world
     T_root = np.array(T_world_root, dtype=float, copy=True)
@@ -153,7 +154,7 @@ def correct_targets(model: ContactModel, parts: ConvexParts, keypoints: np.ndarr
     # 1. a misregistered capture as a whole: its proximal joints must clear the object by a robot finger's radius
     #    (where it was captured says nothing about where the robot hand fits); a registered one stays
     proximal = to_obj(keypoints[:, PROXIMAL_KEYPOINTS])
-    shown = misregistered(proximal, keypoints, parts, skin_tolerance)
+    shown = misregistered(proximal, keypoints, parts, skin_tolerance) | treat_as_misregistered
     d_obj = palm_shift(proximal, np.full(len(PROXIMAL_KEYPOINTS), model.finger_radius), parts, margin)
     d_obj = np.where(shown[:, None], d_obj, 0.0)
     d_hand = rotate(T_wo[:, :3, :3], np.nan_to_num(d_obj)[:, None])[:, 0]

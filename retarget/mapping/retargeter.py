@@ -261,9 +261,10 @@ class Retargeter:
                 )
         return k
 
-    def frame_params(self, keypoints: np.ndarray, scale: float, T_world_object: np.ndarray | None = None
-                     ) -> FrameParams:
-        """Per-frame problem parameters (T, n_params), the human wrist poses, a finite-input mask and the targets."""
+    def frame_params(self, keypoints: np.ndarray, scale: float, T_world_object: np.ndarray | None = None, *,
+                     treat_as_misregistered: bool = False) -> FrameParams:
+        """Per-frame problem parameters (T, n_params), the human wrist poses, a finite-input mask and the targets
+        (``treat_as_misregistered``: the contact correction's, see :func:`.contact.correct_targets`)."""
         k = self.check_keypoints(keypoints)
         T = k.shape[0]
         finite = np.isfinite(k).all(axis=(1, 2))
@@ -289,7 +290,8 @@ class Retargeter:
                 targets, T_world_root, shown = correct_targets(
                     self.contact_model, self.object_parts, k, scale, T_world_root, T_wo,
                     margin=self.problem_options.penetration_margin, contact_distance=self.contact.contact_distance,
-                    skin_tolerance=self.contact.skin_tolerance, T_object_world=T_ow)
+                    skin_tolerance=self.contact.skin_tolerance, T_object_world=T_ow,
+                    treat_as_misregistered=treat_as_misregistered)
         parts = [targets.reshape(T, -1), T_world_root.reshape(T, 16)]
         if T_ow is not None:
             parts.append(T_ow.reshape(T, 16))
@@ -420,6 +422,40 @@ class Retargeter:
             out["iterations"][t] += free.iterations[i] + sol.iterations[0]
             out["seconds"][t] += free.seconds[i] + sol.seconds[0]
 
+    def _retry_as_misregistered(self, k, scale: float, T_world_object, fp: FrameParams, raw):
+        """Frames the contact correction found registered that still fail every start are mapped once more with
+        the capture corrected as a misregistered one (the whole hand and the wrist target moved out of the
+        object): a robot palm thicker than the human's may not fit where the capture put the wrist (DexMV frames
+        69, 71, 72 on Allegro: the wrist otherwise ends 47–67 mm from the captured one). Kept only where it
+        converges and the first did not; the targets reported are then the ones it aimed at."""
+        if fp.misregistered is None or not self.options.retry_restarts:
+            return fp, raw
+        first = self._classify(raw.status, self._keypoint_errors(raw.residuals), fp.finite)
+        bad = np.flatnonzero(~first.converged & fp.finite & ~fp.misregistered)
+        if not len(bad):
+            return fp, raw
+        T_wo = np.asarray(T_world_object, float)
+        T_wo = np.broadcast_to(T_wo, (len(k), 4, 4)) if T_wo.shape == (4, 4) else T_wo
+        alt = self.frame_params(k[bad], scale, T_wo[bad], treat_as_misregistered=True)
+        # one cold start each (these frames had every restart already): from the open hand, into the moved targets
+        cold = replace(self.options.solver_options, warm_start=False)
+        sol = solve_lm(self.problem, alt.params, self.x0, cold, self._compiled)
+        won = self._classify(sol.status, self._keypoint_errors(sol.residuals), alt.finite).converged
+        out = {f: np.array(getattr(raw, f), copy=True) for f in ("x", "residuals", "cost", "iterations", "status",
+                                                                  "seconds")}
+        out["iterations"][bad] += sol.iterations
+        out["seconds"][bad] += sol.seconds
+        take = bad[won]
+        for f in ("x", "residuals", "cost", "status"):
+            out[f][take] = getattr(sol, f)[won]
+        if not len(take):
+            return fp, replace(raw, **out)
+        arrays = {f: np.array(getattr(fp, f), copy=True) for f in ("params", "T_world_root", "targets",
+                                                                    "misregistered")}
+        for f in arrays:
+            arrays[f][take] = getattr(alt, f)[won]
+        return replace(fp, **arrays), replace(raw, **out)
+
     def _classify(self, status, err, finite):
         return classify_frames(status, err, finite, self.problem_options.error_tolerance, self.options.keypoint_limit)
 
@@ -443,6 +479,7 @@ class Retargeter:
         tic = time.perf_counter()
         fp = self.frame_params(k, s, T_world_object)
         raw = self._solve(fp.params, fp.misregistered)
+        fp, raw = self._retry_as_misregistered(k, s, T_world_object, fp, raw)
         # what each frame aimed at, and the whole human hand as scaled (and side-mirrored): for `retarget render`
         extra = dict(targets=fp.targets, human_keypoints=scaled_targets(k, range(21), s))
         if self.contact_targets:

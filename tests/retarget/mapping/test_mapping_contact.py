@@ -233,3 +233,29 @@ def test_a_capture_counts_as_misregistered_only_when_its_skin_is_in_the_object()
     assert verdict(1.2 * kp, 0.001 - 0.2 * r.max()) == [False]  # lifted by the radii's difference: 1 mm in
     nan = np.full((1, 21, 3), np.nan)
     assert misregistered(nan[:, list(PROXIMAL_KEYPOINTS)], nan, slab, 0.003).tolist() == [False]
+
+
+def test_registered_frames_that_fail_are_retried_as_misregistered(dexmv, monkeypatch):
+    """DexMV 40–79 on Allegro with the bottle: frames whose capture looks registered but fail every start get
+    one more solve with the correction moving the whole hand and the wrist target. A frame it takes is converged
+    and aims at moved targets; it never loses a converged frame (the retry only replaces failures)."""
+    z = np.load(shared_path("data", "human", "dexmv_relocate_mustard.npz"))
+    k_all, T_all = z["keypoints_cam"][40:80], np.tile(np.eye(4), (40, 1, 1))
+    T_all[:, :3, :] = z["mustard_pose_cam"][40:80]
+    from transfer.objects import nearest_rotation
+
+    T_all[:, :3, :3] = [nearest_rotation(R, "DexMV bottle pose") for R in T_all[:, :3, :3]]
+    _, _, bottle = dexmv
+    hand = load_hand("allegro")
+    parts = ConvexParts.from_meshes([bottle.mesh])
+    rt = Retargeter(hand, "C", wrist="free", object_parts=parts)
+    seq = rt.map_sequence(k_all, T_all)
+    monkeypatch.setattr(Retargeter, "_retry_as_misregistered", lambda self, k, s, T, fp, raw: (fp, raw))
+    plain = Retargeter(hand, "C", wrist="free", object_parts=parts).map_sequence(k_all, T_all)
+    taken = np.flatnonzero(np.any(np.abs(seq.targets - plain.targets) > 1e-9, axis=(1, 2)))
+    # here (measured) frames 69, 71 and 72, whose robot wrist otherwise ends 47–67 mm from the captured one
+    assert len(taken) >= 1 and np.all(seq.converged[taken]) and not np.any(plain.converged[taken])
+    assert np.all(seq.converged | ~plain.converged)  # nothing converged is lost
+    assert seq.converged.sum() >= plain.converged.sum()
+    # a moved wrist target: the retry's targets are farther from the capture than the first pass's
+    assert np.all(seq.target_shift[taken].mean(axis=1) >= plain.target_shift[taken].mean(axis=1) - 1e-9)
