@@ -423,17 +423,21 @@ class Retargeter:
             out["seconds"][t] += free.seconds[i] + sol.seconds[0]
 
     def _retry_as_misregistered(self, k, scale: float, T_world_object, fp: FrameParams, raw):
-        """Frames the contact correction found registered that still fail every start are mapped once more with
-        the capture corrected as a misregistered one (the whole hand and the wrist target moved out of the
-        object): a robot palm thicker than the human's may not fit where the capture put the wrist (DexMV frames
-        69, 71, 72 on Allegro: the wrist otherwise ends 47–67 mm from the captured one). Kept only where it
-        converges and the first did not; the targets reported are then the ones it aimed at."""
-        if fp.misregistered is None or not self.options.retry_restarts:
+        """Frames the contact correction found registered that still fail every start, their wrist the keypoint
+        farthest from its target, are mapped once more with the capture corrected as a misregistered one (the
+        whole hand and the wrist target moved out of the object): a robot palm thicker than the human's may not
+        fit where the capture put the wrist (DexMV frames 69, 71, 72 on Allegro: the wrist otherwise ends 47–67 mm
+        from the captured one). Kept only where it converges and the first did not; the targets reported are then
+        the ones it aimed at."""
+        if fp.misregistered is None or self.contact_model is None or not self.options.retry_restarts:
             return fp, raw
-        first = self._classify(raw.status, self._keypoint_errors(raw.residuals), fp.finite)
-        bad = np.flatnonzero(~first.converged & fp.finite & ~fp.misregistered)
+        err = self._keypoint_errors(raw.residuals)
+        first = self._classify(raw.status, err, fp.finite)
+        wrist_worst = self.contact_model.is_wrist[np.argmax(np.nan_to_num(err, nan=-1.0), axis=1)]
+        bad = np.flatnonzero(~first.converged & fp.finite & ~fp.misregistered & wrist_worst)
         if not len(bad):
             return fp, raw
+        tic = time.perf_counter()
         T_wo = np.asarray(T_world_object, float)
         T_wo = np.broadcast_to(T_wo, (len(k), 4, 4)) if T_wo.shape == (4, 4) else T_wo
         alt = self.frame_params(k[bad], scale, T_wo[bad], treat_as_misregistered=True)
@@ -444,7 +448,8 @@ class Retargeter:
         out = {f: np.array(getattr(raw, f), copy=True) for f in ("x", "residuals", "cost", "iterations", "status",
                                                                   "seconds")}
         out["iterations"][bad] += sol.iterations
-        out["seconds"][bad] += sol.seconds
+        # the retry's own time (its targets and its solves) is these frames', not every frame's overhead
+        out["seconds"][bad] += sol.seconds + max(time.perf_counter() - tic - float(np.sum(sol.seconds)), 0.0) / len(bad)
         take = bad[won]
         for f in ("x", "residuals", "cost", "status"):
             out[f][take] = getattr(sol, f)[won]
