@@ -41,7 +41,7 @@ from hands.fileio import check_input_file, read_npy, read_npz, reading
 from hands.transforms import check_transform
 
 from .errors import ObjectError
-from .parts import ConvexDecomposition, convex_decomposition, decompose_mesh
+from .parts import ConvexDecomposition, convex_decomposition, decompose_mesh, face_planes
 
 UNITS: dict[str, float] = {"m": 1.0, "cm": 0.01, "mm": 0.001}
 # A hand-held tool is between a few millimetres and a couple of metres across; outside that the unit is wrong.
@@ -76,13 +76,9 @@ def _convex_planes(V: np.ndarray, F: np.ndarray):
     """(unit normals (F,3), offsets (F,), part_start [0, F]) of the faces' planes when every vertex of the closed,
     outward-oriented mesh (V, F) lies on or behind every one of them (within CONVEX_TOLERANCE_M): the mesh is the
     boundary of a convex solid. None otherwise (a non-convex mesh fails on its first block of faces)."""
-    tri = V[F]
-    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    area2 = np.linalg.norm(n, axis=1)
+    n, d, area2 = face_planes(V, F)
     if len(F) < 4 or not np.all(area2 > 1e-14):  # a degenerate face has no plane to trust
         return None
-    n = n / area2[:, None]
-    d = np.einsum("ij,ij->i", n, tri[:, 0])
     for k in range(0, len(F), 256):
         if float((V @ n[k:k + 256].T - d[k:k + 256]).max()) > CONVEX_TOLERANCE_M:
             return None

@@ -27,7 +27,6 @@ from pathlib import Path
 
 import numpy as np
 import trimesh
-from scipy.spatial import ConvexHull
 
 import hands._core as _core
 from hands.arrays import read_only
@@ -268,10 +267,23 @@ def _coacd_or_hull(V, F, source: str, decompose: str, threshold: float, warns: l
     return [(V, F)], "convex-hull"
 
 
-def _planes(V: np.ndarray) -> np.ndarray:
-    """(f,4) outward unit normals and offsets of a convex part's hull: n·x + d is the signed distance to a face's
-    plane, and the largest over the faces is ≥ 0 exactly outside the part."""
-    return np.asarray(ConvexHull(V).equations, float)
+def face_planes(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(unit normals (f,3), offsets (f,), twice each face's area (f,)) of the planes of an outward-oriented
+    mesh's triangles: n·x − d is a point's distance in front of a face's plane (for a convex part the largest over
+    its faces is ≥ 0 exactly outside it). A degenerate face (area 0) has no plane: its normal is not finite."""
+    tri = V[F]
+    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    area2 = np.linalg.norm(n, axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        n = n / area2[:, None]
+    return n, np.einsum("ij,ij->i", n, tri[:, 0]), area2
+
+
+def _planes(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The (normals, offsets) of a convex part's (a hull's) faces with an area."""
+    n, d, area2 = face_planes(V, F)
+    keep = area2 > 1e-14
+    return np.ascontiguousarray(n[keep]), np.ascontiguousarray(d[keep])
 
 
 def cover_surface(hulls: Sequence[tuple[np.ndarray, np.ndarray]], surface: np.ndarray,
@@ -284,19 +296,18 @@ def cover_surface(hulls: Sequence[tuple[np.ndarray, np.ndarray]], surface: np.nd
     Why: an approximate decomposition (V-HACD, CoACD) lies up to several millimetres inside the scanned surface in
     places, so a finger resting on the parts (in MuJoCo, in the mapping) is that deep in the object itself."""
     P = np.ascontiguousarray(surface, dtype=float)
-    planes = [_planes(V) for V, _ in hulls]
-    n = np.ascontiguousarray(np.vstack([E[:, :3] for E in planes]))
-    d = np.ascontiguousarray(np.concatenate([-E[:, 3] for E in planes]))
-    start = np.concatenate([[0], np.cumsum([len(E) for E in planes])]).astype(np.int32)
+    planes = [_planes(V, F) for V, F in hulls]
+    n = np.ascontiguousarray(np.vstack([pn for pn, _ in planes]))
+    d = np.ascontiguousarray(np.concatenate([pd for _, pd in planes]))
+    start = np.concatenate([[0], np.cumsum([len(pd) for _, pd in planes])]).astype(np.int32)
     # exact where ≤ the tolerance, a lower bound above it: enough to find the points no part contains
     sd = _core.convex_distance_below(P, n, d, start, float(tolerance_m))
     outside = np.flatnonzero(sd > tolerance_m)
     if not len(outside):
         return list(hulls), float(sd.max(initial=-np.inf))
     Q = np.ascontiguousarray(P[outside])
-    per_part = np.stack([_core.convex_distance_and_normal(Q, np.ascontiguousarray(E[:, :3]),
-                                                          np.ascontiguousarray(-E[:, 3]),
-                                                          np.array([0, len(E)], np.int32))[0] for E in planes], axis=1)
+    per_part = np.stack([_core.convex_distance_and_normal(Q, pn, pd, np.array([0, len(pd)], np.int32))[0]
+                         for pn, pd in planes], axis=1)
     nearest = np.argmin(per_part, axis=1)
     out = list(hulls)
     for k in np.unique(nearest):
@@ -332,7 +343,7 @@ def _decomposition(raw_parts, method: str, source: str, visual, warns: list[str]
     parts = tuple((read_only(V), read_only(F, np.int32)) for V, F in hulls)
     vis = None if visual is None else (read_only(visual[0]), read_only(visual[1], np.int32))
     return ConvexDecomposition(parts, method, source, vol, read_only(com), read_only(inertia), vis, tuple(warns),
-                               grown)
+                               max(grown, 0.0))
 
 
 def _check_units(V: np.ndarray, source: str) -> None:

@@ -130,6 +130,22 @@ class FrameParams:
     misregistered: np.ndarray | None = None
 
 
+# a solve's per-frame solution (what a retry that does better replaces) and its accounting (what every retry adds to)
+_SOLUTION = ("x", "residuals", "cost", "status")
+_SOLVE_ARRAYS = _SOLUTION + ("iterations", "seconds")
+
+
+def _writable(raw) -> dict:
+    """Copies of a solve's per-frame arrays, for a retry to update."""
+    return {f: np.array(getattr(raw, f), copy=True) for f in _SOLVE_ARRAYS}
+
+
+def _object_poses(T_world_object, T: int) -> np.ndarray:
+    """(T, 4, 4) object poses from one (4, 4) pose or T of them."""
+    T_wo = np.asarray(T_world_object, float)
+    return np.broadcast_to(T_wo, (T, 4, 4)) if T_wo.shape == (4, 4) else T_wo
+
+
 class Retargeter:
     """Keypoint mapping of one hand with one rule. Build once; map many frames.
 
@@ -281,8 +297,7 @@ class Retargeter:
         if self.problem.has_object:
             if T_world_object is None:
                 raise RetargetError("this retargeter was built with an object: give T_world_object (4,4) or (T,4,4)")
-            T_wo = np.asarray(T_world_object, float)
-            T_wo = np.broadcast_to(T_wo, (T, 4, 4)) if T_wo.shape == (4, 4) else T_wo
+            T_wo = _object_poses(T_world_object, T)
             if T_wo.shape != (T, 4, 4):
                 raise RetargetError(f"T_world_object must be (4,4) or ({T},4,4), got {np.shape(T_world_object)}")
             T_ow = np.linalg.inv(T_wo)
@@ -385,9 +400,8 @@ class Retargeter:
                        warm_start=False)
         again = solve_lm(self.problem, params[bad], self.x0, opts, self._compiled)
         better = again.cost < raw.cost[bad]
-        out = {k: np.array(getattr(raw, k), copy=True) for k in ("x", "residuals", "cost", "iterations", "status",
-                                                                  "seconds")}
-        for k in ("x", "residuals", "cost", "status"):
+        out = _writable(raw)
+        for k in _SOLUTION:
             out[k][bad[better]] = getattr(again, k)[better]
         out["iterations"][bad] += again.iterations
         out["seconds"][bad] += again.seconds
@@ -417,7 +431,7 @@ class Retargeter:
         for i, t in enumerate(bad):
             sol = solve_lm(self.problem, params[t:t + 1], free.x[i], cold, self._compiled)
             if sol.cost[0] < out["cost"][t]:
-                for k in ("x", "residuals", "cost", "status"):
+                for k in _SOLUTION:
                     out[k][t] = getattr(sol, k)[0]
             out["iterations"][t] += free.iterations[i] + sol.iterations[0]
             out["seconds"][t] += free.seconds[i] + sol.seconds[0]
@@ -438,20 +452,17 @@ class Retargeter:
         if not len(bad):
             return fp, raw
         tic = time.perf_counter()
-        T_wo = np.asarray(T_world_object, float)
-        T_wo = np.broadcast_to(T_wo, (len(k), 4, 4)) if T_wo.shape == (4, 4) else T_wo
-        alt = self.frame_params(k[bad], scale, T_wo[bad], treat_as_misregistered=True)
+        alt = self.frame_params(k[bad], scale, _object_poses(T_world_object, len(k))[bad], treat_as_misregistered=True)
         # one cold start each (these frames had every restart already): from the open hand, into the moved targets
         cold = replace(self.options.solver_options, warm_start=False)
         sol = solve_lm(self.problem, alt.params, self.x0, cold, self._compiled)
         won = self._classify(sol.status, self._keypoint_errors(sol.residuals), alt.finite).converged
-        out = {f: np.array(getattr(raw, f), copy=True) for f in ("x", "residuals", "cost", "iterations", "status",
-                                                                  "seconds")}
+        out = _writable(raw)
         out["iterations"][bad] += sol.iterations
         # the retry's own time (its targets and its solves) is these frames', not every frame's overhead
         out["seconds"][bad] += sol.seconds + max(time.perf_counter() - tic - float(np.sum(sol.seconds)), 0.0) / len(bad)
         take = bad[won]
-        for f in ("x", "residuals", "cost", "status"):
+        for f in _SOLUTION:
             out[f][take] = getattr(sol, f)[won]
         if not len(take):
             return fp, replace(raw, **out)

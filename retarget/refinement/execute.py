@@ -166,12 +166,7 @@ def _geom_forces(scene: GraspScene) -> np.ndarray:
     m, d = scene.model, scene.data
     f = np.zeros(m.ngeom)
     f6 = np.zeros(6)
-    for i in range(d.ncon):
-        c = d.contact[i]
-        g1, g2 = int(c.geom1), int(c.geom2)
-        hg = g1 if scene._hand_geom[g1] and scene._obj_geom[g2] else g2 if scene._hand_geom[g2] and scene._obj_geom[g1] else -1
-        if hg < 0:
-            continue
+    for i, _, _, hg in scene.hand_object_contacts():
         mujoco.mj_contactForce(m, d, i, f6)
         f[hg] += abs(f6[0])
     return f
@@ -275,21 +270,20 @@ def execute_refined(
         pregrasp_mode=mode,
     )
     grasped = scene.save_state()
+    # with stop_at_first_failure, what follows a failed check is recorded failed, not simulated (after a failed
+    # disturbance direction: its other directions and the lift, a failing attempt's last 1–4 simulated seconds)
+    stop = o.stop_at_first_failure
     grav = gravity_test(scene, grasped, cfg)
     not_run: tuple[str, ...] = ()
-    if o.stop_at_first_failure and not grav.passed:
-        dist, lift, not_run = _not_run(scene, cfg), _lift_not_run(cfg), ("disturbance", "lift")
-        sim_time = ex.sim_time_s + grav.simulated_s
+    if stop and not grav.passed:
+        dist, not_run = _not_run(scene, cfg), ("disturbance",)
     else:
-        # stopping too at the first disturbance direction that fails: the directions after it and the lift are
-        # recorded failed, not simulated (a failing attempt's last 1–4 simulated seconds)
-        dist = disturbance_test(scene, grasped, cfg, stop_at_failure=o.stop_at_first_failure)
-        if o.stop_at_first_failure and not dist.passed:
-            lift, not_run = _lift_not_run(cfg), ("lift",)
-            sim_time = ex.sim_time_s + grav.simulated_s + dist.simulated_s
-        else:
-            lift = lift_test(scene, grasped, cfg)
-            sim_time = ex.sim_time_s + grav.simulated_s + dist.simulated_s + cfg.lift_s + cfg.lift_hold_s
+        dist = disturbance_test(scene, grasped, cfg, stop_at_failure=stop)
+    if stop and not dist.passed:
+        lift, not_run = LiftResult.not_run(cfg), not_run + ("lift",)
+    else:
+        lift = lift_test(scene, grasped, cfg)
+    sim_time = ex.sim_time_s + grav.simulated_s + dist.simulated_s + lift.simulated_s
     stable = ex.stable and grav.stable and dist.stable and lift.stable
     passed = bool(stable and dist.passed and lift.passed and grav.passed)
     report = MujocoReport(
@@ -301,11 +295,6 @@ def execute_refined(
     )
     return ExecutionOutcome(read_only(settled_q), read_only(settled_T), forces, read_only(frozen, bool), report,
                             phases, read_only(settled_obj), not_run)
-
-
-def _lift_not_run(cfg: CheckConfig) -> LiftResult:
-    """The lift check's record when it was not simulated: failed, the object never lifted."""
-    return LiftResult(0.0, -np.inf, np.inf, 0, cfg.lift_success_m, False, True)
 
 
 def _not_run(scene: GraspScene, cfg: CheckConfig) -> DisturbanceResult:

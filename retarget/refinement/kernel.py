@@ -123,7 +123,7 @@ class KernelProblem:
         c.sphere_offset = cp.off.ravel().tolist()
         c.sphere_radius = cp.radii.tolist()
         c.penetration_rows, c.penetration_margin = S, o.penetration_margin_m
-        self.object_param = 3 * len(pr.correspondences) + 16
+        targets_end, self.object_param = pr.param_layout["T"]  # T_object_world follows the wrist pose
         c.object_param = self.object_param
         nrm, off, start = cp.parts.stacked_planes
         c.plane_normal, c.plane_offset, c.part_start = nrm.ravel().tolist(), off.tolist(), start.tolist()
@@ -136,11 +136,11 @@ class KernelProblem:
         c.fc_rows = 6 if fc else 0
         R, t = cp.T_wo[:3, :3], cp.T_wo[:3, 3]
         c.fc_center = (R.T @ (cp.center - t)).tolist()
-        c.fc_length = 0.1
+        c.fc_length = cp.WRENCH_LENGTH_M
         c.check()
         self.core = c
         T_ow = np.linalg.inv(cp.T_wo)
-        self.params = np.concatenate([np.zeros(self.object_param - 16), cp.T0.ravel(), T_ow.ravel()])
+        self.params = np.concatenate([np.zeros(targets_end), cp.T0.ravel(), T_ow.ravel()])
 
     def set_penetration_weight(self, w: float) -> None:
         weights = list(self.core.group_weights)
@@ -165,12 +165,13 @@ class KernelProblem:
         x = np.asarray(self.core.anchor, float)
         total, status = 0, 3
         cost = float("nan")
+        st = _core.LMSettings()
+        st.gtol, st.ftol, st.xtol = 1e-9, 1e-7, 1e-10
+        st.lambda0, st.warm_start, st.restart, st.irls_iterations = 1e-3, False, 0, 0
+        st.damping, st.max_rejects = 1, 16  # the NumPy solver's update: lambda / 3, x 4 up to ~1e8
         for w_pen, iters in stages:
             self.set_penetration_weight(w_pen)
-            st = _core.LMSettings()
-            st.max_iter, st.gtol, st.ftol, st.xtol = max(int(iters), 1), 1e-9, 1e-7, 1e-10
-            st.lambda0, st.warm_start, st.restart, st.irls_iterations = 1e-3, False, 0, 0
-            st.damping, st.max_rejects = 1, 16  # the NumPy solver's update: lambda / 3, x 4 up to ~1e8
+            st.max_iter = max(int(iters), 1)
             X, _, F, it, stat, _ = _core.lm_solve_sequence(str(lib.library.path), lib.name, self.core, st, x,
                                                           self.params[None])
             if np.all(np.isfinite(X[0])):

@@ -135,6 +135,8 @@ class ContactProblem:
     the links (fitted capsules are fatter than boxes), so touching spheres leave the real link at most a few
     millimetres off the surface (the closed-loop execution closes that) and never put it inside."""
 
+    WRENCH_LENGTH_M = 0.1  # L of the force-closure surrogate's torque rows (module doc); the C++ kernel's too
+
     def __init__(self, hand, intent: ContactIntent, parts: ConvexParts, T_world_object, q0, T_world_wrist0,
                  center_world, options: OptimiseOptions | None = None):
         self.hand, self.intent, self.parts = hand, intent, parts
@@ -307,7 +309,7 @@ class ContactProblem:
         """The force-closure surrogate: the net wrench of unit inward normals at the intended contacts (module doc),
         and what its Jacobian needs."""
         k = max(len(c_idx), 1)
-        L = 0.1
+        L = self.WRENCH_LENGTH_M
         n_in = -nrm[c_idx]
         p_c = c[c_idx] + self.radii[c_idx, None] * n_in  # the sphere's point towards the object
         d_c = self.center - p_c

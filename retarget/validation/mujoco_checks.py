@@ -226,6 +226,12 @@ class LiftResult:
     success_height_m: float
     passed: bool
     stable: bool
+    simulated_s: float = float("nan")  # the rise and the hold; 0 when the check was not run
+
+    @classmethod
+    def not_run(cls, cfg: CheckConfig) -> "LiftResult":
+        """The record of a lift that was not simulated: failed, the object never lifted."""
+        return cls(0.0, -np.inf, np.inf, 0, cfg.lift_success_m, False, True, 0.0)
 
 
 @dataclass(frozen=True)
@@ -446,14 +452,7 @@ def pregrasp_opening(
     α = 0; the pregrasp's penetration is reported."""
     for alpha in fractions:
         q_pre = q + alpha * (q_open - q)
-        free = True
-        for s in np.linspace(0.0, 1.0, samples):
-            T = T_grasp.copy()
-            T[:3, 3] = T_pre[:3, 3] + s * (T_grasp[:3, 3] - T_pre[:3, 3])
-            if scene.penetration_at(q_pre, T, T_world_object) > allowed_depth_m:
-                free = False
-                break
-        if free:
+        if _path_free(scene, q_pre, T_pre, T_grasp, T_world_object, allowed_depth_m, samples):
             return q_pre, float(alpha)
     return q.copy(), 0.0
 
@@ -657,7 +656,7 @@ def lift_test(scene: GraspScene, grasped_state: np.ndarray, cfg: CheckConfig | N
     scene.set_gravity(False)
     return LiftResult(
         float((T1[:3, 3] - T0[:3, 3]) @ up), lift, slip if ok else np.inf, n_contacts, cfg.lift_success_m,
-        bool(ok and lift >= cfg.lift_success_m and n_contacts > 0), bool(ok),
+        bool(ok and lift >= cfg.lift_success_m and n_contacts > 0), bool(ok), cfg.lift_s + cfg.lift_hold_s,
     )
 
 
@@ -735,7 +734,7 @@ def run_mujoco_checks(
     dist = disturbance_test(scene, grasped, cfg)
     sim_time += dist.simulated_s
     lift = lift_test(scene, grasped, cfg)
-    sim_time += cfg.lift_s + cfg.lift_hold_s
+    sim_time += lift.simulated_s
     shot("after")
     warns = scene.warning_counts()  # counted since the execution's reset: every phase of this grasp
     stable = ex.stable and grav.stable and dist.stable and lift.stable

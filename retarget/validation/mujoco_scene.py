@@ -131,9 +131,10 @@ class SceneConfig:
     joint_armature: float = 1e-3
     joint_damping: float = 0.05
     impratio: float = 10.0
-    # Hand-object contacts (the object geoms' priority sets them): time constant (None: 2 timesteps, the stiffest
-    # MuJoCo integrates stably) and damping ratio. MuJoCo's default 0.02 s lets a squeezing finger sink 3–7 mm
-    # into the object; 2 timesteps keeps it under 1 mm (bench/RESULTS.md, "Refinement").
+    # Hand-object contacts (the object geoms' priority sets them) and hand-hand ones: time constant (None: 2
+    # timesteps, the stiffest MuJoCo integrates stably) and damping ratio. MuJoCo's default 0.02 s lets a
+    # squeezing finger sink 3–7 mm into the object; 2 timesteps keeps it under 1 mm (bench/RESULTS.md,
+    # "Refinement").
     contact_timeconst: float | None = None
     contact_dampratio: float = 1.0
     contact_solimp: tuple[float, float, float] = (0.9, 0.95, 0.001)
@@ -171,8 +172,13 @@ class SceneConfig:
         return -np.asarray(self.gravity_dir)
 
     @property
+    def mujoco_solimp(self) -> list[float]:
+        """MuJoCo's five solimp numbers of the contacts: ``contact_solimp`` and MuJoCo's default midpoint and power."""
+        return [*self.contact_solimp, 0.5, 2.0]
+
+    @property
     def contact_solref(self) -> tuple[float, float]:
-        """MuJoCo solref (time constant s, damping ratio) of the hand-object contacts."""
+        """MuJoCo solref (time constant s, damping ratio) of the hand's contacts, with the object and each other."""
         tc = 2 * self.timestep if self.contact_timeconst is None else self.contact_timeconst
         return float(tc), float(self.contact_dampratio)
 
@@ -439,7 +445,7 @@ class GraspScene:
                 if g.contype or g.conaffinity:
                     g.contype, g.conaffinity = HAND_CONTYPE | self_bits, HAND_CONAFFINITY | self_bits
                     g.friction = [cfg.friction, cfg.torsional_friction, cfg.rolling_friction]
-                    g.solref, g.solimp = list(cfg.contact_solref), [*cfg.contact_solimp, 0.5, 2.0]
+                    g.solref, g.solimp = list(cfg.contact_solref), cfg.mujoco_solimp
         if self_bits:
             self._exclude_unchecked_pairs(spec, hand_bodies, hand, part.root_body)
         self._add_object(spec, obj, cfg)
@@ -542,7 +548,7 @@ class GraspScene:
                 name=f"{OBJECT_BODY}_part{k}", type=mujoco.mjtGeom.mjGEOM_MESH, meshname=mesh.name,
                 contype=OBJECT_CONTYPE, conaffinity=OBJECT_CONAFFINITY, condim=4, priority=1,
                 friction=[cfg.friction, cfg.torsional_friction, cfg.rolling_friction],
-                solref=[cfg.contact_solref[0], cfg.contact_solref[1]], solimp=[*cfg.contact_solimp, 0.5, 2.0],
+                solref=list(cfg.contact_solref), solimp=cfg.mujoco_solimp,
                 rgba=[0.85, 0.65, 0.1, 1.0 if obj.visual is None else 0.0], group=3 if obj.visual else 0,
             )
         if obj.visual is not None:
@@ -626,12 +632,15 @@ class GraspScene:
     def reset(self, q: np.ndarray, T_world_wrist: np.ndarray, T_world_object: np.ndarray) -> None:
         """Zero state; hand at q (actuator targets at q) and the wrist and object at their poses; forward."""
         mujoco.mj_resetData(self.model, self.data)
-        self.set_hand_q(q)
-        self.set_T_world_wrist(T_world_wrist)
-        self.set_T_world_object(T_world_object)
+        self._place(q, T_world_wrist, T_world_object)
         self.data.ctrl[:] = self.actuator_targets(q)
         self.set_gravity(False)
         mujoco.mj_forward(self.model, self.data)
+
+    def _place(self, q: np.ndarray, T_world_wrist: np.ndarray, T_world_object: np.ndarray) -> None:
+        self.set_hand_q(q)
+        self.set_T_world_wrist(T_world_wrist)
+        self.set_T_world_object(T_world_object)
 
     def actuator_targets(self, q: np.ndarray) -> np.ndarray:
         """The actuator lengths (position targets) that hold the hand at q: q of independent joints for URDF
@@ -698,20 +707,24 @@ class GraspScene:
             out[k] = self._T_world_body(bid)
         return out
 
+    def hand_object_contacts(self):
+        """(index in data.contact, the contact, +1/−1: its frame's normal points from the hand / from the object,
+        the hand geom) of every hand-object contact in the data now."""
+        d = self.data
+        for i in range(d.ncon):
+            c = d.contact[i]
+            g1, g2 = int(c.geom1), int(c.geom2)
+            if self._hand_geom[g1] and self._obj_geom[g2]:
+                yield i, c, 1.0, g1
+            elif self._hand_geom[g2] and self._obj_geom[g1]:
+                yield i, c, -1.0, g2
+
     def contacts(self) -> MujocoContacts:
         """Hand-object contacts of the current state (after mj_forward or mj_step)."""
         m, d = self.model, self.data
         pts, nrm, dep, fn, links = [], [], [], [], []
         f6 = np.zeros(6)
-        for i in range(d.ncon):
-            c = d.contact[i]
-            g1, g2 = int(c.geom1), int(c.geom2)
-            if self._hand_geom[g1] and self._obj_geom[g2]:
-                sign, hg = 1.0, g1
-            elif self._hand_geom[g2] and self._obj_geom[g1]:
-                sign, hg = -1.0, g2
-            else:
-                continue
+        for i, c, sign, hg in self.hand_object_contacts():
             mujoco.mj_contactForce(m, d, i, f6)
             pts.append(c.pos.copy())
             nrm.append(sign * c.frame[:3])
@@ -735,18 +748,10 @@ class GraspScene:
         is left at those positions with stale velocities and forces: :meth:`reset` before simulating."""
         m, d = self.model, self.data
         d.qpos[:] = m.qpos0
-        self.set_hand_q(q)
-        self.set_T_world_wrist(T_world_wrist)
-        self.set_T_world_object(T_world_object)
+        self._place(q, T_world_wrist, T_world_object)
         mujoco.mj_kinematics(m, d)
         mujoco.mj_collision(m, d)
-        deepest = 0.0
-        for i in range(d.ncon):
-            c = d.contact[i]
-            g1, g2 = int(c.geom1), int(c.geom2)
-            if (self._hand_geom[g1] and self._obj_geom[g2]) or (self._hand_geom[g2] and self._obj_geom[g1]):
-                deepest = max(deepest, -float(c.dist))
-        return deepest
+        return max([0.0, *(-float(c.dist) for _, c, _, _ in self.hand_object_contacts())])
 
     def warning_counts(self) -> dict[str, int]:
         return {

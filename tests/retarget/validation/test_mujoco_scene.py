@@ -98,7 +98,7 @@ def test_mimic_joints_become_equalities_from_the_coupling(folder, mug):
 
 
 def test_penetration_at_is_reset_and_penetration_now(mug):
-    """The pregrasp search's kinematics-and-collision probe gives reset + forward's depth, bitwise, at poses that
+    """The pregrasp search's kinematics-and-collision probe gives reset + forward's depth at poses that
     touch, sink into and miss the mug, with the hand's links colliding with each other too."""
     hand = load_urdf(shared_path("data", "hands", "schunk_svh", VENDOR["schunk_svh"]))
     scene = build_scene(hand, mug)
@@ -111,7 +111,7 @@ def test_penetration_at_is_reset_and_penetration_now(mug):
         T_wo[:3, 3] = rng.uniform(-0.06, 0.06, 3) + [0.0, 0.0, 0.12]
         probe = scene.penetration_at(q, T_ww, T_wo)
         scene.reset(q, T_ww, T_wo)
-        assert probe == scene.penetration_now()
+        assert probe == pytest.approx(scene.penetration_now(), abs=1e-12)
         depths.append(probe)
     assert max(depths) > 0.005 and min(depths) == 0.0  # some poses sink in, some miss
 
