@@ -238,9 +238,12 @@ def _release_penetrating_digits(problem, fit, R0, contacts, theta, max_nfev):
 def synthesize_grasp(obj, grasp_type: str = "power", intent: str = "use", seed: int = 0, *,
                      model: HumanHandModel | None = None, n_starts: int = 4, grid_spacing: float | None = None,
                      weights: FitWeights = FitWeights(), use_self_collision: bool = True,
-                     max_nfev: int = 300) -> HumanGrasp:
+                     max_nfev: int = 300, hand_scale: float = 1.0) -> HumanGrasp:
     """A human ``grasp_type`` grasp ("power" or "precision") on ``obj`` (a :func:`transfer.objects.load_object`
-    ToolObject), labelled ``intent``; deterministic for a ``seed``. See the module docstring."""
+    ToolObject), labelled ``intent``; deterministic for a ``seed``. ``hand_scale``: the human hand's size against
+    the model's template (bone lengths and capsule radii), e.g. a hand the size of a robot hand's so that the
+    robot reaches the grasp without scaling it about the wrist (which moves its contacts off the object). See the
+    module docstring."""
     t_start = time.perf_counter()
     if grasp_type not in GRASP_TYPES:
         raise TransferError(f"unknown grasp type {grasp_type!r}; valid: {', '.join(GRASP_TYPES)}")
@@ -249,10 +252,12 @@ def synthesize_grasp(obj, grasp_type: str = "power", intent: str = "use", seed: 
         raise TransferError(f"obj must be a ToolObject (transfer.objects.load_object), got {type(obj).__name__}")
     if int(n_starts) < 1:
         raise TransferError(f"n_starts must be >= 1, got {n_starts}")
+    if not (np.isfinite(hand_scale) and hand_scale > 0):
+        raise TransferError(f"hand_scale must be > 0 (1 = the template hand), got {hand_scale}")
     # exact near the surface only (objects.sample_on_grid): the fit's samples that matter are there
     grid = obj.sdf_grid(grid_spacing_for(obj) if grid_spacing is None else grid_spacing, band_factor=4)
     problem = HandObjectProblem(grid, model, weights=weights, use_self_collision=use_self_collision,
-                                exact_sdf=obj.signed_distance)
+                                exact_sdf=obj.signed_distance, scale=float(hand_scale))
     contacts = [problem.sample_index(n) for n in CONTACT_SAMPLES[grasp_type]]
     rng = np.random.default_rng(seed)
     cands, theta = _candidates(obj, grid, grasp_type, rng, problem)

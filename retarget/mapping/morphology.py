@@ -23,9 +23,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hands.keypoints import FINGERS, TIP_KEYPOINTS
+from hands.human import HumanHandModel
+from hands.keypoints import FINGERS, KEYPOINT_INDEX, TIP_KEYPOINTS
 
 THUMB_RADIAL_MIN = 0.5
+PALM_EXCESS_MAX = 0.015  # m: a described wrist point this much proximal of the proportional one is flagged
 
 
 @dataclass(frozen=True)
@@ -84,3 +86,25 @@ def assess(hand) -> Morphology:
                     f"≥ {THUMB_RADIAL_MIN}) and its tip is not radial of the {others[0]}: only a free wrist can "
                     "bring it to the human thumb; the wrist and the fingertips are matched", omit, radial, back)
     return Morphology("fixed", "the thumb stands radially, as a human's: a fixed wrist can match", (), radial, back)
+
+
+def palm_excess(hand) -> float | None:
+    """How far (m) the described wrist keypoint is proximal of where a human hand with this robot's middle finger
+    would have its wrist, along the wrist-to-middle-MCP line at the open pose: the robot's wrist-to-MCP distance
+    minus its MCP-to-tip length × the human template's wrist-to-MCP / MCP-to-tip ratio. Positive: the palm (as
+    described) is longer than a human's; above ``PALM_EXCESS_MAX`` every human grasp leaves the robot's wrist
+    keypoint that far from the human's (the Inspire's flange, 137 mm below its MCPs, read 52 mm off on every frame
+    of a hammer grasp), so the description's ``[wrist] offset`` should move the point distally. None when the
+    hand has no middle finger (index as a stand-in) with an MCP keypoint and a tip."""
+    d = hand.description
+    finger = next((f for f in ("middle", "index") if f"{f}_mcp" in d.keypoints and TIP_KEYPOINTS[f] in d.keypoints),
+                  None)
+    if finger is None:
+        return None
+    q = hand.neutral_q()
+    w, mcp, tip = hand.keypoints(q, ["wrist", f"{finger}_mcp", TIP_KEYPOINTS[finger]])
+    human = HumanHandModel()
+    k = np.asarray(human.keypoints(human.params()))
+    i_mcp, i_tip = KEYPOINT_INDEX[f"{finger}_mcp"], KEYPOINT_INDEX[TIP_KEYPOINTS[finger]]
+    ratio = np.linalg.norm(k[i_mcp] - k[0]) / np.linalg.norm(k[i_tip] - k[i_mcp])
+    return float(np.linalg.norm(mcp - w) - ratio * np.linalg.norm(tip - mcp))

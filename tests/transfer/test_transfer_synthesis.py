@@ -98,6 +98,8 @@ def test_bad_inputs_are_named():
         synthesize_grasp(obj, intent="")
     with pytest.raises(TransferError, match="ToolObject"):
         synthesize_grasp("mesh.obj")
+    with pytest.raises(TransferError, match="hand_scale"):
+        synthesize_grasp(obj, hand_scale=0.0)
     assert check_intent("pour") == "pour"
 
 
@@ -107,3 +109,17 @@ def test_power_grasp_on_a_box():
     obj = object_from_mesh(trimesh.creation.box((0.05, 0.07, 0.15)), name="box")
     g = synthesize_grasp(obj, "power", seed=0, n_starts=2)
     assert g.max_penetration < 0.002 and g.n_contacts >= 6, g.summary()
+
+
+@pytest.mark.shared
+def test_a_grasp_made_with_a_larger_hand_is_that_hand_on_the_surface():
+    """hand_scale: the template's bone lengths and capsule radii scaled (a hand the size of a robot's)."""
+    obj = _ycb("048_hammer")
+    g = synthesize_grasp(obj, "power", seed=0, hand_scale=1.25)
+    model = HumanHandModel()
+    np.testing.assert_allclose(g.bone_lengths, 1.25 * model.template_bone_lengths, rtol=1e-12)
+    assert g.success and g.max_penetration < 0.002, g.summary()
+    assert g.n_contacts >= 0.6 * len(CONTACT_SAMPLES["power"]), g.summary()
+    kp = model.keypoints_base(g.angles, g.bone_lengths, g.palm_angles)
+    T = np.asarray(g.T_object_wrist)
+    np.testing.assert_allclose(kp @ T[:3, :3].T + T[:3, 3], g.keypoints, atol=1e-9)

@@ -18,6 +18,7 @@ from hands.robot import load_hand
 from hands.robot.builtin import BUILTIN_NAMES
 from hands.robot.mirror_urdf import mirror_urdf
 from retarget.mapping import Retargeter
+from retarget.mapping.morphology import PALM_EXCESS_MAX, palm_excess
 from retarget.mapping.result import KEYPOINT_LIMIT, STATUS_NAMES, classify_frames
 
 DATA = TEST_DATA / "hands"
@@ -289,3 +290,12 @@ def test_linear_map_places_a_left_hand_as_its_right_twin(mediapipe):
     assert np.allclose(left.q, right.q, atol=1e-9)  # the same joint angles (K2J is mirror invariant)
     assert abs(np.nanmean(left.keypoint_error) - np.nanmean(right.keypoint_error)) < 1e-6
     assert np.array_equal(left.converged, right.converged)
+
+
+# ------------------------------------------------------------------------------------------------ wrist keypoint
+@pytest.mark.parametrize("name", BUILTIN_NAMES)
+def test_builtin_wrist_keypoints_are_not_proximal_of_a_human_proportioned_wrist(name):
+    """A palm described longer than a human's (the Inspire's wrist point at its flange read +49 mm) leaves every
+    human grasp's wrist keypoint that far from the robot's: 0/36 hammer frames converged, even object-free."""
+    excess = palm_excess(load_hand(name))
+    assert excess is not None and excess <= PALM_EXCESS_MAX, f"{name}: {excess * 1e3:+.1f} mm"
