@@ -25,20 +25,15 @@ import numpy as np
 from hands.arrays import read_only
 from hands.robot.hand import closing_directions
 from retarget.validation.mujoco_checks import (
-    DIRECTION_LABELS,
     CheckConfig,
-    DisturbanceResult,
     ExecutionResult,
     JointStep,
-    LiftResult,
     MujocoReport,
     _run,
     approach_direction,
     check_non_negative,
-    disturbance_directions,
-    disturbance_test,
-    gravity_test,
-    lift_test,
+    hold_checks,
+    mujoco_report,
     open_configuration,
     plan_pregrasp,
     slide_actuators,
@@ -269,38 +264,8 @@ def execute_refined(
         pregrasp_penetration_m=pre_pen, grasp_penetration_m=grasp_pen, sim_time_s=float(d.time), stable=bool(ok),
         pregrasp_mode=mode,
     )
-    grasped = scene.save_state()
-    # with stop_at_first_failure, what follows a failed check is recorded failed, not simulated (after a failed
-    # disturbance direction: its other directions and the lift, a failing attempt's last 1–4 simulated seconds)
-    stop = o.stop_at_first_failure
-    grav = gravity_test(scene, grasped, cfg)
-    not_run: tuple[str, ...] = ()
-    if stop and not grav.passed:
-        dist, not_run = _not_run(scene, cfg), ("disturbance",)
-    else:
-        dist = disturbance_test(scene, grasped, cfg, stop_at_failure=stop)
-    if stop and not dist.passed:
-        lift, not_run = LiftResult.not_run(cfg), not_run + ("lift",)
-    else:
-        lift = lift_test(scene, grasped, cfg)
-    sim_time = ex.sim_time_s + grav.simulated_s + dist.simulated_s + lift.simulated_s
-    stable = ex.stable and grav.stable and dist.stable and lift.stable
-    passed = bool(stable and dist.passed and lift.passed and grav.passed)
-    report = MujocoReport(
-        hand=scene.hand_name, object_source=scene.object.source, object_method=scene.object.method,
-        object_mass_kg=scene.object_mass, friction=scene.config.friction, timestep_s=scene.config.timestep,
-        kp=scene.kp, gravity_dir=tuple(scene.config.gravity_dir), execution=ex, disturbance=dist, lift=lift,
-        gravity=grav, passed=passed, stable=stable, sim_warnings=scene.warning_counts(), sim_time_s=float(sim_time),
-        wall_time_s=time.perf_counter() - t_wall, check_config=cfg, object_warnings=scene.object.warnings,
-    )
+    grav, dist, lift, not_run = hold_checks(scene, scene.save_state(), cfg, stop_at_first_failure=o.stop_at_first_failure)
+    report = mujoco_report(scene, ex, grav, dist, lift, cfg, time.perf_counter() - t_wall)
     return ExecutionOutcome(read_only(settled_q), read_only(settled_T), forces, read_only(frozen, bool), report,
                             phases, read_only(settled_obj), not_run)
 
-
-def _not_run(scene: GraspScene, cfg: CheckConfig) -> DisturbanceResult:
-    """The disturbance check's record when it was not simulated: every direction failed, displacement inf."""
-    F = cfg.disturbance_force_n if cfg.disturbance_force_n is not None else scene.object_mass * scene.config.gravity
-    inf = read_only(np.full(6, np.inf))
-    return DisturbanceResult(DIRECTION_LABELS, read_only(disturbance_directions(scene.config.gravity_dir)), float(F),
-                             0.0, inf, inf, read_only(np.zeros(6, bool), bool), False,
-                             cfg.max_motion.translation_m, cfg.max_motion.rotation_deg, True, 0.0)

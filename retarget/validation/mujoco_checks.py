@@ -200,6 +200,14 @@ class DisturbanceResult:
     stable: bool
     simulated_s: float = float("nan")  # all six directions (less than 6 × duration_s when one failed fast)
 
+    @classmethod
+    def not_run(cls, directions: np.ndarray, force_n: float, cfg: "CheckConfig") -> "DisturbanceResult":
+        """The record of a disturbance check that was not simulated: every direction failed, displacement inf."""
+        inf = read_only(np.full(6, np.inf))
+        return cls(DIRECTION_LABELS, read_only(directions), float(force_n), 0.0, inf, inf,
+                   read_only(np.zeros(6, bool), bool), False, cfg.max_motion.translation_m,
+                   cfg.max_motion.rotation_deg, True, 0.0)
+
     @property
     def worst_translation_m(self) -> float:
         return float(self.translation_m.max())
@@ -600,6 +608,12 @@ def _pose(scene: GraspScene) -> tuple[np.ndarray, np.ndarray]:
     return scene.object_com(), scene.T_world_object()[:3, :3]
 
 
+def _disturbance_force(scene: GraspScene, cfg: CheckConfig) -> float:
+    """F (N): the configured disturbance force, else the object's weight."""
+    return float(cfg.disturbance_force_n if cfg.disturbance_force_n is not None
+                 else scene.object_mass * scene.config.gravity)
+
+
 def disturbance_test(scene: GraspScene, grasped_state: np.ndarray, cfg: CheckConfig | None = None, *,
                      stop_at_failure: bool = False) -> DisturbanceResult:
     """(a) From the grasped state, gravity off, force F along ±x, ±y, ±z of the gravity-aligned frame
@@ -607,7 +621,7 @@ def disturbance_test(scene: GraspScene, grasped_state: np.ndarray, cfg: CheckCon
     |c_T − c_0| and rotation angle of R_T R_0ᵀ. ``stop_at_failure``: the directions after the first that fails are
     not simulated (recorded as failed, displacement inf, rotation 180°)."""
     cfg = cfg or CheckConfig()
-    F = cfg.disturbance_force_n if cfg.disturbance_force_n is not None else scene.object_mass * scene.config.gravity
+    F = _disturbance_force(scene, cfg)
     directions = disturbance_directions(scene.config.gravity_dir)
     lim = cfg.max_motion
     trans, rot, ok_all, simulated = np.full(6, np.inf), np.full(6, 180.0), True, 0.0
@@ -727,22 +741,42 @@ def run_mujoco_checks(
         on_pregrasp=(lambda s: shot("before")) if render_dir is not None else None,
     )
     shot("grasped")
-    grasped = scene.save_state()
-    sim_time = ex.sim_time_s
-    grav = gravity_test(scene, grasped, cfg)
-    sim_time += grav.simulated_s
-    dist = disturbance_test(scene, grasped, cfg)
-    sim_time += dist.simulated_s
-    lift = lift_test(scene, grasped, cfg)
-    sim_time += lift.simulated_s
+    grav, dist, lift, _ = hold_checks(scene, scene.save_state(), cfg)
     shot("after")
-    warns = scene.warning_counts()  # counted since the execution's reset: every phase of this grasp
+    return mujoco_report(scene, ex, grav, dist, lift, cfg, time.perf_counter() - t0, renders)
+
+
+def hold_checks(scene: GraspScene, grasped_state: np.ndarray, cfg: CheckConfig, *,
+                stop_at_first_failure: bool = False) -> tuple[GravityResult, DisturbanceResult, LiftResult, tuple[str, ...]]:
+    """The gravity, disturbance and lift checks from the grasped state, in that order, and the names of those not
+    run. ``stop_at_first_failure``: what follows a failed check is recorded failed, not simulated (after a failed
+    disturbance direction its other directions and the lift: a failing grasp's last 1–4 simulated seconds)."""
+    grav = gravity_test(scene, grasped_state, cfg)
+    not_run: tuple[str, ...] = ()
+    if stop_at_first_failure and not grav.passed:
+        dist = DisturbanceResult.not_run(disturbance_directions(scene.config.gravity_dir),
+                                         _disturbance_force(scene, cfg), cfg)
+        not_run = ("disturbance",)
+    else:
+        dist = disturbance_test(scene, grasped_state, cfg, stop_at_failure=stop_at_first_failure)
+    if stop_at_first_failure and not dist.passed:
+        lift, not_run = LiftResult.not_run(cfg), not_run + ("lift",)
+    else:
+        lift = lift_test(scene, grasped_state, cfg)
+    return grav, dist, lift, not_run
+
+
+def mujoco_report(scene: GraspScene, ex: ExecutionResult, grav: GravityResult, dist: DisturbanceResult,
+                  lift: LiftResult, cfg: CheckConfig, wall_time_s: float, renders=()) -> MujocoReport:
+    """The report of an execution and its checks; the simulator's warnings are counted since the execution's
+    reset (every phase of this grasp)."""
     stable = ex.stable and grav.stable and dist.stable and lift.stable
-    passed = bool(stable and dist.passed and lift.passed and grav.passed)
     return MujocoReport(
         hand=scene.hand_name, object_source=scene.object.source, object_method=scene.object.method,
         object_mass_kg=scene.object_mass, friction=scene.config.friction, timestep_s=scene.config.timestep,
-        kp=scene.kp, gravity_dir=tuple(scene.config.gravity_dir), execution=ex, disturbance=dist, lift=lift, gravity=grav, passed=passed, stable=stable,
-        sim_warnings=warns, renders=tuple(renders), sim_time_s=float(sim_time),
-        wall_time_s=time.perf_counter() - t0, check_config=cfg, object_warnings=scene.object.warnings,
+        kp=scene.kp, gravity_dir=tuple(scene.config.gravity_dir), execution=ex, disturbance=dist, lift=lift,
+        gravity=grav, passed=bool(stable and dist.passed and lift.passed and grav.passed), stable=stable,
+        sim_warnings=scene.warning_counts(), renders=tuple(renders),
+        sim_time_s=float(ex.sim_time_s + grav.simulated_s + dist.simulated_s + lift.simulated_s),
+        wall_time_s=float(wall_time_s), check_config=cfg, object_warnings=scene.object.warnings,
     )
